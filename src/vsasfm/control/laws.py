@@ -1,0 +1,239 @@
+"""Second-order IBVS laws of [P] Sec. III-B, the active term (8) and the null-space vectors.
+
+Symbols (``N`` points, ``m = 2N`` features, ``n`` joint velocities):
+
+- ``e = s - s*`` (m,), ``J = L_s(s, chi_hat) J_C(q)`` (m x n), ``e_dot = J q_dot``;
+- ``J_dot = L_s_dot J_C + L_s J_C_dot`` with ``L_s_dot`` evaluated on
+  ``s_dot = e_dot`` and ``chi_hat_dot = f_u(s, chi_hat, u)`` (the model rate of the
+  depths along the current motion, [P] Eq. (1), evaluated on the estimate);
+- ``nu = |e|``, ``J_nu = e^T J / nu`` (1 x n), ``nu_dot = J_nu q_dot``,
+  ``J_nu_dot = (e_dot^T J + e^T J_dot) / nu - nu_dot J_nu / nu`` (derived by
+  differentiating ``e^T J / |e|``; checked by finite differences in the tests).
+
+All functions are pure: they take a :class:`TaskKinematics` and gains, return arrays.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ..features.points import (
+    FloatArray,
+    _f_m,
+    _f_u,
+    _interaction_matrix,
+    _interaction_matrix_dot,
+    _jacobian_v,
+    _omega,
+    as_inverse_depths,
+    as_points,
+)
+from ..robots.base import Robot
+from .gains import Gains
+
+
+@dataclass(frozen=True)
+class TaskKinematics:
+    """Everything the laws need at one instant, computed once by :func:`task_kinematics`."""
+
+    s: FloatArray  # (N, 2) features
+    chi_hat: FloatArray  # (N,) inverse depths used by the controller
+    q_dot: FloatArray  # (n,)
+    u: FloatArray  # (6,) camera twist in the camera frame, u = J_C q_dot
+    s_dot: FloatArray  # (N, 2) feature rates, = e_dot reshaped
+    e: FloatArray  # (m,)
+    e_dot: FloatArray  # (m,)
+    L: FloatArray  # (m, 6)
+    L_dot: FloatArray  # (m, 6)
+    J_C: FloatArray  # (6, n)
+    J_C_dot: FloatArray  # (6, n)
+    J: FloatArray  # (m, n)
+    J_dot: FloatArray  # (m, n)
+
+    @property
+    def nu(self) -> float:
+        return float(np.sqrt(self.e @ self.e))
+
+
+def task_kinematics(
+    s: ArrayLike,
+    chi_hat: ArrayLike,
+    q: ArrayLike,
+    q_dot: ArrayLike,
+    robot: Robot,
+    s_star: ArrayLike,
+) -> TaskKinematics:
+    """Evaluate the task quantities of [P] Sec. III-A on ``(s, chi_hat, q, q_dot)``.
+
+    Raises ``ValueError`` naming the argument on wrong shapes, NaN or non-positive depth.
+    """
+    p = as_points(s, "s")
+    n_pts = p.shape[0]
+    ps = as_points(s_star, "s_star", n_pts)
+    c = as_inverse_depths(chi_hat, n_pts, "chi_hat")
+    qv = np.asarray(q, dtype=np.float64)
+    if qv.shape != (robot.nq,) or not np.all(np.isfinite(qv)):
+        raise ValueError(f"q: expected a finite vector of shape ({robot.nq},), got {qv.shape}")
+    qd = np.asarray(q_dot, dtype=np.float64)
+    if qd.shape != (robot.n_dof,) or not np.all(np.isfinite(qd)):
+        raise ValueError(
+            f"q_dot: expected a finite vector of shape ({robot.n_dof},), got {qd.shape}"
+        )
+    J_C = robot.camera_jacobian(qv)
+    J_C_dot = robot.camera_jacobian_dot(qv, qd)
+    u = J_C @ qd
+    L = _interaction_matrix(p, c)
+    e = (p - ps).reshape(-1)
+    # s_dot = L u  ([P] Eq. (1) evaluated on chi_hat), chi_hat_dot = f_u(s, chi_hat, u)
+    s_dot = _f_m(p, u[3:]) + _omega(p, u[:3]) * c[:, None]
+    chi_dot = _f_u(p, c, u)
+    L_dot = _interaction_matrix_dot(p, c, s_dot, chi_dot)
+    J = L @ J_C
+    J_dot = L_dot @ J_C + L @ J_C_dot
+    e_dot = s_dot.reshape(-1)
+    return TaskKinematics(p, c, qd, u, s_dot, e, e_dot, L, L_dot, J_C, J_C_dot, J, J_dot)
+
+
+# ----------------------------------------------------------------------------- (9)
+def classical_law(tk: TaskKinematics, gains: Gains) -> FloatArray:
+    """[P] Eq. (9): ``q_ddot = J^+ (-k_v e_dot - k_p e - J_dot q_dot)``.
+
+    ``J^+`` is the SVD pseudo-inverse with singular values below ``pinv_rcond * s_max``
+    discarded (ViSP's convention), so a rank-deficient ``J`` (degenerate point
+    configuration) gives the minimum-norm least-squares acceleration, never NaN.
+    """
+    rhs = -gains.k_v * tk.e_dot - gains.k_p * tk.e - tk.J_dot @ tk.q_dot
+    return np.linalg.pinv(tk.J, rcond=gains.pinv_rcond) @ rhs
+
+
+# ----------------------------------------------------------------------------- (10)
+def norm_jacobian(tk: TaskKinematics, gains: Gains) -> tuple[float, float, FloatArray, FloatArray]:
+    """``(nu, nu_dot, J_nu (n,), J_nu_dot (n,))`` of the error-norm task ([P] Sec. III-B).
+
+    At ``nu < eps_nu`` the gradient of ``|e|`` is undefined: ``J_nu = J_nu_dot = 0`` is
+    returned (the norm task is dropped; (10) then reduces to its null-space term).
+    """
+    nu = tk.nu
+    if nu < gains.eps_nu:
+        z = np.zeros(tk.q_dot.shape[0])
+        return nu, 0.0, z, z.copy()
+    eJ = tk.e @ tk.J
+    J_nu = eJ / nu
+    nu_dot = float(J_nu @ tk.q_dot)
+    J_nu_dot = (tk.e_dot @ tk.J + tk.e @ tk.J_dot) / nu - (nu_dot / nu) * J_nu
+    return nu, nu_dot, J_nu, J_nu_dot
+
+
+def norm_pinv_projector(J_nu: FloatArray, gains: Gains) -> tuple[FloatArray, FloatArray]:
+    """``(J_nu^+ (n,), P_nu (n x n))`` of [P] Eq. (10).
+
+    Exact formulas ``J_nu^+ = J_nu^T / |J_nu|^2`` (equal to the paper's
+    ``|e| J^T e / (e^T J J^T e)``) and ``P_nu = I - J_nu^T J_nu / |J_nu|^2``.
+
+    Singularity (``e -> 0`` or ``e in Ker J^T``, i.e. ``|J_nu|^2 -> 0``): the denominator
+    is floored at ``eps_norm``. Below it ``J_nu^+`` is a damped inverse that vanishes with
+    ``J_nu`` and ``P_nu`` tends continuously to the identity, so no NaN or blow-up occurs;
+    above it both are exact and ``J_nu P_nu = 0``.
+    """
+    rho = float(J_nu @ J_nu)
+    denom = max(rho, gains.eps_norm)
+    J_pinv = J_nu / denom
+    P = np.eye(J_nu.shape[0]) - np.outer(J_nu, J_nu) / denom
+    return J_pinv, P
+
+
+def norm_law(tk: TaskKinematics, gains: Gains, r: FloatArray) -> FloatArray:
+    """[P] Eq. (10): ``J_nu^+ (-k_v nu_dot - k_p nu - J_nu_dot q_dot) + P_nu r``."""
+    nu, nu_dot, J_nu, J_nu_dot = norm_jacobian(tk, gains)
+    J_pinv, P = norm_pinv_projector(J_nu, gains)
+    return J_pinv * (-gains.k_v * nu_dot - gains.k_p * nu - J_nu_dot @ tk.q_dot) + P @ r
+
+
+# ----------------------------------------------------------------------------- (8)
+def active_term(tk: TaskKinematics, gains: Gains) -> tuple[FloatArray, float]:
+    """[P] Eq. (8) summed over the points (Sec. IV); returns ``(q_ddot_sigma, sigma^2)``.
+
+    With ``A = (sum_i J_v,i) J_C,v`` (1 x n, ``J_C,v`` the linear-velocity rows of ``J_C``)
+    and ``b = sum_i (J_v,i J_C_dot,v q_dot + J_s,i s_dot_i)``::
+
+        q_ddot_sigma = k_sigma A^T - A^+ b,      A^+ = A^T / |A|^2
+
+    so that ``d/dt sigma^2 = A q_ddot + b = k_sigma |A|^2 >= 0`` ([P] Eq. (7)).
+
+    Singularity: ``A = 0`` whenever the camera does not translate (``v = 0``: how every
+    run starts) since ``J_v`` is linear in ``v``; ``b`` vanishes with it. ``|A|^2`` is
+    floored at ``eps_norm`` so that ``A^+ b`` goes continuously to 0, never NaN.
+    """
+    v = tk.u[:3]
+    om = _omega(tk.s, v)
+    sig2 = float(np.einsum("ij,ij->", om, om))
+    Jv = _jacobian_v(tk.s, v).sum(axis=0)  # (3,)
+    Js = 2.0 * om * v[2]  # (N, 2): J_s,i
+    A = Jv @ tk.J_C[:3]
+    b = float(Jv @ (tk.J_C_dot[:3] @ tk.q_dot) + np.einsum("ij,ij->", Js, tk.s_dot))
+    denom = max(float(A @ A), gains.eps_norm)
+    return gains.k_sigma * A - A * (b / denom), sig2
+
+
+# ----------------------------------------------------------------------------- r vectors
+def r_active(tk: TaskKinematics, gains: Gains) -> FloatArray:
+    """[P] Eq. (11): ``r = q_ddot_sigma - k_d1 q_dot``."""
+    qs, _ = active_term(tk, gains)
+    return qs - gains.k_d1 * tk.q_dot
+
+
+def alignment(tk: TaskKinematics) -> tuple[FloatArray, float]:
+    """``delta = P_e e_dot`` and ``delta^T delta`` ([P] Sec. III-C), ``P_e = I - e e^T/e^T e``.
+
+    At ``e = 0`` the direction of ``e`` is undefined; ``P_e = I`` is used (``delta = e_dot``).
+    """
+    ee = float(tk.e @ tk.e)
+    if ee > 0.0:
+        delta = tk.e_dot - tk.e * (float(tk.e @ tk.e_dot) / ee)
+    else:
+        delta = tk.e_dot.copy()
+    return delta, float(delta @ delta)
+
+
+def r_align(tk: TaskKinematics, gains: Gains) -> FloatArray:
+    """[P] Eq. (15): ``r = -k_d2 J^T P_e J q_dot = -k_d2 J^T delta``."""
+    delta, _ = alignment(tk)
+    return -gains.k_d2 * (tk.J.T @ delta)
+
+
+def r_blend(tk: TaskKinematics, gains: Gains, lam: float) -> FloatArray:
+    """[P] Eq. (16): ``lambda (q_ddot_sigma - k_d1 q_dot) - (1 - lambda) k_d2 J^T P_e J q_dot``."""
+    return lam * r_active(tk, gains) + (1.0 - lam) * r_align(tk, gains)
+
+
+# ----------------------------------------------------------------------------- (5)
+def first_order_law(
+    s: ArrayLike,
+    chi_hat: ArrayLike,
+    q: ArrayLike,
+    robot: Robot,
+    s_star: ArrayLike,
+    lam: float = 0.5,
+    r: ArrayLike | None = None,
+    rcond: float = 1e-6,
+) -> FloatArray:
+    """[P] Eq. (5), the velocity-level baseline: ``q_dot = -lam J^+ e + (I - J^+ J) r``.
+
+    With ``robot = FreeCamera()`` and ``r = None`` this is ViSP's
+    ``vpServo::computeControlLaw()`` (EYEINHAND_CAMERA, current interaction matrix).
+    """
+    if not (np.isfinite(lam) and lam > 0.0):
+        raise ValueError(f"lam: must be a finite number > 0, got {lam!r}")
+    n = robot.n_dof
+    tk = task_kinematics(s, chi_hat, q, np.zeros(n), robot, s_star)
+    J_pinv = np.linalg.pinv(tk.J, rcond=rcond)
+    q_dot = -lam * (J_pinv @ tk.e)
+    if r is not None:
+        rv = np.asarray(r, dtype=np.float64)
+        if rv.shape != (n,) or not np.all(np.isfinite(rv)):
+            raise ValueError(f"r: expected a finite vector of shape ({n},), got {rv.shape}")
+        q_dot = q_dot + rv - J_pinv @ (tk.J @ rv)
+    return q_dot

@@ -1,0 +1,55 @@
+"""The switching function lambda(nu) (Fig. 1) and the three-phase strategy ([P] Sec. III-C)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import IntEnum
+
+from .gains import Gains
+
+
+class Phase(IntEnum):
+    """Phases of [P] Sec. III-C."""
+
+    NORM_ACTIVE = 1  # (10) with r of (16) ~ (11): active SfM in the null space of nu
+    ALIGN = 2  # (10) with r of (16) ~ (15): align e_dot with e
+    CLASSICAL = 3  # (9) until completion
+
+
+def switching_lambda(nu: float, gains: Gains) -> float:
+    """``lambda(nu)`` of Fig. 1: a sigmoid with ``lambda(nu_T) ~ 0``, ``lambda(nu_bar_T) ~ 1``.
+
+    The paper shows the shape but not the formula; we use the function of Marey &
+    Chaumette 2010 ([P] ref. [4])::
+
+        lambda(nu) = 1 / (1 + exp(-a (nu - nu_T) / (nu_bar_T - nu_T) + a / 2)),  a = 12
+
+    so ``lambda(nu_T) = 1/(1 + e^6) = 0.0025`` and ``lambda(nu_bar_T) = 0.9975``.
+    The exponent is clipped so that no overflow occurs for any finite ``nu``.
+    """
+    a = gains.lambda_steepness
+    arg = -a * (nu - gains.nu_T) / (gains.nu_bar_T - gains.nu_T) + 0.5 * a
+    arg = min(max(arg, -700.0), 700.0)
+    return 1.0 / (1.0 + math.exp(arg))
+
+
+@dataclass(frozen=True)
+class SwitchingStrategy:
+    """Explicit state machine of the three phases; the phase is state passed in and out.
+
+    Transitions (never back):
+
+    - 1 -> 2 when ``nu < nu_T`` (or 1 -> 3 when ``skip_phase2``: the magenta case of Fig. 5);
+    - 2 -> 3 when ``delta^T delta <= delta_T``.
+    """
+
+    gains: Gains
+    skip_phase2: bool = False
+
+    def next_phase(self, phase: Phase, nu: float, delta_sq: float) -> Phase:
+        if phase == Phase.NORM_ACTIVE and nu < self.gains.nu_T:
+            phase = Phase.CLASSICAL if self.skip_phase2 else Phase.ALIGN
+        if phase == Phase.ALIGN and delta_sq <= self.gains.delta_T:
+            phase = Phase.CLASSICAL
+        return phase

@@ -1,0 +1,478 @@
+"""The paper's 6-dof Afma6 gantry, modelled exactly as ViSP's ``vpAfma6`` (ViSP 3.5.0).
+
+Joints ``q = [X, Y, Z, A, B, C]``: ``q[0..2]`` prismatic translations along the base
+axes (m), ``q[3..5]`` revolute (rad). Joint 5 is mechanically coupled to joint 4: the
+model uses ``q5_eff = q[5] - coupl_56 * q[4]``. With ``c1, s1 = cos/sin q[3]``,
+``c2, s2 = cos/sin q[4]``, ``c3, s3 = cos/sin q5_eff`` the end-effector pose in the base
+frame ``f`` (= the world frame ``W`` of :mod:`vsasfm.robots.base`) is::
+
+    fRe = [[ s1 s2 c3 + c1 s3, -s1 s2 s3 + c1 c3, -s1 c2],
+           [-c1 s2 c3 + s1 s3,  c1 s2 s3 + s1 c3,  c1 c2],
+           [ c2 c3,            -c2 s3,             s2   ]]
+    fte = [q0 + long_56 c1, q1 + long_56 s1, q2]
+
+and the camera pose is ``fMc = fMe @ eMc`` (``eMc``: camera mounting, by default ViSP's
+``TOOL_CCMOP`` calibration). ``eJe`` maps ``q_dot`` to the end-effector twist expressed
+in the end-effector frame; the camera twist in the camera frame is
+``v_c = cVe @ eJe(q) @ q_dot`` with ``cVe = vpVelocityTwistMatrix(inverse(eMc))``.
+
+Sources of the constants: ViSP 3.5.0 ``vpAfma6`` / ``vpSimulatorAfma6`` defaults, as
+recorded in ``shared/reference/visp/afma6_cases.json`` (``parameters`` and
+``tools_eMc[0]``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from vsasfm.geometry import FloatArray, as_array, pose_inv, so3_log, velocity_twist_matrix
+
+__all__ = [
+    "AFMA6_COUPL_56",
+    "AFMA6_LONG_56",
+    "AFMA6_Q_MAX",
+    "AFMA6_Q_MIN",
+    "TOOL_CCMOP_EMC",
+    "Afma6",
+]
+
+#: Coupling factor between joints 5 and 6 (ViSP ``vpAfma6::_coupl_56``).
+AFMA6_COUPL_56 = 0.009091
+#: Offset between axes 5 and 6, m (ViSP ``vpAfma6::_long_56``).
+AFMA6_LONG_56 = -0.06924
+#: Software joint limits (ViSP ``vpAfma6::_joint_min`` / ``_joint_max``), m and rad.
+AFMA6_Q_MIN = (-0.6501, -0.6001, -0.5001, -2.7301, -0.1001, -1.5901)
+AFMA6_Q_MAX = (0.7001, 0.5201, 0.4601, 2.7301, 2.4801, 1.5901)
+
+#: Camera mounting ``eMc`` of ViSP's ``vpAfma6::TOOL_CCMOP`` (projection without
+#: distortion): ``t = (0.0117, 0.0033, 0.2272)`` m, ``vpRxyzVector`` rotation
+#: ``Rx(164.35 deg) Ry(89.64 deg) Rz(-73.05 deg)``. Doubles copied from
+#: ``afma6_cases.json`` ``tools_eMc[0].eMc.matrix`` (ViSP 3.5.0 output).
+TOOL_CCMOP_EMC = (
+    (0.0018317693203412728, 0.006010201265265396, 0.9999802608561371, 0.0117),
+    (0.9997410569356338, -0.02269242709552799, -0.0016949423990506207, 0.0033),
+    (0.02268179222149358, 0.9997244276465715, -0.00605021225708998, 0.2272),
+    (0.0, 0.0, 0.0, 1.0),
+)
+
+_TWO_PI = 2.0 * math.pi
+# |cos q4| below which the wrist is treated as singular in the inverse kinematics.
+_IK_SINGULAR_C2 = 1e-9
+
+
+def _readonly(a: FloatArray) -> FloatArray:
+    a.setflags(write=False)
+    return a
+
+
+def _default_emc() -> FloatArray:
+    return np.array(TOOL_CCMOP_EMC, dtype=np.float64)
+
+
+def _default_qmin() -> FloatArray:
+    return np.array(AFMA6_Q_MIN, dtype=np.float64)
+
+
+def _default_qmax() -> FloatArray:
+    return np.array(AFMA6_Q_MAX, dtype=np.float64)
+
+
+@dataclass(frozen=True, eq=False)
+class Afma6:
+    """Kinematic model of the Afma6 gantry carrying a camera (implements :class:`Robot`).
+
+    Parameters
+    ----------
+    eMc : array_like, shape (4, 4), optional
+        Camera pose in the end-effector frame. Default: ViSP's ``TOOL_CCMOP``
+        (:data:`TOOL_CCMOP_EMC`); pass ``np.eye(4)`` for the bare end effector.
+    coupl_56 : float, optional
+        Coupling factor between joints 5 and 6 (default ViSP value).
+    long_56 : float, optional
+        Offset between axes 5 and 6, m (default ViSP value).
+    q_min, q_max : array_like, shape (6,), optional
+        Joint limits (m, rad); default ViSP's software limits.
+
+    Notes
+    -----
+    Frames: ``f`` is the robot base frame, used as the world frame ``W``; ``e`` the end
+    effector; ``c`` the camera (z optical axis, x right, y down in the image).
+
+    Home configuration :meth:`default_q` is ``q = 0``. There, with ``TOOL_CCMOP``::
+
+        fMc(0) ~ [[ 0.99974, -0.02269, -0.00169, -0.06594],
+                  [ 0.02268,  0.99972, -0.00605,  0.22720],
+                  [ 0.00183,  0.00601,  0.99998,  0.01170],
+                  [ 0,        0,        0,        1      ]]
+
+    i.e. the camera sits at ``(-0.066, 0.227, 0.012)`` m in ``f`` and looks along ``+z_f``
+    (within 0.36 deg), with image ``x`` ~ ``+x_f`` and image ``y`` ~ ``+y_f``. A target
+    placed at ``fMc(0)[:3, 3] + d * fMc(0)[:3, 2]`` (``d > 0``) is on the optical axis at
+    depth ``d``. ``+z_f`` is the downward vertical of the real gantry (ViSP's
+    ``vpSimulatorAfma6`` external view shows ``z_f`` pointing down), so at home the
+    camera looks down, e.g. at a target on the floor/table. With ``eMc = I`` the
+    "camera" at ``q = 0`` looks along ``+x_f`` instead (``fMe(0)`` has z axis ``+x_f``).
+
+    Margins at home: joint 4 (``B``, mostly a rotation about the camera ``x`` axis at
+    home) has only 0.1 rad of travel below 0 (``q_min[4] = -0.1001``).
+
+    Array results of :meth:`cVe`, :meth:`cMe`, :meth:`joint_limits` and the attributes
+    are shared read-only arrays; the per-``q`` methods return fresh arrays.
+    """
+
+    eMc: FloatArray = field(default_factory=_default_emc)
+    coupl_56: float = AFMA6_COUPL_56
+    long_56: float = AFMA6_LONG_56
+    q_min: FloatArray = field(default_factory=_default_qmin)
+    q_max: FloatArray = field(default_factory=_default_qmax)
+    name: str = field(default="afma6", init=False)
+    n_dof: int = field(default=6, init=False)
+    nq: int = field(default=6, init=False)
+    _cMe: FloatArray = field(init=False, repr=False)
+    _cVe: FloatArray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        eMc = np.array(as_array(self.eMc, (4, 4), "eMc"), dtype=np.float64)
+        if not np.all(np.isfinite(eMc)):
+            raise ValueError("eMc must contain only finite values")
+        R = eMc[:3, :3]
+        if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0.0:
+            raise ValueError("eMc must be a rigid transform (its 3x3 block a rotation)")
+        if np.abs(eMc[3] - np.array([0.0, 0.0, 0.0, 1.0])).max() > 0.0:
+            raise ValueError("eMc must have bottom row [0, 0, 0, 1]")
+        q_min = np.array(as_array(self.q_min, (6,), "q_min"), dtype=np.float64)
+        q_max = np.array(as_array(self.q_max, (6,), "q_max"), dtype=np.float64)
+        if not np.all(q_min < q_max):
+            raise ValueError("q_min must be strictly below q_max for every joint")
+        cMe = pose_inv(eMc)
+        set_ = object.__setattr__
+        set_(self, "eMc", _readonly(eMc))
+        set_(self, "coupl_56", float(self.coupl_56))
+        set_(self, "long_56", float(self.long_56))
+        set_(self, "q_min", _readonly(q_min))
+        set_(self, "q_max", _readonly(q_max))
+        set_(self, "_cMe", _readonly(cMe))
+        set_(self, "_cVe", _readonly(velocity_twist_matrix(cMe)))
+
+    # ------------------------------------------------------------------ constants
+    @staticmethod
+    def default_q() -> FloatArray:
+        """Home configuration ``q = 0`` (inside the limits; see the class notes).
+
+        Returns
+        -------
+        ndarray, shape (6,)
+        """
+        return np.zeros(6)
+
+    def cMe(self) -> FloatArray:
+        """End-effector pose in the camera frame, ``inverse(eMc)`` (read-only 4x4)."""
+        return self._cMe
+
+    def cVe(self) -> FloatArray:
+        """Twist transform ``cVe`` (6x6, read-only) from end-effector to camera frame.
+
+        ``[[cRe, [cte]x cRe], [0, cRe]]`` built from ``cMe``; constant.
+        """
+        return self._cVe
+
+    # ------------------------------------------------------------------ geometry
+    def _q(self, q: ArrayLike) -> list[float]:
+        return as_array(q, (6,), "q").tolist()
+
+    def fMe(self, q: ArrayLike) -> FloatArray:
+        """End-effector pose in the base frame (ViSP ``vpAfma6::get_fMe``).
+
+        Parameters
+        ----------
+        q : array_like, shape (6,)
+            Joint positions (m, m, m, rad, rad, rad).
+
+        Returns
+        -------
+        ndarray, shape (4, 4)
+        """
+        q0, q1, q2, q3, q4, q5 = self._q(q)
+        q5e = q5 - self.coupl_56 * q4
+        c1, s1 = math.cos(q3), math.sin(q3)
+        c2, s2 = math.cos(q4), math.sin(q4)
+        c3, s3 = math.cos(q5e), math.sin(q5e)
+        l56 = self.long_56
+        return np.array(
+            [
+                [s1 * s2 * c3 + c1 * s3, -s1 * s2 * s3 + c1 * c3, -s1 * c2, q0 + l56 * c1],
+                [-c1 * s2 * c3 + s1 * s3, c1 * s2 * s3 + s1 * c3, c1 * c2, q1 + l56 * s1],
+                [c2 * c3, -c2 * s3, s2, q2],
+                [0.0, 0.0, 0.0, 1.0],
+            ]
+        )
+
+    def camera_pose(self, q: ArrayLike) -> FloatArray:
+        """Camera pose ``fMc = fMe(q) @ eMc`` in the base (world) frame (4x4)."""
+        return self.fMe(q) @ self.eMc
+
+    # ------------------------------------------------------------------ differential
+    def eJe(self, q: ArrayLike) -> FloatArray:
+        """Robot Jacobian in the end-effector frame (ViSP ``vpAfma6::get_eJe``).
+
+        Parameters
+        ----------
+        q : array_like, shape (6,)
+
+        Returns
+        -------
+        ndarray, shape (6, 6)
+            Maps ``q_dot`` to the end-effector twist ``(v, w)`` expressed in ``e``.
+        """
+        _, _, _, q3, q4, q5 = self._q(q)
+        k = self.coupl_56
+        l56 = self.long_56
+        q6 = q5 - k * q4
+        s4, c4 = math.sin(q3), math.cos(q3)
+        s5, c5 = math.sin(q4), math.cos(q4)
+        s6, c6 = math.sin(q6), math.cos(q6)
+        J = np.zeros((6, 6))
+        J[0, 0] = s4 * s5 * c6 + c4 * s6
+        J[0, 1] = -c4 * s5 * c6 + s4 * s6
+        J[0, 2] = c5 * c6
+        J[0, 3] = -l56 * s5 * c6
+        J[1, 0] = -s4 * s5 * s6 + c4 * c6
+        J[1, 1] = c4 * s5 * s6 + s4 * c6
+        J[1, 2] = -c5 * s6
+        J[1, 3] = l56 * s5 * s6
+        J[2, 0] = -s4 * c5
+        J[2, 1] = c4 * c5
+        J[2, 2] = s5
+        J[2, 3] = l56 * c5
+        J[3, 3] = c5 * c6
+        J[3, 4] = s6
+        J[4, 3] = -c5 * s6
+        J[4, 4] = c6
+        J[5, 3] = s5
+        J[5, 4] = -k
+        J[5, 5] = 1.0
+        return J
+
+    def eJe_dot(self, q: ArrayLike, q_dot: ArrayLike) -> FloatArray:
+        """Time derivative of :meth:`eJe` along ``q_dot`` (closed form, 6x6).
+
+        Parameters
+        ----------
+        q : array_like, shape (6,)
+        q_dot : array_like, shape (6,)
+            Joint velocities (m/s, rad/s).
+
+        Returns
+        -------
+        ndarray, shape (6, 6)
+            ``sum_i deJe/dq_i * q_dot_i``.
+        """
+        _, _, _, q3, q4, q5 = self._q(q)
+        _, _, _, d3, d4, d5 = as_array(q_dot, (6,), "q_dot").tolist()
+        k = self.coupl_56
+        l56 = self.long_56
+        q6 = q5 - k * q4
+        w6 = d5 - k * d4  # d/dt q5_eff
+        s4, c4 = math.sin(q3), math.cos(q3)
+        s5, c5 = math.sin(q4), math.cos(q4)
+        s6, c6 = math.sin(q6), math.cos(q6)
+        J00 = s4 * s5 * c6 + c4 * s6
+        J01 = -c4 * s5 * c6 + s4 * s6
+        J10 = -s4 * s5 * s6 + c4 * c6
+        J11 = c4 * s5 * s6 + s4 * c6
+        c5c6d4 = c5 * c6 * d4
+        c5s6d4 = c5 * s6 * d4
+        D = np.zeros((6, 6))
+        D[0, 0] = -d3 * J01 + s4 * c5c6d4 + w6 * J10
+        D[0, 1] = d3 * J00 - c4 * c5c6d4 + w6 * J11
+        D[0, 2] = -s5 * c6 * d4 - c5 * s6 * w6
+        D[0, 3] = -l56 * (c5c6d4 - s5 * s6 * w6)
+        D[1, 0] = -d3 * J11 - s4 * c5s6d4 - w6 * J00
+        D[1, 1] = d3 * J10 + c4 * c5s6d4 - w6 * J01
+        D[1, 2] = s5 * s6 * d4 - c5 * c6 * w6
+        D[1, 3] = l56 * (c5s6d4 + s5 * c6 * w6)
+        D[2, 0] = -c4 * c5 * d3 + s4 * s5 * d4
+        D[2, 1] = -s4 * c5 * d3 - c4 * s5 * d4
+        D[2, 2] = c5 * d4
+        D[2, 3] = -l56 * s5 * d4
+        D[3, 3] = D[0, 2]
+        D[3, 4] = c6 * w6
+        D[4, 3] = D[1, 2]
+        D[4, 4] = -s6 * w6
+        D[5, 3] = c5 * d4
+        return D
+
+    def camera_jacobian(self, q: ArrayLike) -> FloatArray:
+        """``J_C(q) = cVe @ eJe(q)`` (6x6): camera twist in the camera frame from ``q_dot``."""
+        return self._cVe @ self.eJe(q)
+
+    def camera_jacobian_dot(self, q: ArrayLike, q_dot: ArrayLike) -> FloatArray:
+        """``dJ_C/dt = cVe @ eJe_dot(q, q_dot)`` (6x6; ``cVe`` is constant)."""
+        return self._cVe @ self.eJe_dot(q, q_dot)
+
+    def integrate(self, q: ArrayLike, q_dot: ArrayLike, dt: float) -> FloatArray:
+        """``q + q_dot * dt`` (joint space is Euclidean). Limits are not enforced."""
+        return as_array(q, (6,), "q") + as_array(q_dot, (6,), "q_dot") * float(dt)
+
+    # ------------------------------------------------------------------ limits
+    def joint_limits(self) -> tuple[FloatArray, FloatArray]:
+        """``(q_min, q_max)`` (read-only arrays, m and rad)."""
+        return self.q_min, self.q_max
+
+    def limits_violated(self, q: ArrayLike) -> list[int]:
+        """Indices ``i`` with ``q[i] < q_min[i]`` or ``q[i] > q_max[i]`` (ascending)."""
+        qa = as_array(q, (6,), "q")
+        return np.flatnonzero((qa < self.q_min) | (qa > self.q_max)).tolist()
+
+    # ------------------------------------------------------------------ inverse kinematics
+    def _pose_error(self, q: FloatArray, target: FloatArray) -> FloatArray:
+        """Body error ``e`` (camera frame) with ``fMc(q) exp(e) ~ target`` to first order."""
+        M = self.camera_pose(q)
+        R = M[:3, :3]
+        e = np.empty(6)
+        e[:3] = R.T @ (target[:3, 3] - M[:3, 3])
+        e[3:] = so3_log(R.T @ target[:3, :3])
+        return e
+
+    def _ik_closed_form(self, fMe: FloatArray, seed: FloatArray) -> list[FloatArray]:
+        """Candidate solutions (before wrapping / limit checks) for an end-effector pose."""
+        R = fMe[:3, :3]
+        t = fMe[:3, 3]
+        k = self.coupl_56
+        s2 = float(R[2, 2])
+        c2abs = 0.5 * (math.hypot(R[0, 2], R[1, 2]) + math.hypot(R[2, 0], R[2, 1]))
+        rot: list[tuple[float, float, float]] = []  # (q3, q4, q5)
+        if c2abs > _IK_SINGULAR_C2:
+            for sg in (1.0, -1.0):
+                q4 = math.atan2(s2, sg * c2abs)
+                q3 = math.atan2(-sg * R[0, 2], sg * R[1, 2])
+                q5e = math.atan2(-sg * R[2, 1], sg * R[2, 0])
+                rot.append((q3, q4, q5e + k * q4))
+        else:
+            # Wrist singularity (cos q4 = 0): only q3 + q5_eff (s2 = +1) or q5_eff - q3
+            # (s2 = -1) is determined. Choose q3 minimizing the distance of (q3, q5) to
+            # the seed, clipped so that both joints stay inside their limits.
+            sg = 1.0 if s2 >= 0.0 else -1.0
+            q4 = sg * 0.5 * math.pi
+            ang = math.atan2(R[0, 0], R[0, 1])  # q3 + q5e (sg=+1) or q5e - q3 (sg=-1)
+            m = -sg  # q5 = C + m * q3
+            a, b = float(seed[3]), float(seed[5])
+            for n in (-1, 0, 1):
+                C = ang + k * q4 + n * _TWO_PI
+                q3 = (a + m * (b - C)) / 2.0
+                lo3, hi3 = float(self.q_min[3]), float(self.q_max[3])
+                lo5, hi5 = float(self.q_min[5]), float(self.q_max[5])
+                if m < 0.0:
+                    lo, hi = max(lo3, C - hi5), min(hi3, C - lo5)
+                else:
+                    lo, hi = max(lo3, lo5 - C), min(hi3, hi5 - C)
+                if lo <= hi:
+                    q3 = min(max(q3, lo), hi)
+                rot.append((q3, q4, C + m * q3))
+        out = []
+        for q3, q4, q5 in rot:
+            q = np.array(
+                [
+                    t[0] - self.long_56 * math.cos(q3),
+                    t[1] - self.long_56 * math.sin(q3),
+                    t[2],
+                    q3,
+                    q4,
+                    q5,
+                ]
+            )
+            out.append(q)
+        return out
+
+    def inverse_kinematics(
+        self,
+        wMc: ArrayLike,
+        q_seed: ArrayLike | None = None,
+        *,
+        tol: float = 1e-9,
+        max_iter: int = 20,
+    ) -> FloatArray:
+        """Joint configuration placing the camera at ``wMc``, nearest to ``q_seed``.
+
+        Closed-form candidates (both wrist branches, as ViSP's
+        ``vpAfma6::getInverseKinematics``; ``2 pi`` wraps of the revolute joints) are
+        polished by Gauss-Newton iterations on the camera-frame pose error with
+        :meth:`camera_jacobian`; among the converged candidates inside the joint limits
+        the one nearest to the seed (Euclidean norm over the 6 joints) is returned. At
+        the wrist singularity ``cos q4 = 0`` the free combination of ``q3`` and ``q5`` is
+        chosen nearest to the seed.
+
+        Parameters
+        ----------
+        wMc : array_like, shape (4, 4)
+            Desired camera pose in the base (world) frame.
+        q_seed : array_like, shape (6,), optional
+            Reference configuration (default :meth:`default_q`).
+        tol : float, optional
+            Convergence threshold on the pose error norm (m and rad).
+        max_iter : int, optional
+            Maximum Gauss-Newton iterations per candidate.
+
+        Returns
+        -------
+        ndarray, shape (6,)
+
+        Raises
+        ------
+        ValueError
+            If no candidate converges to ``wMc`` or every solution violates the joint
+            limits (the message lists the joints and values of the nearest solution).
+        """
+        target = as_array(wMc, (4, 4), "wMc")
+        if not np.all(np.isfinite(target)):
+            raise ValueError("wMc must contain only finite values")
+        seed = self.default_q() if q_seed is None else as_array(q_seed, (6,), "q_seed")
+        fMe = target @ self._cMe
+        converged: list[FloatArray] = []
+        best_err = math.inf
+        for q in self._ik_closed_form(fMe, seed):
+            err = math.inf
+            for _ in range(max_iter + 1):
+                e = self._pose_error(q, target)
+                err = float(np.linalg.norm(e))
+                if err <= 0.01 * tol:
+                    break
+                dq = np.linalg.lstsq(self.camera_jacobian(q), e, rcond=1e-12)[0]
+                q = q + dq
+            best_err = min(best_err, err)
+            if err <= tol:
+                converged.append(q)
+        if not converged:
+            raise ValueError(
+                f"inverse_kinematics did not converge for wMc (pose error {best_err:.3g} "
+                f"> tol {tol:.3g})"
+            )
+        # 2 pi wraps of the revolute joints 3 and 5 (joint 4 wraps change nothing else).
+        solutions: list[FloatArray] = []
+        for q in converged:
+            for n3 in (-1, 0, 1):
+                for n4 in (-1, 0, 1):
+                    for n5 in (-1, 0, 1):
+                        qq = q.copy()
+                        qq[3] += n3 * _TWO_PI
+                        qq[4] += n4 * _TWO_PI
+                        qq[5] += n5 * _TWO_PI + self.coupl_56 * n4 * _TWO_PI
+                        solutions.append(qq)
+        solutions.sort(key=lambda s: float(np.sum((s - seed) ** 2)))
+        for s in solutions:
+            if not self.limits_violated(s):
+                return s
+        nearest = solutions[0]
+        bad = self.limits_violated(nearest)
+        detail = ", ".join(
+            f"q[{i}]={nearest[i]:.4g} not in [{self.q_min[i]:.4g}, {self.q_max[i]:.4g}]"
+            for i in bad
+        )
+        raise ValueError(
+            f"inverse_kinematics: wMc is reachable only outside the joint limits "
+            f"(nearest solution: {detail})"
+        )

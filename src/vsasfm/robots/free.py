@@ -1,0 +1,158 @@
+"""Free-flying camera: the camera twist is the control input.
+
+Configuration ``q = (p_x, p_y, p_z, q_w, q_x, q_y, q_z)`` (``nq = 7``): position of the
+camera centre in the world frame ``W`` (m) and unit quaternion (scalar first) of the
+camera orientation, i.e. ``wMc = [[quat_to_rot(q[3:]), q[:3]], [0, 1]]``.
+Velocity ``q_dot = (v, w)`` (``n_dof = 6``) is the camera body twist expressed in the
+camera frame ``C`` (m/s, rad/s), so ``J_C = I6`` and ``dJ_C/dt = 0``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from vsasfm.geometry import FloatArray, as_array, quat_to_rot, rodrigues_coeffs, rot_to_quat
+
+__all__ = ["FreeCamera"]
+
+_I6 = np.eye(6)
+_I6.setflags(write=False)
+_Z6 = np.zeros((6, 6))
+_Z6.setflags(write=False)
+
+
+@dataclass(frozen=True, eq=False)
+class FreeCamera:
+    """Kinematic model of a free-flying camera (implements :class:`Robot`).
+
+    Attributes
+    ----------
+    name : str
+        ``"free"``.
+    n_dof : int
+        6 (camera twist).
+    nq : int
+        7 (position + unit quaternion ``(w, x, y, z)``).
+
+    Notes
+    -----
+    :meth:`camera_jacobian` and :meth:`camera_jacobian_dot` return shared read-only
+    arrays (``I6`` and ``0``); copy them before modifying in place.
+    """
+
+    name: str = field(default="free", init=False)
+    n_dof: int = field(default=6, init=False)
+    nq: int = field(default=7, init=False)
+
+    # ------------------------------------------------------------------ configuration
+    @staticmethod
+    def q_from_pose(wMc: ArrayLike) -> FloatArray:
+        """Configuration ``q`` (7,) of the camera pose ``wMc`` (quaternion with ``w >= 0``).
+
+        Parameters
+        ----------
+        wMc : array_like, shape (4, 4)
+            Camera pose in the world frame.
+
+        Returns
+        -------
+        ndarray, shape (7,)
+        """
+        M = as_array(wMc, (4, 4), "wMc")
+        q = np.empty(7)
+        q[:3] = M[:3, 3]
+        q[3:] = rot_to_quat(M[:3, :3])
+        return q
+
+    def camera_pose(self, q: ArrayLike) -> FloatArray:
+        """Camera pose ``wMc`` (4x4); the quaternion ``q[3:]`` is normalized first.
+
+        Parameters
+        ----------
+        q : array_like, shape (7,)
+
+        Returns
+        -------
+        ndarray, shape (4, 4)
+        """
+        qa = as_array(q, (7,), "q")
+        M = np.eye(4)
+        M[:3, :3] = quat_to_rot(qa[3:])
+        M[:3, 3] = qa[:3]
+        return M
+
+    # ------------------------------------------------------------------ differential
+    def camera_jacobian(self, q: ArrayLike) -> FloatArray:
+        """``J_C = I6`` (read-only shared array)."""
+        as_array(q, (7,), "q")
+        return _I6
+
+    def camera_jacobian_dot(self, q: ArrayLike, q_dot: ArrayLike) -> FloatArray:
+        """``dJ_C/dt = 0`` (6x6, read-only shared array)."""
+        as_array(q, (7,), "q")
+        as_array(q_dot, (6,), "q_dot")
+        return _Z6
+
+    def integrate(self, q: ArrayLike, q_dot: ArrayLike, dt: float) -> FloatArray:
+        """Configuration after moving with the constant body twist ``q_dot`` for ``dt`` s.
+
+        Exact: ``camera_pose(result) == camera_pose(q) @ se3_exp(q_dot * dt)``. The
+        orientation is updated by the quaternion product ``q_rot * exp(w dt / 2)`` (so
+        the quaternion stays continuous in time, no sign flips) and renormalized.
+
+        Parameters
+        ----------
+        q : array_like, shape (7,)
+        q_dot : array_like, shape (6,)
+            Camera twist ``(v, w)`` in the camera frame (m/s, rad/s).
+        dt : float
+            Duration (s).
+
+        Returns
+        -------
+        ndarray, shape (7,)
+        """
+        px, py, pz, qw, qx, qy, qz = as_array(q, (7,), "q").tolist()
+        vx, vy, vz, wx, wy, wz = (as_array(q_dot, (6,), "q_dot") * float(dt)).tolist()
+        n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        if not n > 0.0:
+            raise ValueError("q must hold a non-zero quaternion in q[3:]")
+        qw, qx, qy, qz = qw / n, qx / n, qy / n, qz / n
+        # Displacement in the camera frame: V(w) v (see geometry.se3_exp), scalar math
+        # because this runs in the 1 kHz loop.
+        theta = math.sqrt(wx * wx + wy * wy + wz * wz)
+        _, b, c = rodrigues_coeffs(theta)
+        c1x, c1y, c1z = wy * vz - wz * vy, wz * vx - wx * vz, wx * vy - wy * vx
+        c2x, c2y, c2z = wy * c1z - wz * c1y, wz * c1x - wx * c1z, wx * c1y - wy * c1x
+        dx, dy, dz = vx + b * c1x + c * c2x, vy + b * c1y + c * c2y, vz + b * c1z + c * c2z
+        # Rotate (dx, dy, dz) to the world frame: d + 2 qv x (qv x d + qw d).
+        tx = qy * dz - qz * dy + qw * dx
+        ty = qz * dx - qx * dz + qw * dy
+        tz = qx * dy - qy * dx + qw * dz
+        px += dx + 2.0 * (qy * tz - qz * ty)
+        py += dy + 2.0 * (qz * tx - qx * tz)
+        pz += dz + 2.0 * (qx * ty - qy * tx)
+        # Orientation: quat * (cos(theta/2), sin(theta/2)/theta * w).
+        half = 0.5 * theta
+        k = 0.5 - theta * theta / 48.0 if theta < 1e-4 else math.sin(half) / theta
+        rw, rx, ry, rz = math.cos(half), k * wx, k * wy, k * wz
+        nw = qw * rw - qx * rx - qy * ry - qz * rz
+        nx = qw * rx + qx * rw + qy * rz - qz * ry
+        ny = qw * ry - qx * rz + qy * rw + qz * rx
+        nz = qw * rz + qx * ry - qy * rx + qz * rw
+        m = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+        return np.array([px, py, pz, nw / m, nx / m, ny / m, nz / m])
+
+    # ------------------------------------------------------------------ limits
+    def joint_limits(self) -> None:
+        """No joint limits: returns ``None``."""
+        return None
+
+    def limits_violated(self, q: ArrayLike) -> list[int]:
+        """Always ``[]`` (no limits)."""
+        as_array(q, (7,), "q")
+        return []

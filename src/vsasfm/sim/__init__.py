@@ -1,0 +1,1 @@
+"""Closed-loop simulation: configuration, scene, sensing, plants, the multi-rate simulator."""

@@ -1,0 +1,262 @@
+"""Run configuration: a typed schema, TOML loading, ``--set key=value`` overrides, validation.
+
+A configuration is a nested mapping ``section -> key -> value``. Every key is declared in
+:data:`SCHEMA` with its type, its allowed range or values and its default, so a bad
+configuration fails with a :class:`ConfigError` that names the key and what is allowed,
+before anything runs or is written.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+
+class ConfigError(ValueError):
+    """Invalid configuration; the message names the key and the allowed values."""
+
+
+@dataclass(frozen=True)
+class Key:
+    type: type | tuple[type, ...]
+    default: Any
+    doc: str
+    check: Callable[[Any], bool] | None = None
+    allowed: str = ""
+    length: int | None = None  # for lists of floats
+
+
+def _pos(x: Any) -> bool:
+    return x > 0
+
+
+def _nonneg(x: Any) -> bool:
+    return x >= 0
+
+
+def _choice(*vals: str) -> tuple[Callable[[Any], bool], str]:
+    return (lambda x: x in vals), "one of " + ", ".join(repr(v) for v in vals)
+
+
+CASES = ("case0", "case1", "case2", "case3", "case1_no_phase2", "case1_no_active")
+
+_robot_chk, _robot_allowed = _choice("gantry", "free")
+_mode_chk, _mode_allowed = _choice("ideal", "camera", "image")
+_case_chk, _case_allowed = _choice(*CASES)
+_hm_chk, _hm_allowed = _choice("critical", "constant")
+_int_chk, _int_allowed = _choice("euler", "rk4")
+_vf_chk, _vf_allowed = _choice("commanded", "measured")
+_plant_chk, _plant_allowed = _choice("kinematic", "mujoco")
+
+SCHEMA: dict[str, dict[str, Key]] = {
+    "run": {
+        "case": Key(str, "case1", "which controller/depth combination ([P] Sec. IV)",
+                    _case_chk, _case_allowed),
+        "duration_s": Key(float, 30.0, "simulated time (s)", _pos, "> 0"),
+        "control_hz": Key(int, 1000, "controller and observer rate (Hz)", _pos, "> 0"),
+        "command_hz": Key(int, 100, "rate of the velocity commands to the robot (Hz); "
+                          "must divide control_hz", _pos, "> 0"),
+        "log_hz": Key(int, 100, "rate of the rows written to trace.csv (Hz); "
+                      "must divide control_hz", _pos, "> 0"),
+        "seed": Key(int, 0, "seed of every random draw (pixel noise, ...)", _nonneg, ">= 0"),
+        "velocity_feedback": Key(str, "commanded", "velocity used by the law",
+                                 _vf_chk, _vf_allowed),
+        "stop_nu": Key(float, 0.0, "end the run early once nu stays below this (0: never)",
+                       _nonneg, ">= 0"),
+    },
+    "robot": {
+        "name": Key(str, "gantry", "robot carrying the camera", _robot_chk, _robot_allowed),
+        "plant": Key(str, "kinematic", "plant simulating the robot", _plant_chk,
+                     _plant_allowed),
+    },
+    "scene": {
+        "side_m": Key(float, 0.25, "side of the square target (m)", _pos, "> 0"),
+        "z_star_m": Key(float, 0.5, "depth of the target at the desired pose (m)", _pos, "> 0"),
+        "init_translation_m": Key(list, [0.0, 0.0, 0.0], "initial camera position in the "
+                                  "desired camera frame (m)", None, "3 floats", 3),
+        "init_rotation_deg": Key(list, [0.0, 0.0, 0.0], "initial camera rotation w.r.t. "
+                                 "the desired camera frame, theta-u (deg)", None, "3 floats", 3),
+        "home_q": Key(list, [0.0, -0.1, 0.2, 0.0, 0.15, 0.0], "gantry configuration at the "
+                      "desired pose (m, rad): the camera looks along (0, -sin q4, cos q4) of the "
+                      "base frame, with room to retreat inside the joint limits", None,
+                      "6 floats", 6),
+        "z_hat0_m": Key(float, 0.2, "initial depth estimate of every point (m)", _pos, "> 0"),
+    },
+    "sensing": {
+        "mode": Key(str, "camera", "ideal: exact features every tick; camera: projected "
+                    "at fps with noise and latency; image: rendered and tracked",
+                    _mode_chk, _mode_allowed),
+        "fps": Key(float, 30.0, "camera frame rate (Hz)", _pos, "> 0"),
+        "noise_px": Key(float, 0.25, "std of the pixel noise (px)", _nonneg, ">= 0"),
+        "latency_ms": Key(float, 0.0, "measurement latency (ms), rounded to ticks",
+                          _nonneg, ">= 0"),
+        "width": Key(int, 640, "image width (px)", _pos, "> 0"),
+        "height": Key(int, 480, "image height (px)", _pos, "> 0"),
+        "px": Key(float, 600.0, "focal length (px)", _pos, "> 0"),
+        "py": Key(float, 600.0, "focal length (px)", _pos, "> 0"),
+        "u0": Key(float, 319.5, "principal point (px)"),
+        "v0": Key(float, 239.5, "principal point (px)"),
+        "margin_px": Key(float, 0.0, "a feature closer than this to the border is lost",
+                         _nonneg, ">= 0"),
+        "image_noise": Key(float, 0.0, "std of the grey-level noise of rendered images "
+                           "(0-255 scale)", _nonneg, ">= 0"),
+        "blur_px": Key(float, 0.0, "Gaussian blur sigma of rendered images (px)",
+                       _nonneg, ">= 0"),
+    },
+    "gains": {
+        "k_p": Key(float, 0.16, "proportional gain of (9), (10)", _pos, "> 0"),
+        "k_v": Key(float, 0.8, "derivative gain of (9), (10)", _pos, "> 0"),
+        "k_d1": Key(float, 27.0, "null-space damping of (11)", _pos, "> 0"),
+        "k_d2": Key(float, 10.0, "alignment gain of (15)", _pos, "> 0"),
+        "k_sigma": Key(float, 0.85, "active-term gain of (8)", _nonneg, ">= 0"),
+        "nu_T": Key(float, 0.12, "phase 1 -> 2 threshold", _pos, "> 0"),
+        "nu_bar_T": Key(float, 0.14, "upper switching value of lambda", _pos, "> 0"),
+        "delta_T": Key(float, 0.02, "phase 2 -> 3 threshold on delta^T delta", _pos, "> 0"),
+    },
+    "observer": {
+        "alpha": Key(float, 1500.0, "gain alpha of (2)", _pos, "> 0"),
+        "h_mode": Key(str, "critical", "choice of H", _hm_chk, _hm_allowed),
+        "h_min": Key(float, 2.0, "floor of the critical H (1/s)", _pos, "> 0"),
+        "h_const": Key(float, 10.0, "H when h_mode = constant (1/s)", _pos, "> 0"),
+        "integrator": Key(str, "euler", "discretization of (2)", _int_chk, _int_allowed),
+    },
+}
+
+
+def defaults() -> dict[str, dict[str, Any]]:
+    """The default configuration (a fresh nested dict)."""
+    return {sec: {k: copy.deepcopy(key.default) for k, key in keys.items()}
+            for sec, keys in SCHEMA.items()}
+
+
+def _coerce(sec: str, name: str, key: Key, value: Any) -> Any:
+    full = f"{sec}.{name}"
+    if key.type is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{full}: expected a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{full}: expected a finite number, got {value!r}")
+    elif key.type is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                value = int(value)
+            else:
+                raise ConfigError(f"{full}: expected an integer, got {value!r}")
+    elif key.type is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{full}: expected a string ({key.allowed}), got {value!r}")
+    elif key.type is list:
+        if not isinstance(value, (list, tuple)) or len(value) != key.length:
+            raise ConfigError(f"{full}: expected a list of {key.length} numbers, got {value!r}")
+        out = []
+        for v in value:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ConfigError(f"{full}: expected a list of {key.length} finite numbers, "
+                                  f"got {value!r}")
+            out.append(float(v))
+        value = out
+    if key.check is not None and not key.check(value):
+        raise ConfigError(f"{full}: {value!r} is not allowed (allowed: {key.allowed})")
+    return value
+
+
+def merge(base: Mapping[str, Mapping[str, Any]], update: Mapping[str, Any]) -> dict:
+    """Validate ``update`` against :data:`SCHEMA` and merge it into a copy of ``base``."""
+    out = {s: dict(v) for s, v in base.items()}
+    for sec, vals in update.items():
+        if sec not in SCHEMA:
+            raise ConfigError(f"{sec}: unknown section (allowed: {', '.join(SCHEMA)})")
+        if not isinstance(vals, Mapping):
+            raise ConfigError(f"{sec}: expected a table of keys, got {vals!r}")
+        for name, value in vals.items():
+            if name not in SCHEMA[sec]:
+                raise ConfigError(f"{sec}.{name}: unknown key (allowed in [{sec}]: "
+                                  f"{', '.join(SCHEMA[sec])})")
+            out[sec][name] = _coerce(sec, name, SCHEMA[sec][name], value)
+    check_consistency(out)
+    return out
+
+
+def check_consistency(cfg: Mapping[str, Mapping[str, Any]]) -> None:
+    """Cross-key constraints."""
+    g = cfg["gains"]
+    if g["nu_T"] >= g["nu_bar_T"]:
+        raise ConfigError(f"gains.nu_T: must be < gains.nu_bar_T (got nu_T={g['nu_T']}, "
+                          f"nu_bar_T={g['nu_bar_T']})")
+    r = cfg["run"]
+    for k in ("command_hz", "log_hz"):
+        if r["control_hz"] % r[k] != 0:
+            raise ConfigError(f"run.{k}: must divide run.control_hz={r['control_hz']} "
+                              f"(got {r[k]})")
+    if cfg["sensing"]["fps"] > r["control_hz"]:
+        raise ConfigError("sensing.fps: must be <= run.control_hz")
+    if cfg["robot"]["plant"] == "mujoco" and cfg["robot"]["name"] != "gantry":
+        raise ConfigError("robot.plant: 'mujoco' is only available for robot.name='gantry'")
+
+
+def parse_override(text: str) -> tuple[str, str, Any]:
+    """Parse ``section.key=value`` (value in TOML syntax, bare words taken as strings)."""
+    if "=" not in text or "." not in text.split("=", 1)[0]:
+        raise ConfigError(f"--set {text!r}: expected section.key=value")
+    lhs, rhs = text.split("=", 1)
+    sec, name = lhs.strip().split(".", 1)
+    try:
+        value = tomllib.loads(f"v = {rhs.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = rhs.strip()
+    return sec, name, value
+
+
+def load(
+    path: str | Path | None = None,
+    overrides: list[str] | None = None,
+    base: Mapping[str, Mapping[str, Any]] | None = None,
+) -> dict[str, dict[str, Any]]:
+    """Defaults <- ``base`` <- TOML file ``path`` <- ``--set`` overrides, all validated."""
+    cfg = defaults() if base is None else merge(defaults(), base)
+    if path is not None:
+        p = Path(path)
+        if not p.is_file():
+            raise ConfigError(f"config: no such file {str(p)!r}")
+        try:
+            data = tomllib.loads(p.read_text())
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"config: {p} is not valid TOML ({exc})") from None
+        data.pop("meta", None)
+        cfg = merge(cfg, data)
+    upd: dict[str, dict[str, Any]] = {}
+    for text in overrides or []:
+        sec, name, value = parse_override(text)
+        upd.setdefault(sec, {})[name] = value
+    if upd:
+        cfg = merge(cfg, upd)
+    return cfg
+
+
+def to_toml(cfg: Mapping[str, Mapping[str, Any]]) -> str:
+    """Serialize a resolved configuration as TOML (written beside every result)."""
+    lines: list[str] = []
+    for sec, vals in cfg.items():
+        lines.append(f"[{sec}]")
+        for k, v in vals.items():
+            lines.append(f"{k} = {_toml_value(v)}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return str(v)

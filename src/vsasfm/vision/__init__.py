@@ -1,0 +1,38 @@
+"""Vision layer: MuJoCo offscreen rendering of the 4-dot target and OpenCV dot tracking.
+
+- :mod:`vsasfm.vision.intrinsics` -- :class:`CameraIntrinsics` (numpy only, imported here)
+- :mod:`vsasfm.vision.render`     -- :class:`TargetRenderer` (needs mujoco + an OpenGL backend)
+- :mod:`vsasfm.vision.tracker`    -- :class:`DotTracker`, :class:`FeatureLostError` (OpenCV)
+- :mod:`vsasfm.vision.video`      -- MP4/GIF/PNG output with overlays
+
+Only the intrinsics are imported eagerly, so ``import vsasfm.vision`` works without the
+optional ``vision`` dependencies; the other names are loaded on first access.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from vsasfm.vision.intrinsics import CameraIntrinsics
+
+_LAZY = {
+    "TargetRenderer": "render",
+    "RenderBackendError": "render",
+    "projected_disk_centers": "render",
+    "target_points": "render",
+    "DotTracker": "tracker",
+    "FeatureLostError": "tracker",
+    "VideoWriter": "video",
+    "draw_overlay": "video",
+    "write_video": "video",
+}
+
+__all__ = ["CameraIntrinsics", *_LAZY]
+
+
+def __getattr__(name: str) -> Any:
+    mod = _LAZY.get(name)
+    if mod is None:
+        raise AttributeError(f"module 'vsasfm.vision' has no attribute {name!r}")
+    return getattr(importlib.import_module(f"vsasfm.vision.{mod}"), name)

@@ -1,0 +1,458 @@
+"""Offscreen CPU rendering of the 4-dot target with MuJoCo (what the camera sees).
+
+The scene is built in memory as MJCF: a light-grey board whose front face is the target
+plane ``z_o = 0``, four dark disks of radius ``dot_radius`` centred on the target points
+``(-h,-h,0), (h,-h,0), (h,h,0), (-h,h,0)`` (``h = 0.125``, [P] Sec. IV: a 0.25 m square),
+a flat grey background wall 1 m behind the board (a geom: with MSAA it renders ~2x faster
+than a skybox on llvmpipe), ambient + head light, no shadows. The dots face ``-z_o``:
+a camera at ``cMo = (R = I, t = (0, 0, 0.5))`` -- i.e. at ``z_o = -0.5`` looking along
+``+z_o`` -- sees them, and so does any camera with its optical axis pointing into the board.
+
+Camera frames. Ours (``C``, ViSP's): ``z`` forward, ``x`` right, ``y`` down. MuJoCo's camera
+(``M``) looks along its ``-z`` axis with ``y`` up and ``x`` right, so ``cRm = diag(1, -1, -1)``
+(a half turn about ``x``) and ``wRm = wRc @ diag(1, -1, -1)``; the positions coincide.
+
+Intrinsics. With square pixels and the principal point at the exact image centre
+(``((W-1)/2, (H-1)/2)``, see :mod:`vsasfm.vision.intrinsics`) the MuJoCo camera is set by
+``fovy = 2 atan(H / (2 py))``. Otherwise the MJCF intrinsic attributes are used
+(``sensorsize = resolution = (W, H)``, ``focalpixel = (px, py)`` and
+``principalpixel = ((W-1)/2 - u0, (H-1)/2 - v0)``; the signs were measured on MuJoCo 4.0
+and are covered by ``tests/test_vision.py``). OpenGL puts pixel ``i``'s centre at ``i + 0.5``;
+the ``-1/2`` above converts to our pixel-centre-at-``i`` convention.
+
+Backend. Rendering uses ``mujoco.Renderer`` on an offscreen OpenGL context; on a machine
+without a GPU that is Mesa's llvmpipe software rasterizer, reached through EGL (preferred)
+or OSMesa. ``MUJOCO_GL`` must be set before :mod:`mujoco` is first imported: importing this
+module does it (see :func:`select_gl_backend`), respecting a value the user already set.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import warnings
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from vsasfm.vision.intrinsics import CameraIntrinsics
+
+__all__ = [
+    "APT_PACKAGES",
+    "DEFAULT_DOT_RADIUS",
+    "TARGET_HALF_SIDE",
+    "RenderBackendError",
+    "TargetRenderer",
+    "projected_disk_centers",
+    "select_gl_backend",
+    "target_points",
+]
+
+FloatArray = NDArray[np.float64]
+
+#: Half side ``h`` of the target square ([P] Sec. IV: 0.25 m square).
+TARGET_HALF_SIDE = 0.125
+
+#: Default dot radius (m). 2 cm disks on a 25 cm square: at the 0.5 m desired distance with a
+#: 600 px focal a dot is ~48 px across, the usual size of ViSP ``vpDot2`` targets (big enough
+#: for a sub-0.1 px centroid, small enough to stay separated and inside the image).
+DEFAULT_DOT_RADIUS = 0.02
+
+#: Debian 12 packages per backend (what ``.ci/run`` must ``apt-get install``).
+APT_PACKAGES: dict[str, tuple[str, ...]] = {
+    "egl": ("libegl1", "libegl-mesa0", "libgl1-mesa-dri", "libgbm1"),
+    "osmesa": ("libosmesa6",),
+}
+
+_INSTALL_HINT = (
+    "Install a headless OpenGL backend (Debian/Ubuntu, as root):\n"
+    "  EGL (preferred):  apt-get install -y libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1"
+    "   and export MUJOCO_GL=egl\n"
+    "  OSMesa:           apt-get install -y libosmesa6   and export MUJOCO_GL=osmesa\n"
+    "MUJOCO_GL must be set before `mujoco` is first imported (PyOpenGL is a pip dependency of "
+    "mujoco). See src/vsasfm/vision/README_backend.txt."
+)
+
+
+class RenderBackendError(RuntimeError):
+    """No usable offscreen OpenGL backend: the message says what to install / set."""
+
+
+# --------------------------------------------------------------------------- backend choice
+_PROBE_CODE = r"""
+import mujoco
+m = mujoco.MjModel.from_xml_string(
+    '<mujoco><worldbody><geom type="sphere" size=".1"/></worldbody></mujoco>')
+d = mujoco.MjData(m)
+mujoco.mj_forward(m, d)
+r = mujoco.Renderer(m, 8, 8)
+r.update_scene(d)
+r.render()
+r.close()
+print("ok")
+"""
+
+
+def _probe_backend(name: str, timeout: float = 60.0) -> bool:
+    """Render one 8x8 frame with ``MUJOCO_GL=name`` in a child interpreter."""
+    env = dict(os.environ, MUJOCO_GL=name)
+    env.pop("PYOPENGL_PLATFORM", None)
+    try:
+        res = subprocess.run([sys.executable, "-c", _PROBE_CODE], env=env, timeout=timeout,
+                             capture_output=True, text=True, check=False)
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    return res.returncode == 0 and res.stdout.strip().endswith("ok")
+
+
+def select_gl_backend(probe: bool = True) -> str:
+    """Choose the value of ``MUJOCO_GL`` and export it (before :mod:`mujoco` is imported).
+
+    A value already in the environment is respected as is. Otherwise ``"egl"`` is used if a
+    child interpreter can render one frame with it, else ``"osmesa"`` (probed the same way),
+    else ``"egl"`` (rendering will then raise :class:`RenderBackendError`). The choice is
+    written to ``os.environ`` so child processes (workers) inherit it and skip the probe
+    (~1 s). ``PYOPENGL_PLATFORM`` is set to match when it is unset.
+
+    What works on Debian 12 (bookworm), CPU only, Mesa 22.3 llvmpipe -- measured:
+
+    - EGL: ``apt-get install -y libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1`` and
+      ``export MUJOCO_GL=egl`` (these are in the project's base image already). EGL uses
+      the Mesa "device" platform (software llvmpipe device), no X server needed.
+    - OSMesa (fallback): ``apt-get install -y libosmesa6`` and ``export MUJOCO_GL=osmesa``.
+
+    ``LP_NUM_THREADS`` (llvmpipe rasterizer threads, default = number of cores) may be set
+    to limit the CPU the renderer takes.
+    """
+    val = os.environ.get("MUJOCO_GL", "").strip()
+    if val:
+        chosen = val.lower()
+    elif not probe:
+        chosen = "egl"
+    elif _probe_backend("egl"):
+        chosen = "egl"
+    elif _probe_backend("osmesa"):
+        chosen = "osmesa"
+    else:
+        chosen = "egl"
+    os.environ["MUJOCO_GL"] = chosen
+    if chosen in ("egl", "osmesa"):
+        os.environ.setdefault("PYOPENGL_PLATFORM", chosen)
+    return chosen
+
+
+_MUJOCO_IMPORTED_BEFORE = "mujoco" in sys.modules
+if _MUJOCO_IMPORTED_BEFORE and not os.environ.get("MUJOCO_GL"):
+    warnings.warn("mujoco was imported before vsasfm.vision.render with MUJOCO_GL unset: "
+                  "offscreen rendering will probably fail. Export MUJOCO_GL=egl (or osmesa) "
+                  "or import vsasfm.vision.render first.", RuntimeWarning, stacklevel=2)
+    GL_BACKEND = "unset"
+else:
+    GL_BACKEND = select_gl_backend(probe=not _MUJOCO_IMPORTED_BEFORE)
+
+import cv2  # noqa: E402
+import mujoco  # noqa: E402
+
+# --------------------------------------------------------------------------- geometry helpers
+_CRM = np.diag([1.0, -1.0, -1.0])  # our camera frame -> MuJoCo camera frame (rotation)
+
+
+def target_points(half_side: float = TARGET_HALF_SIDE) -> FloatArray:
+    """The 4 target points in the target frame, ``(4, 3)``, in the project's order."""
+    h = float(half_side)
+    return np.array([[-h, -h, 0.0], [h, -h, 0.0], [h, h, 0.0], [-h, h, 0.0]])
+
+
+def _check_pose(M: ArrayLike, name: str) -> FloatArray:
+    T = np.asarray(M, dtype=np.float64)
+    if T.shape != (4, 4):
+        raise ValueError(f"{name} must be a 4x4 homogeneous matrix, got shape {T.shape}")
+    R = T[:3, :3]
+    if not np.all(np.isfinite(T)) or np.abs(R @ R.T - np.eye(3)).max() > 1e-6 \
+            or np.linalg.det(R) < 0:
+        raise ValueError(f"{name} rotation block is not a rotation matrix")
+    return T
+
+
+def _inv_pose(T: FloatArray) -> FloatArray:
+    out = np.eye(4)
+    out[:3, :3] = T[:3, :3].T
+    out[:3, 3] = -T[:3, :3].T @ T[:3, 3]
+    return out
+
+
+def _mat2quat(R: FloatArray) -> FloatArray:
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=np.float64).ravel())
+    return q
+
+
+def projected_disk_centers(cMo: ArrayLike, intrinsics: CameraIntrinsics,
+                           centers_o: ArrayLike, radius: float) -> FloatArray:
+    """Pixel centroid of the *image* of each disk (centre ``centers_o``, in the plane z_o=0).
+
+    A circle maps through the plane-to-image homography ``H = K [r1 r2 t]`` to a conic
+    ``C = H^-T Q H^-1``; when the whole disk is in front of the camera that conic is an
+    ellipse, whose area centroid is its centre ``-A^-1 b`` (``C = [[A, b], [b^T, c]]``). This
+    is what a perfect area-weighted centroid measures: it differs from the projection of the
+    disk centre by ``O(r^2)`` for oblique views (perspective bias) and equals it for a
+    fronto-parallel plane. Returns ``(N, 2)``.
+    """
+    T = np.asarray(cMo, dtype=np.float64)
+    P = np.asarray(centers_o, dtype=np.float64).reshape(-1, 3)
+    H = intrinsics.K @ np.column_stack([T[:3, 0], T[:3, 1], T[:3, 3]])
+    Hinv = np.linalg.inv(H)
+    out = np.empty((P.shape[0], 2))
+    r2 = float(radius) ** 2
+    for i, (cx, cy, _) in enumerate(P):
+        Q = np.array([[1.0, 0.0, -cx], [0.0, 1.0, -cy], [-cx, -cy, cx * cx + cy * cy - r2]])
+        C = Hinv.T @ Q @ Hinv
+        A, b = C[:2, :2], C[:2, 2]
+        if np.linalg.det(A) <= 0.0:
+            raise ValueError(f"disk {i} does not project to an ellipse (not fully in front)")
+        out[i] = -np.linalg.solve(A, b)
+    return out
+
+
+# --------------------------------------------------------------------------- renderer
+class TargetRenderer:
+    """Renders the 4-dot target seen by a pinhole camera, as 8-bit grayscale.
+
+    Parameters
+    ----------
+    intrinsics : CameraIntrinsics
+        The camera (image size and pinhole parameters, no distortion).
+    target_wMo : (4, 4) array
+        Pose of the target frame in the world frame.
+    dot_radius : float
+        Radius of the dark disks in metres (default 0.02, see :data:`DEFAULT_DOT_RADIUS`).
+    half_side : float
+        Half side of the square formed by the dot centres (default 0.125).
+    board_size : float
+        Side of the square board carrying the dots (m).
+    board_gray, dot_gray, background_gray : float
+        Albedo in [0, 1] of the board, the dots and the background wall (100 m x 100 m,
+        parallel to the board, 1 m behind it; outside it MuJoCo's clear colour is black).
+    ambient, diffuse : float
+        Head-light ambient and diffuse intensity (the head light sits at the camera, so a
+        fronto-parallel board renders at ``board_gray * (ambient + diffuse)``).
+    multisample : int
+        MSAA samples (anti-aliasing; 0 or 1 disables it). 4 (default) gives the partial-
+        coverage edges a real sensor integrates, which the sub-pixel centroid relies on.
+    noise_std : float
+        Standard deviation of additive Gaussian noise in gray levels (0 = none).
+    blur_sigma : float
+        Standard deviation (px) of a Gaussian blur, applied before the noise (0 = none).
+    rng : numpy Generator or int or None
+        Source of the image noise (seeded generator -> reproducible images).
+
+    Notes
+    -----
+    The camera is placed by writing ``model.cam_pos`` / ``model.cam_quat`` of a fixed camera
+    attached to the world body and recomputing camera poses with ``mj_camlight``; nothing is
+    simulated. Not thread-safe: one renderer per thread / process. Call :meth:`close` (or use
+    it as a context manager) to free the GL context deterministically.
+    """
+
+    def __init__(
+        self,
+        intrinsics: CameraIntrinsics | None = None,
+        target_wMo: ArrayLike | None = None,
+        dot_radius: float = DEFAULT_DOT_RADIUS,
+        *,
+        half_side: float = TARGET_HALF_SIDE,
+        board_size: float = 0.6,
+        board_gray: float = 0.85,
+        dot_gray: float = 0.08,
+        background_gray: float = 0.35,
+        ambient: float = 0.45,
+        diffuse: float = 0.55,
+        multisample: int = 4,
+        noise_std: float = 0.0,
+        blur_sigma: float = 0.0,
+        rng: np.random.Generator | int | None = None,
+    ) -> None:
+        self.intrinsics = intrinsics if intrinsics is not None else CameraIntrinsics()
+        if not isinstance(self.intrinsics, CameraIntrinsics):
+            raise TypeError("intrinsics must be a CameraIntrinsics")
+        self.target_wMo = _check_pose(np.eye(4) if target_wMo is None else target_wMo,
+                                      "target_wMo").copy()
+        if not dot_radius > 0.0:
+            raise ValueError(f"dot_radius must be positive, got {dot_radius}")
+        if not half_side > dot_radius:
+            raise ValueError("half_side must exceed dot_radius")
+        if not board_size > 2.0 * (half_side + dot_radius):
+            raise ValueError("board_size must contain the dots: > 2 (half_side + dot_radius)")
+        for name, val in (("board_gray", board_gray), ("dot_gray", dot_gray),
+                          ("background_gray", background_gray), ("ambient", ambient),
+                          ("diffuse", diffuse)):
+            if not 0.0 <= val <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {val}")
+        if noise_std < 0.0:
+            raise ValueError(f"noise_std must be >= 0, got {noise_std}")
+        if blur_sigma < 0.0:
+            raise ValueError(f"blur_sigma must be >= 0, got {blur_sigma}")
+        self.dot_radius = float(dot_radius)
+        self.half_side = float(half_side)
+        self.points_o = target_points(half_side)
+        self.noise_std = float(noise_std)
+        self.blur_sigma = float(blur_sigma)
+        self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+        self.mjcf = self._build_mjcf(board_size, board_gray, dot_gray, background_gray,
+                                     ambient, diffuse, int(multisample))
+        self._renderer: Any = None
+        self.model = mujoco.MjModel.from_xml_string(self.mjcf)
+        self.data = mujoco.MjData(self.model)
+        mujoco.mj_forward(self.model, self.data)
+        self._cam_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, "cam")
+        self._target_body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "target")
+        W, H = self.intrinsics.width, self.intrinsics.height
+        try:
+            self._renderer = mujoco.Renderer(self.model, height=H, width=W)
+        except Exception as exc:  # GL context creation: ImportError, RuntimeError, ...
+            raise RenderBackendError(
+                f"cannot create an offscreen OpenGL context with MUJOCO_GL="
+                f"{os.environ.get('MUJOCO_GL', '')!r}: {type(exc).__name__}: {exc}\n"
+                + _INSTALL_HINT) from exc
+        self._rgb = np.empty((H, W, 3), dtype=np.uint8)
+        self._noise_lut: NDArray[np.int16] | None = None
+        self._noise_lut_std = -1.0
+        self._gray = np.empty((H, W), dtype=np.uint8)
+
+    # ------------------------------------------------------------------ scene
+    def _build_mjcf(self, board_size: float, board_gray: float, dot_gray: float,
+                    background_gray: float, ambient: float, diffuse: float,
+                    multisample: int) -> str:
+        K = self.intrinsics
+        p = self.target_wMo[:3, 3]
+        q = _mat2quat(self.target_wMo[:3, :3])
+        dz = 5e-5  # dot half thickness: dots span z_o in [0, 1e-4], board face at z_o = dz
+        bt = 0.005  # board half thickness
+        if K.px == K.py and K.is_centered:
+            cam_intr = f'fovy="{K.fovy_deg:.12g}"'
+        else:
+            ppx = (K.width - 1) / 2.0 - K.u0
+            ppy = (K.height - 1) / 2.0 - K.v0
+            cam_intr = (f'resolution="{K.width} {K.height}" '
+                        f'sensorsize="{K.width} {K.height}" '
+                        f'focalpixel="{K.px:.12g} {K.py:.12g}" '
+                        f'principalpixel="{ppx:.12g} {ppy:.12g}"')
+        def g(x: float) -> str:
+            return f"{x:.6g} {x:.6g} {x:.6g}"
+        dots = "\n".join(
+            f'      <geom name="dot{i}" type="cylinder" size="{self.dot_radius:.12g} {dz}" '
+            f'pos="{X:.12g} {Y:.12g} {dz}" rgba="{g(dot_gray)} 1"/>'
+            for i, (X, Y, _) in enumerate(self.points_o))
+        return f"""<mujoco model="vsasfm_target">
+  <statistic extent="1" center="0 0 0"/>
+  <visual>
+    <global offwidth="{K.width}" offheight="{K.height}"/>
+    <quality offsamples="{multisample}" shadowsize="0"/>
+    <headlight active="1" ambient="{g(ambient)}" diffuse="{g(diffuse)}" specular="0 0 0"/>
+    <map znear="0.005" zfar="50"/>
+  </visual>
+  <worldbody>
+    <body name="target" pos="{p[0]:.12g} {p[1]:.12g} {p[2]:.12g}"
+          quat="{q[0]:.12g} {q[1]:.12g} {q[2]:.12g} {q[3]:.12g}">
+      <geom name="board" type="box" size="{board_size / 2:.12g} {board_size / 2:.12g} {bt}"
+            pos="0 0 {dz + bt:.12g}" rgba="{g(board_gray)} 1"/>
+{dots}
+      <geom name="wall" type="box" size="50 50 0.01" pos="0 0 1" rgba="{g(background_gray)} 1"/>
+    </body>
+    <camera name="cam" mode="fixed" pos="0 0 -1" quat="0 1 0 0" {cam_intr}/>
+  </worldbody>
+</mujoco>
+"""
+
+    # ------------------------------------------------------------------ poses
+    def set_target_pose(self, target_wMo: ArrayLike) -> None:
+        """Move the target (world pose of its frame)."""
+        T = _check_pose(target_wMo, "target_wMo")
+        self.target_wMo = T.copy()
+        self.model.body_pos[self._target_body] = T[:3, 3]
+        self.model.body_quat[self._target_body] = _mat2quat(T[:3, :3])
+        mujoco.mj_kinematics(self.model, self.data)
+
+    def cMo(self, wMc: ArrayLike) -> FloatArray:
+        """Pose of the target in the camera frame for camera pose ``wMc``."""
+        return _inv_pose(_check_pose(wMc, "wMc")) @ self.target_wMo
+
+    def project_centers(self, wMc: ArrayLike) -> FloatArray:
+        """Pinhole projection of the 4 dot centres, ``(4, 2)`` pixels."""
+        T = self.cMo(wMc)
+        cP = self.points_o @ T[:3, :3].T + T[:3, 3]
+        return self.intrinsics.project(cP)
+
+    def expected_centroids(self, wMc: ArrayLike) -> FloatArray:
+        """Exact area centroids of the 4 projected disks (see :func:`projected_disk_centers`)."""
+        return projected_disk_centers(self.cMo(wMc), self.intrinsics, self.points_o,
+                                      self.dot_radius)
+
+    # ------------------------------------------------------------------ rendering
+    def render_rgb(self, wMc: ArrayLike) -> NDArray[np.uint8]:
+        """Noise-free, blur-free RGB image ``(H, W, 3)`` (a view on an internal buffer)."""
+        if self._renderer is None:
+            raise RuntimeError("render called after close()")
+        T = _check_pose(wMc, "wMc")
+        m, d = self.model, self.data
+        m.cam_pos[self._cam_id] = T[:3, 3]
+        m.cam_quat[self._cam_id] = _mat2quat(T[:3, :3] @ _CRM)
+        mujoco.mj_camlight(m, d)
+        self._renderer.update_scene(d, camera=self._cam_id)
+        return self._renderer.render(out=self._rgb)
+
+    def render(self, wMc: ArrayLike) -> NDArray[np.uint8]:
+        """Grayscale image ``(H, W)`` uint8 seen from camera pose ``wMc`` (a new array)."""
+        rgb = self.render_rgb(wMc)
+        gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY, dst=self._gray)
+        if self.blur_sigma > 0.0:
+            gray = cv2.GaussianBlur(gray, (0, 0), self.blur_sigma)
+        if self.noise_std > 0.0:
+            return self._add_noise(gray)
+        return gray.copy()
+
+    def _add_noise(self, gray: NDArray[np.uint8]) -> NDArray[np.uint8]:
+        """``clip(round(gray + noise_std * n), 0, 255)``, ``n ~ N(0, 1)`` i.i.d. per pixel.
+
+        ``n`` is drawn by inverse-CDF sampling of 16-bit uniform integers from ``self.rng``
+        (quantile resolution 2^-16, tails cut at 4.3 sigma), with ``round(noise_std * n)``
+        tabulated: since ``gray`` is an integer, ``round(gray + x) = gray + round(x)``. That is
+        5x faster than ``Generator.standard_normal`` for a 640x480 frame (0.6 vs 3 ms).
+        """
+        if self._noise_lut is None or self._noise_lut_std != self.noise_std:
+            from scipy.special import ndtri
+
+            q = (np.arange(65536, dtype=np.float64) + 0.5) / 65536.0
+            self._noise_lut = np.rint(self.noise_std * ndtri(q)).astype(np.int16)
+            self._noise_lut_std = self.noise_std
+        idx = self.rng.integers(0, 65536, size=gray.shape, dtype=np.uint16)
+        noisy = self._noise_lut.take(idx)
+        noisy += gray
+        np.clip(noisy, 0, 255, out=noisy)
+        return noisy.astype(np.uint8)
+
+    def render_many(self, poses: Sequence[ArrayLike]) -> list[NDArray[np.uint8]]:
+        """Render a sequence of camera poses."""
+        return [self.render(T) for T in poses]
+
+    # ------------------------------------------------------------------ lifetime
+    def close(self) -> None:
+        """Free the GL context (idempotent)."""
+        r, self._renderer = self._renderer, None
+        if r is not None:
+            r.close()
+
+    def __enter__(self) -> TargetRenderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown: GL libraries may be gone
+            pass
