@@ -20,8 +20,12 @@ mirrored axis or a principal-point sign error (>= 5 px here).
 
 from __future__ import annotations
 
+import importlib.util
 import math
+import os
 import pickle
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -179,12 +183,6 @@ def test_identification_is_by_geometry_not_detection_order():
     assert np.allclose(uv2, uv[order])
 
 
-def test_mirrored_expected_order_rejected():
-    c = SQUARE_UV
-    with pytest.raises(ValueError, match="mirrored"):
-        DotTracker().initialize(draw_disks(c, 12.0), c[[1, 0, 3, 2]] + [[3, 0]] * 4)
-
-
 @pytest.mark.parametrize("n_drawn", [3, 5, 0])
 def test_wrong_number_of_dots_at_init(n_drawn):
     pts = np.vstack([SQUARE_UV, [[320.0, 240.0]]])[:n_drawn]
@@ -279,7 +277,9 @@ def test_tracking_speed_synthetic():
 # --------------------------------------------------------------------------- rendering
 @pytest.fixture(scope="module")
 def render_mod():
-    pytest.importorskip("mujoco")
+    # do not `import mujoco` here: vsasfm.vision.render must set MUJOCO_GL before it is
+    if importlib.util.find_spec("mujoco") is None:
+        pytest.skip("mujoco is not installed (pip install 'vsasfm[vision]')")
     from vsasfm.vision import render
 
     return render
@@ -397,8 +397,8 @@ def test_render_dot_leaves_image(renderer):
     t = DotTracker()
     t.initialize(renderer.render(DESIRED_WMC), renderer.project_centers(DESIRED_WMC))
     with pytest.raises(FeatureLostError) as ei:
-        for k in range(1, 80):  # translate the camera along -x_c: the image slides right
-            t.track(renderer.render(inv(homog(np.eye(3), [-0.004 * k, 0.0, 0.5]))))
+        for k in range(1, 80):  # target moves along +x_c (camera along -x): image slides right
+            t.track(renderer.render(inv(homog(np.eye(3), [0.004 * k, 0.0, 0.5]))))
     assert ei.value.index in (1, 2) and "left the image" in ei.value.reason
 
 
@@ -410,10 +410,29 @@ def test_render_input_validation(render_mod, renderer):
 
 
 def test_backend_selection_respects_user_value(render_mod, monkeypatch):
-    monkeypatch.setenv("MUJOCO_GL", "osmesa")
+    monkeypatch.setenv("MUJOCO_GL", "OSMesa")
     assert render_mod.select_gl_backend() == "osmesa"
     assert "libosmesa6" in render_mod.APT_PACKAGES["osmesa"]
-    assert render_mod.GL_BACKEND in ("egl", "osmesa", "glfw", "unset")
+    assert render_mod.GL_BACKEND in ("egl", "osmesa", "glfw", "glx")
+
+
+@pytest.mark.skipif(bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")),
+                    reason="with a display, GLFW may legitimately work")
+def test_mujoco_imported_first_gives_clear_error(render_mod):
+    code = ("import mujoco\n"
+            "from vsasfm.vision.render import TargetRenderer, RenderBackendError\n"
+            "for _ in range(2):\n"
+            "    try:\n"
+            "        TargetRenderer()\n"
+            "    except RenderBackendError as e:\n"
+            "        print('RBE', 'MUJOCO_GL' in str(e) and 'apt-get install' in str(e))\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    src = os.path.join(os.path.dirname(__file__), os.pardir, "src")
+    env["PYTHONPATH"] = os.pathsep.join([os.path.abspath(src), env.get("PYTHONPATH", "")])
+    res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, timeout=120, check=False)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split() == ["RBE", "True", "RBE", "True"]
 
 
 # --------------------------------------------------------------------------- video

@@ -100,7 +100,10 @@ class SecondOrderController:
         ``phase`` is the phase of the previous tick (``None``: :meth:`initial_phase`).
         """
         g = self.gains
-        ph = self.initial_phase() if phase is None else Phase(int(phase))
+        try:
+            ph = self.initial_phase() if phase is None else Phase(int(phase))
+        except (TypeError, ValueError):
+            raise ValueError(f"phase: must be a Phase (1, 2 or 3) or None, got {phase!r}") from None
         tk = task_kinematics(s, chi_hat, q, q_dot, robot, s_star)
         nu = tk.nu
         nu_dot = float(tk.e @ tk.e_dot) / nu if nu > g.eps_nu else 0.0

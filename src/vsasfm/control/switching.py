@@ -26,8 +26,12 @@ def switching_lambda(nu: float, gains: Gains) -> float:
         lambda(nu) = 1 / (1 + exp(-a (nu - nu_T) / (nu_bar_T - nu_T) + a / 2)),  a = 12
 
     so ``lambda(nu_T) = 1/(1 + e^6) = 0.0025`` and ``lambda(nu_bar_T) = 0.9975``.
-    The exponent is clipped so that no overflow occurs for any finite ``nu``.
+    The exponent is clipped so that no overflow occurs for any ``nu`` (also ``+inf``).
+
+    Raises ``ValueError`` if ``nu`` is NaN or negative (``nu = |e|``).
     """
+    if math.isnan(nu) or nu < 0.0:
+        raise ValueError(f"nu: must be a number >= 0 (an error norm), got {nu!r}")
     a = gains.lambda_steepness
     arg = -a * (nu - gains.nu_T) / (gains.nu_bar_T - gains.nu_T) + 0.5 * a
     arg = min(max(arg, -700.0), 700.0)
@@ -48,6 +52,15 @@ class SwitchingStrategy:
     skip_phase2: bool = False
 
     def next_phase(self, phase: Phase, nu: float, delta_sq: float) -> Phase:
+        """Phase after this tick given ``nu = |e|`` and ``delta^T delta``.
+
+        Raises ``ValueError`` on NaN or negative ``nu`` / ``delta_sq``: a NaN compares false
+        and would silently freeze the phase.
+        """
+        if math.isnan(nu) or nu < 0.0:
+            raise ValueError(f"nu: must be a number >= 0, got {nu!r}")
+        if math.isnan(delta_sq) or delta_sq < 0.0:
+            raise ValueError(f"delta_sq: must be a number >= 0, got {delta_sq!r}")
         if phase == Phase.NORM_ACTIVE and nu < self.gains.nu_T:
             phase = Phase.CLASSICAL if self.skip_phase2 else Phase.ALIGN
         if phase == Phase.ALIGN and delta_sq <= self.gains.delta_T:

@@ -186,3 +186,19 @@ def paper_figures(out_dir: Path, traces: dict[str, dict[str, FloatArray]],
         paths += fig4b_features(traces["case1"], fdir, config["sensing"], s_star)
     paths += fig5(traces, summaries, fdir)
     return paths
+
+
+def run_figures(run_dir: Path) -> list[Path]:
+    """Figures of one saved run (``vsasfm run`` / ``vsasfm plot RUN_DIR``)."""
+    from .io import load_run
+
+    run_dir = Path(run_dir)
+    tr, summ, cfg = load_run(run_dir)
+    fdir = run_dir / "figures"
+    name = summ.get("case", "run")
+    paths = fig2_nu({name: tr} if name in CASE_STYLE else {"case1": tr}, fdir)
+    paths += fig3_z({name: tr} if name in CASE_STYLE else {"case1": tr}, fdir)
+    if len(tr["t"]):
+        paths += fig4a_trajectory(tr, fdir)
+        paths += fig4b_features(tr, fdir, cfg["sensing"])
+    return paths

@@ -23,26 +23,35 @@ the ``-1/2`` above converts to our pixel-centre-at-``i`` convention.
 Backend. Rendering uses ``mujoco.Renderer`` on an offscreen OpenGL context; on a machine
 without a GPU that is Mesa's llvmpipe software rasterizer, reached through EGL (preferred)
 or OSMesa. ``MUJOCO_GL`` must be set before :mod:`mujoco` is first imported: importing this
-module does it (see :func:`select_gl_backend`), respecting a value the user already set.
+module does it (:func:`vsasfm.vision.backend.select_gl_backend`: a value the user set is
+kept, else EGL if it works, else OSMesa). If mujoco was imported earlier with ``MUJOCO_GL``
+unset, :class:`TargetRenderer` raises :class:`RenderBackendError` saying so.
 """
 
 from __future__ import annotations
 
+import atexit
 import os
-import subprocess
 import sys
-import warnings
+import weakref
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from vsasfm.vision.backend import (
+    APT_PACKAGES,
+    INSTALL_HINT,
+    RenderBackendError,
+    select_gl_backend,
+)
 from vsasfm.vision.intrinsics import CameraIntrinsics
 
 __all__ = [
     "APT_PACKAGES",
     "DEFAULT_DOT_RADIUS",
+    "GL_BACKEND",
     "TARGET_HALF_SIDE",
     "RenderBackendError",
     "TargetRenderer",
@@ -61,97 +70,12 @@ TARGET_HALF_SIDE = 0.125
 #: for a sub-0.1 px centroid, small enough to stay separated and inside the image).
 DEFAULT_DOT_RADIUS = 0.02
 
-#: Debian 12 packages per backend (what ``.ci/run`` must ``apt-get install``).
-APT_PACKAGES: dict[str, tuple[str, ...]] = {
-    "egl": ("libegl1", "libegl-mesa0", "libgl1-mesa-dri", "libgbm1"),
-    "osmesa": ("libosmesa6",),
-}
-
-_INSTALL_HINT = (
-    "Install a headless OpenGL backend (Debian/Ubuntu, as root):\n"
-    "  EGL (preferred):  apt-get install -y libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1"
-    "   and export MUJOCO_GL=egl\n"
-    "  OSMesa:           apt-get install -y libosmesa6   and export MUJOCO_GL=osmesa\n"
-    "MUJOCO_GL must be set before `mujoco` is first imported (PyOpenGL is a pip dependency of "
-    "mujoco). See src/vsasfm/vision/README_backend.txt."
-)
-
-
-class RenderBackendError(RuntimeError):
-    """No usable offscreen OpenGL backend: the message says what to install / set."""
-
-
-# --------------------------------------------------------------------------- backend choice
-_PROBE_CODE = r"""
-import mujoco
-m = mujoco.MjModel.from_xml_string(
-    '<mujoco><worldbody><geom type="sphere" size=".1"/></worldbody></mujoco>')
-d = mujoco.MjData(m)
-mujoco.mj_forward(m, d)
-r = mujoco.Renderer(m, 8, 8)
-r.update_scene(d)
-r.render()
-r.close()
-print("ok")
-"""
-
-
-def _probe_backend(name: str, timeout: float = 60.0) -> bool:
-    """Render one 8x8 frame with ``MUJOCO_GL=name`` in a child interpreter."""
-    env = dict(os.environ, MUJOCO_GL=name)
-    env.pop("PYOPENGL_PLATFORM", None)
-    try:
-        res = subprocess.run([sys.executable, "-c", _PROBE_CODE], env=env, timeout=timeout,
-                             capture_output=True, text=True, check=False)
-    except (OSError, subprocess.TimeoutExpired):
-        return False
-    return res.returncode == 0 and res.stdout.strip().endswith("ok")
-
-
-def select_gl_backend(probe: bool = True) -> str:
-    """Choose the value of ``MUJOCO_GL`` and export it (before :mod:`mujoco` is imported).
-
-    A value already in the environment is respected as is. Otherwise ``"egl"`` is used if a
-    child interpreter can render one frame with it, else ``"osmesa"`` (probed the same way),
-    else ``"egl"`` (rendering will then raise :class:`RenderBackendError`). The choice is
-    written to ``os.environ`` so child processes (workers) inherit it and skip the probe
-    (~1 s). ``PYOPENGL_PLATFORM`` is set to match when it is unset.
-
-    What works on Debian 12 (bookworm), CPU only, Mesa 22.3 llvmpipe -- measured:
-
-    - EGL: ``apt-get install -y libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1`` and
-      ``export MUJOCO_GL=egl`` (these are in the project's base image already). EGL uses
-      the Mesa "device" platform (software llvmpipe device), no X server needed.
-    - OSMesa (fallback): ``apt-get install -y libosmesa6`` and ``export MUJOCO_GL=osmesa``.
-
-    ``LP_NUM_THREADS`` (llvmpipe rasterizer threads, default = number of cores) may be set
-    to limit the CPU the renderer takes.
-    """
-    val = os.environ.get("MUJOCO_GL", "").strip()
-    if val:
-        chosen = val.lower()
-    elif not probe:
-        chosen = "egl"
-    elif _probe_backend("egl"):
-        chosen = "egl"
-    elif _probe_backend("osmesa"):
-        chosen = "osmesa"
-    else:
-        chosen = "egl"
-    os.environ["MUJOCO_GL"] = chosen
-    if chosen in ("egl", "osmesa"):
-        os.environ.setdefault("PYOPENGL_PLATFORM", chosen)
-    return chosen
-
-
-_MUJOCO_IMPORTED_BEFORE = "mujoco" in sys.modules
-if _MUJOCO_IMPORTED_BEFORE and not os.environ.get("MUJOCO_GL"):
-    warnings.warn("mujoco was imported before vsasfm.vision.render with MUJOCO_GL unset: "
-                  "offscreen rendering will probably fail. Export MUJOCO_GL=egl (or osmesa) "
-                  "or import vsasfm.vision.render first.", RuntimeWarning, stacklevel=2)
-    GL_BACKEND = "unset"
-else:
-    GL_BACKEND = select_gl_backend(probe=not _MUJOCO_IMPORTED_BEFORE)
+#: True when mujoco was imported before this module with MUJOCO_GL unset: mujoco then
+#: picked GLFW, which cannot work headless (and retrying a failed context can abort).
+_MUJOCO_PRELOADED_WITHOUT_GL = "mujoco" in sys.modules and not os.environ.get("MUJOCO_GL")
+#: The backend this process uses ("" when mujoco chose before us, see above).
+GL_BACKEND = select_gl_backend()
+_BACKEND_FAILURE: str | None = None  # first context-creation failure, reported again after
 
 import cv2  # noqa: E402
 import mujoco  # noqa: E402
@@ -218,6 +142,43 @@ def projected_disk_centers(cMo: ArrayLike, intrinsics: CameraIntrinsics,
 
 
 # --------------------------------------------------------------------------- renderer
+def _make_renderer(model: Any, height: int, width: int) -> Any:
+    """``mujoco.Renderer`` or :class:`RenderBackendError` (never retries a broken backend:
+    a second context creation after a failed one can abort the interpreter)."""
+    global _BACKEND_FAILURE
+    if _BACKEND_FAILURE is not None:
+        raise RenderBackendError(_BACKEND_FAILURE)
+    headless = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    if _MUJOCO_PRELOADED_WITHOUT_GL and headless:
+        _BACKEND_FAILURE = (
+            "mujoco was imported before vsasfm.vision.render while MUJOCO_GL was unset, so "
+            "it chose GLFW, which needs a display. Export MUJOCO_GL=egl (or osmesa) before "
+            "starting Python, or call vsasfm.vision.backend.select_gl_backend() before the "
+            "first `import mujoco`.\n" + INSTALL_HINT)
+        raise RenderBackendError(_BACKEND_FAILURE)
+    try:
+        return mujoco.Renderer(model, height=height, width=width)
+    except Exception as exc:  # GL context creation: ImportError, RuntimeError, FatalError...
+        _BACKEND_FAILURE = (
+            f"cannot create an offscreen OpenGL context with MUJOCO_GL="
+            f"{os.environ.get('MUJOCO_GL', '')!r}: {type(exc).__name__}: {exc}\n"
+            + INSTALL_HINT)
+        raise RenderBackendError(_BACKEND_FAILURE) from exc
+
+
+_LIVE: weakref.WeakSet[TargetRenderer] = weakref.WeakSet()
+
+
+@atexit.register
+def _close_all() -> None:
+    """Free GL contexts before interpreter teardown (OSMesa's free() fails noisily after)."""
+    for r in list(_LIVE):
+        try:
+            r.close()
+        except Exception:
+            pass
+
+
 class TargetRenderer:
     """Renders the 4-dot target seen by a pinhole camera, as 8-bit grayscale.
 
@@ -310,13 +271,8 @@ class TargetRenderer:
         self._cam_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, "cam")
         self._target_body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "target")
         W, H = self.intrinsics.width, self.intrinsics.height
-        try:
-            self._renderer = mujoco.Renderer(self.model, height=H, width=W)
-        except Exception as exc:  # GL context creation: ImportError, RuntimeError, ...
-            raise RenderBackendError(
-                f"cannot create an offscreen OpenGL context with MUJOCO_GL="
-                f"{os.environ.get('MUJOCO_GL', '')!r}: {type(exc).__name__}: {exc}\n"
-                + _INSTALL_HINT) from exc
+        self._renderer = _make_renderer(self.model, H, W)
+        _LIVE.add(self)
         self._rgb = np.empty((H, W, 3), dtype=np.uint8)
         self._noise_lut: NDArray[np.int16] | None = None
         self._noise_lut_std = -1.0

@@ -1,0 +1,244 @@
+"""Command-line interface: a thin layer over the library (imports are lazy so --help is fast).
+
+    vsasfm paper [--sensing camera|ideal|image] [--robot gantry|free] [--plant kinematic|mujoco]
+                 [--scenario NAME | --config FILE] [--set key=value ...] [--out DIR]
+    vsasfm run CONFIG.toml [--set key=value ...] [--out DIR]
+    vsasfm run --from-sweep DIR --run ID [--out DIR]
+    vsasfm plot RUN_DIR
+    vsasfm bench [--json]
+    vsasfm sweep SWEEP.toml [--out DIR] [--workers N] [--scheduler ADDRESS] [--resume]
+    vsasfm scenarios
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+EXIT_CONFIG = 2
+
+SCENARIO_DIR = Path(__file__).resolve().parent / "configs"
+
+
+def _scenario_path(name: str) -> Path:
+    p = SCENARIO_DIR / f"{name}.toml"
+    if not p.is_file():
+        from .sim.config import ConfigError
+
+        names = sorted(f.stem for f in SCENARIO_DIR.glob("*.toml"))
+        raise ConfigError(f"--scenario: unknown scenario {name!r} (allowed: {', '.join(names)})")
+    return p
+
+
+class _Progress:
+    """A tqdm bar that appears only for runs longer than a second."""
+
+    def __init__(self, total_runs: int) -> None:
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total_runs, unit="run", delay=1.0, file=sys.stderr,
+                        bar_format="{l_bar}{bar}| {n:.2f}/{total} runs [{elapsed}<{remaining}]")
+        self.done = 0.0
+        self.current: str | None = None
+
+    def __call__(self, name: str, k: int, n: int) -> None:
+        if name != self.current:
+            if self.current is not None:
+                self.done += 1.0
+            self.current = name
+            self.bar.set_description(name)
+        self.bar.n = self.done + (k / n if n else 1.0)
+        self.bar.refresh()
+
+    def close(self) -> None:
+        self.bar.n = self.bar.total
+        self.bar.refresh()
+        self.bar.close()
+
+
+def _base_config(args: argparse.Namespace) -> dict[str, Any]:
+    from .sim.config import load
+
+    over: list[str] = []
+    if getattr(args, "sensing", None):
+        over.append(f'sensing.mode="{args.sensing}"')
+    if getattr(args, "robot", None):
+        over.append(f'robot.name="{args.robot}"')
+    if getattr(args, "plant", None):
+        over.append(f'robot.plant="{args.plant}"')
+    over += list(args.set or [])
+    path = args.config if getattr(args, "config", None) else _scenario_path(args.scenario)
+    return load(path, over)
+
+
+def cmd_paper(args: argparse.Namespace) -> int:
+    cfg = _base_config(args)
+    from .experiments.paper import PAPER_RUNS, run_paper
+
+    out = Path(args.out)
+    prog = _Progress(len(PAPER_RUNS))
+    try:
+        top = run_paper(cfg, out, progress=prog)
+    finally:
+        prog.close()
+    for c in top["claims"]:
+        h = {True: "holds", False: "DOES NOT HOLD", None: "n/a"}[c["holds"]]
+        print(f"claim {c['id']}: {h:13s} {c['claim']}")
+    print(f"results: {out}/  figures: {out}/figures/  report: {out}/report.md")
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .experiments.io import save_run
+    from .experiments.metrics import run_metrics
+
+    if args.from_sweep:
+        if args.run is None:
+            from .sim.config import ConfigError
+
+            raise ConfigError("--run: required with --from-sweep (a run_id of the sweep)")
+        from .campaign.sweep import replay
+
+        res = replay(Path(args.from_sweep), args.run, None)
+        cfg = res.config
+    else:
+        if args.config is None:
+            from .sim.config import ConfigError
+
+            raise ConfigError("CONFIG: a configuration file (or --from-sweep DIR --run ID) "
+                              "is required")
+        from .sim.config import load
+        from .sim.simulator import simulate
+
+        cfg = load(args.config, args.set)
+        prog = _Progress(1)
+        try:
+            res = simulate(cfg, progress=lambda k, n: prog(cfg["run"]["case"], k, n))
+        finally:
+            prog.close()
+    summary = dict(res.summary)
+    summary.update(run_metrics(res.trace, cfg["gains"]))
+    out = Path(args.out)
+    save_run(out, res.trace, summary, cfg, cfg["run"]["control_hz"] // cfg["run"]["log_hz"])
+    from .experiments.figures import run_figures
+
+    run_figures(out)
+    print(f"{summary['run']}: end_reason={summary['end_reason']} nu_final={summary['nu_final']:.3g}"
+          f" z_settle_s={summary['z_settle_s']}  -> {out}/")
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    d = Path(args.run_dir)
+    if (d / "summary.json").is_file() and (d / "case1").is_dir():
+        from .experiments.paper import make_figures
+
+        paths = make_figures(d)
+    else:
+        from .experiments.figures import run_figures
+
+        paths = run_figures(d)
+    print(f"{len(paths)} files written to {d / 'figures'}")
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import main as bench_main
+
+    return bench_main(json_out=args.json)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .campaign.sweep import run_sweep
+
+    run_sweep(args.sweep, Path(args.out), workers=args.workers, scheduler=args.scheduler,
+              resume=args.resume, progress=True)
+    print(f"results: {args.out}/  report: {args.out}/report.md")
+    return 0
+
+
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    import tomllib
+
+    for f in sorted(SCENARIO_DIR.glob("*.toml")):
+        meta = tomllib.loads(f.read_text()).get("meta", {})
+        print(f"{f.stem:12s} {meta.get('description', '')}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="vsasfm",
+        description="IBVS coupled with active structure from motion (Spica, Robuffo Giordano, "
+                    "Chaumette, ICRA 2014): simulate, reproduce the paper, benchmark, sweep.")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    pp = sub.add_parser("paper", help="run the paper's experiments (Sec. IV) and draw Fig. 1-5",
+                        description="Runs case0-3, case1_no_phase2 and case1_no_active on one "
+                                    "scenario and writes traces, summaries, figures, report.md.")
+    pp.add_argument("--sensing", choices=["camera", "ideal", "image"], default=None,
+                    help="camera (default): projected features at 30 fps with pixel noise and "
+                         "latency; ideal: exact features every tick; image: rendered images "
+                         "tracked with OpenCV (needs the vision extra)")
+    pp.add_argument("--robot", choices=["gantry", "free"], default=None,
+                    help="gantry (default): the Afma6 6-dof gantry; free: a free-flying camera")
+    pp.add_argument("--plant", choices=["kinematic", "mujoco"], default=None,
+                    help="kinematic (default): ideal velocity tracking; mujoco: physics plant")
+    g = pp.add_mutually_exclusive_group()
+    g.add_argument("--scenario", default="default",
+                   help="a shipped scenario (see `vsasfm scenarios`), default: default")
+    g.add_argument("--config", type=Path, default=None, help="a scenario/config TOML file")
+    pp.add_argument("--set", action="append", metavar="KEY=VALUE",
+                    help="override a configuration key, e.g. --set gains.k_sigma=0.5")
+    pp.add_argument("--out", default="out/paper", help="output directory (default: out/paper)")
+    pp.set_defaults(func=cmd_paper)
+
+    pr = sub.add_parser("run", help="run one configuration (or replay one run of a sweep)")
+    pr.add_argument("config", nargs="?", type=Path, help="configuration TOML file")
+    pr.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a key")
+    pr.add_argument("--from-sweep", type=Path, default=None, help="a sweep output directory")
+    pr.add_argument("--run", default=None, help="run_id to replay (with --from-sweep)")
+    pr.add_argument("--out", default="out/run", help="output directory (default: out/run)")
+    pr.set_defaults(func=cmd_run)
+
+    pl = sub.add_parser("plot", help="draw figures from saved results (no re-simulation)")
+    pl.add_argument("run_dir", help="a `vsasfm paper` or `vsasfm run` output directory")
+    pl.set_defaults(func=cmd_plot)
+
+    pb = sub.add_parser("bench", help="time the hot path (medians) against a NumPy baseline")
+    pb.add_argument("--json", action="store_true", help="machine-readable output")
+    pb.set_defaults(func=cmd_bench)
+
+    ps = sub.add_parser("sweep", help="Monte Carlo / parameter sweep on Dask")
+    ps.add_argument("sweep", type=Path, help="sweep TOML file")
+    ps.add_argument("--out", default="out/sweep", help="output directory")
+    ps.add_argument("--workers", type=int, default=None, help="LocalCluster workers (default: "
+                    "one per core)")
+    ps.add_argument("--scheduler", default=None, help="tcp://HOST:PORT of an existing cluster")
+    ps.add_argument("--resume", action="store_true", help="skip runs already done")
+    ps.set_defaults(func=cmd_sweep)
+
+    pc = sub.add_parser("scenarios", help="list the shipped scenarios")
+    pc.set_defaults(func=cmd_scenarios)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    from .sim.config import ConfigError
+
+    try:
+        return int(args.func(args))
+    except ConfigError as exc:
+        print(f"vsasfm: error: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    except KeyboardInterrupt:
+        print("vsasfm: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,209 @@
+"""The paper's experiments ([P] Sec. IV): six runs, metrics, claims, figures, report.
+
+Runs (all from one resolved base configuration, only ``run.case`` changes):
+``case0`` (9) with the true chi; ``case1`` the three-phase strategy with the observer;
+``case2`` (9) with the observer; ``case3`` (9) with chi_hat = chi*; ``case1_no_phase2``
+phase 1 straight to phase 3 (Fig. 5); ``case1_no_active`` case 1 with k_sigma = 0 (separates
+what the active term brings from what the norm law alone brings).
+
+Output directory layout: ``DIR/<run>/{trace.csv, summary.json, config.toml}``,
+``DIR/summary.json``, ``DIR/config.toml`` (the resolved base configuration),
+``DIR/figures/*.png|pdf``, ``DIR/report.md``. Everything is written into ``DIR.partial`` and
+moved to ``DIR`` at the end, so an interrupted or failed run leaves nothing half-written.
+"""
+
+from __future__ import annotations
+
+import copy
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from ..sim.config import to_toml
+from ..sim.scene import build_scene
+from ..sim.simulator import CASE_SPECS, simulate
+from .io import load_run, save_run, write_json, write_text_atomic
+from .metrics import closed_form_deviation, match_time, run_metrics
+
+PAPER_RUNS = ("case0", "case1", "case2", "case3", "case1_no_phase2", "case1_no_active")
+
+
+def run_paper(
+    cfg: dict[str, Any],
+    out_dir: Path | None,
+    progress: Callable[[str, int, int], None] | None = None,
+    figures: bool = True,
+    runs: tuple[str, ...] = PAPER_RUNS,
+) -> dict[str, Any]:
+    """Simulate the runs, evaluate the claims, write results (if ``out_dir``) and figures."""
+    scene = build_scene(cfg)
+    results = {}
+    for name in runs:
+        c = copy.deepcopy(cfg)
+        c["run"]["case"] = name
+        cb = (lambda k, n, _name=name: progress(_name, k, n)) if progress else None
+        results[name] = simulate(c, name=name, progress=cb, scene=scene)
+    summaries: dict[str, dict[str, Any]] = {}
+    gains = cfg["gains"]
+    for name, r in results.items():
+        s = dict(r.summary)
+        s.update(run_metrics(r.trace, gains))
+        s["description"] = CASE_SPECS[name].description
+        summaries[name] = s
+    nu0 = float(results["case0"].trace["nu"][0]) if "case0" in results else None
+    if "case0" in results:
+        ref = results["case0"].trace
+        for name in ("case1", "case2", "case3", "case1_no_phase2", "case1_no_active"):
+            if name in results:
+                tr = results[name].trace
+                summaries[name]["nu_match_s"] = match_time(tr["t"], tr["nu"], ref["t"], ref["nu"],
+                                                           0.02 * nu0)
+        summaries["case0"]["closed_form_dev"] = closed_form_deviation(
+            ref, scene.s_star, gains, scene.s_star.shape[0])
+    claims = evaluate_claims(summaries, cfg)
+    top = {"runs": summaries, "claims": claims, "nu0": nu0,
+           "s_star": scene.s_star.tolist(), "q0": scene.q0.tolist(),
+           "sensing": cfg["sensing"]["mode"], "robot": cfg["robot"]["name"]}
+    if out_dir is not None:
+        write_outputs(Path(out_dir), results, top, cfg, figures)
+    return top
+
+
+def evaluate_claims(s: dict[str, dict[str, Any]], cfg: dict[str, Any]) -> list[dict[str, Any]]:
+    """The paper's claims as checks on the measured summaries."""
+    inf = float("inf")
+
+    def val(run: str, key: str) -> Any:
+        return s.get(run, {}).get(key)
+
+    def num(x: Any) -> float:
+        return inf if x is None else float(x)
+
+    out: list[dict[str, Any]] = []
+    z1, z2 = val("case1", "z_settle_s"), val("case2", "z_settle_s")
+    out.append({
+        "id": 1, "claim": "case 1's z converges faster than case 2's (z_settle_s >= 2x smaller)",
+        "measured": f"z_settle_s case1={z1}, case2={z2} (None: never within the run)",
+        "holds": z1 is not None and 2.0 * num(z1) <= num(z2)})
+    m1, m2, m3 = val("case1", "nu_match_s"), val("case2", "nu_match_s"), val("case3", "nu_match_s")
+    out.append({
+        "id": 2, "claim": "case 1's nu matches case 0 earlier than case 2's",
+        "measured": f"nu_match_s case1={m1}, case2={m2}",
+        "holds": m1 is not None and num(m1) < num(m2)})
+    d_T = cfg["gains"]["delta_T"]
+    dur = val("case1", "phase2_duration_s")
+    dev1, dev0 = val("case1", "nu_dev_after_switch"), val("case1_no_phase2", "nu_dev_after_switch")
+    ov1, ov0 = (val("case1", "nu_overshoot_after_switch"),
+                val("case1_no_phase2", "nu_overshoot_after_switch"))
+    d2_nop2 = val("case1_no_phase2", "delta_sq_at_switch")
+    if d2_nop2 is not None and d2_nop2 < d_T:
+        holds3: Any = None
+        note = (f"delta^T delta was already {d2_nop2:.3g} < delta_T = {d_T} when nu reached nu_T:"
+                " phase 2 lasts no time in this scenario, the claim cannot be tested here "
+                "(see the 'phase2' scenario)")
+    else:
+        holds3 = (dev1 is not None and dev0 is not None and num(dev1) < 0.5 * num(dev0))
+        note = ""
+    out.append({
+        "id": 3, "claim": "phase 2 removes the departure of nu from (12) after the switch (Fig. 5)",
+        "measured": (f"phase 2 lasted {dur} s; nu_dev_after_switch with phase 2={dev1}, "
+                     f"without={dev0}; overshoot with={ov1}, without={ov0}; delta^T delta at the "
+                     f"switch without phase 2={d2_nop2}. {note}"),
+        "holds": holds3})
+    d2 = val("case1", "delta_sq_at_switch")
+    out.append({
+        "id": 4, "claim": "delta^T delta <= delta_T when phase 3 starts",
+        "measured": f"delta^T delta at the switch = {d2} (delta_T = {d_T})",
+        "holds": d2 is not None and d2 <= d_T + 1e-12})
+    cf = val("case0", "closed_form_dev")
+    out.append({
+        "id": 5, "claim": "case 0 follows e_ddot + k_v e_dot + k_p e = 0 (closed form)",
+        "measured": f"max |e - e_cf| / |e(0)| = {cf} (sensing: {cfg['sensing']['mode']})",
+        "holds": (cf is not None and cf < 0.02) if cfg["sensing"]["mode"] == "ideal" else None})
+    out.append({
+        "id": 6, "claim": "case 3 reaches case 0's behaviour only at the end of the motion",
+        "measured": f"nu_match_s case3={m3} vs case1={m1}, case2={m2}",
+        "holds": m3 is None or (num(m3) >= num(m1))})
+    za = val("case1_no_active", "z_settle_s")
+    out.append({
+        "id": 7, "claim": "the active term (k_sigma > 0) speeds up z beyond the norm law alone",
+        "measured": f"z_settle_s case1={z1}, case1_no_active (k_sigma=0)={za}; mean sigma^2 over"
+                    f" 0-5 s: {val('case1', 'sigma2_mean_0_5s')} vs "
+                    f"{val('case1_no_active', 'sigma2_mean_0_5s')}",
+        "holds": z1 is not None and num(z1) < num(za)})
+    return out
+
+
+def write_outputs(out: Path, results: dict[str, Any], top: dict[str, Any], cfg: dict[str, Any],
+                  figures: bool) -> None:
+    out = Path(out)
+    stage = out.with_name(out.name + ".partial")
+    if stage.exists():
+        shutil.rmtree(stage)
+    stage.mkdir(parents=True)
+    try:
+        log_every = cfg["run"]["control_hz"] // cfg["run"]["log_hz"]
+        for name, r in results.items():
+            save_run(stage / name, r.trace, top["runs"][name], r.config, log_every)
+        write_json(stage / "summary.json", top)
+        write_text_atomic(stage / "config.toml", to_toml(cfg))
+        if figures:
+            make_figures(stage)
+        write_text_atomic(stage / "report.md", render_report(top, cfg))
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    if out.exists():
+        shutil.rmtree(out)
+    stage.rename(out)
+
+
+def make_figures(out_dir: Path) -> list[Path]:
+    """Figures from a saved paper directory (``vsasfm plot DIR``)."""
+    import json
+    import tomllib
+
+    from .figures import paper_figures
+
+    out_dir = Path(out_dir)
+    top = json.loads((out_dir / "summary.json").read_text())
+    cfg = tomllib.loads((out_dir / "config.toml").read_text())
+    traces, sums = {}, {}
+    for name in top["runs"]:
+        if (out_dir / name).is_dir():
+            traces[name], sums[name], _ = load_run(out_dir / name)
+    return paper_figures(out_dir, traces, sums, cfg, top.get("s_star"))
+
+
+def _fmt(x: Any) -> str:
+    if x is None:
+        return "—"
+    if isinstance(x, float):
+        return f"{x:.4g}"
+    return str(x)
+
+
+def render_report(top: dict[str, Any], cfg: dict[str, Any]) -> str:
+    s = top["runs"]
+    lines = ["# vsasfm: [P] Sec. IV reproduced in simulation", "",
+             f"Robot: `{top['robot']}`, sensing: `{top['sensing']}`, nu(0) = {_fmt(top['nu0'])}, "
+             f"Z_hat(0) = {cfg['scene']['z_hat0_m']} m, gains of [P] Sec. IV unless the resolved "
+             "configuration (`config.toml`) says otherwise.", "",
+             "## The paper's claims beside what was measured", "",
+             "| # | claim | measured | holds |", "|---|---|---|---|"]
+    for c in top["claims"]:
+        h = {True: "yes", False: "**no**", None: "n/a"}[c["holds"]]
+        lines.append(f"| {c['id']} | {c['claim']} | {c['measured']} | {h} |")
+    keys = ["end_reason", "t_end_s", "nu_final", "z_settle_s", "nu_match_s", "t_phase2_s",
+            "t_phase3_s", "delta_sq_at_switch", "nu_overshoot_after_switch",
+            "nu_dev_after_switch", "sigma2_mean_0_5s"]
+    lines += ["", "## Per-run metrics", "", "| run | " + " | ".join(keys) + " |",
+              "|---" * (len(keys) + 1) + "|"]
+    for name, m in s.items():
+        lines.append(f"| {name} | " + " | ".join(_fmt(m.get(k)) for k in keys) + " |")
+    lines += ["", "Definitions: see `vsasfm.experiments.metrics`. Figures: `figures/`.", ""]
+    for f in ("fig1_lambda", "fig2_nu", "fig3_z", "fig4a_trajectory", "fig4b_features",
+              "fig5a_nu_switch", "fig5b_delta"):
+        lines.append(f"![{f}](figures/{f}.png)")
+    return "\n".join(lines) + "\n"
