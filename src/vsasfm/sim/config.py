@@ -77,9 +77,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "scene": {
         "side_m": Key(float, 0.25, "side of the square target (m)", _pos, "> 0"),
         "z_star_m": Key(float, 0.5, "depth of the target at the desired pose (m)", _pos, "> 0"),
-        "init_translation_m": Key(list, [0.0, 0.0, 0.0], "initial camera position in the "
+        "init_translation_m": Key(list, [-0.1, -0.1, -0.15], "initial camera position in the "
                                   "desired camera frame (m)", None, "3 floats", 3),
-        "init_rotation_deg": Key(list, [0.0, 0.0, 0.0], "initial camera rotation w.r.t. "
+        "init_rotation_deg": Key(list, [10.0, 10.0, 110.0], "initial camera rotation w.r.t. "
                                  "the desired camera frame, theta-u (deg)", None, "3 floats", 3),
         "home_q": Key(list, [0.0, -0.1, 0.2, 0.0, 0.15, 0.0], "gantry configuration at the "
                       "desired pose (m, rad): the camera looks along (0, -sin q4, cos q4) of the "
@@ -93,7 +93,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
                     _mode_chk, _mode_allowed),
         "fps": Key(float, 30.0, "camera frame rate (Hz)", _pos, "> 0"),
         "noise_px": Key(float, 0.25, "std of the pixel noise (px)", _nonneg, ">= 0"),
-        "latency_ms": Key(float, 0.0, "measurement latency (ms), rounded to ticks",
+        "latency_ms": Key(float, 10.0, "measurement latency (ms), rounded to ticks",
                           _nonneg, ">= 0"),
         "width": Key(int, 640, "image width (px)", _pos, "> 0"),
         "height": Key(int, 480, "image height (px)", _pos, "> 0"),
