@@ -81,3 +81,16 @@ def test_paper_outputs_written(tmp_path: Path) -> None:
         assert (out / "figures" / f"{f}.pdf").is_file()
     assert "claims" in (out / "report.md").read_text()
     assert not (tmp_path / "paper.partial").exists()
+
+
+@pytest.mark.slow
+def test_claim3_phase2_scenario() -> None:
+    """Lemma 1.1 / Fig. 5: with phase 2, nu follows (12) after the switch; without, it departs."""
+    cfg = load(SCENARIO_DIR / "phase2.toml", ['sensing.mode="ideal"'])
+    top = run_paper(cfg, None, runs=("case1", "case1_no_phase2"))
+    r = top["runs"]
+    assert r["case1"]["phase2_duration_s"] > 1.0
+    assert r["case1_no_phase2"]["delta_sq_at_switch"] >= cfg["gains"]["delta_T"]
+    assert r["case1"]["nu_dev_after_switch"] < 0.2 * r["case1_no_phase2"]["nu_dev_after_switch"]
+    claims = {c["id"]: c for c in top["claims"]}
+    assert claims[3]["holds"] is True

@@ -66,6 +66,8 @@ class CameraIntrinsics:
     def __post_init__(self) -> None:
         for name in ("width", "height"):
             val = getattr(self, name)
+            if isinstance(val, (float, np.floating)) and float(val).is_integer():
+                val = int(val)  # 640.0 from a config file
             if isinstance(val, bool) or not isinstance(val, (int, np.integer)):
                 raise ValueError(f"{name} must be an integer, got {val!r}")
             if val <= 0:

@@ -34,7 +34,7 @@ select the same blob are reported as merged.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -82,8 +82,6 @@ class Blob:
     circularity: float                  # 4 pi A / P^2
     gray_dot: float                     # median gray level inside the dot
     gray_bg: float                      # median gray level of the surrounding background
-    touches_border: bool = False
-    label_key: tuple[int, int] = field(default=(0, 0), repr=False)  # first pixel (x, y)
 
 
 def _as_gray(image: ArrayLike) -> U8Image:
@@ -409,9 +407,7 @@ class DotTracker:
             if (pred[0] < -r or pred[1] < -r or pred[0] > W - 1 + r or pred[1] > H - 1 + r):
                 raise FeatureLostError(i, frame, "left the image (predicted outside)")
             blob = self._search(img, i, frame, st, pred, hw)
-            x, y, w, h = blob.bbox
-            if x == 0 or y == 0 or x + w == W or y + h == H:
-                raise FeatureLostError(i, frame, "left the image (touches the border)")
+            w, h = blob.bbox[2], blob.bbox[3]
             uv = blob.uv
             new.append(_DotState(uv=uv, vel=uv - st.uv, area=blob.area,
                                  half_size=0.5 * max(w, h), gray_dot=blob.gray_dot,
@@ -444,11 +440,15 @@ class DotTracker:
             if n <= 1:
                 raise FeatureLostError(i, frame, "not found in search window")
             areas = stats[1:, cv2.CC_STAT_AREA].astype(np.float64)
-            ok = areas >= min(self.min_area, st.area / self.max_area_ratio)
-            if not np.any(ok):
+            big = areas >= min(self.min_area, st.area / self.max_area_ratio)
+            if not np.any(big):
                 raise FeatureLostError(i, frame, "not found in search window")
             d = np.hypot(cents[1:, 0] + x0 - pred[0], cents[1:, 1] + y0 - pred[1])
-            d[~ok] = np.inf
+            # nearest blob of plausible area; if there is none, the nearest one (diagnosed
+            # below as merged / shrinking)
+            plausible = big & (areas <= st.area * self.max_area_ratio) & (
+                areas >= st.area / self.max_area_ratio)
+            d[~(plausible if np.any(plausible) else big)] = np.inf
             k = int(np.argmin(d)) + 1
             bx, by, bwid, bhei, area = (int(a) for a in stats[k])
             touches_win = ((bx == 0 and x0 > 0) or (by == 0 and y0 > 0)
