@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from conftest import (
     critically_damped,
     load_visp,
@@ -22,7 +23,6 @@ from conftest import (
     triangle_scene,
     visp_array,
 )
-
 from vsasfm.control import (
     Gains,
     Phase,

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import critically_damped, offset_pose, q_free, square_scene
 
+from conftest import critically_damped, offset_pose, q_free, square_scene
 from vsasfm.control import Gains, Phase, SecondOrderController, classical_law, task_kinematics
 from vsasfm.estimation.observer import ActiveSfMObserver
 from vsasfm.geometry import se3_exp
@@ -242,6 +242,8 @@ def test_bad_tick_inputs():
         (lambda: loop.tick(1e-3, s, q, z, chi_true=-chi), "chi_true"),
         (lambda: loop.tick(1e-3, s, q, z, chi_true=chi[:2]), "chi_true"),
         (lambda: loop.tick(1e-3, s, q[:6], z, chi_true=chi), "q"),
+        (lambda: loop.tick(1e-3, s, q, z, chi_true=chi, meas_delay=-0.01), "meas_delay"),
+        (lambda: loop.tick(1e-3, s, q, z, chi_true=chi, meas_delay=np.nan), "meas_delay"),
     ]
     for call, name in cases:
         with pytest.raises(ValueError, match=rf"^{name}\b"):
@@ -249,6 +251,40 @@ def test_bad_tick_inputs():
     # the loop is still usable after rejected inputs
     out = loop.tick(1e-3, s, q, z, chi_true=chi)
     assert np.all(np.isfinite(out.q_ddot))
+
+
+def test_rejected_tick_leaves_the_loop_unchanged():
+    """A tick that raises ValueError must not advance the observer, the predictor or the
+    velocity command (else the next valid tick integrates the same interval twice)."""
+    sc = square_scene()
+    M = offset_pose(sc, [0.04, -0.03, -0.1], [0.1, -0.08, 0.3])
+    s, chi = sc.features(M)
+    q = q_free(M)
+    qd = np.array([0.02, -0.01, 0.03, 0.05, 0.0, -0.04])
+
+    def fresh():
+        lp = ServoLoop(FREE, sc.s_star, SecondOrderController(strategy="classical"), z_hat0=0.3)
+        lp.tick(0.0, s, q, qd)
+        return lp
+
+    ref = fresh().tick(1e-2, None, q, qd)
+    loop = fresh()
+    for bad in (
+        lambda: loop.tick(1e-2, s[:3], q, qd),
+        lambda: loop.tick(1e-2, None, q[:6], qd),
+        lambda: loop.tick(1e-2, np.full((4, 2), np.nan), q, qd),
+    ):
+        with pytest.raises(ValueError):
+            bad()
+    out = loop.tick(1e-2, None, q, qd)
+    np.testing.assert_array_equal(out.q_dot_cmd, ref.q_dot_cmd)
+    np.testing.assert_array_equal(out.q_ddot, ref.q_ddot)
+    np.testing.assert_array_equal(out.chi_hat, ref.chi_hat)
+    np.testing.assert_array_equal(out.s_bar, ref.s_bar)
+    assert np.any(out.q_dot_cmd != 0.0)
+    # the returned command is a copy: mutating it does not touch the loop
+    out.q_dot_cmd[:] = 1e3
+    assert np.all(np.abs(loop.tick(1e-2, None, q, qd).q_dot_cmd) < 1.0)
 
 
 def test_observer_is_configurable():

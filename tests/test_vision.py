@@ -413,26 +413,45 @@ def test_backend_selection_respects_user_value(render_mod, monkeypatch):
     monkeypatch.setenv("MUJOCO_GL", "OSMesa")
     assert render_mod.select_gl_backend() == "osmesa"
     assert "libosmesa6" in render_mod.APT_PACKAGES["osmesa"]
-    assert render_mod.GL_BACKEND in ("egl", "osmesa", "glfw", "glx")
+    assert render_mod.GL_BACKEND in ("egl", "osmesa", "glfw", "glx", "")
 
 
-@pytest.mark.skipif(bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")),
-                    reason="with a display, GLFW may legitimately work")
-def test_mujoco_imported_first_gives_clear_error(render_mod):
-    code = ("import mujoco\n"
-            "from vsasfm.vision.render import TargetRenderer, RenderBackendError\n"
-            "for _ in range(2):\n"
-            "    try:\n"
-            "        TargetRenderer()\n"
-            "    except RenderBackendError as e:\n"
-            "        print('RBE', 'MUJOCO_GL' in str(e) and 'apt-get install' in str(e))\n")
+def _run_child(code):
     env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
     src = os.path.join(os.path.dirname(__file__), os.pardir, "src")
     env["PYTHONPATH"] = os.pathsep.join([os.path.abspath(src), env.get("PYTHONPATH", "")])
     res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                          text=True, timeout=120, check=False)
     assert res.returncode == 0, res.stderr
-    assert res.stdout.split() == ["RBE", "True", "RBE", "True"]
+    return res.stdout.split()
+
+
+HEADLESS = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+@pytest.mark.skipif(not HEADLESS, reason="with a display, GLFW may legitimately work")
+def test_mujoco_imported_first_still_renders(render_mod, renderer):
+    # e.g. a MuJoCo physics plant imported before the vision layer, MUJOCO_GL unset
+    out = _run_child(
+        "import mujoco, numpy as np\n"
+        "from vsasfm.vision import render\n"
+        "r = render.TargetRenderer()\n"
+        "T = np.eye(4); T[2, 3] = -0.5\n"
+        "print(render.GL_BACKEND, int(r.render(T)[240, 320] > 150))\n")
+    assert out[0] in ("egl", "osmesa") and out[1] == "1"
+
+
+@pytest.mark.skipif(not HEADLESS, reason="with a display, GLFW may legitimately work")
+def test_mujoco_and_pyopengl_imported_first_gives_clear_error(render_mod):
+    out = _run_child(
+        "import mujoco, OpenGL\n"
+        "from vsasfm.vision.render import TargetRenderer, RenderBackendError\n"
+        "for _ in range(2):\n"  # the second attempt must not touch GL (it could abort)
+        "    try:\n"
+        "        TargetRenderer()\n"
+        "    except RenderBackendError as e:\n"
+        "        print('RBE', 'MUJOCO_GL' in str(e) and 'apt-get install' in str(e))\n")
+    assert out == ["RBE", "True", "RBE", "True"]
 
 
 # --------------------------------------------------------------------------- video

@@ -101,7 +101,12 @@ class ServoLoop:
         n = self.s_star.shape[0]
         self.controller = controller if controller is not None else SecondOrderController()
         self.observer = observer if observer is not None else ActiveSfMObserver()
-        z0 = np.broadcast_to(np.asarray(z_hat0, dtype=np.float64), (n,))
+        try:
+            z0 = np.broadcast_to(np.asarray(z_hat0, dtype=np.float64), (n,))
+        except ValueError:
+            raise ValueError(
+                f"z_hat0: expected a scalar or a vector of {n} depths, got {np.shape(z_hat0)}"
+            ) from None
         if not np.all(np.isfinite(z0)) or np.any(z0 <= 0):
             raise ValueError("z_hat0: initial depth estimates must be finite and > 0 (m)")
         self.chi_hat0 = 1.0 / z0
@@ -178,27 +183,31 @@ class ServoLoop:
         qd_meas = np.asarray(q_dot, dtype=np.float64)
         if qd_meas.shape != (self.robot.n_dof,) or not np.all(np.isfinite(qd_meas)):
             raise ValueError(f"q_dot: expected a finite vector of shape ({self.robot.n_dof},)")
+        if not (np.isfinite(meas_delay) and meas_delay >= 0.0):
+            raise ValueError(f"meas_delay: must be a finite number >= 0, got {meas_delay!r}")
         dt = float(t) - self.t
         if dt < 0.0 or not np.isfinite(dt):
             raise ValueError(f"t: time must not go backwards (t={t}, previous={self.t})")
+        # The new state is built in locals and committed only once every input has been
+        # accepted, so a tick rejected with ValueError leaves the loop unchanged.
+        state, s_bar, q_dot_cmd = self.state, self.s_bar, self.q_dot_cmd
         if dt > 0.0:
             u = self._u_prev
-            sb = self.s_bar
-            self.state = self.observer.step(self.state, sb, u, dt)
-            sb_dot = _f_m(sb, u[3:]) + _omega(sb, u[:3]) * self.state.chi_hat[:, None]
-            self.s_bar = sb + dt * sb_dot
+            state = self.observer.step(state, s_bar, u, dt)
+            sb_dot = _f_m(s_bar, u[3:]) + _omega(s_bar, u[:3]) * state.chi_hat[:, None]
+            s_bar = s_bar + dt * sb_dot
             # explicit Euler of the velocity command: q_dot_cmd(t) = q_dot_cmd(t-) + dt q_ddot(t-)
-            self.q_dot_cmd = self.q_dot_cmd + dt * self._q_ddot_prev
+            q_dot_cmd = q_dot_cmd + dt * self._q_ddot_prev
         measured = s_meas is not None
         if measured:
             sm = as_points(s_meas, "s_meas", self.n_points).copy()
             if meas_delay > 0.0:
                 u_now = self.robot.camera_jacobian(qv) @ qd_meas
-                ch = self.state.chi_hat
+                ch = state.chi_hat
                 sm = sm + meas_delay * (_f_m(sm, u_now[3:]) + _omega(sm, u_now[:3]) * ch[:, None])
-            self.s_bar = sm
+            s_bar = sm
         if self.depth_source == "observer":
-            chi_ctrl = self.state.chi_hat
+            chi_ctrl = state.chi_hat
         elif self.depth_source == "true":
             if chi_true is None:
                 raise ValueError("chi_true: required every tick when depth_source='true'")
@@ -206,17 +215,17 @@ class ServoLoop:
         else:
             assert self.chi_star is not None
             chi_ctrl = self.chi_star
-        qd_law = self.q_dot_cmd if self.velocity_feedback == "commanded" else qd_meas
-        out = self.controller.compute(
-            self.s_bar, chi_ctrl, qv, qd_law, self.robot, self.s_star, self.phase
-        )
+        qd_law = q_dot_cmd if self.velocity_feedback == "commanded" else qd_meas
+        out = self.controller.compute(s_bar, chi_ctrl, qv, qd_law, self.robot, self.s_star, self.phase)
+        u_next = self.robot.camera_jacobian(qv) @ qd_meas
+        self.state, self.s_bar, self.q_dot_cmd = state, s_bar, q_dot_cmd
         self.phase = out.phase
         self._q_ddot_prev = out.q_ddot
         self.t = float(t)
-        self._u_prev = self.robot.camera_jacobian(qv) @ qd_meas
+        self._u_prev = u_next
         return LoopOutput(
             out.q_ddot,
-            self.q_dot_cmd,
+            self.q_dot_cmd.copy(),
             out.diagnostics,
             out.phase,
             self.state.chi_hat.copy(),

@@ -39,11 +39,16 @@ def run_paper(
     """Simulate the runs, evaluate the claims, write results (if ``out_dir``) and figures."""
     scene = build_scene(cfg)
     results = {}
+    video_dir = None
+    if out_dir is not None and cfg["sensing"]["mode"] == "image":
+        video_dir = Path(out_dir).with_name(Path(out_dir).name + ".video")
+        shutil.rmtree(video_dir, ignore_errors=True)
     for name in runs:
         c = copy.deepcopy(cfg)
         c["run"]["case"] = name
         cb = (lambda k, n, _name=name: progress(_name, k, n)) if progress else None
-        results[name] = simulate(c, name=name, progress=cb, scene=scene)
+        vp = None if video_dir is None else video_dir / name / "camera.mp4"
+        results[name] = simulate(c, name=name, progress=cb, scene=scene, video_path=vp)
     summaries: dict[str, dict[str, Any]] = {}
     gains = cfg["gains"]
     for name, r in results.items():
@@ -66,7 +71,7 @@ def run_paper(
            "s_star": scene.s_star.tolist(), "q0": scene.q0.tolist(),
            "sensing": cfg["sensing"]["mode"], "robot": cfg["robot"]["name"]}
     if out_dir is not None:
-        write_outputs(Path(out_dir), results, top, cfg, figures)
+        write_outputs(Path(out_dir), results, top, cfg, figures, video_dir)
     return top
 
 
@@ -136,7 +141,7 @@ def evaluate_claims(s: dict[str, dict[str, Any]], cfg: dict[str, Any]) -> list[d
 
 
 def write_outputs(out: Path, results: dict[str, Any], top: dict[str, Any], cfg: dict[str, Any],
-                  figures: bool) -> None:
+                  figures: bool, video_dir: Path | None = None) -> None:
     out = Path(out)
     stage = out.with_name(out.name + ".partial")
     if stage.exists():
@@ -146,6 +151,9 @@ def write_outputs(out: Path, results: dict[str, Any], top: dict[str, Any], cfg: 
         log_every = cfg["run"]["control_hz"] // cfg["run"]["log_hz"]
         for name, r in results.items():
             save_run(stage / name, r.trace, top["runs"][name], r.config, log_every)
+            if video_dir is not None and (video_dir / name).is_dir():
+                for f in (video_dir / name).iterdir():
+                    shutil.move(str(f), stage / name / f.name)
         write_json(stage / "summary.json", top)
         write_text_atomic(stage / "config.toml", to_toml(cfg))
         if figures:
@@ -154,6 +162,9 @@ def write_outputs(out: Path, results: dict[str, Any], top: dict[str, Any], cfg: 
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         raise
+    finally:
+        if video_dir is not None:
+            shutil.rmtree(video_dir, ignore_errors=True)
     if out.exists():
         shutil.rmtree(out)
     stage.rename(out)
@@ -202,6 +213,13 @@ def render_report(top: dict[str, Any], cfg: dict[str, Any]) -> str:
               "|---" * (len(keys) + 1) + "|"]
     for name, m in s.items():
         lines.append(f"| {name} | " + " | ".join(_fmt(m.get(k)) for k in keys) + " |")
+    if any(m.get("centroid_err_mean_px") is not None for m in s.values()):
+        lines += ["", "## Tracked centroids vs exact projections of the dot centres (px)", "",
+                  "| run | frames | mean | max |", "|---|---|---|---|"]
+        for name, m in s.items():
+            lines.append(f"| {name} | {_fmt(m.get('frames'))} | "
+                         f"{_fmt(m.get('centroid_err_mean_px'))} | "
+                         f"{_fmt(m.get('centroid_err_max_px'))} |")
     lines += ["", "Definitions: see `vsasfm.experiments.metrics`. Figures: `figures/`.", ""]
     for f in ("fig1_lambda", "fig2_nu", "fig3_z", "fig4a_trajectory", "fig4b_features",
               "fig5a_nu_switch", "fig5b_delta"):

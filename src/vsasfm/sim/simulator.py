@@ -93,7 +93,8 @@ def intrinsics_of(cfg: dict[str, dict[str, Any]]) -> CameraIntrinsics:
     return CameraIntrinsics(se["width"], se["height"], se["px"], se["py"], se["u0"], se["v0"])
 
 
-def make_sensor(cfg: dict[str, dict[str, Any]], scene: Scene) -> Any:
+def make_sensor(cfg: dict[str, dict[str, Any]], scene: Scene,
+                video_path: Any = None) -> Any:
     se = cfg["sensing"]
     mode = se["mode"]
     rng = np.random.default_rng(cfg["run"]["seed"])
@@ -105,7 +106,7 @@ def make_sensor(cfg: dict[str, dict[str, Any]], scene: Scene) -> Any:
                             se["noise_px"], latency, rng)
     from ..vision.sensor import ImageSensor  # optional extra
 
-    return ImageSensor(cfg, scene, intrinsics_of(cfg), latency, rng)
+    return ImageSensor(cfg, scene, intrinsics_of(cfg), latency, rng, video_path=video_path)
 
 
 def make_plant(cfg: dict[str, dict[str, Any]], scene: Scene) -> Any:
@@ -149,6 +150,7 @@ def simulate(
     name: str | None = None,
     progress: Callable[[int, int], None] | None = None,
     scene: Scene | None = None,
+    video_path: Any = None,
 ) -> RunResult:
     """Run one closed-loop simulation of a resolved configuration (see module docstring)."""
     cfg = load() if cfg is None else cfg
@@ -156,7 +158,7 @@ def simulate(
     scene = build_scene(cfg) if scene is None else scene
     robot = scene.robot
     loop = make_loop(cfg, scene)
-    sensor = make_sensor(cfg, scene)
+    sensor = make_sensor(cfg, scene, video_path)
     plant = make_plant(cfg, scene)
     K = intrinsics_of(cfg)
     margin = cfg["sensing"]["margin_px"]
@@ -180,6 +182,7 @@ def simulate(
     i_x, i_xm, i_chi, i_ch = ci["x0"], ci["xm0"], ci["chi0"], ci["chi_hat0"]
     i_q, i_qd = ci["q0"], ci["qd0"]
     last_meas = None
+    has_status = hasattr(sensor, "status_text")
     for k in range(n_ticks + 1):
         t = k / hz
         wMc = robot.camera_pose(q)
@@ -210,6 +213,8 @@ def simulate(
             break
         if meas is not None:
             last_meas = meas.s
+        if has_status and k % 33 == 0:
+            sensor.status_text = f"t={t:.2f}s phase {int(out.phase)} nu={out.diagnostics.nu:.3f}"
         if k % cmd_every == 0:
             q_dot_applied = out.q_dot_cmd.copy()
             plant.command(q_dot_applied)
@@ -256,6 +261,12 @@ def simulate(
                 end_reason, end_detail = "joint_limit", f"joint(s) {bad} at t={(k + 1) / hz:.3f}s"
                 k += 1
                 break
+    if hasattr(sensor, "stats"):
+        sensor_stats = sensor.stats()
+    else:
+        sensor_stats = {}
+    if hasattr(sensor, "close"):
+        sensor.close()
     n_rows = k
     trace = {c: buf[:n_rows, i].copy() for i, c in enumerate(cols)}
     summary: dict[str, Any] = {
@@ -268,6 +279,7 @@ def simulate(
         "nu0": float(trace["nu"][0]) if n_rows else float("nan"),
         "z_hat0_m": cfg["scene"]["z_hat0_m"],
         "chi_hat0": chi_hat0.tolist(),
+        **sensor_stats,
     }
     if progress is not None:
         progress(n_ticks, n_ticks)

@@ -12,7 +12,8 @@ import os
 import subprocess
 import sys
 
-__all__ = ["APT_PACKAGES", "INSTALL_HINT", "RenderBackendError", "select_gl_backend"]
+__all__ = ["APT_PACKAGES", "INSTALL_HINT", "RenderBackendError", "choose_backend",
+           "probe_backend", "select_gl_backend"]
 
 #: Debian 12 packages per backend (what ``.ci/run`` must ``apt-get install``).
 APT_PACKAGES: dict[str, tuple[str, ...]] = {
@@ -61,6 +62,16 @@ def probe_backend(name: str, timeout: float = 60.0) -> bool:
     return res.returncode == 0 and res.stdout.strip().endswith("ok")
 
 
+def choose_backend(probe: bool = True) -> str:
+    """``"egl"`` if it renders (probed in a child interpreter), else ``"osmesa"`` if that
+    does, else ``"egl"``; ``"egl"`` without probing when ``probe`` is False. No side effect."""
+    if not probe or probe_backend("egl"):
+        return "egl"
+    if probe_backend("osmesa"):
+        return "osmesa"
+    return "egl"
+
+
 def select_gl_backend(probe: bool = True) -> str:
     """Choose ``MUJOCO_GL`` and export it; call before :mod:`mujoco` is first imported.
 
@@ -85,15 +96,11 @@ def select_gl_backend(probe: bool = True) -> str:
     if val:
         chosen = val.lower()
     elif "mujoco" in sys.modules:
-        # too late for this process: mujoco already picked its context class. Export a value
-        # for child processes only; vsasfm.vision.render reports the problem.
+        # too late for this process: mujoco already picked GLFW; vsasfm.vision.render
+        # switches the context class on first use (or explains why it cannot)
         return ""
-    elif not probe or probe_backend("egl"):
-        chosen = "egl"
-    elif probe_backend("osmesa"):
-        chosen = "osmesa"
     else:
-        chosen = "egl"
+        chosen = choose_backend(probe)
     os.environ["MUJOCO_GL"] = chosen
     if chosen in ("egl", "osmesa"):
         os.environ.setdefault("PYOPENGL_PLATFORM", chosen)

@@ -44,6 +44,7 @@ from vsasfm.vision.backend import (
     APT_PACKAGES,
     INSTALL_HINT,
     RenderBackendError,
+    choose_backend,
     select_gl_backend,
 )
 from vsasfm.vision.intrinsics import CameraIntrinsics
@@ -73,7 +74,7 @@ DEFAULT_DOT_RADIUS = 0.02
 #: True when mujoco was imported before this module with MUJOCO_GL unset: mujoco then
 #: picked GLFW, which cannot work headless (and retrying a failed context can abort).
 _MUJOCO_PRELOADED_WITHOUT_GL = "mujoco" in sys.modules and not os.environ.get("MUJOCO_GL")
-#: The backend this process uses ("" when mujoco chose before us, see above).
+#: The backend this process uses ("" when mujoco chose before us: see _adopt_offscreen_context).
 GL_BACKEND = select_gl_backend()
 _BACKEND_FAILURE: str | None = None  # first context-creation failure, reported again after
 
@@ -142,6 +143,37 @@ def projected_disk_centers(cMo: ArrayLike, intrinsics: CameraIntrinsics,
 
 
 # --------------------------------------------------------------------------- renderer
+def _adopt_offscreen_context() -> bool:
+    """Switch mujoco's classic renderer from GLFW to an offscreen context, in-process.
+
+    Only for the case where mujoco was imported with ``MUJOCO_GL`` unset on a headless
+    machine, before PyOpenGL was loaded (PyOpenGL fixes its platform at import). Relies on
+    ``mujoco.rendering.classic.gl_context.GLContext`` (MuJoCo >= 3.x layout), looked up by
+    ``mujoco.Renderer`` at construction; returns False if that layout is not found.
+    """
+    global GL_BACKEND
+    if "OpenGL" in sys.modules:
+        return False
+    try:
+        import importlib
+
+        import mujoco.glfw as mglfw
+        from mujoco.rendering.classic import gl_context as glc
+    except ImportError:
+        return False
+    if getattr(glc, "GLContext", None) is not getattr(mglfw, "GLContext", None):
+        return False
+    chosen = choose_backend()
+    os.environ["MUJOCO_GL"] = chosen
+    os.environ.setdefault("PYOPENGL_PLATFORM", chosen)
+    try:
+        glc.GLContext = importlib.import_module(f"mujoco.{chosen}").GLContext
+    except (ImportError, AttributeError):
+        return False
+    GL_BACKEND = chosen
+    return True
+
+
 def _make_renderer(model: Any, height: int, width: int) -> Any:
     """``mujoco.Renderer`` or :class:`RenderBackendError` (never retries a broken backend:
     a second context creation after a failed one can abort the interpreter)."""
@@ -149,13 +181,15 @@ def _make_renderer(model: Any, height: int, width: int) -> Any:
     if _BACKEND_FAILURE is not None:
         raise RenderBackendError(_BACKEND_FAILURE)
     headless = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-    if _MUJOCO_PRELOADED_WITHOUT_GL and headless:
-        _BACKEND_FAILURE = (
-            "mujoco was imported before vsasfm.vision.render while MUJOCO_GL was unset, so "
-            "it chose GLFW, which needs a display. Export MUJOCO_GL=egl (or osmesa) before "
-            "starting Python, or call vsasfm.vision.backend.select_gl_backend() before the "
-            "first `import mujoco`.\n" + INSTALL_HINT)
-        raise RenderBackendError(_BACKEND_FAILURE)
+    if _MUJOCO_PRELOADED_WITHOUT_GL and headless and GL_BACKEND == "":
+        if not _adopt_offscreen_context():
+            _BACKEND_FAILURE = (
+                "mujoco was imported before vsasfm.vision.render while MUJOCO_GL was unset, "
+                "so it chose GLFW, which needs a display (and PyOpenGL was already loaded, so "
+                "the context class could not be switched). Export MUJOCO_GL=egl (or osmesa) "
+                "before starting Python, or call vsasfm.vision.backend.select_gl_backend() "
+                "before the first `import mujoco`.\n" + INSTALL_HINT)
+            raise RenderBackendError(_BACKEND_FAILURE)
     try:
         return mujoco.Renderer(model, height=height, width=width)
     except Exception as exc:  # GL context creation: ImportError, RuntimeError, FatalError...

@@ -1,0 +1,109 @@
+"""Image sensing in the loop: MuJoCo renders the camera's view, OpenCV tracks the dots.
+
+:class:`ImageSensor` implements the simulator's sensor interface
+(``measure(tick, wMc, s_true) -> Measurement | None``). At each camera frame (same integer
+schedule as :class:`vsasfm.sim.sensing.CameraSensor`) it renders the 640x480 image seen from the
+true camera pose, tracks the four dots (initialized at the first frame by matching the
+detections to the projections of the target points, i.e. by geometry), converts the centroids
+to normalized coordinates with the intrinsics, and delivers them after the latency.
+
+It records, per frame, the distance in pixels between each tracked centroid and the exact
+projection of the disk centre (the centroid of a projected disk is not the projection of its
+centre: perspective shifts it), reported by :meth:`stats`. A lost dot raises
+:class:`vsasfm.sim.simulator.FeatureLost` with the frame number; the simulator then ends the run
+with ``end_reason = "feature_lost"`` and keeps everything up to it.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from fractions import Fraction
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..features.points import FloatArray
+from ..sim.sensing import Measurement
+from .intrinsics import CameraIntrinsics
+
+
+class ImageSensor:
+    def __init__(self, cfg: dict[str, Any], scene: Any, intrinsics: CameraIntrinsics,
+                 latency_ticks: int, rng: np.random.Generator,
+                 video_path: str | Path | None = None) -> None:
+        from .render import TargetRenderer
+        from .tracker import DotTracker
+
+        se = cfg["sensing"]
+        self.K = intrinsics
+        self.control_hz = int(cfg["run"]["control_hz"])
+        self.fps = Fraction(se["fps"]).limit_denominator(10_000)
+        self.latency_ticks = int(latency_ticks)
+        self.renderer = TargetRenderer(intrinsics, scene.wMo, half_side=0.5 * cfg["scene"]["side_m"],
+                                       noise_std=se["image_noise"], blur_sigma=se["blur_px"],
+                                       rng=rng)
+        self.tracker = DotTracker(4)
+        self.scene = scene
+        self._next_frame = 0
+        self._queue: deque[tuple[int, Measurement]] = deque()
+        self.errors_px: list[FloatArray] = []  # per frame (4,) |tracked - projected centre|
+        self.status_text = ""
+        self.desired_uv = intrinsics.normalized_to_pixel(scene.s_star)
+        self.video = None
+        if video_path is not None:
+            from .video import VideoWriter
+
+            self.video = VideoWriter(video_path, fps=float(se["fps"]),
+                                     snapshot_frames=(0, 30, 90, 150, -1))
+
+    def capture_tick(self, k: int) -> int:
+        r = Fraction(k * self.control_hz) / self.fps
+        return -((-r.numerator) // r.denominator)
+
+    def measure(self, tick: int, wMc: FloatArray, s_true: FloatArray) -> Measurement | None:
+        from ..sim.simulator import FeatureLost
+        from .tracker import FeatureLostError
+
+        while self.capture_tick(self._next_frame) <= tick:
+            frame = self._next_frame
+            img = self.renderer.render(wMc)
+            exact_uv = self.K.normalized_to_pixel(s_true)
+            try:
+                if frame == 0:
+                    uv = self.tracker.initialize(img, exact_uv)
+                else:
+                    uv = self.tracker.track(img)
+            except FeatureLostError as exc:
+                if self.video is not None:
+                    self.video.add(img, tracked_uv=None, desired_uv=self.desired_uv,
+                                   text=[f"frame {frame}: dot lost", self.status_text])
+                raise FeatureLost(frame, str(exc)) from None
+            except ValueError as exc:  # wrong number of dots at start
+                raise FeatureLost(frame, f"initialization failed: {exc}") from None
+            self.errors_px.append(np.linalg.norm(uv - exact_uv, axis=1))
+            if self.video is not None:
+                self.video.add(img, tracked_uv=uv, desired_uv=self.desired_uv,
+                               text=[f"frame {frame}  {self.status_text}"])
+            s = self.K.pixel_to_normalized(uv)
+            m = Measurement(s, self.latency_ticks / self.control_hz, frame)
+            self._queue.append((tick + self.latency_ticks, m))
+            self._next_frame += 1
+        out = None
+        while self._queue and self._queue[0][0] <= tick:
+            out = self._queue.popleft()[1]
+        return out
+
+    def stats(self) -> dict[str, Any]:
+        """Tracked-centroid vs exact-projection distances (px): mean, max, frames."""
+        if not self.errors_px:
+            return {"centroid_err_mean_px": None, "centroid_err_max_px": None, "frames": 0}
+        e = np.concatenate(self.errors_px)
+        return {"centroid_err_mean_px": float(e.mean()), "centroid_err_max_px": float(e.max()),
+                "frames": len(self.errors_px)}
+
+    def close(self) -> None:
+        if self.video is not None:
+            self.video.close()
+            self.video = None
+        self.renderer.close()
