@@ -7,7 +7,9 @@ with rotations of up to ~20 deg, like a servoing transient. Each frame is render
 :class:`vsasfm.vision.render.TargetRenderer` (MuJoCo, offscreen CPU) and measured by
 :class:`vsasfm.vision.tracker.DotTracker`; the tracking error is against the exact centroid
 of the projected disks. The bar is a median render+track time of at most 15 ms
-(``--check`` exits 1 above it).
+(``--check`` exits 1 above it). Wall time depends on what else runs: llvmpipe rasterizes on
+every core, so ``cpu_ms_per_frame`` (process CPU time, all threads) and the 1-minute load
+average before the run are printed too.
 """
 
 from __future__ import annotations
@@ -60,6 +62,7 @@ def run(frames: int, noise: float, blur: float, multisample: int) -> dict:
         tr = DotTracker()
         tr.initialize(r.render(poses[0]), r.project_centers(poses[0]))
         t_render, t_track, err = [], [], []
+        cpu0 = time.process_time()  # all threads of the process, llvmpipe's included
         for T in poses[1:]:
             t0 = time.perf_counter()
             img = r.render(T)
@@ -69,6 +72,7 @@ def run(frames: int, noise: float, blur: float, multisample: int) -> dict:
             t_render.append(t1 - t0)
             t_track.append(t2 - t1)
             err.append(np.abs(uv - r.expected_centroids(T)).max())
+        cpu_ms = (time.process_time() - cpu0) * 1e3 / frames
     tot = (np.array(t_render) + np.array(t_track)) * 1e3
     return {
         "frames": frames,
@@ -80,6 +84,7 @@ def run(frames: int, noise: float, blur: float, multisample: int) -> dict:
         "max_ms": round(float(tot.max()), 3),
         "render_median_ms": round(float(np.median(t_render) * 1e3), 3),
         "track_median_ms": round(float(np.median(t_track) * 1e3), 3),
+        "cpu_ms_per_frame": round(float(cpu_ms), 3),
         "track_err_median_px": round(float(np.median(err)), 4),
         "track_err_max_px": round(float(np.max(err)), 4),
     }
@@ -95,11 +100,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--check", action="store_true", help=f"exit 1 if median > {BAR_MS} ms")
     args = ap.parse_args(argv)
     noises = [0.0, 3.0] if args.noise is None else [args.noise]
+    load = round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None
     runs = [run(args.frames, n, args.blur, args.multisample) for n in noises]
     out = {
         "benchmark": "vision render+track per frame, 640x480",
         "backend": GL_BACKEND,
         "cpus": os.cpu_count(),
+        "loadavg_1min_before": load,
         "python": platform.python_version(),
         "bar_ms": BAR_MS,
         "runs": runs,

@@ -161,9 +161,9 @@ def test_active_term_sigma2_rate_central_differences(which, rng):
                 _sigma2_along(sc, robot, q, qd, qdd, h) - _sigma2_along(sc, robot, q, qd, qdd, -h)
             ) / (2 * h)
             assert fd == pytest.approx(A @ qdd + b, rel=1e-6, abs=1e-10)
-        fd = (
-            _sigma2_along(sc, robot, q, qd, qs, h) - _sigma2_along(sc, robot, q, qd, qs, -h)
-        ) / (2 * h)
+        fd = (_sigma2_along(sc, robot, q, qd, qs, h) - _sigma2_along(sc, robot, q, qd, qs, -h)) / (
+            2 * h
+        )
         assert fd == pytest.approx(G.k_sigma * (A @ A), rel=1e-6, abs=1e-10)
         assert A @ qs + b == pytest.approx(G.k_sigma * (A @ A), rel=1e-10, abs=1e-14)
 
@@ -227,13 +227,18 @@ def test_alignment_and_r_align(rng):
     for k in range(6):
         dq = np.zeros(6)
         dq[k] = h
-        grad[k] = (alignment(tk_at(sc, robot, q, qd + dq))[1] - alignment(tk_at(sc, robot, q, qd - dq))[1]) / (2 * h)
+        d_p = alignment(tk_at(sc, robot, q, qd + dq))[1]
+        d_m = alignment(tk_at(sc, robot, q, qd - dq))[1]
+        grad[k] = (d_p - d_m) / (2 * h)
     np.testing.assert_allclose(r_align(tk, G), -G.k_d2 / 2 * grad, atol=1e-8)
-    # parallel e_dot: delta = 0
-    tk_par = task_kinematics(tk.s, tk.chi_hat, q, np.linalg.pinv(tk.J) @ (0.3 * e), robot, sc.s_star)
-    # e_dot = J J^+ (0.3 e) is not exactly parallel to e (m > n); check P_e structure instead
-    d_par, _ = alignment(tk_par)
-    np.testing.assert_allclose(d_par, P_e @ tk_par.e_dot, atol=1e-15)
+    # e_dot parallel to e (3 points, J invertible): delta = 0
+    tri = triangle_scene()
+    q3 = q_free(offset_pose(tri, [0.03, -0.02, -0.1], [0.1, -0.05, 0.15]))
+    tk3 = tk_at(tri, robot, q3, np.zeros(6))
+    tk_par = tk_at(tri, robot, q3, np.linalg.solve(tk3.J, 0.3 * tk3.e))
+    d_par, dd_par = alignment(tk_par)
+    np.testing.assert_allclose(d_par, 0.0, atol=1e-14)
+    assert dd_par < 1e-28
 
 
 def test_r_vectors(rng):
@@ -243,9 +248,7 @@ def test_r_vectors(rng):
     np.testing.assert_allclose(r_active(tk, G), qs - G.k_d1 * qd)
     np.testing.assert_allclose(r_blend(tk, G, 1.0), r_active(tk, G))
     np.testing.assert_allclose(r_blend(tk, G, 0.0), r_align(tk, G))
-    np.testing.assert_allclose(
-        r_blend(tk, G, 0.25), 0.25 * r_active(tk, G) + 0.75 * r_align(tk, G)
-    )
+    np.testing.assert_allclose(r_blend(tk, G, 0.25), 0.25 * r_active(tk, G) + 0.75 * r_align(tk, G))
 
 
 # ----------------------------------------------------------------------------- ViSP
@@ -258,7 +261,9 @@ def test_first_order_law_matches_visp():
         des = visp_array(c["desired"])
         ref = c["CURRENT"]
         v = first_order_law(cur[:, :2], 1.0 / cur[:, 2], q, FREE, des[:, :2], lam=c["lambda"])
-        np.testing.assert_allclose(v, visp_array(ref["v"]), rtol=1e-9, atol=1e-12, err_msg=c["name"])
+        np.testing.assert_allclose(
+            v, visp_array(ref["v"]), rtol=1e-9, atol=1e-12, err_msg=c["name"]
+        )
         tk = task_kinematics(cur[:, :2], 1.0 / cur[:, 2], q, np.zeros(6), FREE, des[:, :2])
         np.testing.assert_allclose(tk.e, visp_array(ref["e"]), atol=1e-15)
         assert tk.nu == pytest.approx(ref["e_norm"], rel=1e-14, abs=1e-300)
@@ -349,8 +354,13 @@ def test_closed_loop_classical_law_follows_eq13(scene_name, t_off, tu_off, u0):
     sc = square_scene() if scene_name == "square" else triangle_scene()
     log = []
     rk4_free_camera(
-        sc, offset_pose(sc, t_off, tu_off), u0, _law_accel(sc, lambda tk, t: classical_law(tk, G)),
-        t_end=4.0, dt=0.01, record=_record_into(log, sc),
+        sc,
+        offset_pose(sc, t_off, tu_off),
+        u0,
+        _law_accel(sc, lambda tk, t: classical_law(tk, G)),
+        t_end=4.0,
+        dt=0.01,
+        record=_record_into(log, sc),
     )
     t = np.array([x[0] for x in log])
     e = np.array([x[1].e for x in log])
@@ -365,8 +375,12 @@ def test_closed_loop_classical_law_generic_pose_is_only_approximate():
     sc = square_scene()
     log = []
     rk4_free_camera(
-        sc, offset_pose(sc, [0.03, -0.02, -0.08], [0.08, -0.05, 0.2]), np.zeros(6),
-        _law_accel(sc, lambda tk, t: classical_law(tk, G)), t_end=4.0, dt=0.02,
+        sc,
+        offset_pose(sc, [0.03, -0.02, -0.08], [0.08, -0.05, 0.2]),
+        np.zeros(6),
+        _law_accel(sc, lambda tk, t: classical_law(tk, G)),
+        t_end=4.0,
+        dt=0.02,
         record=_record_into(log, sc),
     )
     t = np.array([x[0] for x in log])
@@ -379,14 +393,14 @@ def test_closed_loop_classical_law_generic_pose_is_only_approximate():
 # r choices and the RK4 step: k_d2 J^T J reaches ~160 1/s on this scene, so (15) needs a
 # finer step than the others for the integration error to stay below the tolerance.
 R_CHOICES = {
-    "random": (lambda rnd: (lambda tk, t: rnd - 2.0 * tk.q_dot), 0.01),
+    "random": (lambda rnd: lambda tk, t: rnd - 2.0 * tk.q_dot, 0.01),
     "random_time_varying": (
-        lambda rnd: (lambda tk, t: rnd * np.sin(3 * t) - 1.0 * tk.q_dot),
+        lambda rnd: lambda tk, t: rnd * np.sin(3 * t) - 1.0 * tk.q_dot,
         0.01,
     ),
-    "r_active": (lambda rnd: (lambda tk, t: r_active(tk, G)), 0.01),
-    "r_align": (lambda rnd: (lambda tk, t: r_align(tk, G)), 0.004),
-    "r_blend": (lambda rnd: (lambda tk, t: r_blend(tk, G, 0.5)), 0.004),
+    "r_active": (lambda rnd: lambda tk, t: r_active(tk, G), 0.01),
+    "r_align": (lambda rnd: lambda tk, t: r_align(tk, G), 0.004),
+    "r_blend": (lambda rnd: lambda tk, t: r_blend(tk, G, 0.5), 0.004),
 }
 
 
@@ -399,8 +413,12 @@ def test_closed_loop_norm_law_follows_eq12_whatever_r(r_name, rng):
     u0 = np.array([0.01, -0.02, 0.01, 0.02, 0.03, -0.05])
     log = []
     rk4_free_camera(
-        sc, offset_pose(sc, [0.04, -0.03, -0.12], [0.12, -0.08, 0.35]), u0,
-        _law_accel(sc, lambda tk, t: norm_law(tk, G, r_fun(tk, t))), t_end=2.5, dt=dt,
+        sc,
+        offset_pose(sc, [0.04, -0.03, -0.12], [0.12, -0.08, 0.35]),
+        u0,
+        _law_accel(sc, lambda tk, t: norm_law(tk, G, r_fun(tk, t))),
+        t_end=2.5,
+        dt=dt,
         record=_record_into(log, sc),
     )
     t = np.array([x[0] for x in log])
@@ -418,9 +436,12 @@ def test_closed_loop_active_term_alone_increases_sigma2():
     sc = square_scene()
     log = []
     rk4_free_camera(
-        sc, offset_pose(sc, [0.02, -0.01, -0.1], [0.05, 0.02, 0.1]),
+        sc,
+        offset_pose(sc, [0.02, -0.01, -0.1], [0.05, 0.02, 0.1]),
         [0.02, -0.01, 0.01, 0.05, -0.02, 0.03],
-        _law_accel(sc, lambda tk, t: active_term(tk, G)[0]), t_end=0.2, dt=0.002,
+        _law_accel(sc, lambda tk, t: active_term(tk, G)[0]),
+        t_end=0.2,
+        dt=0.002,
         record=_record_into(log, sc),
     )
     t = np.array([x[0] for x in log])
@@ -442,8 +463,13 @@ def test_closed_loop_alignment_term_reduces_misalignment():
     def run(r_fun):
         log = []
         rk4_free_camera(
-            sc, M0, u0, _law_accel(sc, lambda tk, t: norm_law(tk, G, r_fun(tk))), t_end=1.0,
-            dt=0.004, record=_record_into(log, sc),
+            sc,
+            M0,
+            u0,
+            _law_accel(sc, lambda tk, t: norm_law(tk, G, r_fun(tk))),
+            t_end=1.0,
+            dt=0.004,
+            record=_record_into(log, sc),
         )
         return np.array([x[0] for x in log]), log
 

@@ -69,9 +69,7 @@ def test_stacked_interaction_matrix_matches_visp_servo_cases():
 def test_reference_scene_matches_visp_setup():
     data = load_visp("interaction_cases.json")
     sc = square_scene()
-    np.testing.assert_allclose(
-        np.asarray(data["setup"]["object_points"], float), sc.P_w, atol=0.0
-    )
+    np.testing.assert_allclose(np.asarray(data["setup"]["object_points"], float), sc.P_w, atol=0.0)
     des = visp_array(data["servo_cases"][0]["desired"])
     np.testing.assert_allclose(sc.s_star, des[:, :2], atol=1e-15)
     np.testing.assert_allclose(1.0 / sc.chi_star, des[:, 2], atol=1e-15)
@@ -118,16 +116,12 @@ def test_sfm_form_decomposition(rng):
         np.testing.assert_allclose(sd.ravel(), L @ u, atol=1e-14)
         np.testing.assert_allclose(omega(s, np.zeros(3)), 0.0)
         # f_m is the rotational part: L with zero translation
-        np.testing.assert_allclose(
-            f_m(s, u[3:]).ravel(), L @ np.r_[0, 0, 0, u[3:]], atol=1e-14
-        )
+        np.testing.assert_allclose(f_m(s, u[3:]).ravel(), L @ np.r_[0, 0, 0, u[3:]], atol=1e-14)
         # block diagonal Omega
         Ob = omega_block(s, u[:3])
         assert Ob.shape == (4, 8)
         np.testing.assert_allclose(Ob @ s.ravel(), np.einsum("ij,ij->i", om, s), atol=1e-14)
-        np.testing.assert_allclose(
-            (Ob.T @ chi), (om * chi[:, None]).ravel(), atol=1e-14
-        )
+        np.testing.assert_allclose((Ob.T @ chi), (om * chi[:, None]).ravel(), atol=1e-14)
 
 
 def test_flat_and_stacked_inputs_agree(rng):
@@ -179,7 +173,7 @@ def test_interaction_matrix_dot_along_arbitrary_rates(rng):
     sd = rng.normal(size=(4, 2))
     cd = rng.normal(size=4)
     h = 1e-6
-    fd = (interaction_matrix(s + h * sd, chi + h * cd) - interaction_matrix(s - h * sd, chi - h * cd))
+    fd = interaction_matrix(s + h * sd, chi + h * cd) - interaction_matrix(s - h * sd, chi - h * cd)
     np.testing.assert_allclose(interaction_matrix_dot(s, chi, sd, cd), fd / (2 * h), atol=1e-8)
 
 

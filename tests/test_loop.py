@@ -212,7 +212,10 @@ def test_bad_constructor_inputs():
         (lambda: ServoLoop(FREE, sc.s_star, z_hat0=[0.2, 0.3]), "z_hat0"),
         (lambda: ServoLoop(FREE, sc.s_star, depth_source="oracle"), "depth_source"),
         (lambda: ServoLoop(FREE, sc.s_star, depth_source="desired"), "chi_star"),
-        (lambda: ServoLoop(FREE, sc.s_star, depth_source="desired", chi_star=-sc.chi_star), "chi_star"),
+        (
+            lambda: ServoLoop(FREE, sc.s_star, depth_source="desired", chi_star=-sc.chi_star),
+            "chi_star",
+        ),
         (lambda: ServoLoop(FREE, sc.s_star, chi_star=sc.chi_star[:3]), "chi_star"),
         (lambda: ServoLoop(FREE, sc.s_star, velocity_feedback="estimated"), "velocity_feedback"),
     ]

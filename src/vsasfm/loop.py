@@ -137,7 +137,7 @@ class ServoLoop:
     def reset(
         self, t: float, s: ArrayLike, q: ArrayLike, q_dot: ArrayLike | None = None
     ) -> None:
-        """Start at time ``t`` with the first measurement ``s`` and the robot at rest or ``q_dot``."""
+        """Start at ``t`` with the first measurement ``s``, the robot at rest or at ``q_dot``."""
         p = as_points(s, "s", self.n_points)
         self.state: ObserverState = self.observer.init(p, self.chi_hat0)
         self.s_bar = p.copy()
@@ -216,7 +216,9 @@ class ServoLoop:
             assert self.chi_star is not None
             chi_ctrl = self.chi_star
         qd_law = q_dot_cmd if self.velocity_feedback == "commanded" else qd_meas
-        out = self.controller.compute(s_bar, chi_ctrl, qv, qd_law, self.robot, self.s_star, self.phase)
+        out = self.controller.compute(
+            s_bar, chi_ctrl, qv, qd_law, self.robot, self.s_star, self.phase
+        )
         u_next = self.robot.camera_jacobian(qv) @ qd_meas
         self.state, self.s_bar, self.q_dot_cmd = state, s_bar, q_dot_cmd
         self.phase = out.phase

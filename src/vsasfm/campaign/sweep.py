@@ -76,7 +76,6 @@ loses only the tasks in flight.
 
 from __future__ import annotations
 
-import argparse
 import copy
 import itertools
 import json
@@ -84,7 +83,6 @@ import logging
 import math
 import os
 import re
-import sys
 import time
 import tomllib
 import traceback
@@ -889,36 +887,3 @@ def _same_float(a: Any, b: Any) -> bool:
     if a is None or b is None:
         return a is None and b is None
     return bool(abs(float(a) - float(b)) <= 1e-12 * max(1.0, abs(float(b))))
-
-
-# ----------------------------------------------------------------------------- CLI
-def main(argv: list[str] | None = None) -> int:
-    """``sweep FILE --out DIR [--workers N] [--scheduler ADDR] [--resume]`` or
-    ``--replay RUN_ID --out DIR [--dest DIR]``; exit code 2 on a configuration error."""
-    ap = argparse.ArgumentParser(prog="vsasfm-sweep", description=__doc__.split("\n")[0])
-    ap.add_argument("sweep", nargs="?", help="sweep TOML file")
-    ap.add_argument("--out", required=True, help="sweep directory")
-    ap.add_argument("--workers", type=int, default=None)
-    ap.add_argument("--scheduler", default=None, help="tcp://HOST:PORT of a Dask scheduler")
-    ap.add_argument("--resume", action="store_true")
-    ap.add_argument("--no-progress", action="store_true")
-    ap.add_argument("--no-report", action="store_true")
-    ap.add_argument("--replay", metavar="RUN_ID", default=None)
-    ap.add_argument("--dest", default=None, help="run directory written by --replay")
-    a = ap.parse_args(argv)
-    try:
-        if a.replay:
-            res = replay(a.out, a.replay, a.dest)
-            print(json.dumps({"run_id": a.replay, "end_reason": res.summary["end_reason"],
-                              "matches_sweep": res.extras["matches_sweep"]}))
-            return 0
-        if not a.sweep:
-            raise ConfigError("sweep: a sweep file is required")
-        df = run_sweep(a.sweep, a.out, workers=a.workers, scheduler=a.scheduler,
-                       resume=a.resume, progress=not a.no_progress, report=not a.no_report)
-    except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    n_ok = int(df["success"].sum()) if len(df) else 0
-    print(f"{len(df)} runs, {n_ok} successful -> {a.out}")
-    return 0

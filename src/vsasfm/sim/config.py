@@ -68,6 +68,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                  _vf_chk, _vf_allowed),
         "stop_nu": Key(float, 0.0, "end the run early once nu stays below this (0: never)",
                        _nonneg, ">= 0"),
+        "engine": Key(str, "fast", "fast: fused numba loop when eligible (kinematic plant, "
+                      "ideal/camera sensing); reference: the NumPy loop",
+                      *_choice("fast", "reference")),
     },
     "robot": {
         "name": Key(str, "gantry", "robot carrying the camera", _robot_chk, _robot_allowed),

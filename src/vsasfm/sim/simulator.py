@@ -154,6 +154,11 @@ def simulate(
 ) -> RunResult:
     """Run one closed-loop simulation of a resolved configuration (see module docstring)."""
     cfg = load() if cfg is None else cfg
+    if (cfg["run"].get("engine", "fast") == "fast" and cfg["robot"]["plant"] == "kinematic"
+            and cfg["sensing"]["mode"] in ("ideal", "camera")):
+        from ..fast.sim import simulate_fast  # numba: imported only when used
+
+        return simulate_fast(cfg, name=name, progress=progress, scene=scene)
     run = cfg["run"]
     scene = build_scene(cfg) if scene is None else scene
     robot = scene.robot
@@ -188,13 +193,15 @@ def simulate(
         wMc = robot.camera_pose(q)
         s, chi, Z = scene.features(wMc)
         if np.any(Z <= Z_MIN):
-            end_reason, end_detail = "point_behind_camera", f"point(s) {np.where(Z <= Z_MIN)[0].tolist()}"
+            end_reason = "point_behind_camera"
+            end_detail = f"point(s) {np.where(Z <= Z_MIN)[0].tolist()}"
             break
         uv = K.normalized_to_pixel(s)
         out_img = ((uv[:, 0] < margin) | (uv[:, 0] > K.width - 1 - margin)
                    | (uv[:, 1] < margin) | (uv[:, 1] > K.height - 1 - margin))
         if np.any(out_img):
-            end_reason, end_detail = "feature_out_of_image", f"point(s) {np.where(out_img)[0].tolist()}"
+            end_reason = "feature_out_of_image"
+            end_detail = f"point(s) {np.where(out_img)[0].tolist()}"
             break
         try:
             meas = sensor.measure(k, wMc, s)

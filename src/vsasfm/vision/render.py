@@ -192,6 +192,8 @@ def _make_renderer(model: Any, height: int, width: int) -> Any:
             raise RenderBackendError(_BACKEND_FAILURE)
     try:
         return mujoco.Renderer(model, height=height, width=width)
+    except ValueError:  # argument errors (image larger than the framebuffer): not the backend
+        raise
     except Exception as exc:  # GL context creation: ImportError, RuntimeError, FatalError...
         _BACKEND_FAILURE = (
             f"cannot create an offscreen OpenGL context with MUJOCO_GL="

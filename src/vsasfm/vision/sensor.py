@@ -40,7 +40,8 @@ class ImageSensor:
         self.control_hz = int(cfg["run"]["control_hz"])
         self.fps = Fraction(se["fps"]).limit_denominator(10_000)
         self.latency_ticks = int(latency_ticks)
-        self.renderer = TargetRenderer(intrinsics, scene.wMo, half_side=0.5 * cfg["scene"]["side_m"],
+        self.renderer = TargetRenderer(intrinsics, scene.wMo,
+                                       half_side=0.5 * cfg["scene"]["side_m"],
                                        noise_std=se["image_noise"], blur_sigma=se["blur_px"],
                                        rng=rng)
         self.tracker = DotTracker(4)

@@ -17,8 +17,10 @@ clipped to ``[0, 1]``, where ``I_dot`` / ``I_bg`` are the median gray levels of 
 of a ring of background around the band. With an anti-aliased (or optically blurred) image
 that fraction is the pixel's area coverage, so the centroid is that of the continuous dot
 region; the binary centroid instead snaps every edge pixel to 0 or 1. Measured in
-``tests/test_vision.py`` on supersampled synthetic disks: weighted <= 0.01 px, binary ~0.05
-px (max abs error, r = 12 px, no noise).
+``tests/test_vision.py`` on 16x16-supersampled synthetic disks of radius 6-24 px, no noise:
+weighted max error 0.002-0.004 px, binary 0.05-0.12 px; with Gaussian noise of sigma 2 / 5 /
+10 gray levels (contrast 170, blur 0.7 px, r = 12 px) the weighted rms error is 0.005 / 0.010
+/ 0.019 px.
 
 *Tracking* (:meth:`DotTracker.track`): each dot is searched in a window centred on its
 predicted position (previous position + previous displacement; constant velocity), of half

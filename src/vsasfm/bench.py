@@ -1,0 +1,370 @@
+"""``vsasfm bench``: time the hot path (medians after warm-up) against the NumPy reference.
+
+Measured quantities (all medians over ``repeat`` repetitions, after a warm-up that also
+loads or compiles the numba kernels):
+
+- ``observer_step_us``: one step of [P] Eq. (2) for 4 points (Euler, the default), timed
+  as a compiled loop of many calls cycling over 64 random states, divided by the calls
+  (no Python call overhead in the figure);
+- ``controller_step_us`` per phase 1/2/3: one controller evaluation for 4 points on the
+  Afma6 gantry *including* ``L_s``, ``L_s_dot``, ``J_C``, ``J_C_dot`` (phases 1, 2: norm
+  law (10) with ``r`` of (16); phase 3: law (9) with the pseudo-inverse), same method;
+- ``loop_tick_us``: one full closed-loop tick of the fused simulator (camera pose,
+  projection, checks, sensing, observer, predictor, controller, command integration and
+  hold, plant integration, trace row), as *total fused-run time / ticks* of the paper's
+  case 1 (default scenario, ideal sensing, 30 s); ``loop_tick_single_us`` times single
+  ticks (``run_ticks(k, k+1)``) minus the cost of an empty call, median over the run;
+  ``loop_tick_camera_us``: the same as ``loop_tick_us`` with camera sensing (30 fps,
+  noise, 10 ms latency);
+- ``simulate_tick_us``: ``simulate()`` wall time / ticks (adds scene, inverse kinematics,
+  trace dictionary);
+- ``paper_ideal_s``: wall time of the six runs of ``CASE_SPECS`` (default scenario,
+  ``sensing.mode = "ideal"``, 30 s each), simulation only (no metrics, files, figures);
+- ``baseline_loop_tick_us``: the same tick in the straightforward NumPy implementation,
+  which *is* the reference ``simulate()`` (``run.engine = "reference"``): its wall time /
+  ticks over the first ``baseline_s`` seconds of case 1; ``speedup`` divides it by the
+  fused per-tick time over the same window;
+- ``first_run_overhead_s``: in a fresh Python process, the extra wall time of the first
+  fast run over a second identical one (numba import + loading the cached kernels), with
+  the import and run times beside it;
+- ``cli_help_s``: ``vsasfm --help`` wall time in a subprocess (and whether importing
+  ``vsasfm.cli`` pulls numba or matplotlib in).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+#: Bars of issue #5 (2-core machine).
+BARS = {
+    "observer_plus_controller_us": 5.0,
+    "loop_tick_us": 10.0,
+    "paper_ideal_s": 3.0,
+    "first_run_overhead_s": 3.0,
+    "cli_help_s": 0.5,
+}
+
+_DEFAULT_SCENARIO = Path(__file__).resolve().parent / "configs" / "default.toml"
+
+
+def _config(overrides: list[str]) -> dict[str, Any]:
+    from .sim.config import load
+
+    path = _DEFAULT_SCENARIO if _DEFAULT_SCENARIO.is_file() else None
+    return load(path, overrides=overrides)
+
+
+def _median_time(fn, repeat: int) -> float:
+    ts = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts)
+
+
+# ----------------------------------------------------------------------------- kernels
+def _random_states(K: int, seed: int = 0) -> dict[str, Any]:
+    """K random states of the gantry scene of the default scenario (4 points)."""
+    import numpy as np
+
+    from .sim.scene import build_scene
+
+    cfg = _config(['sensing.mode="ideal"'])
+    scene = build_scene(cfg)
+    robot = scene.robot
+    rng = np.random.default_rng(seed)
+    N = scene.points_w.shape[0]
+    S = np.empty((K, N, 2))
+    Chi = np.empty((K, N))
+    Q = np.empty((K, 6))
+    Qd = np.empty((K, 6))
+    for j in range(K):
+        while True:
+            q = scene.q0 + rng.normal(0.0, 0.03, 6)
+            s, chi, Z = scene.features(robot.camera_pose(q))
+            if np.all(Z > 0.05):
+                break
+        S[j] = s
+        Chi[j] = chi * rng.uniform(0.5, 2.0, N)
+        Q[j] = q
+        Qd[j] = rng.normal(0.0, 0.05, 6)
+    S_hat = S + rng.normal(0.0, 1e-3, S.shape)
+    U = rng.normal(0.0, 0.1, (K, 6))
+    return {"scene": scene, "cfg": cfg, "S": S, "Chi": Chi, "Q": Q, "Qd": Qd, "S_hat": S_hat,
+            "U": U}
+
+
+def _bench_kernels(repeat: int, n_iter: int = 20000) -> dict[str, float]:
+    import numpy as np
+
+    from . import fast
+    from .control.gains import Gains
+    from .estimation.observer import ActiveSfMObserver
+
+    K = fast.kernels
+    st = _random_states(64)
+    scene = st["scene"]
+    N = st["S"].shape[1]
+    op, h_mode, integ = fast.pack_observer(ActiveSfMObserver())
+    rp = fast.pack_robot(scene.robot)
+    g = fast.pack_gains(Gains())
+    s_star = np.ascontiguousarray(scene.s_star, dtype=np.float64)
+    s_out = np.empty((N, 2))
+    c_out = np.empty(N)
+    out: dict[str, float] = {}
+
+    def obs():
+        K.bench_observer(n_iter, st["S_hat"], st["Chi"], st["S"], st["U"], 1e-3, op, h_mode,
+                         integ, s_out, c_out)
+
+    obs()  # warm-up (cache load / compilation)
+    out["observer_step_us"] = _median_time(obs, repeat) / n_iter * 1e6
+    wk = np.zeros(K.controller_workspace_size(N, 6))
+    qdd = np.empty(6)
+    diag = np.empty(K.D_SIZE)
+    for phase in (1, 2, 3):
+        # strategy "classical" keeps the phase given (no transition), as the reference's
+        # SecondOrderController(strategy="classical").compute(..., phase=p) does.
+        def ctl(phase=phase):
+            K.bench_controller(n_iter, st["S"], st["Chi"], st["Q"], st["Qd"], s_star, phase,
+                               K.STRAT_CLASSICAL, False, g, rp, wk, qdd, diag)
+
+        ctl()
+        out[f"controller_step_phase{phase}_us"] = _median_time(ctl, repeat) / n_iter * 1e6
+    out["controller_step_us"] = max(out[f"controller_step_phase{p}_us"] for p in (1, 2, 3))
+    out["observer_plus_controller_us"] = out["observer_step_us"] + out["controller_step_us"]
+    return out
+
+
+# ----------------------------------------------------------------------------- loop
+def _bench_loop(repeat: int, baseline_s: float) -> dict[str, float]:
+    from .fast.sim import FastRun
+    from .sim.scene import build_scene
+    from .sim.simulator import CASE_SPECS, simulate
+
+    out: dict[str, float] = {}
+    cfg = _config(['sensing.mode="ideal"', 'run.case="case1"'])
+    scene = build_scene(cfg)
+    FastRun(cfg, scene).advance(10)  # warm-up
+
+    def fused(c: dict[str, Any]) -> tuple[float, int]:
+        ts = []
+        n = 0
+        for _ in range(repeat):
+            fr = FastRun(c, scene)
+            t0 = time.perf_counter()
+            n = fr.advance(fr.n_ticks + 1)
+            ts.append(time.perf_counter() - t0)
+        return statistics.median(ts), n
+
+    t, n = fused(cfg)
+    out["loop_tick_us"] = t / n * 1e6
+    out["loop_ticks"] = n
+    cam = _config(['sensing.mode="camera"', 'run.case="case1"'])
+    t, n = fused(cam)
+    out["loop_tick_camera_us"] = t / n * 1e6
+    # single ticks: run_ticks(k, k+1) minus an empty call run_ticks(k, k)
+    fr = FastRun(cfg, scene)
+    one: list[float] = []
+    empty: list[float] = []
+    pc = time.perf_counter
+    while not fr.done:
+        t0 = pc()
+        fr.advance(0)
+        t1 = pc()
+        fr.advance(1)
+        t2 = pc()
+        empty.append(t1 - t0)
+        one.append(t2 - t1)
+    out["loop_tick_single_us"] = (statistics.median(one) - statistics.median(empty)) * 1e6
+    out["loop_call_overhead_us"] = statistics.median(empty) * 1e6
+    # simulate() per tick (Python setup included)
+    ts = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        r = simulate(cfg, scene=scene)
+        ts.append(time.perf_counter() - t0)
+    out["simulate_tick_us"] = statistics.median(ts) / r.summary["n_ticks"] * 1e6
+
+    # the paper's six runs, ideal sensing, simulation only
+    def paper() -> None:
+        sc = build_scene(cfg)
+        for case in CASE_SPECS:
+            c = {k: dict(v) for k, v in cfg.items()}
+            c["run"]["case"] = case
+            simulate(c, name=case, scene=sc)
+
+    out["paper_ideal_s"] = _median_time(paper, repeat)
+    # NumPy baseline = the reference simulate(), over the first baseline_s seconds
+    short = {k: dict(v) for k, v in cfg.items()}
+    short["run"]["duration_s"] = baseline_s
+    ref = {k: dict(v) for k, v in short.items()}
+    ref["run"]["engine"] = "reference"
+    ts = []
+    for _ in range(max(1, min(repeat, 3))):
+        t0 = time.perf_counter()
+        rr = simulate(ref, scene=scene)
+        ts.append(time.perf_counter() - t0)
+    out["baseline_loop_tick_us"] = statistics.median(ts) / rr.summary["n_ticks"] * 1e6
+    t, n = fused(short)
+    out["loop_tick_same_window_us"] = t / n * 1e6
+    out["speedup"] = out["baseline_loop_tick_us"] / out["loop_tick_same_window_us"]
+    out["baseline_s"] = baseline_s
+    return out
+
+
+# ----------------------------------------------------------------------------- processes
+_FRESH = r"""
+import json, time
+t0 = time.perf_counter()
+from vsasfm.sim.config import load
+from vsasfm.sim.simulator import simulate
+t1 = time.perf_counter()
+cfg = load({path!r}, overrides=['sensing.mode="ideal"', 'run.duration_s=1.0'])
+r = simulate(cfg)
+t2 = time.perf_counter()
+r = simulate(cfg)
+t3 = time.perf_counter()
+assert r.extras.get("engine") == "fast"
+print(json.dumps({{"import_s": t1 - t0, "first_run_s": t2 - t1, "warm_run_s": t3 - t2}}))
+"""
+
+
+def _bench_processes(repeat: int) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    path = str(_DEFAULT_SCENARIO) if _DEFAULT_SCENARIO.is_file() else None
+    code = _FRESH.format(path=path)
+    rows = []
+    walls = []
+    for _ in range(max(1, min(repeat, 3))):
+        t0 = time.perf_counter()
+        res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             check=True)
+        walls.append(time.perf_counter() - t0)
+        rows.append(json.loads(res.stdout.strip().splitlines()[-1]))
+    for key in ("import_s", "first_run_s", "warm_run_s"):
+        out[f"fresh_{key}"] = statistics.median(r[key] for r in rows)
+    out["first_run_overhead_s"] = statistics.median(r["first_run_s"] - r["warm_run_s"]
+                                                    for r in rows)
+    out["fresh_process_wall_s"] = statistics.median(walls)
+    exe = shutil.which("vsasfm")
+    cmd = [exe, "--help"] if exe else [sys.executable, "-m", "vsasfm.cli", "--help"]
+    helps = []
+    ok = True
+    for _ in range(max(3, repeat)):
+        t0 = time.perf_counter()
+        res = subprocess.run(cmd, capture_output=True, text=True)
+        helps.append(time.perf_counter() - t0)
+        ok = ok and res.returncode == 0
+    out["cli_help_s"] = statistics.median(helps)
+    out["cli_help_ok"] = ok
+    t = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", "pass"], check=True)
+        t.append(time.perf_counter() - t0)
+    out["python_startup_s"] = statistics.median(t)
+    res = subprocess.run(
+        [sys.executable, "-c", "import sys, vsasfm.cli; "
+         "print(int('numba' in sys.modules), int('matplotlib' in sys.modules))"],
+        capture_output=True, text=True)
+    if res.returncode == 0:
+        nb, mpl = res.stdout.split()
+        out["cli_imports_numba"] = bool(int(nb))
+        out["cli_imports_matplotlib"] = bool(int(mpl))
+    return out
+
+
+# ----------------------------------------------------------------------------- entry points
+def run_bench(json_out: bool = False, repeat: int = 5, baseline_s: float = 2.0,
+              processes: bool = True) -> dict[str, Any]:
+    """Run the benchmark, print a table (or JSON with ``json_out``), return the numbers.
+
+    Parameters
+    ----------
+    json_out : bool
+        Print one JSON object instead of the table.
+    repeat : int
+        Repetitions of every timing (medians are reported).
+    baseline_s : float
+        Simulated seconds of the NumPy reference run used as the baseline.
+    processes : bool
+        Also time a fresh process and ``vsasfm --help`` (subprocesses).
+    """
+    import os
+    import platform
+
+    repeat = max(1, int(repeat))
+    res: dict[str, Any] = {}
+    res.update(_bench_kernels(repeat))
+    res.update(_bench_loop(repeat, baseline_s))
+    if processes:
+        res.update(_bench_processes(repeat))
+    res["bars"] = {k: {"value": res[k], "bar": v, "ok": bool(res[k] <= v)}
+                   for k, v in BARS.items() if k in res}
+    import numba
+    import numpy
+
+    res["machine"] = {"cpus": os.cpu_count(), "python": platform.python_version(),
+                      "numpy": numpy.__version__, "numba": numba.__version__,
+                      "repeat": repeat,
+                      "baseline": "reference NumPy simulate() (run.engine='reference')"}
+    if json_out:
+        print(json.dumps(res, indent=2))
+    else:
+        print(format_table(res))
+    return res
+
+
+def format_table(res: dict[str, Any]) -> str:
+    rows = [
+        ("observer_step_us", "observer step, 4 points (Euler)", "us"),
+        ("controller_step_phase1_us", "controller phase 1 (10)+(16), incl. L, L_dot, J_C, J_C_dot",
+         "us"),
+        ("controller_step_phase2_us", "controller phase 2 (10)+(16)", "us"),
+        ("controller_step_phase3_us", "controller phase 3 (9) with J^+", "us"),
+        ("observer_plus_controller_us", "observer + controller (worst phase)", "us"),
+        ("loop_tick_us", "fused loop tick (case 1, ideal, 30 s run / ticks)", "us"),
+        ("loop_tick_single_us", "fused loop tick, single-tick calls - empty call", "us"),
+        ("loop_tick_camera_us", "fused loop tick (case 1, camera sensing)", "us"),
+        ("simulate_tick_us", "simulate() incl. setup / ticks", "us"),
+        ("paper_ideal_s", "six paper runs, ideal sensing, 30 s each", "s"),
+        ("baseline_loop_tick_us", "NumPy reference simulate() / ticks", "us"),
+        ("loop_tick_same_window_us", "fused tick over the same window", "us"),
+        ("speedup", "baseline / fused tick", "x"),
+        ("first_run_overhead_s", "fresh process: first run - second run", "s"),
+        ("fresh_import_s", "fresh process: import vsasfm.sim.simulator", "s"),
+        ("fresh_first_run_s", "fresh process: first 1 s run (numba import + cache)", "s"),
+        ("cli_help_s", "vsasfm --help", "s"),
+        ("python_startup_s", "python -c pass", "s"),
+    ]
+    bars = res.get("bars", {})
+    lines = [f"{'quantity':<62} {'median':>10}  {'bar':>8}  ok"]
+    for key, label, unit in rows:
+        if key not in res:
+            continue
+        v = res[key]
+        b = bars.get(key)
+        bar = f"<= {b['bar']:g}" if b else ""
+        ok = ("yes" if b["ok"] else "NO") if b else ""
+        val = f"{v:.2f}{unit}" if unit != "x" else f"{v:.0f}x"
+        lines.append(f"{label:<62} {val:>10}  {bar:>8}  {ok}")
+    for k in ("cli_imports_numba", "cli_imports_matplotlib"):
+        if k in res:
+            lines.append(f"{k}: {res[k]}")
+    return "\n".join(lines)
+
+
+def main(json_out: bool = False, repeat: int = 5) -> int:
+    """CLI entry (``vsasfm bench [--json]``); returns 0 (missed bars are reported, not failed:
+    timings depend on the machine and its load)."""
+    run_bench(json_out=json_out, repeat=repeat)
+    return 0

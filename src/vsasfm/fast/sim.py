@@ -1,0 +1,258 @@
+"""The fused closed-loop simulation: one compiled loop per run (kinematic plant).
+
+:func:`simulate_fast` is :func:`vsasfm.sim.simulator.simulate` for ``robot.plant =
+"kinematic"`` and ``sensing.mode in ("ideal", "camera")``, with the same schedule and
+results (trace columns, summary keys, end reasons):
+
+- integer ticks ``k``, ``t = k / control_hz``; the velocity command is held for
+  ``control_hz / command_hz`` ticks (100 Hz zero-order hold);
+- camera frames captured at ``ceil(k control_hz / fps)`` (exact integer arithmetic, via
+  :meth:`vsasfm.sim.sensing.CameraSensor.capture_tick`), delivered ``latency`` ticks later.
+  The pixel noise of every frame of the run is drawn *beforehand* by NumPy from the very
+  Generator the reference sensor uses (``default_rng(run.seed)``, one ``(N, 2)`` standard
+  normal block per frame, the same stream as the reference's frame-by-frame draws), so the
+  measurements are bit-identical;
+- the loop (observer, feature predictor between frames, latency compensation, controller,
+  Euler integration of ``q_ddot``) exactly as :class:`vsasfm.loop.ServoLoop`;
+- the same fault checks: ``point_behind_camera``, ``feature_out_of_image``,
+  ``joint_limit``, ``numerical_fault``; otherwise ``completed`` / ``converged``.
+
+Parameters are taken from the reference objects built by
+:func:`vsasfm.sim.simulator.make_loop` (same validation, same defaults). The per-tick work
+is :func:`vsasfm.fast.kernels.run_ticks`; :class:`FastRun` keeps its state so that a run
+can also be advanced in pieces (used by the benchmark to time single ticks).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from ..sim.scene import Scene, build_scene
+from ..sim.simulator import (
+    CASE_SPECS,
+    Z_MIN,
+    RunResult,
+    intrinsics_of,
+    make_loop,
+    make_sensor,
+    trace_columns,
+)
+from . import kernels as K
+from . import pack_gains, pack_observer, pack_robot, strategy_code
+
+_END_REASON = {
+    K.END_COMPLETED: "completed",
+    K.END_CONVERGED: "converged",
+    K.END_BEHIND: "point_behind_camera",
+    K.END_OUT_OF_IMAGE: "feature_out_of_image",
+    K.END_JOINT_LIMIT: "joint_limit",
+    K.END_NONFINITE_QDD: "numerical_fault",
+    K.END_NONFINITE_Q: "numerical_fault",
+    K.END_NONFINITE_S: "numerical_fault",
+    K.END_NONFINITE_CHI: "numerical_fault",
+    K.END_NONFINITE_QDOT: "numerical_fault",
+}
+_FAULT_DETAIL = {
+    K.END_NONFINITE_QDD: "controller produced a non-finite q_ddot",
+    K.END_NONFINITE_Q: "non-finite joint configuration",
+    K.END_NONFINITE_S: "s: contains NaN or infinite values",
+    K.END_NONFINITE_CHI: "chi_hat: contains NaN or infinite values",
+}
+
+
+def eligible(cfg: dict[str, dict[str, Any]]) -> bool:
+    """Whether :func:`simulate_fast` covers this configuration (engine choice aside)."""
+    return (cfg["robot"]["plant"] == "kinematic"
+            and cfg["sensing"]["mode"] in ("ideal", "camera"))
+
+
+def _f64(a: Any) -> np.ndarray:
+    return np.array(a, dtype=np.float64, order="C")  # writable C-contiguous copy
+
+
+class FastRun:
+    """State and constants of one fused run; :meth:`advance` runs ticks in place."""
+
+    def __init__(self, cfg: dict[str, dict[str, Any]], scene: Scene | None = None) -> None:
+        if not eligible(cfg):
+            raise ValueError("fast engine: needs robot.plant='kinematic' and sensing.mode in "
+                             "('ideal', 'camera')")
+        run = cfg["run"]
+        self.cfg = cfg
+        self.scene = scene = build_scene(cfg) if scene is None else scene
+        robot = scene.robot
+        loop = make_loop(cfg, scene)  # the reference objects: validated parameters
+        self.loop = loop
+        spec = CASE_SPECS[run["case"]]
+        se = cfg["sensing"]
+        hz = int(run["control_hz"])
+        self.hz = hz
+        self.n_ticks = n_ticks = int(round(run["duration_s"] * hz))
+        N = scene.points_w.shape[0]
+        n = robot.n_dof
+        self.columns = trace_columns(N, n)
+        # ---- sensing schedule and noise (drawn beforehand from the reference Generator)
+        mode = se["mode"]
+        sensor = make_sensor(cfg, scene)
+        if mode == "camera":
+            caps = []
+            f = 0
+            while True:
+                c = sensor.capture_tick(f)
+                if c > n_ticks:
+                    break
+                caps.append(c)
+                f += 1
+            cap = np.array(caps, dtype=np.int64)
+            F = cap.shape[0]
+            lat = int(sensor.latency_ticks)
+            has_noise = sensor.noise_px > 0.0
+            noise = np.zeros((F, N, 2))
+            if has_noise:
+                nz = sensor.rng.standard_normal((F, N, 2)) * sensor.noise_px
+                noise[:, :, 0] = nz[:, :, 0] / sensor.K.px
+                noise[:, :, 1] = nz[:, :, 1] / sensor.K.py
+        else:
+            cap = np.zeros(0, dtype=np.int64)
+            F = 0
+            lat = 0
+            has_noise = False
+            noise = np.zeros((0, N, 2))
+        K_int = intrinsics_of(cfg)
+        margin = float(se["margin_px"])
+        # ---- packed constants
+        ctrl = loop.controller
+        strat, skip2 = strategy_code(ctrl)
+        op, h_mode, integ = pack_observer(loop.observer)
+        depth = {"observer": K.DEPTH_OBSERVER, "true": K.DEPTH_TRUE,
+                 "desired": K.DEPTH_DESIRED}[loop.depth_source]
+        velfb = K.VELFB_COMMANDED if loop.velocity_feedback == "commanded" else K.VELFB_MEASURED
+        self.rp = pack_robot(robot)
+        ic = np.zeros(K.IC_SIZE, dtype=np.int64)
+        ic[K.IC_KIND] = int(self.rp[K.R_KIND])
+        ic[K.IC_STRATEGY] = strat
+        ic[K.IC_SKIP2] = int(skip2)
+        ic[K.IC_HMODE] = h_mode
+        ic[K.IC_INTEG] = integ
+        ic[K.IC_DEPTH] = depth
+        ic[K.IC_VELFB] = velfb
+        ic[K.IC_CMD_EVERY] = hz // int(run["command_hz"])
+        ic[K.IC_HZ] = hz
+        ic[K.IC_NTICKS] = n_ticks
+        ic[K.IC_LAT] = lat
+        ic[K.IC_MODE] = K.MODE_CAMERA if mode == "camera" else K.MODE_IDEAL
+        ic[K.IC_NOISE] = int(has_noise)
+        fc = np.zeros(K.FC_SIZE)
+        fc[K.FC_ZMIN] = Z_MIN
+        fc[K.FC_MARGIN] = margin
+        fc[K.FC_WLIM] = K_int.width - 1 - margin
+        fc[K.FC_HLIM] = K_int.height - 1 - margin
+        fc[K.FC_U0] = K_int.u0
+        fc[K.FC_V0] = K_int.v0
+        fc[K.FC_PX] = K_int.px
+        fc[K.FC_PY] = K_int.py
+        fc[K.FC_STOPNU] = float(run["stop_nu"])
+        fc[K.FC_DT] = 1.0 / hz
+        self.ic, self.fc = ic, fc
+        self.g = pack_gains(ctrl.gains)
+        self.op = op
+        chi_star = loop.chi_star if loop.chi_star is not None else scene.chi_star
+        self.const = (ic, fc, self.rp, self.g, op, _f64(scene.points_w), _f64(scene.s_star),
+                      _f64(chi_star), _f64(loop.chi_hat0), cap, noise)
+        # ---- evolving state
+        self.fb = np.zeros((F, N, 2))
+        self.q = _f64(scene.q0)
+        self.qd_app = np.zeros(n)
+        self.s_hat = np.zeros((N, 2))
+        self.chi_hat = np.zeros(N)
+        self.s_bar = np.zeros((N, 2))
+        self.qd_cmd = np.zeros(n)
+        self.u_prev = np.zeros(6)
+        self.qdd_prev = np.zeros(n)
+        self.last_meas = np.zeros((N, 2))
+        self.st_f = np.zeros(1)
+        self.st_i = np.zeros(K.SI_SIZE, dtype=np.int64)
+        self.wk = np.zeros(K.sim_workspace_size(N, n, robot.nq))
+        self.buf = np.full((n_ticks + 1, len(self.columns)), np.nan)
+        self.k = 0
+        self.code = K.END_NONE
+
+    @property
+    def done(self) -> bool:
+        return self.code != K.END_NONE
+
+    def advance(self, n_ticks: int) -> int:
+        """Run up to ``n_ticks`` more ticks (fewer if the run ends); returns the new ``k``."""
+        if self.done:
+            return self.k
+        k1 = min(self.k + int(n_ticks), self.n_ticks + 1)
+        k_end, code = K.run_ticks(self.k, k1, *self.const, self.fb, self.q, self.qd_app,
+                                  self.s_hat, self.chi_hat, self.s_bar, self.qd_cmd,
+                                  self.u_prev, self.qdd_prev, self.last_meas, self.st_f,
+                                  self.st_i, self.wk, self.buf)
+        self.k = int(k_end)
+        self.code = int(code)
+        return self.k
+
+    def end_detail(self) -> str:
+        code = self.code
+        if code in _FAULT_DETAIL:
+            return _FAULT_DETAIL[code]
+        if code == K.END_NONFINITE_QDOT:
+            n = self.loop.robot.n_dof
+            return f"q_dot: expected a finite vector of shape ({n},)"
+        robot = self.scene.robot
+        if code in (K.END_BEHIND, K.END_OUT_OF_IMAGE):
+            s, _, Z = self.scene.features(robot.camera_pose(self.q))
+            if code == K.END_BEHIND:
+                return f"point(s) {np.where(Z <= Z_MIN)[0].tolist()}"
+            K_int = intrinsics_of(self.cfg)
+            m = self.fc[K.FC_MARGIN]
+            uv = K_int.normalized_to_pixel(s)
+            out = ((uv[:, 0] < m) | (uv[:, 0] > K_int.width - 1 - m)
+                   | (uv[:, 1] < m) | (uv[:, 1] > K_int.height - 1 - m))
+            return f"point(s) {np.where(out)[0].tolist()}"
+        if code == K.END_JOINT_LIMIT:
+            return f"joint(s) {robot.limits_violated(self.q)} at t={self.k / self.hz:.3f}s"
+        return ""
+
+    def result(self, name: str | None = None) -> RunResult:
+        run = self.cfg["run"]
+        n_rows = self.k
+        trace = {c: self.buf[:n_rows, i].copy() for i, c in enumerate(self.columns)}
+        summary: dict[str, Any] = {
+            "run": name or run["case"],
+            "case": run["case"],
+            "end_reason": _END_REASON.get(self.code, "completed"),
+            "end_detail": self.end_detail(),
+            "t_end_s": float(trace["t"][-1]) if n_rows else 0.0,
+            "n_ticks": n_rows,
+            "nu0": float(trace["nu"][0]) if n_rows else float("nan"),
+            "z_hat0_m": self.cfg["scene"]["z_hat0_m"],
+            "chi_hat0": self.loop.chi_hat0.tolist(),
+        }
+        return RunResult(name or run["case"], trace, summary, self.cfg, extras={"engine": "fast"})
+
+
+def simulate_fast(
+    cfg: dict[str, dict[str, Any]],
+    name: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    scene: Scene | None = None,
+) -> RunResult:
+    """One closed-loop run with the fused kernel (see the module docstring)."""
+    fr = FastRun(cfg, scene)
+    n = fr.n_ticks
+    if progress is None:
+        fr.advance(n + 1)
+    else:
+        while not fr.done:
+            k0 = fr.k
+            fr.advance(1000 - k0 % 1000)
+            if fr.k > k0 and not fr.done:
+                progress(k0, n)
+        progress(n, n)
+    return fr.result(name)
