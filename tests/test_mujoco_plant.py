@@ -85,12 +85,13 @@ def test_same_commands_same_camera_poses(robot):
     as the kinematic plant does, and the PI loop (``M e'' + (kv + d) e' + ki e = M v' + d
     v``, ``e = q_ref - q``) tracks a smooth command with ``e ~ (M a + d v) / ki`` =
     ``a / omega_n^2 + d v / ki``: for X (a = 0.075 m/s^2, v = 3 cm/s, d = 200 N s/m,
-    ki = 9.3e5 N/m) 7.5 + 6.5 = 14 um; for A (a = 0.33 rad/s^2) 114 urad. The Euler
+    ki = 9.3e5 N/m) 7.5 + 6.5 = 14 um; for A (a = 0.33 rad/s^2, d = 1 N m s/rad,
+    ki = 1072 N m/rad) 33 + 81 = 114 urad. The Euler
     discretization adds up to ``v h`` (15 um at h = 0.5 ms). Joint errors must stay below
     1.5 x that bound, and the camera pose error below 1.5 x the bound mapped through the
-    camera Jacobian (~50 um, ~0.2 mrad). Measured: joint errors 0.5-0.8 x the model bound,
-    camera 31 um / 0.08 mrad. (A pure-P velocity loop would lag by v M / kv = v / (2
-    omega_n) = 150 um at 3 cm/s; the integral action removes that.)
+    camera Jacobian (``|J_C| e_bound``: 0.20 mm, 0.50 mrad). Measured: joint errors
+    0.3-0.55 x the bound, camera 31 um / 0.079 mrad. (A pure-P velocity loop would lag by
+    ``v M / kv = v / (2 omega_n)`` = 150 um at 3 cm/s; the integral action removes that.)
     """
     q0 = np.array([0.05, 0.1, 0.02, 0.3, 0.4, -0.2])
     mj = MujocoGantryPlant(robot, q0)
@@ -124,8 +125,7 @@ def test_same_commands_same_camera_poses(robot):
     assert err_ref < 1e-12  # the set points are the kinematic plant's configuration
     assert np.all(err_q < 1.5 * e_bound), (err_q, e_bound)
     assert err_p < tol_p and err_r < tol_r, (err_p, tol_p, err_r, tol_r)
-    print(err_q / e_bound, err_p, tol_p, err_r, tol_r)
-    assert tol_p < 3e-4 and tol_r < 5e-4
+    assert tol_p < 3e-4 and tol_r < 1e-3  # sub-mm, sub-mrad
     assert np.all(np.abs(mj.joint_forces) < np.asarray(dyn.force_limit))  # no saturation
 
 
@@ -172,7 +172,8 @@ def test_end_stop_is_reported_as_joint_limit(robot):
     assert robot.q_max[2] < q[2] < robot.q_max[2] + 5e-3  # stopped by the end stop
 
 
-def test_interface_errors_and_faults(robot):
+def test_interface_errors_and_faults(robot, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo appends its warnings to ./MUJOCO_LOG.TXT
     plant = MujocoGantryPlant(robot, robot.default_q())
     with pytest.raises(ValueError, match="multiple"):
         plant.step(1.3e-4)
@@ -181,6 +182,9 @@ def test_interface_errors_and_faults(robot):
     with pytest.raises(TypeError, match="Afma6"):
         MujocoGantryPlant(object(), np.zeros(6))  # type: ignore[arg-type]
     plant.command([np.nan, 0, 0, 0, 0, 0])
+    assert np.all(np.isnan(plant.step(DT))) and "non-finite" in plant.fault
+    plant.reset()
+    plant.data.ctrl[0] = np.inf  # bypassing command(): MuJoCo's own check
     assert np.all(np.isnan(plant.step(DT))) and "BADCTRL" in plant.fault
     plant.reset()
     assert plant.fault == "" and np.array_equal(plant.q, robot.default_q())

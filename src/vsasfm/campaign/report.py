@@ -113,8 +113,8 @@ def _figures(df: Any, spec: dict[str, Any], cases: list[str], fig_dir: Path) -> 
         r = k / n if n else math.nan
         a, b = wilson(k, n)
         rates.append(100 * r)
-        lo.append(100 * (r - a))
-        hi.append(100 * (b - r))
+        lo.append(max(0.0, 100 * (r - a)) if n else 0.0)
+        hi.append(max(0.0, 100 * (b - r)) if n else 0.0)
     x = np.arange(len(cases))
     ax.bar(x, rates, yerr=[lo, hi], capsize=4, color="tab:blue", alpha=0.8)
     ax.set_xticks(x)

@@ -795,20 +795,21 @@ def _carve_controller(wk, n_points, n_dof):
 
 
 @_jit
-def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, is_free, wk,
+def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, is_free, ws,
                     qdd, diag):
     """``SecondOrderController.compute`` on ``(s, chi_hat, q_dot)`` given ``J_C``, ``J_C_dot``.
 
     Phase transition (three-phase strategy only), then law (9) in phase 3 or law (10) with
     ``r`` of (16) (or (11) alone with ``skip2``) in phases 1-2. Writes ``q_ddot`` into
     ``qdd`` and ``(nu, nu_dot, delta^T delta, sigma^2, lambda, phase)`` into ``diag``;
-    returns the phase. ``wk`` holds at least :func:`controller_workspace_size` floats.
+    returns the phase. ``ws`` is the workspace tuple of :func:`_carve_controller` (carved
+    once by the caller: creating the views costs more than half a microsecond).
     """
     N = s.shape[0]
     m = 2 * N
     n = qd.shape[0]
     (L, Ld, J, Jd, e, ed, delta, rhs, cd, u, r, jnu, jnud, A, tmp, P, QA, Qb, Qv, Rinv, V,
-     _jc, _jcd, _t66, _sd) = _carve_controller(wk, N, n)
+     _jc, _jcd, _t66, _sd) = ws
     # --- task kinematics (laws.task_kinematics)
     for i in range(6):
         acc = 0.0
@@ -1000,18 +1001,25 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
 
 
 @_jit
-def controller_step_ws(s, chi, q, qd, s_star, phase_in, strategy, skip2, g, rp, wk, qdd, diag):
-    """:func:`controller_core` including ``J_C(q)`` and ``J_C_dot(q, q_dot)``."""
-    N = s.shape[0]
-    n = qd.shape[0]
-    c = _carve_controller(wk, N, n)
-    JC = c[21]
-    JCd = c[22]
-    T66 = c[23]
+def _controller_step(s, chi, q, qd, s_star, phase_in, strategy, skip2, g, rp, ws, qdd, diag):
+    JC = ws[21]
+    JCd = ws[22]
+    T66 = ws[23]
     camera_jacobian_into(q, rp, T66, JC)
     camera_jacobian_dot_into(q, qd, rp, T66, JCd)
     return controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd,
-                           rp[R_KIND] == ROBOT_FREE, wk, qdd, diag)
+                           rp[R_KIND] == ROBOT_FREE, ws, qdd, diag)
+
+
+@_jit
+def controller_step_ws(s, chi, q, qd, s_star, phase_in, strategy, skip2, g, rp, wk, qdd, diag):
+    """:func:`controller_core` including ``J_C(q)`` and ``J_C_dot(q, q_dot)``.
+
+    ``wk``: flat workspace of :func:`controller_workspace_size` floats.
+    """
+    ws = _carve_controller(wk, s.shape[0], qd.shape[0])
+    return _controller_step(s, chi, q, qd, s_star, phase_in, strategy, skip2, g, rp, ws, qdd,
+                            diag)
 
 
 @_jit
@@ -1045,11 +1053,12 @@ def bench_controller(n_iter, S, Chi, Q, Qd, s_star, phase, strategy, skip2, g, r
                      diag):
     """Call :func:`controller_step_ws` ``n_iter`` times cycling over K states; a checksum."""
     K = S.shape[0]
+    ws = _carve_controller(wk, S.shape[1], Qd.shape[1])  # once, as run_ticks does
     acc = 0.0
     for it in range(n_iter):
         j = it % K
-        controller_step_ws(S[j], Chi[j], Q[j], Qd[j], s_star, phase, strategy, skip2, g, rp,
-                           wk, qdd, diag)
+        _controller_step(S[j], Chi[j], Q[j], Qd[j], s_star, phase, strategy, skip2, g, rp, ws,
+                         qdd, diag)
         acc += qdd[0]
     return acc
 
@@ -1139,8 +1148,10 @@ def run_ticks(k0, k1, ic, fc, rp, g, op, points_w, s_star, chi_star, chi_hat0, c
     py = fc[FC_PY]
     stop_nu = fc[FC_STOPNU]
     dt = fc[FC_DT]
-    cwk = wk
-    (JC, JCd, T66) = _carve_controller(wk, N, n)[21:24]
+    cws = _carve_controller(wk, N, n)
+    JC = cws[21]
+    JCd = cws[22]
+    T66 = cws[23]
     wMc, T44, P, chi, Z, s, meas, qdd, qd_law, _qt, diag, u_now, q_new = _carve_sim(wk, N, n, nq)
     i_q = 15
     i_qd = i_q + n
@@ -1289,7 +1300,7 @@ def run_ticks(k0, k1, ic, fc, rp, g, op, points_w, s_star, chi_star, chi_hat0, c
                 return k, END_NONFINITE_QDOT
         camera_jacobian_dot_into(q, qd_law, rp, T66, JCd)
         ph = controller_core(s_bar, chi_ctrl, qd_law, s_star, st_i[SI_PHASE], strategy, skip2,
-                             g, JC, JCd, is_free, cwk, qdd, diag)
+                             g, JC, JCd, is_free, cws, qdd, diag)
         for j in range(n):
             if not math.isfinite(qdd[j]):
                 return k, END_NONFINITE_QDD

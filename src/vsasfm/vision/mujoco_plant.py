@@ -30,7 +30,8 @@ clamped by ``actuatorfrcrange`` (the drive's peak force/torque); gravity is comp
 the drives (``gravcomp`` + ``actuatorgravcomp``, so it counts against the force limits)
 unless ``gravity_compensation=False`` (then the integral action holds the load with a
 static position error ``m g / ki``). Tracking error of a smooth command: ``q_ref - q ~
-(M a + d v) / ki``, i.e. ``a / omega_n^2`` (10 um for 0.1 m/s^2 at 100 rad/s).
+(M a + d v) / ki = a / omega_n^2 + d v / ki`` (``d`` the viscous friction): ~10 um for
+0.1 m/s^2 at 100 rad/s; the set point ``q_ref`` itself is the kinematic plant's ``q``.
 
 Importing this module imports :mod:`mujoco`; it first calls
 :func:`vsasfm.vision.backend.select_gl_backend` so that a later
@@ -272,7 +273,7 @@ class MujocoGantryPlant:
     q_dot : ndarray, shape (6,)
         The held command (Afma6 convention).
     fault : str
-        Empty, or the MuJoCo warning that made :meth:`step` return NaNs.
+        Empty, or why :attr:`q` is NaN (non-finite command, or the MuJoCo warning).
     """
 
     robot: Afma6
@@ -371,6 +372,11 @@ class MujocoGantryPlant:
         """Hold the joint-velocity command ``q_dot`` (Afma6 convention) until the next one."""
         qd = as_array(q_dot, (6,), "q_dot")
         self.q_dot = np.array(qd, dtype=np.float64)
+        if not np.all(np.isfinite(self.q_dot)):
+            # caught here rather than by MuJoCo (which would zero it, warn, and append to
+            # MUJOCO_LOG.TXT in the working directory)
+            self.fault = "non-finite command"
+            return
         v = self._to_mj(self.q_dot, self.robot.coupl_56)  # q5eff_dot = q5_dot - c q4_dot
         self.data.ctrl[:6] = v
         self.data.ctrl[6:12] = v
@@ -390,10 +396,10 @@ class MujocoGantryPlant:
     def step(self, dt: float) -> FloatArray:
         """Advance by ``dt`` with the held command; returns :attr:`q`.
 
-        If MuJoCo flags a bad position/velocity/acceleration (it then resets its state) or a
-        non-finite command (it then zeroes it), :attr:`fault` names the warning and ``q``
-        is NaN from then on (the simulator ends the run with ``numerical_fault``, as with
-        the kinematic plant integrating a non-finite command).
+        After a non-finite command, or if MuJoCo flags a bad position/velocity/acceleration
+        (it then resets its state), :attr:`fault` says so and ``q`` is NaN until
+        :meth:`reset` (the simulator ends the run with ``numerical_fault``, as with the
+        kinematic plant integrating a non-finite command).
         """
         if self.fault:
             return self.q
