@@ -80,7 +80,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
     out = Path(args.out)
     prog = _Progress(len(PAPER_RUNS))
     try:
-        top = run_paper(cfg, out, progress=prog)
+        top = run_paper(cfg, out, progress=prog, compare_ideal=not args.no_ideal)
     finally:
         prog.close()
     for c in top["claims"]:
@@ -193,6 +193,9 @@ def build_parser() -> argparse.ArgumentParser:
     pp.add_argument("--set", action="append", metavar="KEY=VALUE",
                     help="override a configuration key, e.g. --set gains.k_sigma=0.5")
     pp.add_argument("--out", default="out/paper", help="output directory (default: out/paper)")
+    pp.add_argument("--no-ideal", action="store_true",
+                    help="do not also simulate the runs with ideal sensing for comparison "
+                         "(done by default when --sensing is not ideal or --plant is mujoco)")
     pp.set_defaults(func=cmd_paper)
 
     pr = sub.add_parser("run", help="run one configuration (or replay one run of a sweep)")

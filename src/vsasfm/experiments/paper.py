@@ -29,20 +29,15 @@ from .metrics import closed_form_deviation, match_time, run_metrics
 PAPER_RUNS = ("case0", "case1", "case2", "case3", "case1_no_phase2", "case1_no_active")
 
 
-def run_paper(
+def _simulate_runs(
     cfg: dict[str, Any],
-    out_dir: Path | None,
-    progress: Callable[[str, int, int], None] | None = None,
-    figures: bool = True,
-    runs: tuple[str, ...] = PAPER_RUNS,
-) -> dict[str, Any]:
-    """Simulate the runs, evaluate the claims, write results (if ``out_dir``) and figures."""
-    scene = build_scene(cfg)
+    runs: tuple[str, ...],
+    scene: Any,
+    progress: Callable[[str, int, int], None] | None,
+    video_dir: Path | None,
+) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    """Simulate ``runs`` on one scene; per-run summaries with metrics and ``nu_match_s``."""
     results = {}
-    video_dir = None
-    if out_dir is not None and cfg["sensing"]["mode"] == "image":
-        video_dir = Path(out_dir).with_name(Path(out_dir).name + ".video")
-        shutil.rmtree(video_dir, ignore_errors=True)
     for name in runs:
         c = copy.deepcopy(cfg)
         c["run"]["case"] = name
@@ -56,9 +51,9 @@ def run_paper(
         s.update(run_metrics(r.trace, gains))
         s["description"] = CASE_SPECS[name].description
         summaries[name] = s
-    nu0 = float(results["case0"].trace["nu"][0]) if "case0" in results else None
     if "case0" in results:
         ref = results["case0"].trace
+        nu0 = float(ref["nu"][0])
         for name in ("case1", "case2", "case3", "case1_no_phase2", "case1_no_active"):
             if name in results:
                 tr = results[name].trace
@@ -66,10 +61,46 @@ def run_paper(
                                                            0.02 * nu0)
         summaries["case0"]["closed_form_dev"] = closed_form_deviation(
             ref, scene.s_star, gains, scene.s_star.shape[0])
+    return results, summaries
+
+
+def run_paper(
+    cfg: dict[str, Any],
+    out_dir: Path | None,
+    progress: Callable[[str, int, int], None] | None = None,
+    figures: bool = True,
+    runs: tuple[str, ...] = PAPER_RUNS,
+    compare_ideal: bool = False,
+) -> dict[str, Any]:
+    """Simulate the runs, evaluate the claims, write results (if ``out_dir``) and figures.
+
+    With ``compare_ideal`` (and a sensing mode other than ``ideal``) the same runs are also
+    simulated with ideal sensing on the kinematic plant, and their metrics are put beside
+    (``summary.json["ideal_reference"]``, a table in ``report.md``).
+    """
+    scene = build_scene(cfg)
+    video_dir = None
+    if out_dir is not None and cfg["sensing"]["mode"] == "image":
+        video_dir = Path(out_dir).with_name(Path(out_dir).name + ".video")
+        shutil.rmtree(video_dir, ignore_errors=True)
+    results, summaries = _simulate_runs(cfg, runs, scene, progress, video_dir)
+    nu0 = float(results["case0"].trace["nu"][0]) if "case0" in results else None
+    ideal = None
+    if compare_ideal and (cfg["sensing"]["mode"] != "ideal"
+                          or cfg["robot"]["plant"] != "kinematic"):
+        ci = copy.deepcopy(cfg)
+        ci["sensing"]["mode"] = "ideal"
+        ci["robot"]["plant"] = "kinematic"
+        _, ideal = _simulate_runs(ci, runs, scene, None, None)
     claims = evaluate_claims(summaries, cfg)
     top = {"runs": summaries, "claims": claims, "nu0": nu0,
            "s_star": scene.s_star.tolist(), "q0": scene.q0.tolist(),
-           "sensing": cfg["sensing"]["mode"], "robot": cfg["robot"]["name"]}
+           "sensing": cfg["sensing"]["mode"], "robot": cfg["robot"]["name"],
+           "plant": cfg["robot"]["plant"]}
+    if ideal is not None:
+        top["ideal_reference"] = ideal
+        top["claims_ideal"] = evaluate_claims(ideal, {**cfg, "sensing": {**cfg["sensing"],
+                                                                       "mode": "ideal"}})
     if out_dir is not None:
         write_outputs(Path(out_dir), results, top, cfg, figures, video_dir)
     return top
@@ -198,7 +229,8 @@ def _fmt(x: Any) -> str:
 def render_report(top: dict[str, Any], cfg: dict[str, Any]) -> str:
     s = top["runs"]
     lines = ["# vsasfm: [P] Sec. IV reproduced in simulation", "",
-             f"Robot: `{top['robot']}`, sensing: `{top['sensing']}`, nu(0) = {_fmt(top['nu0'])}, "
+             f"Robot: `{top['robot']}` (plant `{top.get('plant', 'kinematic')}`), sensing: "
+             f"`{top['sensing']}`, nu(0) = {_fmt(top['nu0'])}, "
              f"Z_hat(0) = {cfg['scene']['z_hat0_m']} m, gains of [P] Sec. IV unless the resolved "
              "configuration (`config.toml`) says otherwise.", "",
              "## The paper's claims beside what was measured", "",
@@ -213,6 +245,21 @@ def render_report(top: dict[str, Any], cfg: dict[str, Any]) -> str:
               "|---" * (len(keys) + 1) + "|"]
     for name, m in s.items():
         lines.append(f"| {name} | " + " | ".join(_fmt(m.get(k)) for k in keys) + " |")
+    if "ideal_reference" in top:
+        ideal = top["ideal_reference"]
+        cmp_keys = ["end_reason", "z_settle_s", "nu_match_s", "t_phase3_s", "nu_final",
+                    "nu_dev_after_switch"]
+        lines += ["", f"## `{top['sensing']}` sensing / `{top.get('plant', 'kinematic')}` plant "
+                  "beside ideal sensing (kinematic plant)", "",
+                  "| run | " + " | ".join(f"{k} ({top['sensing']} / ideal)" for k in cmp_keys)
+                  + " |", "|---" * (len(cmp_keys) + 1) + "|"]
+        for name, m in s.items():
+            mi = ideal.get(name, {})
+            lines.append(f"| {name} | " + " | ".join(
+                f"{_fmt(m.get(k))} / {_fmt(mi.get(k))}" for k in cmp_keys) + " |")
+        lines += ["", "Claims with ideal sensing: " + ", ".join(
+            f"{c['id']}: {({True: 'yes', False: 'no', None: 'n/a'})[c['holds']]}"
+            for c in top["claims_ideal"])]
     if any(m.get("centroid_err_mean_px") is not None for m in s.values()):
         lines += ["", "## Tracked centroids vs exact projections of the dot centres (px)", "",
                   "| run | frames | mean | max |", "|---|---|---|---|"]
