@@ -207,7 +207,7 @@ def test_switching_lambda_and_phase_machine():
     gp = fast.pack_gains(g)
     from vsasfm.control.switching import SwitchingStrategy, switching_lambda
 
-    for nu in np.linspace(0.0, 0.5, 101).tolist() + [1e6, -1e6]:
+    for nu in np.linspace(0.0, 0.5, 101).tolist() + [1e6, float("inf")]:
         assert K.switching_lambda(nu, gp) == switching_lambda(nu, g)
     for skip in (False, True):
         sw = SwitchingStrategy(g, skip)
@@ -272,7 +272,12 @@ def _reference(cfg: dict):
 
 def _compare_runs(rf, rr, tol: float = TOL) -> None:
     assert list(rf.trace) == list(rr.trace)
-    assert rf.summary == rr.summary
+    assert rf.summary.keys() == rr.summary.keys()
+    for key, ref in rr.summary.items():
+        if isinstance(ref, float) and np.isnan(ref):  # nu0 of a run without rows
+            assert np.isnan(rf.summary[key]), key
+        else:
+            assert rf.summary[key] == ref, key
     for c in rr.trace:
         a, b = rf.trace[c], rr.trace[c]
         assert a.shape == b.shape, c
@@ -294,8 +299,16 @@ def test_run_matches_reference(mode, case):
     rr = _reference(cfg)
     assert rf.summary["end_reason"] == "completed"
     _compare_runs(rf, rr)
-    if case == "case1":  # the window covers phase 1 and 2 of the three-phase strategy
-        assert set(np.unique(rf.trace["phase"]).tolist()) >= {1.0, 2.0}
+
+
+@pytest.mark.slow
+def test_phase_switches_match_reference():
+    """Case 1 through its switch (1 -> 2 -> 3 within one tick at 9.75 s in the default
+    scenario: delta^T delta is already below delta_T when nu crosses nu_T)."""
+    cfg = _cfg('sensing.mode="camera"', 'run.case="case1"', "run.duration_s=10.5")
+    rf = simulate(cfg)
+    _compare_runs(rf, _reference(cfg))
+    assert set(np.unique(rf.trace["phase"]).tolist()) == {1.0, 3.0}
 
 
 @pytest.mark.parametrize("overrides", [
@@ -321,7 +334,7 @@ def test_variants_match_reference(overrides):
     (['robot.name="free"', "gains.k_sigma=60.0", "gains.k_d1=5.0"], "feature_out_of_image"),
     (['robot.name="free"', "scene.init_translation_m=[0.0, 0.0, 0.4995]",
       "scene.init_rotation_deg=[0.0, 0.0, 0.0]"], "point_behind_camera"),
-    (["run.stop_nu=0.95"], "converged"),
+    (["run.stop_nu=1.0"], "converged"),
 ])
 def test_end_reasons_match_reference(overrides, reason):
     cfg = _cfg(*overrides, "run.duration_s=1.5")

@@ -30,6 +30,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 
 def _writable_dir(path: Path) -> bool:
     try:
@@ -62,8 +64,6 @@ def _ensure_numba_cache_dir() -> str | None:
 NUMBA_CACHE_DIR = _ensure_numba_cache_dir()
 
 from . import kernels as kernels  # noqa: E402  (after the cache directory is settled)
-
-import numpy as np  # noqa: E402
 
 K = kernels
 

@@ -731,67 +731,30 @@ def pinv_solve(J, rhs, rcond):
 # ----------------------------------------------------------------------------- controller
 @_jit
 def controller_workspace_size(n_points, n_dof):
+    """Floats of the flat controller workspace (``n_dof`` must be 6: ``J_C`` is 6 x 6)."""
     m = 2 * n_points
-    n = n_dof
-    return 4 * m * 6 + 2 * m * n + 5 * m + n_points + 6 + 8 * n + 3 * n * n + m * n + 144
+    return 5 * m * 6 + 8 * m + 8 * 6 + 6 * 36
 
 
 @_jit
 def _carve_controller(wk, n_points, n_dof):
+    """Workspace tuple ``(W2, Wv, Wn, Wnn)`` of stacked temporaries (views of ``wk``).
+
+    ``W2[0..4]`` (m x 6): ``L, L_dot, J, J_dot``, QR scratch; ``Wv[0..6]`` (m): ``e, e_dot,
+    delta, rhs``, two QR vectors, ``chi_dot``; ``Wn[0..5]`` (6): ``u, r, J_nu, J_nu_dot, A``,
+    scratch; ``Wnn[0..5]`` (6 x 6): ``P, R^-1, V, J_C, J_C_dot``, scratch. Few arrays on
+    purpose: passing a tuple of many arrays to a compiled function costs ~1 us per call.
+    """
     m = 2 * n_points
-    n = n_dof
     o = 0
-    L = wk[o:o + m * 6].reshape((m, 6))
-    o += m * 6
-    Ld = wk[o:o + m * 6].reshape((m, 6))
-    o += m * 6
-    J = wk[o:o + m * n].reshape((m, n))
-    o += m * n
-    Jd = wk[o:o + m * n].reshape((m, n))
-    o += m * n
-    e = wk[o:o + m]
-    o += m
-    ed = wk[o:o + m]
-    o += m
-    delta = wk[o:o + m]
-    o += m
-    rhs = wk[o:o + m]
-    o += m
-    cd = wk[o:o + n_points]
-    o += n_points
-    u = wk[o:o + 6]
-    o += 6
-    r = wk[o:o + n]
-    o += n
-    jnu = wk[o:o + n]
-    o += n
-    jnud = wk[o:o + n]
-    o += n
-    A = wk[o:o + n]
-    o += n
-    tmp = wk[o:o + n]
-    o += n
-    P = wk[o:o + n * n].reshape((n, n))
-    o += n * n
-    QA = wk[o:o + m * n].reshape((m, n))
-    o += m * n
-    Qb = wk[o:o + m]
-    o += m
-    Qv = wk[o:o + 2 * m]  # m used
-    o += 2 * m
-    Rinv = wk[o:o + n * n].reshape((n, n))
-    o += n * n
-    V = wk[o:o + n * n].reshape((n, n))
-    o += n * n
-    JC = wk[o:o + 36].reshape((6, 6))
-    o += 36
-    JCd = wk[o:o + 36].reshape((6, 6))
-    o += 36
-    T66 = wk[o:o + 36].reshape((6, 6))
-    o += 36
-    sd = wk[o:o + 2 * n_points].reshape((n_points, 2))
-    return (L, Ld, J, Jd, e, ed, delta, rhs, cd, u, r, jnu, jnud, A, tmp, P, QA, Qb, Qv, Rinv,
-            V, JC, JCd, T66, sd)
+    W2 = wk[o:o + 5 * m * 6].reshape((5, m, 6))
+    o += 5 * m * 6
+    Wv = wk[o:o + 8 * m].reshape((8, m))
+    o += 8 * m
+    Wn = wk[o:o + 48].reshape((8, 6))
+    o += 48
+    Wnn = wk[o:o + 216].reshape((6, 6, 6))
+    return W2, Wv, Wn, Wnn
 
 
 @_jit
@@ -802,64 +765,68 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
     Phase transition (three-phase strategy only), then law (9) in phase 3 or law (10) with
     ``r`` of (16) (or (11) alone with ``skip2``) in phases 1-2. Writes ``q_ddot`` into
     ``qdd`` and ``(nu, nu_dot, delta^T delta, sigma^2, lambda, phase)`` into ``diag``;
-    returns the phase. ``ws`` is the workspace tuple of :func:`_carve_controller` (carved
-    once by the caller: creating the views costs more than half a microsecond).
+    returns the phase. ``ws`` is the workspace tuple of :func:`_carve_controller`, carved once
+    by the caller (carving many views per call cost more than half a microsecond).
     """
     N = s.shape[0]
     m = 2 * N
     n = qd.shape[0]
-    (L, Ld, J, Jd, e, ed, delta, rhs, cd, u, r, jnu, jnud, A, tmp, P, QA, Qb, Qv, Rinv, V,
-     _jc, _jcd, _t66, _sd) = ws
+    W2, Wv, Wn, Wnn = ws
+    # Symbols -> workspace rows (indexed directly: views would cost refcount traffic):
+    #   W2[0] L, W2[1] L_dot, W2[2] J = L J_C, W2[3] J_dot = L_dot J_C + L J_C_dot,
+    #   Wv[0] e, Wv[1] e_dot, Wv[2] delta, Wv[3] rhs of (9), Wv[6] chi_hat_dot,
+    #   Wn[0] u = J_C q_dot, Wn[1] r, Wn[2] J_nu, Wn[3] J_nu_dot, Wn[4] A of (8),
+    #   Wn[5] e_dot^T J + e^T J_dot, Wnn[0] P_nu.
     # --- task kinematics (laws.task_kinematics)
     for i in range(6):
         acc = 0.0
         for j in range(n):
             acc += JC[i, j] * qd[j]
-        u[i] = acc
+        Wn[0, i] = acc
     for i in range(N):
         x = s[i, 0]
         y = s[i, 1]
         c = chi[i]
-        e[2 * i] = x - s_star[i, 0]
-        e[2 * i + 1] = y - s_star[i, 1]
-        fmx = x * y * u[3] - (1.0 + x * x) * u[4] + y * u[5]
-        fmy = (1.0 + y * y) * u[3] - x * y * u[4] - x * u[5]
-        xd = fmx + (x * u[2] - u[0]) * c
-        yd = fmy + (y * u[2] - u[1]) * c
-        ed[2 * i] = xd
-        ed[2 * i + 1] = yd
-        cdi = u[2] * c * c + (y * u[3] - x * u[4]) * c
-        cd[i] = cdi
+        Wv[0, 2 * i] = x - s_star[i, 0]
+        Wv[0, 2 * i + 1] = y - s_star[i, 1]
+        fmx = x * y * Wn[0, 3] - (1.0 + x * x) * Wn[0, 4] + y * Wn[0, 5]
+        fmy = (1.0 + y * y) * Wn[0, 3] - x * y * Wn[0, 4] - x * Wn[0, 5]
+        xd = fmx + (x * Wn[0, 2] - Wn[0, 0]) * c
+        yd = fmy + (y * Wn[0, 2] - Wn[0, 1]) * c
+        Wv[1, 2 * i] = xd
+        Wv[1, 2 * i + 1] = yd
+        cdi = Wn[0, 2] * c * c + (y * Wn[0, 3] - x * Wn[0, 4]) * c
+        Wv[6, i] = cdi
         r0 = 2 * i
-        L[r0, 0] = -c
-        L[r0, 1] = 0.0
-        L[r0, 2] = x * c
-        L[r0, 3] = x * y
-        L[r0, 4] = -(1.0 + x * x)
-        L[r0, 5] = y
-        L[r0 + 1, 0] = 0.0
-        L[r0 + 1, 1] = -c
-        L[r0 + 1, 2] = y * c
-        L[r0 + 1, 3] = 1.0 + y * y
-        L[r0 + 1, 4] = -x * y
-        L[r0 + 1, 5] = -x
-        Ld[r0, 0] = -cdi
-        Ld[r0, 1] = 0.0
-        Ld[r0, 2] = xd * c + x * cdi
-        Ld[r0, 3] = xd * y + x * yd
-        Ld[r0, 4] = -2.0 * x * xd
-        Ld[r0, 5] = yd
-        Ld[r0 + 1, 0] = 0.0
-        Ld[r0 + 1, 1] = -cdi
-        Ld[r0 + 1, 2] = yd * c + y * cdi
-        Ld[r0 + 1, 3] = 2.0 * y * yd
-        Ld[r0 + 1, 4] = -(xd * y + x * yd)
-        Ld[r0 + 1, 5] = -xd
+        W2[0, r0, 0] = -c
+        W2[0, r0, 1] = 0.0
+        W2[0, r0, 2] = x * c
+        W2[0, r0, 3] = x * y
+        W2[0, r0, 4] = -(1.0 + x * x)
+        W2[0, r0, 5] = y
+        W2[0, r0 + 1, 0] = 0.0
+        W2[0, r0 + 1, 1] = -c
+        W2[0, r0 + 1, 2] = y * c
+        W2[0, r0 + 1, 3] = 1.0 + y * y
+        W2[0, r0 + 1, 4] = -x * y
+        W2[0, r0 + 1, 5] = -x
+        W2[1, r0, 0] = -cdi
+        W2[1, r0, 1] = 0.0
+        W2[1, r0, 2] = xd * c + x * cdi
+        W2[1, r0, 3] = xd * y + x * yd
+        W2[1, r0, 4] = -2.0 * x * xd
+        W2[1, r0, 5] = yd
+        W2[1, r0 + 1, 0] = 0.0
+        W2[1, r0 + 1, 1] = -cdi
+        W2[1, r0 + 1, 2] = yd * c + y * cdi
+        W2[1, r0 + 1, 3] = 2.0 * y * yd
+        W2[1, r0 + 1, 4] = -(xd * y + x * yd)
+        W2[1, r0 + 1, 5] = -xd
     if is_free:  # J_C = I, J_C_dot = 0: J = L, J_dot = L_dot exactly
         for i in range(m):
             for j in range(n):
-                J[i, j] = L[i, j]
-                Jd[i, j] = Ld[i, j]
+                W2[2, i, j] = W2[0, i, j]
+                W2[3, i, j] = W2[1, i, j]
     else:
         for i in range(m):
             for j in range(n):
@@ -867,45 +834,45 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
                 a2 = 0.0
                 a3 = 0.0
                 for k in range(6):
-                    a1 += L[i, k] * JC[k, j]
-                    a2 += Ld[i, k] * JC[k, j]
-                    a3 += L[i, k] * JCd[k, j]
-                J[i, j] = a1
-                Jd[i, j] = a2 + a3
+                    a1 += W2[0, i, k] * JC[k, j]
+                    a2 += W2[1, i, k] * JC[k, j]
+                    a3 += W2[0, i, k] * JCd[k, j]
+                W2[2, i, j] = a1
+                W2[3, i, j] = a2 + a3
     # --- nu, nu_dot, alignment (controller.compute, laws.alignment)
     ee = 0.0
     eed = 0.0
     for i in range(m):
-        ee += e[i] * e[i]
-        eed += e[i] * ed[i]
+        ee += Wv[0, i] * Wv[0, i]
+        eed += Wv[0, i] * Wv[1, i]
     nu = math.sqrt(ee)
     nu_dot = eed / nu if nu > g[G_EPSNU] else 0.0
     if ee > 0.0:
         f = eed / ee
         for i in range(m):
-            delta[i] = ed[i] - e[i] * f
+            Wv[2, i] = Wv[1, i] - Wv[0, i] * f
     else:
         for i in range(m):
-            delta[i] = ed[i]
+            Wv[2, i] = Wv[1, i]
     dsq = 0.0
     for i in range(m):
-        dsq += delta[i] * delta[i]
+        dsq += Wv[2, i] * Wv[2, i]
     ph = phase_in
     if strategy == STRAT_THREE_PHASE:
         ph = next_phase(ph, nu, dsq, g, skip2)
     lam = switching_lambda(nu, g)
-    vx = u[0]
-    vy = u[1]
-    vz = u[2]
+    vx = Wn[0, 0]
+    vy = Wn[0, 1]
+    vz = Wn[0, 2]
     sig2 = 0.0
     if ph == PHASE_CLASSICAL:
         # (9): q_ddot = J^+ (-k_v e_dot - k_p e - J_dot q_dot)
         for i in range(m):
             acc = 0.0
             for j in range(n):
-                acc += Jd[i, j] * qd[j]
-            rhs[i] = -g[G_KV] * ed[i] - g[G_KP] * e[i] - acc
-        pinv_solve_ws(J, rhs, g[G_RCOND], QA, Qb, Qv, Rinv, V, qdd)
+                acc += W2[3, i, j] * qd[j]
+            Wv[3, i] = -g[G_KV] * Wv[1, i] - g[G_KP] * Wv[0, i] - acc
+        pinv_solve_ws(W2[2], Wv[3], g[G_RCOND], W2[4], Wv[4], Wv[5], Wnn[1], Wnn[2], qdd)
         for i in range(N):
             omx = s[i, 0] * vz - vx
             omy = s[i, 1] * vz - vy
@@ -925,7 +892,7 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
             jv0 += -2.0 * omx
             jv1 += -2.0 * omy
             jv2 += 2.0 * (omx * x + omy * y)
-            bs += 2.0 * omx * vz * ed[2 * i] + 2.0 * omy * vz * ed[2 * i + 1]
+            bs += 2.0 * omx * vz * Wv[1, 2 * i] + 2.0 * omy * vz * Wv[1, 2 * i + 1]
         # b = Jv @ (J_C_dot[:3] @ q_dot) + sum_i J_s,i s_dot_i
         t0 = 0.0
         t1 = 0.0
@@ -937,12 +904,12 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
         bb = jv0 * t0 + jv1 * t1 + jv2 * t2 + bs
         AA = 0.0
         for j in range(n):
-            A[j] = jv0 * JC[0, j] + jv1 * JC[1, j] + jv2 * JC[2, j]
-            AA += A[j] * A[j]
+            Wn[4, j] = jv0 * JC[0, j] + jv1 * JC[1, j] + jv2 * JC[2, j]
+            AA += Wn[4, j] * Wn[4, j]
         den = AA if not (g[G_EPSNORM] > AA) else g[G_EPSNORM]
         fb = bb / den
         for j in range(n):
-            r[j] = (g[G_KSIGMA] * A[j] - A[j] * fb) - g[G_KD1] * qd[j]  # r of (11)
+            Wn[1, j] = (g[G_KSIGMA] * Wn[4, j] - Wn[4, j] * fb) - g[G_KD1] * qd[j]  # r of (11)
         if skip2:
             lam_eff = 1.0
         else:
@@ -951,14 +918,14 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
             for j in range(n):
                 acc = 0.0
                 for i in range(m):
-                    acc += J[i, j] * delta[i]
-                r[j] = lam * r[j] + (1.0 - lam) * (-g[G_KD2] * acc)
+                    acc += W2[2, i, j] * Wv[2, i]
+                Wn[1, j] = lam * Wn[1, j] + (1.0 - lam) * (-g[G_KD2] * acc)
         # norm task (10)
         if nu < g[G_EPSNU]:
             nu_dot_n = 0.0
             for j in range(n):
-                jnu[j] = 0.0
-                jnud[j] = 0.0
+                Wn[2, j] = 0.0
+                Wn[3, j] = 0.0
         else:
             nu_dot_n = 0.0
             for j in range(n):
@@ -966,30 +933,30 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
                 a2 = 0.0
                 a3 = 0.0
                 for i in range(m):
-                    a1 += e[i] * J[i, j]
-                    a2 += ed[i] * J[i, j]
-                    a3 += e[i] * Jd[i, j]
-                jnu[j] = a1 / nu
-                tmp[j] = a2 + a3
-                nu_dot_n += jnu[j] * qd[j]
+                    a1 += Wv[0, i] * W2[2, i, j]
+                    a2 += Wv[1, i] * W2[2, i, j]
+                    a3 += Wv[0, i] * W2[3, i, j]
+                Wn[2, j] = a1 / nu
+                Wn[5, j] = a2 + a3
+                nu_dot_n += Wn[2, j] * qd[j]
             f = nu_dot_n / nu
             for j in range(n):
-                jnud[j] = tmp[j] / nu - f * jnu[j]
+                Wn[3, j] = Wn[5, j] / nu - f * Wn[2, j]
         rho = 0.0
         jdq = 0.0
         for j in range(n):
-            rho += jnu[j] * jnu[j]
-            jdq += jnud[j] * qd[j]
+            rho += Wn[2, j] * Wn[2, j]
+            jdq += Wn[3, j] * qd[j]
         den = rho if not (g[G_EPSNORM] > rho) else g[G_EPSNORM]
         scal = -g[G_KV] * nu_dot_n - g[G_KP] * nu - jdq
         for i in range(n):
             for j in range(n):
-                P[i, j] = (1.0 if i == j else 0.0) - jnu[i] * jnu[j] / den
+                Wnn[0, i, j] = (1.0 if i == j else 0.0) - Wn[2, i] * Wn[2, j] / den
         for i in range(n):
             acc = 0.0
             for j in range(n):
-                acc += P[i, j] * r[j]
-            qdd[i] = (jnu[i] / den) * scal + acc
+                acc += Wnn[0, i, j] * Wn[1, j]
+            qdd[i] = (Wn[2, i] / den) * scal + acc
         lam = lam_eff
     diag[D_NU] = nu
     diag[D_NU_DOT] = nu_dot
@@ -1002,9 +969,10 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
 
 @_jit
 def _controller_step(s, chi, q, qd, s_star, phase_in, strategy, skip2, g, rp, ws, qdd, diag):
-    JC = ws[21]
-    JCd = ws[22]
-    T66 = ws[23]
+    Wnn = ws[3]
+    JC = Wnn[3]
+    JCd = Wnn[4]
+    T66 = Wnn[5]
     camera_jacobian_into(q, rp, T66, JC)
     camera_jacobian_dot_into(q, qd, rp, T66, JCd)
     return controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd,
@@ -1149,9 +1117,9 @@ def run_ticks(k0, k1, ic, fc, rp, g, op, points_w, s_star, chi_star, chi_hat0, c
     stop_nu = fc[FC_STOPNU]
     dt = fc[FC_DT]
     cws = _carve_controller(wk, N, n)
-    JC = cws[21]
-    JCd = cws[22]
-    T66 = cws[23]
+    JC = cws[3][3]
+    JCd = cws[3][4]
+    T66 = cws[3][5]
     wMc, T44, P, chi, Z, s, meas, qdd, qd_law, _qt, diag, u_now, q_new = _carve_sim(wk, N, n, nq)
     i_q = 15
     i_qd = i_q + n

@@ -32,7 +32,6 @@ import numpy as np
 
 from ..sim.scene import Scene, build_scene
 from ..sim.simulator import (
-    CASE_SPECS,
     Z_MIN,
     RunResult,
     intrinsics_of,
@@ -86,7 +85,6 @@ class FastRun:
         robot = scene.robot
         loop = make_loop(cfg, scene)  # the reference objects: validated parameters
         self.loop = loop
-        spec = CASE_SPECS[run["case"]]
         se = cfg["sensing"]
         hz = int(run["control_hz"])
         self.hz = hz
@@ -252,7 +250,7 @@ def simulate_fast(
         while not fr.done:
             k0 = fr.k
             fr.advance(1000 - k0 % 1000)
-            if fr.k > k0 and not fr.done:
+            if fr.k > k0:  # row k0 was logged (the reference reports after logging)
                 progress(k0, n)
         progress(n, n)
     return fr.result(name)
