@@ -94,3 +94,14 @@ def test_claim3_phase2_scenario() -> None:
     assert r["case1"]["nu_dev_after_switch"] < 0.2 * r["case1_no_phase2"]["nu_dev_after_switch"]
     claims = {c["id"]: c for c in top["claims"]}
     assert claims[3]["holds"] is True
+
+
+@pytest.mark.slow
+def test_depth_prior_scenario_case2_converges_but_slower() -> None:
+    """With Z_hat(0) = 0.5 m (closer to the true ~0.65 m) case 2 converges too; case 1 stays
+    faster, by less than the 2x of claim 1 (reported, not hidden)."""
+    cfg = load(SCENARIO_DIR / "depth_prior.toml", ['sensing.mode="ideal"'])
+    top = run_paper(cfg, None, runs=("case0", "case1", "case2"))
+    r = top["runs"]
+    assert r["case2"]["z_settle_s"] is not None
+    assert 1.5 * r["case1"]["z_settle_s"] < r["case2"]["z_settle_s"]

@@ -120,13 +120,20 @@ def evaluate_claims(s: dict[str, dict[str, Any]], cfg: dict[str, Any]) -> list[d
     z1, z2 = val("case1", "z_settle_s"), val("case2", "z_settle_s")
     out.append({
         "id": 1, "claim": "case 1's z converges faster than case 2's (z_settle_s >= 2x smaller)",
-        "measured": f"z_settle_s case1={z1}, case2={z2} (None: never within the run)",
+        "measured": f"z_settle_s case1={z1}, case2={z2} (None: never within the run)"
+                    + (f", ratio {num(z2) / num(z1):.2f}" if z1 and z2 else ""),
         "holds": z1 is not None and 2.0 * num(z1) <= num(z2)})
     m1, m2, m3 = val("case1", "nu_match_s"), val("case2", "nu_match_s"), val("case3", "nu_match_s")
+    if m1 is not None and m2 is not None and m1 == 0.0 and m2 == 0.0:
+        holds2: Any = None
+        note2 = " (both stay within the tolerance from the start: no difference to measure)"
+    else:
+        holds2 = m1 is not None and num(m1) < num(m2)
+        note2 = ""
     out.append({
         "id": 2, "claim": "case 1's nu matches case 0 earlier than case 2's",
-        "measured": f"nu_match_s case1={m1}, case2={m2}",
-        "holds": m1 is not None and num(m1) < num(m2)})
+        "measured": f"nu_match_s case1={m1}, case2={m2}{note2}",
+        "holds": holds2})
     d_T = cfg["gains"]["delta_T"]
     dur = val("case1", "phase2_duration_s")
     dev1, dev0 = val("case1", "nu_dev_after_switch"), val("case1_no_phase2", "nu_dev_after_switch")
