@@ -254,15 +254,22 @@ def test_run_batch_measures_nu_match_against_case0_of_the_group(monkeypatch):
     def fake(spec, ratio):
         nu = nu_ref if spec["case"] == "case0" else late
         row = sweep_mod._identity(spec)
-        row.update({"nu0": 1.0, "nu_match_s": None})
+        row.update({"nu0": 1.0, "nu_match_s": None, "end_reason": spec["_end"]})
         return row, t, nu
 
     monkeypatch.setattr(sweep_mod, "run_one", fake)
     groups = plan(load_sweep(small_spec(1))).groups
+    for r in groups[0]["runs"]:
+        r["_end"] = "completed"
     rows = sweep_mod.run_batch(groups, 0.01)
     assert [r["case"] for r in rows] == ["case0", "case1"]
     expect = match_time(t, late, t, nu_ref, 0.02)
     assert rows[0]["nu_match_s"] is None and rows[1]["nu_match_s"] == expect > 0.5
+    # no match when the reference (or the run) was stopped by a fault
+    for bad in (0, 1):
+        groups[0]["runs"][bad]["_end"] = "joint_limit"
+        assert sweep_mod.run_batch(groups, 0.01)[1]["nu_match_s"] is None
+        groups[0]["runs"][bad]["_end"] = "completed"
     # a case0 re-run only as the reference (resume) gives no row
     groups[0]["runs"][0]["reference_only"] = True
     rows = sweep_mod.run_batch(groups, 0.01)

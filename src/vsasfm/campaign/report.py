@@ -97,7 +97,8 @@ def _figures(df: Any, spec: dict[str, Any], cases: list[str], fig_dir: Path) -> 
         fig, ax = plt.subplots(figsize=(max(4.0, 1.3 * len(cs) + 1.5), 3.6))
         _box(ax, df, cs, col)
         ax.set_ylabel(f"{col} ({unit})")
-        ax.set_title(f"{col} per case ('none': never reached)", fontsize=9)
+        none = "never settled" if col == "z_settle_s" else "no match / run or case0 failed"
+        ax.set_title(f"{col} per case ('none': {none})", fontsize=9)
         ax.grid(alpha=0.3, axis="y")
         fig.tight_layout()
         name = f"{col}.png"
@@ -288,6 +289,10 @@ def write_report(out_dir: str | Path, df: Any = None) -> Path:
                   f"![{key}](figures/grid_{key.replace('.', '_')}.png)", ""]
 
     fails = df[~df["success"].astype(bool)]
+    if len(fails):
+        order = {c: k for k, c in enumerate(cases)}
+        fails = fails.assign(_o=fails["case"].map(order)).sort_values(
+            ["_o", "pose_index", "grid_index"], kind="stable")
     L += [f"## Failures ({len(fails)})", ""]
     if len(fails):
         gk = [k for k in grid if k in df]

@@ -63,6 +63,11 @@ fault), ``nu``, ``z_norm`` and the camera position are finite over the whole tra
 ``nu_final < success_nu_ratio * nu0``. ``fail_reason`` is empty on success, else the end
 reason, ``"non_finite"`` or ``"not_converged"``.
 
+``nu_match_s`` (cases other than ``case0``, when ``case0`` is in the sweep) is the first
+time after which ``|nu - nu_case0| < 0.02 nu0`` holds until the end, against ``case0`` of
+the same pose and grid point, computed inside the task (a group's cases share a batch);
+``None`` unless both runs ended ``completed``/``converged``.
+
 Output directory
 ----------------
 ``sweep.json`` (the normalized sweep), ``manifest.json`` (counts, redraws, sessions),
@@ -535,7 +540,9 @@ def run_batch(groups: list[dict[str, Any]], ratio: float) -> list[dict[str, Any]
     """Dask task: the runs of whole groups, ``case0`` first; one row per run.
 
     ``nu_match_s`` of a case is :func:`~vsasfm.experiments.metrics.match_time` against the
-    ``case0`` run of the same pose and grid point (tolerance ``0.02 nu0``). Runs flagged
+    ``case0`` run of the same pose and grid point (tolerance ``0.02 nu0``); it is ``None``
+    unless both runs ended ``completed``/``converged`` (a run stopped by a fault has no
+    meaningful match), or when the run outlasts its reference. Runs flagged
     ``reference_only`` (a ``case0`` re-run on resume) give their trace but no row.
     Exceptions propagate: Dask retries the task, then the driver records ``task_error``.
     """
@@ -547,8 +554,9 @@ def run_batch(groups: list[dict[str, Any]], ratio: float) -> list[dict[str, Any]
         for spec in group["runs"]:
             row, t, nu = run_one(spec, ratio)
             if spec["case"] == "case0":
-                ref = (t, nu)
-            elif ref is not None and row["nu0"] is not None:
+                ref = (t, nu) if row["end_reason"] in OK_END else None
+            elif (ref is not None and row["nu0"] is not None
+                  and row["end_reason"] in OK_END):
                 row["nu_match_s"] = match_time(t, nu, ref[0], ref[1], 0.02 * row["nu0"])
             if not spec.get("reference_only", False):
                 rows.append(row)
