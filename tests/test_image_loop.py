@@ -71,3 +71,13 @@ def test_lost_dot_ends_the_run_with_feature_lost(monkeypatch) -> None:
     n = r.summary["n_ticks"]
     assert 300 < n < 400  # frame 10 is captured at tick 334
     assert np.all(np.isfinite(r.trace["nu"]))
+
+
+def test_fast_image_path_matches_reference() -> None:
+    fast = simulate(_cfg("case1", "image", 1.0))
+    ref = simulate(load(overrides=['run.case="case1"', 'sensing.mode="image"', "run.duration_s=1.0",
+                                   "sensing.noise_px=0.0", 'run.engine="reference"']))
+    assert fast.extras.get("engine") == "fast+image"
+    for c in ref.trace:
+        np.testing.assert_allclose(fast.trace[c], ref.trace[c], rtol=1e-9, atol=1e-9)
+    assert fast.summary["tracker_err_max_px"] < 0.2

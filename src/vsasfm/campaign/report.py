@@ -153,9 +153,10 @@ def _figures(df: Any, spec: dict[str, Any], cases: list[str], fig_dir: Path) -> 
                     q3.append(np.percentile(col, 75) if len(col) else math.nan)
                 if met == "nu_match_s" and c == "case0":
                     continue
-                (line,) = ax.plot(xs, ys, "o-", label=c, ms=4)
+                color = f"C{cases.index(c) % 10}"
+                ax.plot(xs, ys, "o-", label=c, ms=4, color=color)
                 if met != "success":
-                    ax.fill_between(xs, q1, q3, alpha=0.15, color=line.get_color())
+                    ax.fill_between(xs, q1, q3, alpha=0.15, color=color)
             ax.set_xlabel(key)
             ax.set_ylabel("success (%)" if met == "success" else f"median {met}")
             if not numeric:

@@ -269,11 +269,17 @@ def render_report(top: dict[str, Any], cfg: dict[str, Any]) -> str:
             for c in top["claims_ideal"])]
     if any(m.get("centroid_err_mean_px") is not None for m in s.values()):
         lines += ["", "## Tracked centroids vs exact projections of the dot centres (px)", "",
-                  "| run | frames | mean | max |", "|---|---|---|---|"]
+                  "Against the projection of each dot's centre (what the loop takes as truth: "
+                  "the perspective bias of a disk's centroid is included) and against the exact "
+                  "centroid of the projected disk (the tracker's own error).", "",
+                  "| run | frames | vs centre: mean | max | vs disk centroid: mean | max |",
+                  "|---|---|---|---|---|---|"]
         for name, m in s.items():
             lines.append(f"| {name} | {_fmt(m.get('frames'))} | "
                          f"{_fmt(m.get('centroid_err_mean_px'))} | "
-                         f"{_fmt(m.get('centroid_err_max_px'))} |")
+                         f"{_fmt(m.get('centroid_err_max_px'))} | "
+                         f"{_fmt(m.get('tracker_err_mean_px'))} | "
+                         f"{_fmt(m.get('tracker_err_max_px'))} |")
     lines += ["", "Definitions: see `vsasfm.experiments.metrics`. Figures: `figures/`.", ""]
     for f in ("fig1_lambda", "fig2_nu", "fig3_z", "fig4a_trajectory", "fig4b_features",
               "fig5a_nu_switch", "fig5b_delta"):

@@ -159,6 +159,12 @@ def simulate(
         from ..fast.sim import simulate_fast  # numba: imported only when used
 
         return simulate_fast(cfg, name=name, progress=progress, scene=scene)
+    if (cfg["run"].get("engine", "fast") == "fast" and cfg["robot"]["plant"] == "kinematic"
+            and cfg["sensing"]["mode"] == "image"):
+        from ..vision.fast_image import simulate_image_fast
+
+        return simulate_image_fast(cfg, name=name, progress=progress, scene=scene,
+                                   video_path=video_path)
     run = cfg["run"]
     scene = build_scene(cfg) if scene is None else scene
     robot = scene.robot

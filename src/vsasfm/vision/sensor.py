@@ -49,6 +49,7 @@ class ImageSensor:
         self._next_frame = 0
         self._queue: deque[tuple[int, Measurement]] = deque()
         self.errors_px: list[FloatArray] = []  # per frame (4,) |tracked - projected centre|
+        self.errors_disk_px: list[FloatArray] = []  # per frame |tracked - disk's exact centroid|
         self.status_text = ""
         self.desired_uv = intrinsics.normalized_to_pixel(scene.s_star)
         self.video = None
@@ -62,32 +63,41 @@ class ImageSensor:
         r = Fraction(k * self.control_hz) / self.fps
         return -((-r.numerator) // r.denominator)
 
-    def measure(self, tick: int, wMc: FloatArray, s_true: FloatArray) -> Measurement | None:
+    def capture(self, frame: int, wMc: FloatArray, s_true: FloatArray) -> FloatArray:
+        """Render frame ``frame`` from ``wMc``, track the dots; normalized features (N, 2).
+
+        Raises :class:`vsasfm.sim.simulator.FeatureLost` when a dot is lost (or, at the first
+        frame, when the dots cannot all be found and identified).
+        """
         from ..sim.simulator import FeatureLost
         from .tracker import FeatureLostError
 
-        while self.capture_tick(self._next_frame) <= tick:
-            frame = self._next_frame
-            img = self.renderer.render(wMc)
-            exact_uv = self.K.normalized_to_pixel(s_true)
-            try:
-                if frame == 0:
-                    uv = self.tracker.initialize(img, exact_uv)
-                else:
-                    uv = self.tracker.track(img)
-            except FeatureLostError as exc:
-                if self.video is not None:
-                    self.video.add(img, tracked_uv=None, desired_uv=self.desired_uv,
-                                   text=[f"frame {frame}: dot lost", self.status_text])
-                raise FeatureLost(frame, str(exc)) from None
-            except ValueError as exc:  # wrong number of dots at start
-                raise FeatureLost(frame, f"initialization failed: {exc}") from None
-            self.errors_px.append(np.linalg.norm(uv - exact_uv, axis=1))
+        img = self.renderer.render(wMc)
+        exact_uv = self.K.normalized_to_pixel(s_true)
+        try:
+            if frame == 0:
+                uv = self.tracker.initialize(img, exact_uv)
+            else:
+                uv = self.tracker.track(img)
+        except FeatureLostError as exc:
             if self.video is not None:
-                self.video.add(img, tracked_uv=uv, desired_uv=self.desired_uv,
-                               text=[f"frame {frame}  {self.status_text}"])
-            s = self.K.pixel_to_normalized(uv)
-            m = Measurement(s, self.latency_ticks / self.control_hz, frame)
+                self.video.add(img, tracked_uv=None, desired_uv=self.desired_uv,
+                               text=[f"frame {frame}: dot lost", self.status_text])
+            raise FeatureLost(frame, str(exc)) from None
+        except ValueError as exc:  # wrong number of dots at start
+            raise FeatureLost(frame, f"initialization failed: {exc}") from None
+        self.errors_px.append(np.linalg.norm(uv - exact_uv, axis=1))
+        self.errors_disk_px.append(
+            np.linalg.norm(uv - self.renderer.expected_centroids(wMc), axis=1))
+        if self.video is not None:
+            self.video.add(img, tracked_uv=uv, desired_uv=self.desired_uv,
+                           text=[f"frame {frame}  {self.status_text}"])
+        return self.K.pixel_to_normalized(uv)
+
+    def measure(self, tick: int, wMc: FloatArray, s_true: FloatArray) -> Measurement | None:
+        while self.capture_tick(self._next_frame) <= tick:
+            s = self.capture(self._next_frame, wMc, s_true)
+            m = Measurement(s, self.latency_ticks / self.control_hz, self._next_frame)
             self._queue.append((tick + self.latency_ticks, m))
             self._next_frame += 1
         out = None
@@ -96,11 +106,16 @@ class ImageSensor:
         return out
 
     def stats(self) -> dict[str, Any]:
-        """Tracked-centroid vs exact-projection distances (px): mean, max, frames."""
+        """Distances (px) of the tracked centroids to the projections of the dot centres
+        (``centroid_err_*``: what the loop sees as measurement error, perspective bias
+        included) and to the exact centroids of the projected disks (``tracker_err_*``: the
+        tracker's own accuracy)."""
         if not self.errors_px:
             return {"centroid_err_mean_px": None, "centroid_err_max_px": None, "frames": 0}
         e = np.concatenate(self.errors_px)
+        d = np.concatenate(self.errors_disk_px)
         return {"centroid_err_mean_px": float(e.mean()), "centroid_err_max_px": float(e.max()),
+                "tracker_err_mean_px": float(d.mean()), "tracker_err_max_px": float(d.max()),
                 "frames": len(self.errors_px)}
 
     def close(self) -> None:
