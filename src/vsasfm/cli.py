@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +43,7 @@ class _Progress:
                         bar_format="{l_bar}{bar}| {n:.2f}/{total} runs [{elapsed}<{remaining}]")
         self.done = 0.0
         self.current: str | None = None
+        self._last = 0.0
 
     def __call__(self, name: str, k: int, n: int) -> None:
         if name != self.current:
@@ -50,7 +52,10 @@ class _Progress:
             self.current = name
             self.bar.set_description(name)
         self.bar.n = self.done + (k / n if n else 1.0)
-        self.bar.refresh()
+        now = time.monotonic()
+        if now - self._last >= 0.25:  # throttle redraws (tqdm's own throttle is bypassed)
+            self._last = now
+            self.bar.refresh()
 
     def close(self) -> None:
         self.bar.n = self.bar.total
