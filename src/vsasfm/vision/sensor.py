@@ -16,19 +16,17 @@ with ``end_reason = "feature_lost"`` and keeps everything up to it.
 
 from __future__ import annotations
 
-from collections import deque
-from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..features.points import FloatArray
-from ..sim.sensing import Measurement
+from ..sim.sensing import FrameSensor
 from .intrinsics import CameraIntrinsics
 
 
-class ImageSensor:
+class ImageSensor(FrameSensor):
     def __init__(self, cfg: dict[str, Any], scene: Any, intrinsics: CameraIntrinsics,
                  latency_ticks: int, rng: np.random.Generator,
                  video_path: str | Path | None = None) -> None:
@@ -36,18 +34,14 @@ class ImageSensor:
         from .tracker import DotTracker
 
         se = cfg["sensing"]
+        super().__init__(int(cfg["run"]["control_hz"]), se["fps"], latency_ticks)
         self.K = intrinsics
-        self.control_hz = int(cfg["run"]["control_hz"])
-        self.fps = Fraction(se["fps"]).limit_denominator(10_000)
-        self.latency_ticks = int(latency_ticks)
         self.renderer = TargetRenderer(intrinsics, scene.wMo,
                                        half_side=0.5 * cfg["scene"]["side_m"],
                                        noise_std=se["image_noise"], blur_sigma=se["blur_px"],
                                        rng=rng)
         self.tracker = DotTracker(4)
         self.scene = scene
-        self._next_frame = 0
-        self._queue: deque[tuple[int, Measurement]] = deque()
         self.errors_px: list[FloatArray] = []  # per frame (4,) |tracked - projected centre|
         self.errors_disk_px: list[FloatArray] = []  # per frame |tracked - disk's exact centroid|
         self.status_text = ""
@@ -58,10 +52,6 @@ class ImageSensor:
 
             self.video = VideoWriter(video_path, fps=float(se["fps"]),
                                      snapshot_frames=(0, 30, 90, 150, -1))
-
-    def capture_tick(self, k: int) -> int:
-        r = Fraction(k * self.control_hz) / self.fps
-        return -((-r.numerator) // r.denominator)
 
     def capture(self, frame: int, wMc: FloatArray, s_true: FloatArray) -> FloatArray:
         """Render frame ``frame`` from ``wMc``, track the dots; normalized features (N, 2).
@@ -93,17 +83,6 @@ class ImageSensor:
             self.video.add(img, tracked_uv=uv, desired_uv=self.desired_uv,
                            text=[f"frame {frame}  {self.status_text}"])
         return self.K.pixel_to_normalized(uv)
-
-    def measure(self, tick: int, wMc: FloatArray, s_true: FloatArray) -> Measurement | None:
-        while self.capture_tick(self._next_frame) <= tick:
-            s = self.capture(self._next_frame, wMc, s_true)
-            m = Measurement(s, self.latency_ticks / self.control_hz, self._next_frame)
-            self._queue.append((tick + self.latency_ticks, m))
-            self._next_frame += 1
-        out = None
-        while self._queue and self._queue[0][0] <= tick:
-            out = self._queue.popleft()[1]
-        return out
 
     def stats(self) -> dict[str, Any]:
         """Distances (px) of the tracked centroids to the projections of the dot centres
