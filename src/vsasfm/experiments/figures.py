@@ -138,7 +138,7 @@ def fig4b_features(tr: dict[str, FloatArray], out: Path, intr: dict[str, float],
 
 
 def fig5(traces: dict[str, dict[str, FloatArray]], summaries: dict[str, dict[str, Any]],
-         out: Path) -> list[Path]:
+         out: Path, k_p: float = 0.16, k_v: float = 0.8) -> list[Path]:
     paths = []
     for key, ylabel, name, fn in (
         ("nu", "$\\nu$", "fig5a_nu_switch", lambda x: x),
@@ -148,6 +148,9 @@ def fig5(traces: dict[str, dict[str, FloatArray]], summaries: dict[str, dict[str
         for c in ("case1", "case1_no_phase2"):
             if c in traces:
                 ax.plot(traces[c]["t"], fn(traces[c][key]), **CASE_STYLE[c])
+                t3 = summaries.get(c, {}).get("t_phase3_s")
+                if key == "nu" and t3 is not None:
+                    _plot_nu12(ax, traces[c], t3, CASE_STYLE[c]["color"], k_p, k_v)
         s1 = summaries.get("case1", {})
         for k in ("t_phase2_s", "t_phase3_s"):
             if s1.get(k) is not None:
@@ -170,6 +173,48 @@ def fig5(traces: dict[str, dict[str, FloatArray]], summaries: dict[str, dict[str
     return paths
 
 
+def fig5c_departure(traces: dict[str, dict[str, FloatArray]],
+                    summaries: dict[str, dict[str, Any]], out: Path, k_p: float,
+                    k_v: float) -> list[Path]:
+    """``nu(t) - nu_12(t)`` after the switch to (9): the property of Lemma 1.1."""
+    from .metrics import derivative, second_order_response
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for c in ("case1", "case1_no_phase2"):
+        t3 = summaries.get(c, {}).get("t_phase3_s")
+        if c not in traces or t3 is None:
+            continue
+        tr = traces[c]
+        t = tr["t"]
+        k = int(np.searchsorted(t, t3 - 1e-9))
+        if k >= len(t) - 1:
+            continue
+        nu12 = second_order_response(t[k:] - t[k], tr["nu"][k], derivative(t, tr["nu"], k),
+                                     k_p, k_v)
+        ax.plot(t[k:] - t[k], tr["nu"][k:] - nu12, **CASE_STYLE[c])
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_xlabel("time since the switch to (9) [s]")
+    ax.set_ylabel("$\\nu - \\nu_{(12)}$")
+    ax.set_title("Fig. 5c: departure of $\\nu$ from (12) after the switch")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return _save(fig, out, "fig5c_departure")
+
+
+def _plot_nu12(ax: Any, tr: dict[str, FloatArray], t_sw: float, color: str, k_p: float,
+               k_v: float) -> None:
+    """Dashed: the solution of [P] Eq. (12) from (nu, nu_dot) at the switch (Lemma 1.1)."""
+    from .metrics import derivative, second_order_response
+
+    t = tr["t"]
+    k = int(np.searchsorted(t, t_sw - 1e-9))
+    if k >= len(t) - 1:
+        return
+    nu12 = second_order_response(t[k:] - t[k], tr["nu"][k], derivative(t, tr["nu"], k),
+                                 k_p, k_v)
+    ax.plot(t[k:], nu12, color=color, ls=":", lw=1.2, label="(12) from the switch")
+
+
 def paper_figures(out_dir: Path, traces: dict[str, dict[str, FloatArray]],
                   summaries: dict[str, dict[str, Any]], config: dict[str, Any],
                   s_star: FloatArray | None = None) -> list[Path]:
@@ -184,7 +229,8 @@ def paper_figures(out_dir: Path, traces: dict[str, dict[str, FloatArray]],
     if "case1" in traces:
         paths += fig4a_trajectory(traces["case1"], fdir)
         paths += fig4b_features(traces["case1"], fdir, config["sensing"], s_star)
-    paths += fig5(traces, summaries, fdir)
+    paths += fig5(traces, summaries, fdir, g["k_p"], g["k_v"])
+    paths += fig5c_departure(traces, summaries, fdir, g["k_p"], g["k_v"])
     return paths
 
 

@@ -282,6 +282,6 @@ def render_report(top: dict[str, Any], cfg: dict[str, Any]) -> str:
                          f"{_fmt(m.get('tracker_err_max_px'))} |")
     lines += ["", "Definitions: see `vsasfm.experiments.metrics`. Figures: `figures/`.", ""]
     for f in ("fig1_lambda", "fig2_nu", "fig3_z", "fig4a_trajectory", "fig4b_features",
-              "fig5a_nu_switch", "fig5b_delta"):
+              "fig5a_nu_switch", "fig5b_delta", "fig5c_departure"):
         lines.append(f"![{f}](figures/{f}.png)")
     return "\n".join(lines) + "\n"
