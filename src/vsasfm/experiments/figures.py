@@ -192,7 +192,7 @@ def fig5c_departure(traces: dict[str, dict[str, FloatArray]],
         nu12 = second_order_response(t[k:] - t[k], tr["nu"][k], derivative(t, tr["nu"], k),
                                      k_p, k_v)
         ax.plot(t[k:] - t[k], tr["nu"][k:] - nu12, **CASE_STYLE[c])
-    ax.axhline(0.0, color="k", lw=0.6)
+    ax.axhline(0.0, color="k", lw=0.6, label="(12) followed exactly")
     ax.set_xlabel("time since the switch to (9) [s]")
     ax.set_ylabel("$\\nu - \\nu_{(12)}$")
     ax.set_title("Fig. 5c: departure of $\\nu$ from (12) after the switch")
