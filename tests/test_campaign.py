@@ -211,6 +211,11 @@ def test_resume_runs_only_the_missing_runs(small_sweep, tmp_path):
     a = df[df.pose_index < 2].reset_index(drop=True)
     pd.testing.assert_frame_equal(a[["run_id", "seed"] + METRICS],
                                   df0[["run_id", "seed"] + METRICS])
+    # resuming after the code defaults changed is refused (runs would mix two configs)
+    man["base_config"]["scene"]["home_q"][2] = 0.1
+    (out / "manifest.json").write_text(json.dumps(man))
+    with pytest.raises(ConfigError, match=r"scene\.home_q: the defaults changed"):
+        run_sweep(small_spec(3), out, workers=1, resume=True, progress=False)
     # a different sweep in the same directory is refused
     other = small_spec(3)
     other["base"]["run"]["duration_s"] = 2.0
@@ -229,7 +234,7 @@ def test_failing_task_is_recorded_as_task_error(tmp_path, monkeypatch):
     spec["sweep"]["retries"] = 1
     out = tmp_path / "out"
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
-                      dashboard_address=None) as cluster:
+                      dashboard_address=":0") as cluster:
         df = run_sweep(spec, out, scheduler=cluster.scheduler_address, progress=False)
         assert len(df) == 4 and (df["end_reason"] == "task_error").all()
         assert df["error"].str.contains("RuntimeError: boom in").all()

@@ -70,7 +70,8 @@ the same pose and grid point, computed inside the task (a group's cases share a 
 
 Output directory
 ----------------
-``sweep.json`` (the normalized sweep), ``manifest.json`` (counts, redraws, sessions),
+``sweep.json`` (the normalized sweep), ``manifest.json`` (counts, redraws, sessions, the
+resolved base configuration -- a resume refuses to mix runs of changed code defaults),
 ``runs/<run_id>.json`` (one per run, written atomically by the driver as its task
 completes: identity, initial pose, seed, every metric, end reason, success and the full
 resolved run configuration), ``results.parquet`` (or ``results.csv`` without pyarrow),
@@ -626,6 +627,16 @@ def _check_out_dir(out: Path, sweep: Sweep, resume: bool) -> None:
             raise ConfigError(f"out_dir: {out} holds a different sweep ({', '.join(diffs)} "
                               f"differ); only sweep.n_runs, sweep.batch_size and "
                               f"sweep.retries may change on resume")
+        mp = out / "manifest.json"
+        old = json.loads(mp.read_text()).get("base_config", {}) if mp.is_file() else {}
+        now = json.loads(json.dumps(sweep.base_config))
+        changed = [f"{sec}.{k}" for sec, vals in old.items() for k, v in vals.items()
+                   if k not in now.get(sec, {}) or now[sec][k] != v]
+        if changed:
+            raise ConfigError(f"out_dir: the resolved base configuration of {out} differs from "
+                              f"this code's ({', '.join(changed)}: the defaults changed since "
+                              f"the sweep started); resume it with the same code, or start a "
+                              f"new directory")
     elif out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise ConfigError(f"out_dir: {out} exists and is not a sweep directory "
                           f"(allowed: a new or empty directory, or a sweep to resume)")
@@ -661,7 +672,7 @@ def _make_client(workers: int | None, scheduler: str | None) -> tuple[Any, Any, 
     n = workers or (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
                     else os.cpu_count() or 1)
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+                           dashboard_address=":0", silence_logs=logging.ERROR)
     return Client(cluster), cluster, n
 
 
@@ -718,6 +729,7 @@ def run_sweep(
         "cases": list(sweep.cases), "n_runs_total": sweep.n_total,
         "redraws": the_plan.redraws, "n_redraws_total": sum(the_plan.redraws.values()),
         "success_nu_ratio": sweep.success_nu_ratio,
+        "base_config": sweep.base_config,
     })
     session: dict[str, Any] = {"started": _now(), "already_done": n_done, "to_run": n_todo,
                                "executed": 0, "task_errors": 0, "status": "running",
@@ -855,16 +867,16 @@ def load_results(out_dir: str | Path) -> Any:
     return consolidate(out)
 
 
-def run_record(out_dir: str | Path, rid: str) -> dict[str, Any]:
+def run_record(out_dir: str | Path, run_id: str) -> dict[str, Any]:
     """The saved JSON of one run (row + resolved configuration)."""
-    p = Path(out_dir) / "runs" / f"{rid}.json"
+    p = Path(out_dir) / "runs" / f"{run_id}.json"
     if not p.is_file():
-        raise ConfigError(f"run_id: no run {rid!r} in {out_dir} (allowed: the names of "
+        raise ConfigError(f"run_id: no run {run_id!r} in {out_dir} (allowed: the names of "
                           f"{Path(out_dir) / 'runs'}/*.json)")
     return json.loads(p.read_text())
 
 
-def replay(out_dir: str | Path, rid: str, dest: str | Path | None = None) -> RunResult:
+def replay(out_dir: str | Path, run_id: str, dest: str | Path | None = None) -> RunResult:
     """Re-run one run of a sweep alone, from its saved resolved configuration.
 
     Returns the :class:`RunResult`; ``extras`` holds the recomputed ``metrics``, the saved
@@ -874,9 +886,9 @@ def replay(out_dir: str | Path, rid: str, dest: str | Path | None = None) -> Run
     """
     from ..experiments.metrics import run_metrics
 
-    rec = run_record(out_dir, rid)
+    rec = run_record(out_dir, run_id)
     cfg = merge(defaults(), rec["config"])
-    res = simulate(cfg, name=rid)
+    res = simulate(cfg, name=run_id)
     m = run_metrics(res.trace, cfg["gains"])
     same = (res.summary["end_reason"] == rec.get("end_reason")
             and _same_float(m.get("nu_final"), rec.get("nu_final")))
@@ -885,7 +897,7 @@ def replay(out_dir: str | Path, rid: str, dest: str | Path | None = None) -> Run
     if dest is not None:
         from ..experiments.io import save_run
 
-        summary = {**res.summary, "metrics": m, "sweep_dir": str(out_dir), "run_id": rid}
+        summary = {**res.summary, "metrics": m, "sweep_dir": str(out_dir), "run_id": run_id}
         save_run(Path(dest), res.trace, summary, cfg,
                  cfg["run"]["control_hz"] // cfg["run"]["log_hz"])
     return res

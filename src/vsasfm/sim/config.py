@@ -84,7 +84,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                   "desired camera frame (m)", None, "3 floats", 3),
         "init_rotation_deg": Key(list, [10.0, 10.0, 110.0], "initial camera rotation w.r.t. "
                                  "the desired camera frame, theta-u (deg)", None, "3 floats", 3),
-        "home_q": Key(list, [0.0, -0.1, 0.35, 0.0, 0.15, 0.0], "gantry configuration at the "
+        "home_q": Key(list, [0.0, -0.1, 0.4, 0.0, 0.15, 0.0], "gantry configuration at the "
                       "desired pose (m, rad): the camera looks along (0, -sin q4, cos q4) of the "
                       "base frame, with room to retreat inside the joint limits", None,
                       "6 floats", 6),
