@@ -276,6 +276,10 @@ def _compare_runs(rf, rr, tol: float = TOL) -> None:
     for key, ref in rr.summary.items():
         if isinstance(ref, float) and np.isnan(ref):  # nu0 of a run without rows
             assert np.isnan(rf.summary[key]), key
+        elif isinstance(ref, float):
+            # a float summary (nu0, t_end_s) may differ in the last bit: the kernel's sums
+            # and sqrt are compiled (FMA contraction, other order) where NumPy's are not
+            assert rf.summary[key] == pytest.approx(ref, rel=1e-12, abs=1e-15), key
         else:
             assert rf.summary[key] == ref, key
     for c in rr.trace:
@@ -341,7 +345,10 @@ def test_end_reasons_match_reference(overrides, reason):
     rf = simulate(cfg)
     rr = _reference(cfg)
     assert rr.summary["end_reason"] == reason
-    _compare_runs(rf, rr)
+    # these runs are driven to a fault, several of them by unstable gains: velocities grow by
+    # orders of magnitude and so does the roundoff of either implementation (measured up to
+    # 3e-6 relative on delta_sq ~ 600 just before a joint limit); same end, same tick count
+    _compare_runs(rf, rr, tol=1e-5)
 
 
 # ----------------------------------------------------------------------------- plumbing
