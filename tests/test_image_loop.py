@@ -81,3 +81,13 @@ def test_fast_image_path_matches_reference() -> None:
     for c in ref.trace:
         np.testing.assert_allclose(fast.trace[c], ref.trace[c], rtol=1e-9, atol=1e-9)
     assert fast.summary["tracker_err_max_px"] < 0.2
+
+
+def test_no_dots_in_the_first_image_is_a_clear_error(monkeypatch) -> None:
+    from vsasfm.sim.simulator import SensingError
+    from vsasfm.vision import render
+
+    monkeypatch.setattr(render.TargetRenderer, "render",
+                        lambda self, wMc: np.full((480, 640), 200, dtype=np.uint8))
+    with pytest.raises(SensingError, match="first frame"):
+        simulate(_cfg("case0", "image", 0.5))

@@ -243,6 +243,12 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"vsasfm: error: {exc}", file=sys.stderr)
         return EXIT_CONFIG
+    except Exception as exc:  # known run-time failures get one line, not a traceback
+        name = type(exc).__name__
+        if name in ("SensingError", "RenderBackendError"):
+            print(f"vsasfm: error: {exc}", file=sys.stderr)
+            return 1
+        raise
     except KeyboardInterrupt:
         print("vsasfm: interrupted", file=sys.stderr)
         return 130

@@ -37,6 +37,10 @@ from .sensing import CameraSensor, IdealSensor, Measurement
 Z_MIN = 1e-3
 
 
+class SensingError(RuntimeError):
+    """The sensor cannot start (e.g. no dots, or the wrong number, in the first image)."""
+
+
 class FeatureLost(Exception):
     """Raised by a sensor when a tracked feature is lost (image sensing)."""
 

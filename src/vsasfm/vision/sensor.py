@@ -59,7 +59,7 @@ class ImageSensor(FrameSensor):
         Raises :class:`vsasfm.sim.simulator.FeatureLost` when a dot is lost (or, at the first
         frame, when the dots cannot all be found and identified).
         """
-        from ..sim.simulator import FeatureLost
+        from ..sim.simulator import FeatureLost, SensingError
         from .tracker import FeatureLostError
 
         img = self.renderer.render(wMc)
@@ -74,8 +74,10 @@ class ImageSensor(FrameSensor):
                 self.video.add(img, tracked_uv=None, desired_uv=self.desired_uv,
                                text=[f"frame {frame}: dot lost", self.status_text])
             raise FeatureLost(frame, str(exc)) from None
-        except ValueError as exc:  # wrong number of dots at start
-            raise FeatureLost(frame, f"initialization failed: {exc}") from None
+        except ValueError as exc:  # no dots, or the wrong number, in the first image
+            raise SensingError(
+                f"image sensing: cannot initialize the dot tracker on the first frame ({exc})"
+            ) from None
         self.errors_px.append(np.linalg.norm(uv - exact_uv, axis=1))
         self.errors_disk_px.append(
             np.linalg.norm(uv - self.renderer.expected_centroids(wMc), axis=1))
