@@ -296,3 +296,15 @@ def test_observer_is_configurable():
     loop = ServoLoop(FREE, sc.s_star, SecondOrderController(), observer=obs)
     assert loop.observer is obs
     assert loop.n_points == 4
+
+
+def test_readme_own_loop_example_runs_and_converges():
+    """The README's "own 1 kHz loop" example (examples/own_loop.py) is real and converges."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "own_loop.py"
+    spec = importlib.util.spec_from_file_location("own_loop", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(duration_s=12.0) < 0.1

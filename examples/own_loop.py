@@ -1,0 +1,42 @@
+"""Drop vsasfm's estimator + controller into your own 1 kHz robot loop.
+
+Here the "robot" is the Afma6 kinematic model integrated by hand and the "camera" a 30 fps
+projection of the 4 target points; replace both by your drivers. Run:
+
+    python examples/own_loop.py
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vsasfm.control import Gains, SecondOrderController
+from vsasfm.loop import ServoLoop
+from vsasfm.sim.config import load
+from vsasfm.sim.scene import build_scene
+
+
+def main(duration_s: float = 20.0) -> float:
+    scene = build_scene(load())  # target, desired features s*, start configuration q0
+    robot = scene.robot  # Afma6
+    loop = ServoLoop(robot, scene.s_star, SecondOrderController(Gains(), "three_phase"),
+                     z_hat0=0.2)
+    q = scene.q0.copy()
+    q_dot = np.zeros(6)  # what the robot currently executes (held 10 ms)
+    s0, _, _ = scene.features(robot.camera_pose(q))
+    loop.reset(0.0, s0, q)
+    for k in range(int(duration_s * 1000) + 1):  # every 1 ms
+        t = k / 1000.0
+        new_frame = (k * 30) % 1000 < 30  # a 30 fps camera
+        s = scene.features(robot.camera_pose(q))[0] if new_frame else None
+        out = loop.tick(t, s, q, q_dot)
+        if k % 10 == 0:  # the robot accepts velocity commands at 100 Hz
+            q_dot = out.q_dot_cmd
+        q = robot.integrate(q, q_dot, 1e-3)  # your robot moves
+    nu = out.diagnostics.nu
+    print(f"t={t:.1f}s phase={int(out.phase)} nu={nu:.4f} Z_hat={np.round(1 / out.chi_hat, 3)}")
+    return nu
+
+
+if __name__ == "__main__":
+    main()
