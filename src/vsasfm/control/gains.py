@@ -53,8 +53,12 @@ class Gains:
     def __post_init__(self) -> None:
         for f in fields(self):
             val = getattr(self, f.name)
-            if not isinstance(val, (int, float)) or not np.isfinite(val):
+            if isinstance(val, bool) or not isinstance(val, (int, float, np.integer, np.floating)):
                 raise ValueError(f"{f.name}: must be a finite number, got {val!r}")
+            if not np.isfinite(val):
+                raise ValueError(f"{f.name}: must be a finite number, got {val!r}")
+            object.__setattr__(self, f.name, float(val))  # numpy scalars -> Python floats
+            val = float(val)
             if f.name == "k_sigma":
                 if val < 0.0:
                     raise ValueError(f"k_sigma: must be >= 0, got {val!r}")
