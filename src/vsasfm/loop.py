@@ -43,8 +43,7 @@ from .control.switching import Phase
 from .estimation.observer import ActiveSfMObserver, ObserverState
 from .features.points import (
     FloatArray,
-    _f_m,
-    _omega,
+    _s_dot,
     as_inverse_depths,
     as_points,
 )
@@ -194,18 +193,16 @@ class ServoLoop:
         if dt > 0.0:
             u = self._u_prev
             state = self.observer.step(state, s_bar, u, dt)
-            sb_dot = _f_m(s_bar, u[3:]) + _omega(s_bar, u[:3]) * state.chi_hat[:, None]
-            s_bar = s_bar + dt * sb_dot
+            s_bar = s_bar + dt * _s_dot(s_bar, state.chi_hat, u)
             # explicit Euler of the velocity command: q_dot_cmd(t) = q_dot_cmd(t-) + dt q_ddot(t-)
             q_dot_cmd = q_dot_cmd + dt * self._q_ddot_prev
+        u_now = self.robot.camera_jacobian(qv) @ qd_meas  # measured camera twist
         measured = s_meas is not None
         if measured:
-            sm = as_points(s_meas, "s_meas", self.n_points).copy()
+            sm = as_points(s_meas, "s_meas", self.n_points)
             if meas_delay > 0.0:
-                u_now = self.robot.camera_jacobian(qv) @ qd_meas
-                ch = state.chi_hat
-                sm = sm + meas_delay * (_f_m(sm, u_now[3:]) + _omega(sm, u_now[:3]) * ch[:, None])
-            s_bar = sm
+                sm = sm + meas_delay * _s_dot(sm, state.chi_hat, u_now)
+            s_bar = sm.copy()
         if self.depth_source == "observer":
             chi_ctrl = state.chi_hat
         elif self.depth_source == "true":
@@ -219,12 +216,11 @@ class ServoLoop:
         out = self.controller.compute(
             s_bar, chi_ctrl, qv, qd_law, self.robot, self.s_star, self.phase
         )
-        u_next = self.robot.camera_jacobian(qv) @ qd_meas
         self.state, self.s_bar, self.q_dot_cmd = state, s_bar, q_dot_cmd
         self.phase = out.phase
         self._q_ddot_prev = out.q_ddot
         self.t = float(t)
-        self._u_prev = u_next
+        self._u_prev = u_now
         return LoopOutput(
             out.q_ddot,
             self.q_dot_cmd.copy(),

@@ -107,7 +107,7 @@ class SecondOrderController:
         tk = task_kinematics(s, chi_hat, q, q_dot, robot, s_star)
         nu = tk.nu
         nu_dot = float(tk.e @ tk.e_dot) / nu if nu > g.eps_nu else 0.0
-        _, delta_sq = alignment(tk)
+        delta, delta_sq = alignment(tk)
         if self.strategy == "three_phase":
             ph = self.switching.next_phase(ph, nu, delta_sq)
         lam = switching_lambda(nu, g)
@@ -123,7 +123,7 @@ class SecondOrderController:
                 r = r_act
             else:
                 lam_eff = lam
-                r = lam * r_act + (1.0 - lam) * r_align(tk, g)
+                r = lam * r_act + (1.0 - lam) * r_align(tk, g, delta)
             q_ddot = norm_law(tk, g, r)
             lam = lam_eff
         if not np.all(np.isfinite(q_ddot)):

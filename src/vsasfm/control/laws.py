@@ -22,12 +22,12 @@ from numpy.typing import ArrayLike
 
 from ..features.points import (
     FloatArray,
-    _f_m,
     _f_u,
     _interaction_matrix,
     _interaction_matrix_dot,
     _jacobian_v,
     _omega,
+    _s_dot,
     as_inverse_depths,
     as_points,
 )
@@ -88,7 +88,7 @@ def task_kinematics(
     L = _interaction_matrix(p, c)
     e = (p - ps).reshape(-1)
     # s_dot = L u  ([P] Eq. (1) evaluated on chi_hat), chi_hat_dot = f_u(s, chi_hat, u)
-    s_dot = _f_m(p, u[3:]) + _omega(p, u[:3]) * c[:, None]
+    s_dot = _s_dot(p, c, u)
     chi_dot = _f_u(p, c, u)
     L_dot = _interaction_matrix_dot(p, c, s_dot, chi_dot)
     J = L @ J_C
@@ -198,9 +198,13 @@ def alignment(tk: TaskKinematics) -> tuple[FloatArray, float]:
     return delta, float(delta @ delta)
 
 
-def r_align(tk: TaskKinematics, gains: Gains) -> FloatArray:
-    """[P] Eq. (15): ``r = -k_d2 J^T P_e J q_dot = -k_d2 J^T delta``."""
-    delta, _ = alignment(tk)
+def r_align(tk: TaskKinematics, gains: Gains, delta: FloatArray | None = None) -> FloatArray:
+    """[P] Eq. (15): ``r = -k_d2 J^T P_e J q_dot = -k_d2 J^T delta``.
+
+    ``delta`` may be passed when :func:`alignment` was already evaluated on ``tk``.
+    """
+    if delta is None:
+        delta, _ = alignment(tk)
     return -gains.k_d2 * (tk.J.T @ delta)
 
 

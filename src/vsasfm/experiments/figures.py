@@ -177,21 +177,15 @@ def fig5c_departure(traces: dict[str, dict[str, FloatArray]],
                     summaries: dict[str, dict[str, Any]], out: Path, k_p: float,
                     k_v: float) -> list[Path]:
     """``nu(t) - nu_12(t)`` after the switch to (9): the property of Lemma 1.1."""
-    from .metrics import derivative, second_order_response
-
     fig, ax = plt.subplots(figsize=(6, 3.5))
     for c in ("case1", "case1_no_phase2"):
         t3 = summaries.get(c, {}).get("t_phase3_s")
-        if c not in traces or t3 is None:
+        sol = None if c not in traces or t3 is None else _nu12_after(traces[c], t3, k_p, k_v)
+        if sol is None:
             continue
-        tr = traces[c]
-        t = tr["t"]
-        k = int(np.searchsorted(t, t3 - 1e-9))
-        if k >= len(t) - 1:
-            continue
-        nu12 = second_order_response(t[k:] - t[k], tr["nu"][k], derivative(t, tr["nu"], k),
-                                     k_p, k_v)
-        ax.plot(t[k:] - t[k], tr["nu"][k:] - nu12, **CASE_STYLE[c])
+        k, nu12 = sol
+        t = traces[c]["t"]
+        ax.plot(t[k:] - t[k], traces[c]["nu"][k:] - nu12, **CASE_STYLE[c])
     ax.axhline(0.0, color="k", lw=0.6, label="(12) followed exactly")
     ax.set_xlabel("time since the switch to (9) [s]")
     ax.set_ylabel("$\\nu - \\nu_{(12)}$")
@@ -201,18 +195,27 @@ def fig5c_departure(traces: dict[str, dict[str, FloatArray]],
     return _save(fig, out, "fig5c_departure")
 
 
-def _plot_nu12(ax: Any, tr: dict[str, FloatArray], t_sw: float, color: str, k_p: float,
-               k_v: float) -> None:
-    """Dashed: the solution of [P] Eq. (12) from (nu, nu_dot) at the switch (Lemma 1.1)."""
+def _nu12_after(tr: dict[str, FloatArray], t_sw: float, k_p: float,
+                k_v: float) -> tuple[int, FloatArray] | None:
+    """``(k, nu_12)``: the solution of [P] Eq. (12) from (nu, nu_dot) at the switch sample k."""
     from .metrics import derivative, second_order_response
 
     t = tr["t"]
     k = int(np.searchsorted(t, t_sw - 1e-9))
     if k >= len(t) - 1:
+        return None
+    return k, second_order_response(t[k:] - t[k], tr["nu"][k], derivative(t, tr["nu"], k),
+                                    k_p, k_v)
+
+
+def _plot_nu12(ax: Any, tr: dict[str, FloatArray], t_sw: float, color: str, k_p: float,
+               k_v: float) -> None:
+    """Dotted: the solution of [P] Eq. (12) from (nu, nu_dot) at the switch (Lemma 1.1)."""
+    sol = _nu12_after(tr, t_sw, k_p, k_v)
+    if sol is None:
         return
-    nu12 = second_order_response(t[k:] - t[k], tr["nu"][k], derivative(t, tr["nu"], k),
-                                 k_p, k_v)
-    ax.plot(t[k:], nu12, color=color, ls=":", lw=1.2, label="(12) from the switch")
+    k, nu12 = sol
+    ax.plot(tr["t"][k:], nu12, color=color, ls=":", lw=1.2, label="(12) from the switch")
 
 
 def paper_figures(out_dir: Path, traces: dict[str, dict[str, FloatArray]],

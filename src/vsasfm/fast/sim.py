@@ -160,6 +160,10 @@ class FastRun:
         chi_star = loop.chi_star if loop.chi_star is not None else scene.chi_star
         self.const = (ic, fc, self.rp, self.g, op, _f64(scene.points_w), _f64(scene.s_star),
                       _f64(chi_star), _f64(loop.chi_hat0), cap, noise)
+        #: frame capture ticks (F,) and per-frame measurement offsets (F, N, 2): the kernel
+        #: delivers ``exact projection + offset`` (pixel noise, or tracked - exact for images)
+        self.capture_ticks = cap
+        self.meas_offsets = noise
         # ---- evolving state
         self.fb = np.zeros((F, N, 2))
         self.q = _f64(scene.q0)

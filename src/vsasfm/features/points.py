@@ -227,13 +227,17 @@ def _f_u(p: FloatArray, c: FloatArray, u: FloatArray) -> FloatArray:
     return u[2] * c * c + (p[:, 1] * u[3] - p[:, 0] * u[4]) * c
 
 
+def _s_dot(p: FloatArray, c: FloatArray, u: FloatArray) -> FloatArray:
+    """``s_dot = f_m(s, w) + Omega(s, v)^T chi = L_s(s, chi) u`` (N, 2), no validation."""
+    return _f_m(p, u[3:]) + _omega(p, u[:3]) * c[:, None]
+
+
 def feature_rates(s: ArrayLike, chi: ArrayLike, u: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """``(s_dot (N, 2), chi_dot (N,))`` of [P] Eq. (1) for the true depths ``chi``."""
     p = as_points(s)
     c = as_inverse_depths(chi, p.shape[0])
     uu = as_twist(u)
-    sd = _f_m(p, uu[3:]) + _omega(p, uu[:3]) * c[:, None]
-    return sd, _f_u(p, c, uu)
+    return _s_dot(p, c, uu), _f_u(p, c, uu)
 
 
 # --------------------------------------------------------------------------- eq. (4)

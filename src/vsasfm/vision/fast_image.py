@@ -38,9 +38,8 @@ def simulate_image_fast(
     c["sensing"]["noise_px"] = 0.0
     fr = FastRun(c, scene)
     fr.cfg = cfg  # summaries and configuration of the image run
-    ic, noise = fr.const[0], fr.const[-1]
-    cap = fr.const[-2]
-    ic[K.IC_NOISE] = 1
+    ic, noise, cap = fr.ic, fr.meas_offsets, fr.capture_ticks
+    ic[K.IC_NOISE] = 1  # use the offsets table, filled frame by frame below
     rng = np.random.default_rng(cfg["run"]["seed"])
     sensor = ImageSensor(cfg, scene, intrinsics_of(cfg), int(ic[K.IC_LAT]), rng, video_path)
     robot = scene.robot
