@@ -22,3 +22,19 @@ Floors: each imports only the ones above it in this list (``tests/test_layering.
 """
 
 __version__ = "0.1.0"
+
+#: Public names re-exported lazily (PEP 562), so ``import vsasfm`` stays light: the module
+#: that defines each is imported on first access.
+_LAZY = {"RunLogger": "vsasfm.experiments.logger", "ServoLoop": "vsasfm.loop"}
+
+
+def __getattr__(name: str) -> object:
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'vsasfm' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_LAZY])

@@ -125,11 +125,16 @@ def cmd_run(args: argparse.Namespace) -> int:
             prog.close()
     summary = dict(res.summary)
     summary.update(run_metrics(res.trace, cfg["gains"]))
+    from .sim.scene import build_scene
+
+    summary["s_star"] = build_scene(cfg).s_star.tolist()  # Fig. 4b's desired features
     out = Path(args.out)
     save_run(out, res.trace, summary, cfg, cfg["run"]["control_hz"] // cfg["run"]["log_hz"])
     from .experiments.figures import run_figures
 
-    run_figures(out)
+    notes: list[str] = []
+    run_figures(out, notes)
+    _print_notes(notes)
     print(f"{summary['run']}: end_reason={summary['end_reason']} nu_final={summary['nu_final']:.3g}"
           f" z_settle_s={summary['z_settle_s']}  -> {out}/")
     return 0
@@ -144,9 +149,17 @@ def cmd_plot(args: argparse.Namespace) -> int:
     else:
         from .experiments.figures import run_figures
 
-        paths = run_figures(d)
+        notes: list[str] = []
+        paths = run_figures(d, notes)
+        _print_notes(notes)
     print(f"{len(paths)} files written to {d / 'figures'}")
     return 0
+
+
+def _print_notes(notes: list[str]) -> None:
+    """What a figure could not show, once, one line each."""
+    for n in dict.fromkeys(notes):
+        print(f"note: {n}")
 
 
 def cmd_bench(args: argparse.Namespace) -> int:

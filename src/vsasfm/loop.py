@@ -102,6 +102,12 @@ class LoopView:
     def phase(self) -> Phase:
         return PHASES[int(self._d[5])]
 
+    @property
+    def diag_vector(self) -> FloatArray:
+        """The diagnostics as the kernels' vector (offsets ``vsasfm.core.kernels.D_*``), a
+        view."""
+        return self._d
+
 
 _MESSAGES = {
     K.LS_NONFINITE_QDOT: "q_dot: expected a finite vector of shape ({n},)",
@@ -261,6 +267,12 @@ class ServoLoop:
     @property
     def t(self) -> float:
         return float(self._v_sc[0])
+
+    @property
+    def last_output(self) -> LoopView:
+        """The last tick's output as views of the loop's buffer (what ``tick(...,
+        reuse=True)`` returns, ``measured`` aside), overwritten by the next tick."""
+        return self._view
 
     def law_velocity(self, t: float, q_dot: ArrayLike) -> FloatArray:
         """The joint velocity the law will be evaluated on at ``t`` (the integrated command,

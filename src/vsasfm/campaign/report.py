@@ -86,17 +86,15 @@ def _box(ax: Any, df: Any, cases: list[str], col: str) -> None:
 
 
 def _figures(df: Any, spec: dict[str, Any], cases: list[str], fig_dir: Path) -> list[str]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # no pyplot: the caller's backend is left alone
 
     files = []
     for col, unit in (("z_settle_s", "s"), ("nu_match_s", "s")):
         cs = [c for c in cases if not (col == "nu_match_s" and c == "case0")]
         if not cs:
             continue
-        fig, ax = plt.subplots(figsize=(max(4.0, 1.3 * len(cs) + 1.5), 3.6))
+        fig = Figure(figsize=(max(4.0, 1.3 * len(cs) + 1.5), 3.6))
+        ax = fig.subplots()
         _box(ax, df, cs, col)
         ax.set_ylabel(f"{col} ({unit})")
         none = "never settled" if col == "z_settle_s" else "no match / run or case0 failed"
@@ -105,10 +103,10 @@ def _figures(df: Any, spec: dict[str, Any], cases: list[str], fig_dir: Path) -> 
         fig.tight_layout()
         name = f"{col}.png"
         fig.savefig(fig_dir / name, dpi=120)
-        plt.close(fig)
         files.append(name)
 
-    fig, ax = plt.subplots(figsize=(max(4.0, 1.1 * len(cases) + 1.5), 3.4))
+    fig = Figure(figsize=(max(4.0, 1.1 * len(cases) + 1.5), 3.4))
+    ax = fig.subplots()
     rates, lo, hi = [], [], []
     for c in cases:
         s = df.loc[df["case"] == c, "success"]
@@ -128,7 +126,6 @@ def _figures(df: Any, spec: dict[str, Any], cases: list[str], fig_dir: Path) -> 
     ax.grid(alpha=0.3, axis="y")
     fig.tight_layout()
     fig.savefig(fig_dir / "success_rate.png", dpi=120)
-    plt.close(fig)
     files.append("success_rate.png")
 
     for key, values in spec.get("grid", {}).items():
@@ -136,7 +133,8 @@ def _figures(df: Any, spec: dict[str, Any], cases: list[str], fig_dir: Path) -> 
             continue
         numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
         xs = np.asarray(values, dtype=float) if numeric else np.arange(len(values))
-        fig, axes = plt.subplots(1, len(GRID_METRICS), figsize=(3.2 * len(GRID_METRICS), 3.2))
+        fig = Figure(figsize=(3.2 * len(GRID_METRICS), 3.2))
+        axes = fig.subplots(1, len(GRID_METRICS))
         for ax, met in zip(axes, GRID_METRICS, strict=True):
             for c in cases:
                 ys, q1, q3 = [], [], []
@@ -175,7 +173,6 @@ def _figures(df: Any, spec: dict[str, Any], cases: list[str], fig_dir: Path) -> 
         fig.tight_layout()
         name = f"grid_{key.replace('.', '_')}.png"
         fig.savefig(fig_dir / name, dpi=120)
-        plt.close(fig)
         files.append(name)
     return files
 

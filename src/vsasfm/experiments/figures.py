@@ -1,7 +1,13 @@
 """Figures of [P] Sec. IV from saved results (never re-simulates).
 
 Each function takes traces (dicts of columns, as read from ``trace.csv``) and writes PNG and
-PDF files. :func:`paper_figures` draws Fig. 1-5 from a ``vsasfm paper`` output directory.
+PDF files. :func:`paper_figures` draws Fig. 1-5 from a ``vsasfm paper`` output directory;
+:func:`run_figures` draws what one run's data support (a ``vsasfm run`` folder or a
+:class:`~vsasfm.experiments.logger.RunLogger` folder from a real robot).
+
+The figures are :class:`matplotlib.figure.Figure` objects saved directly, without pyplot:
+importing this module never selects or switches matplotlib's backend (a notebook user's
+backend stays theirs).
 """
 
 from __future__ import annotations
@@ -9,15 +15,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from ..control.gains import Gains  # noqa: E402
-from ..control.switching import switching_lambda  # noqa: E402
-from ..features.points import FloatArray  # noqa: E402
+from ..control.gains import Gains
+from ..control.switching import switching_lambda
+from ..features.points import FloatArray
 
 PHASE_COLORS = {1: "tab:blue", 2: "tab:red", 3: "tab:green"}
 CASE_STYLE = {
@@ -28,23 +31,41 @@ CASE_STYLE = {
     "case1_no_phase2": dict(color="m", ls="-", label="phase 1 $\\to$ 3 (no phase 2)"),
     "case1_no_active": dict(color="tab:orange", ls="-.", label="case 1, $k_\\sigma=0$"),
 }
+#: Cases whose controller does not use the observer's estimate (case 0: the true chi, case
+#: 3: chi*); the observer still runs beside the loop, so their ``z_norm`` is the error of an
+#: estimate nobody uses.
+PASSIVE_OBSERVER = ("case0", "case3")
 
 
-def _save(fig: Any, out: Path, name: str) -> list[Path]:
+def _style(name: str) -> dict[str, Any]:
+    """The line style of a run: the paper's for a case, a plain one labelled ``name``."""
+    return dict(CASE_STYLE.get(name, dict(color="tab:blue", ls="-", label=name)))
+
+
+def _subplots(figsize: tuple[float, float]) -> tuple[Figure, Any]:
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots()
+
+
+def _legend(ax: Any) -> None:
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
+
+
+def _save(fig: Figure, out: Path, name: str) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for ext in ("png", "pdf"):
         p = out / f"{name}.{ext}"
         fig.savefig(p, dpi=130, bbox_inches="tight")
         paths.append(p)
-    plt.close(fig)
     return paths
 
 
 def fig1_lambda(gains: Gains, out: Path) -> list[Path]:
     nu = np.linspace(0.0, 2 * gains.nu_bar_T, 400)
     lam = [switching_lambda(v, gains) for v in nu]
-    fig, ax = plt.subplots(figsize=(5, 3))
+    fig, ax = _subplots(figsize=(5, 3))
     ax.plot(nu, lam, "b")
     for v in (gains.nu_T, gains.nu_bar_T):
         ax.axvline(v, color="k", ls="--", lw=0.8)
@@ -54,29 +75,47 @@ def fig1_lambda(gains: Gains, out: Path) -> list[Path]:
     return _save(fig, out, "fig1_lambda")
 
 
-def fig2_nu(traces: dict[str, dict[str, FloatArray]], out: Path) -> list[Path]:
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    for c in ("case1", "case2", "case3", "case0"):
+def nu_column(tr: dict[str, FloatArray]) -> str:
+    """``"nu"`` (the true features' error) when the trace has it, else ``"nu_meas"`` (the
+    error the controller saw: a run logged on a real robot)."""
+    return "nu" if "nu" in tr else "nu_meas"
+
+
+def fig2_nu(traces: dict[str, dict[str, FloatArray]], out: Path,
+            order: tuple[str, ...] = ("case1", "case2", "case3", "case0")) -> list[Path]:
+    fig, ax = _subplots(figsize=(6, 3.5))
+    measured = False
+    for c in order:
         if c in traces:
-            ax.plot(traces[c]["t"], traces[c]["nu"], **CASE_STYLE[c])
+            col = nu_column(traces[c])
+            measured |= col == "nu_meas"
+            ax.plot(traces[c]["t"], traces[c][col], **_style(c))
     ax.set_xlabel("t [s]")
-    ax.set_ylabel("$\\nu = \\|e\\|$")
+    ax.set_ylabel("$\\nu = \\|e\\|$" + (" (measured features)" if measured else ""))
     ax.set_title("Fig. 2: error norm")
-    ax.legend(fontsize=8)
+    _legend(ax)
     ax.grid(alpha=0.3)
     return _save(fig, out, "fig2_nu")
 
 
-def fig3_z(traces: dict[str, dict[str, FloatArray]], out: Path) -> list[Path]:
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    for c in ("case1", "case2", "case1_no_active"):
-        if c in traces:
-            ax.plot(traces[c]["t"], traces[c]["z_norm"], **CASE_STYLE[c])
+def fig3_z(traces: dict[str, dict[str, FloatArray]], out: Path,
+           order: tuple[str, ...] = ("case1", "case2", "case1_no_active")) -> list[Path]:
+    """``|z| = |chi - chi_hat|`` of the runs in ``order`` that have it (needs ground truth).
+    A case 0 or case 3 run is drawn dashed: its observer runs but the controller does not use
+    its estimate."""
+    fig, ax = _subplots(figsize=(6, 3.5))
+    for c in order:
+        if c in traces and "z_norm" in traces[c]:
+            st = _style(c)
+            if c in PASSIVE_OBSERVER:
+                st.update(ls=":", label=st["label"] + " (observer not used by the law)")
+            z = np.where(traces[c]["z_norm"] > 0.0, traces[c]["z_norm"], np.nan)
+            ax.plot(traces[c]["t"], z, **st)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("$\\|z\\| = \\|\\chi - \\hat\\chi\\|$ [1/m]")
     ax.set_yscale("log")
     ax.set_title("Fig. 3: structure estimation error")
-    ax.legend(fontsize=8)
+    _legend(ax)
     ax.grid(alpha=0.3)
     return _save(fig, out, "fig3_z")
 
@@ -91,8 +130,13 @@ def _phase_segments(ph: FloatArray) -> list[tuple[int, int, int]]:
     return segs
 
 
-def fig4a_trajectory(tr: dict[str, FloatArray], out: Path, n_arrows: int = 25) -> list[Path]:
-    fig = plt.figure(figsize=(5.5, 5))
+def _run_label(name: str) -> str:
+    return name.replace("case", "case ", 1) if name.startswith("case") else name
+
+
+def fig4a_trajectory(tr: dict[str, FloatArray], out: Path, n_arrows: int = 25,
+                     name: str = "case1") -> list[Path]:
+    fig = Figure(figsize=(5.5, 5))
     ax = fig.add_subplot(projection="3d")
     P = np.column_stack([tr["px"], tr["py"], tr["pz"]])
     A = np.column_stack([tr["ax"], tr["ay"], tr["az"]])
@@ -107,34 +151,79 @@ def fig4a_trajectory(tr: dict[str, FloatArray], out: Path, n_arrows: int = 25) -
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
-    ax.set_title("Fig. 4a: camera trajectory (case 1)")
+    ax.set_title(f"Fig. 4a: camera trajectory ({_run_label(name)})")
     h, lab = ax.get_legend_handles_labels()
     uniq = dict(zip(lab, h, strict=False))
     ax.legend(uniq.values(), uniq.keys(), fontsize=8)
     return _save(fig, out, "fig4a_trajectory")
 
 
-def fig4b_features(tr: dict[str, FloatArray], out: Path, intr: dict[str, float],
-                   s_star: FloatArray | None = None) -> list[Path]:
-    fig, ax = plt.subplots(figsize=(5.5, 4.2))
-    n = sum(1 for c in tr if c.startswith("x") and c[1:].isdigit())
+def feature_columns(tr: dict[str, FloatArray]) -> str:
+    """``"x"`` (true features ``x_i, y_i``) when the trace has them, else ``"xm"`` (the
+    measurements ``xm_i, ym_i``), else ``""``."""
+    for p in ("x", "xm"):
+        if f"{p}0" in tr:
+            return p
+    return ""
+
+
+def fig4b_features(tr: dict[str, FloatArray], out: Path, intr: dict[str, float] | None,
+                   s_star: FloatArray | None = None, name: str = "case1") -> list[Path]:
+    """The feature trajectories in the image, coloured by phase; ``o`` the start, ``*`` the
+    desired features ``s_star`` (when known). In pixels with the intrinsics ``intr`` (``px,
+    py, u0, v0, width, height``), in normalized coordinates without."""
+    fig, ax = _subplots(figsize=(5.5, 4.2))
+    xp = feature_columns(tr) or "x"
+    yp = "ym" if xp == "xm" else "y"
+    n = sum(1 for c in tr if c.startswith(xp) and c[len(xp):].isdigit())
+    pix = bool(intr) and all(k in intr for k in ("px", "py", "u0", "v0", "width", "height"))
+
+    def to_img(x: Any, y: Any) -> tuple[Any, Any]:
+        if pix:
+            assert intr is not None
+            return intr["u0"] + intr["px"] * x, intr["v0"] + intr["py"] * y
+        return x, y
+
     ph = tr["phase"]
     for i in range(n):
-        u = intr["u0"] + intr["px"] * tr[f"x{i}"]
-        v = intr["v0"] + intr["py"] * tr[f"y{i}"]
+        u, v = to_img(tr[f"{xp}{i}"], tr[f"{yp}{i}"])
         for a, b, p in _phase_segments(ph):
             ax.plot(u[a:b], v[a:b], color=PHASE_COLORS.get(p, "k"), lw=1.2)
-        ax.plot(u[0], v[0], "ko", ms=4)
-        if s_star is not None:
-            ax.plot(intr["u0"] + intr["px"] * s_star[i][0], intr["v0"] + intr["py"] * s_star[i][1],
-                    "k*", ms=9)
-    ax.set_xlim(0, intr["width"])
-    ax.set_ylim(intr["height"], 0)
+        if len(u):
+            ax.plot(u[0], v[0], "ko", ms=4)
+    star = s_star is not None and len(s_star) == n
+    if star:
+        assert s_star is not None
+        for i in range(n):
+            us, vs = to_img(s_star[i][0], s_star[i][1])
+            ax.plot(us, vs, "k*", ms=9)
+    if pix:
+        assert intr is not None
+        ax.set_xlim(0, intr["width"])
+        ax.set_ylim(intr["height"], 0)
+        ax.set_xlabel("u [px]")
+        ax.set_ylabel("v [px]")
+    else:
+        ax.invert_yaxis()
+        ax.set_xlabel("x (normalized)")
+        ax.set_ylabel("y (normalized)")
     ax.set_aspect("equal")
-    ax.set_xlabel("u [px]")
-    ax.set_ylabel("v [px]")
-    ax.set_title("Fig. 4b: features in the image (case 1); o start, * desired")
+    what = "measured features" if xp == "xm" else "features"
+    ax.set_title(f"Fig. 4b: {what} in the image ({_run_label(name)}); o start"
+                 + (", * desired" if star else ""))
     return _save(fig, out, "fig4b_features")
+
+
+def _window_ylim(ax: Any, curves: list[tuple[FloatArray, FloatArray]], lo: float,
+                 hi: float) -> None:
+    """y range of the curves inside the time window ``[lo, hi]`` (from 0)."""
+    top = 0.0
+    for t, y in curves:
+        sel = (t >= lo) & (t <= hi) & np.isfinite(y)
+        if sel.any():
+            top = max(top, float(np.max(y[sel])))
+    if top > 0.0:
+        ax.set_ylim(0, 1.15 * top)
 
 
 def fig5(traces: dict[str, dict[str, FloatArray]], summaries: dict[str, dict[str, Any]],
@@ -144,10 +233,13 @@ def fig5(traces: dict[str, dict[str, FloatArray]], summaries: dict[str, dict[str
         ("nu", "$\\nu$", "fig5a_nu_switch", lambda x: x),
         ("delta_sq", "$\\|\\delta\\|$", "fig5b_delta", np.sqrt),
     ):
-        fig, ax = plt.subplots(figsize=(6, 3.5))
+        fig, ax = _subplots(figsize=(6, 3.5))
+        curves = []
         for c in ("case1", "case1_no_phase2"):
             if c in traces:
-                ax.plot(traces[c]["t"], fn(traces[c][key]), **CASE_STYLE[c])
+                y = fn(traces[c][key])
+                curves.append((traces[c]["t"], y))
+                ax.plot(traces[c]["t"], y, **CASE_STYLE[c])
                 t3 = summaries.get(c, {}).get("t_phase3_s")
                 if key == "nu" and t3 is not None:
                     _plot_nu12(ax, traces[c], t3, CASE_STYLE[c]["color"], k_p, k_v)
@@ -163,11 +255,12 @@ def fig5(traces: dict[str, dict[str, FloatArray]], summaries: dict[str, dict[str
         ax.set_title("Fig. 5" + ("a" if key == "nu" else "b") + ": with / without phase 2")
         ts = [v for v in (s1.get("t_phase2_s"), s2.get("t_phase3_s")) if v is not None]
         if ts:
-            ax.set_xlim(max(0.0, min(ts) - 4.0), min(ts) + 10.0)
-            if key == "nu":
-                sel = traces["case1"]["t"] >= max(0.0, min(ts) - 4.0)
-                ax.set_ylim(0, 1.5 * float(np.max(traces["case1"]["nu"][sel])))
-        ax.legend(fontsize=8)
+            lo, hi = max(0.0, min(ts) - 4.0), min(ts) + 10.0
+            ax.set_xlim(lo, hi)
+            # the y range of what is inside the window (the start of the run, outside it,
+            # would squash the curves: |delta| is largest at t = 0)
+            _window_ylim(ax, curves[:1] if key == "nu" else curves, lo, hi)
+        _legend(ax)
         ax.grid(alpha=0.3)
         paths += _save(fig, out, name)
     return paths
@@ -177,7 +270,7 @@ def fig5c_departure(traces: dict[str, dict[str, FloatArray]],
                     summaries: dict[str, dict[str, Any]], out: Path, k_p: float,
                     k_v: float) -> list[Path]:
     """``nu(t) - nu_12(t)`` after the switch to (9): the property of Lemma 1.1."""
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+    fig, ax = _subplots(figsize=(6, 3.5))
     for c in ("case1", "case1_no_phase2"):
         t3 = summaries.get(c, {}).get("t_phase3_s")
         sol = None if c not in traces or t3 is None else _nu12_after(traces[c], t3, k_p, k_v)
@@ -190,7 +283,7 @@ def fig5c_departure(traces: dict[str, dict[str, FloatArray]],
     ax.set_xlabel("time since the switch to (9) [s]")
     ax.set_ylabel("$\\nu - \\nu_{(12)}$")
     ax.set_title("Fig. 5c: departure of $\\nu$ from (12) after the switch")
-    ax.legend(fontsize=8)
+    _legend(ax)
     ax.grid(alpha=0.3)
     return _save(fig, out, "fig5c_departure")
 
@@ -218,15 +311,18 @@ def _plot_nu12(ax: Any, tr: dict[str, FloatArray], t_sw: float, color: str, k_p:
     ax.plot(tr["t"][k:], nu12, color=color, ls=":", lw=1.2, label="(12) from the switch")
 
 
+def _gains_of(g: dict[str, Any]) -> Gains:
+    return Gains(**{k: g[k] for k in ("k_p", "k_v", "k_d1", "k_d2", "k_sigma", "nu_T",
+                                      "nu_bar_T", "delta_T")})
+
+
 def paper_figures(out_dir: Path, traces: dict[str, dict[str, FloatArray]],
                   summaries: dict[str, dict[str, Any]], config: dict[str, Any],
                   s_star: FloatArray | None = None) -> list[Path]:
     """Fig. 1-5 into ``out_dir/figures`` from the traces of a ``vsasfm paper`` run."""
     fdir = Path(out_dir) / "figures"
     g = config["gains"]
-    gains = Gains(**{k: g[k] for k in ("k_p", "k_v", "k_d1", "k_d2", "k_sigma", "nu_T",
-                                        "nu_bar_T", "delta_T")})
-    paths = fig1_lambda(gains, fdir)
+    paths = fig1_lambda(_gains_of(g), fdir)
     paths += fig2_nu(traces, fdir)
     paths += fig3_z(traces, fdir)
     if "case1" in traces:
@@ -237,17 +333,75 @@ def paper_figures(out_dir: Path, traces: dict[str, dict[str, FloatArray]],
     return paths
 
 
-def run_figures(run_dir: Path) -> list[Path]:
-    """Figures of one saved run (``vsasfm run`` / ``vsasfm plot RUN_DIR``)."""
+#: The columns each single-run figure needs (one of the alternatives of a tuple).
+FIGURE_NEEDS: dict[str, tuple[tuple[str, ...], ...]] = {
+    "fig2_nu": (("t",), ("nu", "nu_meas")),
+    "fig3_z": (("t",), ("z_norm",)),
+    "fig4a_trajectory": (("t",), ("px",), ("py",), ("pz",), ("ax",), ("ay",), ("az",),
+                         ("phase",)),
+    "fig4b_features": (("t",), ("x0", "xm0"), ("phase",)),
+}
+
+#: Why a figure is not drawn, when its columns are missing (one line each).
+_SKIP_REASON = {
+    "fig2_nu": "no nu / nu_meas column",
+    "fig3_z": "no ground truth (no z_norm column: the true depths are unknown)",
+    "fig4a_trajectory": "no world pose of the camera (no px..az columns)",
+    "fig4b_features": "no feature columns (x_i or xm_i)",
+}
+
+
+def _supports(tr: dict[str, FloatArray], fig: str) -> bool:
+    return all(any(c in tr for c in alt) for alt in FIGURE_NEEDS[fig])
+
+
+def run_figures(run_dir: Path, notes: list[str] | None = None) -> list[Path]:
+    """The figures one saved run's data support (``vsasfm run`` / ``vsasfm plot RUN_DIR``),
+    into ``run_dir/figures``: Fig. 2 (``nu``, or ``nu_meas`` on a run logged from a real
+    robot), Fig. 3 (needs ground truth: ``z_norm``), Fig. 4a (needs the camera's world pose)
+    and Fig. 4b (true or measured features; ``*`` at the desired features when the summary or
+    the metadata record ``s_star``; pixels when the configuration has the intrinsics).
+
+    A figure the data do not support is not drawn; why is appended to ``notes`` (one line
+    per figure).
+    """
     from .io import load_run
 
     run_dir = Path(run_dir)
     tr, summ, cfg = load_run(run_dir)
+    meta = _metadata(run_dir)
     fdir = run_dir / "figures"
-    name = summ.get("case", "run")
-    paths = fig2_nu({name: tr} if name in CASE_STYLE else {"case1": tr}, fdir)
-    paths += fig3_z({name: tr} if name in CASE_STYLE else {"case1": tr}, fdir)
-    if len(tr["t"]):
-        paths += fig4a_trajectory(tr, fdir)
-        paths += fig4b_features(tr, fdir, cfg["sensing"])
+    name = str(summ.get("run") or summ.get("case") or meta.get("name") or "run")
+    notes = [] if notes is None else notes
+    paths: list[Path] = []
+    if len(tr.get("t", ())) == 0:
+        notes.append(f"no figures: {run_dir / 'trace.csv'} has no rows")
+        return paths
+    for fig in FIGURE_NEEDS:
+        if not _supports(tr, fig):
+            notes.append(f"{fig}: not drawn, {_SKIP_REASON[fig]}")
+            continue
+        if fig == "fig2_nu":
+            paths += fig2_nu({name: tr}, fdir, order=(name,))
+        elif fig == "fig3_z":
+            paths += fig3_z({name: tr}, fdir, order=(name,))
+        elif fig == "fig4a_trajectory":
+            paths += fig4a_trajectory(tr, fdir, name=name)
+        else:
+            s_star = summ.get("s_star", meta.get("s_star"))
+            star = None if s_star is None else np.asarray(s_star, dtype=np.float64)
+            paths += fig4b_features(tr, fdir, cfg.get("sensing"), star, name=name)
     return paths
+
+
+def _metadata(run_dir: Path) -> dict[str, Any]:
+    import json
+
+    p = run_dir / "metadata.json"
+    if not p.is_file():
+        return {}
+    try:
+        m = json.loads(p.read_text())
+    except (OSError, ValueError):
+        return {}
+    return m if isinstance(m, dict) else {}

@@ -77,17 +77,23 @@ def derivative(t: FloatArray, x: FloatArray, k: int) -> float:
 
 
 def run_metrics(trace: dict[str, FloatArray], gains: dict[str, float]) -> dict[str, Any]:
-    """Per-run metrics (see module docstring) from a full-rate trace."""
+    """Per-run metrics (see module docstring) from a full-rate trace.
+
+    A trace without ground truth (a :class:`~vsasfm.experiments.logger.RunLogger` run on a
+    real robot) has no ``z_norm``: the ``z_*`` metrics are left out; and no ``nu``: the
+    ``nu_*`` metrics are those of ``nu_meas``, the error the controller saw.
+    """
     t = trace["t"]
-    nu = trace["nu"]
-    z = trace["z_norm"]
+    nu = trace["nu"] if "nu" in trace else trace["nu_meas"]
+    z = trace.get("z_norm")
     ph = trace["phase"]
     m: dict[str, Any] = {}
     if len(t) == 0:
         return {"z_settle_s": None, "t_phase2_s": None, "t_phase3_s": None, "nu_final": None}
-    m["z0_norm"] = float(z[0])
-    m["z_final"] = float(z[-1])
-    m["z_settle_s"] = settle_time(t, z, 0.05 * z[0])
+    if z is not None:
+        m["z0_norm"] = float(z[0])
+        m["z_final"] = float(z[-1])
+        m["z_settle_s"] = settle_time(t, z, 0.05 * z[0])
     m["nu_final"] = float(nu[-1])
     m["nu_settle_1pct_s"] = settle_time(t, nu, 0.01 * nu[0])
     m["sigma2_max"] = float(np.nanmax(trace["sigma2"]))

@@ -149,7 +149,8 @@ def summary_of(name: str, case: str, z_hat0_m: float, trace: dict[str, FloatArra
         "end_detail": end_detail,
         "t_end_s": float(trace["t"][-1]) if n_rows else 0.0,
         "n_ticks": n_rows,
-        "nu0": float(trace["nu"][0]) if n_rows else float("nan"),
+        # a trace without ground truth (a real robot's, RunLogger): the measured error
+        "nu0": float(trace["nu" if "nu" in trace else "nu_meas"][0]) if n_rows else float("nan"),
         "z_hat0_m": z_hat0_m,
         "chi_hat0": np.asarray(chi_hat0).tolist(),
         **singular_summary(trace),
