@@ -152,14 +152,16 @@ class RunLogger:
 
     def record(self, q: ArrayLike, s_meas: ArrayLike | None = None, *,
                s_true: ArrayLike | None = None, chi_true: ArrayLike | None = None,
-               wMc: ArrayLike | None = None) -> None:
+               wMc: ArrayLike | None = None, q_dot_sent: ArrayLike | None = None) -> None:
         """Record the loop's last tick (call right after :meth:`ServoLoop.tick`).
 
         ``q`` is the configuration passed to the tick, ``s_meas`` the measurement passed to
         it (``None`` between frames: the last one is kept, as the simulator's ``xm_i``);
         ``s_true`` (N, 2) and ``chi_true`` (N,) are required with ``ground_truth``, ``wMc``
-        (4, 4) with ``world_pose``. The time, the command, the estimate and the diagnostics
-        are the loop's.
+        (4, 4) with ``world_pose``. ``q_dot_sent`` is the velocity command the robot is
+        executing (the last one sent, e.g. at 100 Hz; the trace's ``qd_j``, as the
+        simulator's), by default this tick's integrated command. The time, the estimate and
+        the diagnostics are the loop's.
         """
         v = self.loop.last_output
         if s_meas is not None:
@@ -181,10 +183,12 @@ class RunLogger:
         else:
             pose = self._eye
         qv = np.ascontiguousarray(q, dtype=np.float64).reshape(-1)
+        qd = v.q_dot_cmd if q_dot_sent is None else np.ascontiguousarray(
+            q_dot_sent, dtype=np.float64).reshape(self._n)
         if self._rows + 1 >= self._buf.shape[0]:
             self._buf = np.concatenate([self._buf, np.zeros_like(self._buf)])
         K.trace_row(self._buf[self._rows], self.loop.t, s, self._s_star, chi, v.chi_hat,
-                    v.diag_vector, pose, qv, v.q_dot_cmd, self._last_meas)
+                    v.diag_vector, pose, qv, qd, self._last_meas)
         keep = self._calls % self.every == 0
         self._calls += 1
         if keep:
