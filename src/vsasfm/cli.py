@@ -2,12 +2,15 @@
 
     vsasfm paper [--sensing camera|ideal|image] [--robot gantry|free] [--plant kinematic|mujoco]
                  [--scenario NAME | --config FILE] [--set key=value ...] [--out DIR]
-    vsasfm run CONFIG.toml [--set key=value ...] [--out DIR]
+    vsasfm run (CONFIG.toml | --scenario NAME) [--set key=value ...] [--out DIR]
     vsasfm run --from-sweep DIR --run ID [--out DIR]
     vsasfm plot RUN_DIR
     vsasfm bench [--json]
-    vsasfm sweep SWEEP.toml [--out DIR] [--workers N] [--scheduler ADDRESS] [--resume]
+    vsasfm sweep SWEEP.toml [--set table.key=value ...] [--out DIR] [--workers N]
+                 [--scheduler ADDRESS] [--resume]
     vsasfm scenarios
+    vsasfm config --list [--markdown]
+    vsasfm config (CONFIG.toml | --scenario NAME) [--set key=value ...]
 """
 
 from __future__ import annotations
@@ -63,6 +66,17 @@ class _Progress:
         self.bar.close()
 
 
+def _compile_note() -> None:
+    """One line on stderr when the numba cache of this source is cold: the first run
+    compiles the kernels (the cache directory is keyed on a hash of ``vsasfm.core``'s
+    source, so an empty one means nothing is compiled yet)."""
+    from .core import NUMBA_CACHE_DIR
+
+    if NUMBA_CACHE_DIR is None or not any(Path(NUMBA_CACHE_DIR).rglob("*.nbi")):
+        print("vsasfm: compiling kernels (once, ~15 s; cached for the next runs)",
+              file=sys.stderr, flush=True)
+
+
 def _base_config(args: argparse.Namespace) -> dict[str, Any]:
     from .sim.config import load
 
@@ -83,6 +97,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
     from .experiments.paper import PAPER_RUNS, run_paper
 
     out = Path(args.out)
+    _compile_note()
     prog = _Progress(len(PAPER_RUNS))
     try:
         top = run_paper(cfg, out, progress=prog, compare_ideal=not args.no_ideal)
@@ -106,18 +121,14 @@ def cmd_run(args: argparse.Namespace) -> int:
             raise ConfigError("--run: required with --from-sweep (a run_id of the sweep)")
         from .campaign.driver import replay
 
+        _compile_note()
         res = replay(Path(args.from_sweep), args.run, None)
         cfg = res.config
     else:
-        if args.config is None:
-            from .sim.config import ConfigError
-
-            raise ConfigError("CONFIG: a configuration file (or --from-sweep DIR --run ID) "
-                              "is required")
-        from .sim.config import load
         from .sim.simulator import simulate
 
-        cfg = load(args.config, args.set)
+        cfg = _run_config(args)
+        _compile_note()
         prog = _Progress(1)
         try:
             res = simulate(cfg, progress=lambda k, n: prog(cfg["run"]["case"], k, n))
@@ -137,6 +148,39 @@ def cmd_run(args: argparse.Namespace) -> int:
     _print_notes(notes)
     print(f"{summary['run']}: end_reason={summary['end_reason']} nu_final={summary['nu_final']:.3g}"
           f" z_settle_s={summary['z_settle_s']}  -> {out}/")
+    return 0
+
+
+def _run_config(args: argparse.Namespace) -> dict[str, Any]:
+    """The configuration of ``CONFIG.toml`` or ``--scenario NAME`` (exactly one), ``--set``."""
+    from .sim.config import ConfigError, load
+
+    if args.config is not None and args.scenario is not None:
+        raise ConfigError("CONFIG, --scenario: give one of them, not both")
+    if args.config is None and args.scenario is None:
+        raise ConfigError("CONFIG: a configuration file or --scenario NAME (see `vsasfm "
+                          "scenarios`) is required (or --from-sweep DIR --run ID)")
+    path = args.config if args.config is not None else _scenario_path(args.scenario)
+    return load(path, args.set)
+
+
+def cmd_config(args: argparse.Namespace) -> int:
+    """The configuration reference (``--list``), or a resolved configuration as TOML."""
+    if args.list:
+        if args.config is not None or args.scenario is not None or args.set:
+            from .sim.config import ConfigError
+
+            raise ConfigError("--list: prints the reference of every key; it takes no "
+                              "CONFIG, --scenario or --set")
+        from .sim.reference import reference_markdown, reference_text
+
+        sys.stdout.write(reference_markdown() if args.markdown else reference_text())
+        return 0
+    from .sim.config import to_toml
+
+    if args.config is None and args.scenario is None:
+        args.scenario = "default"
+    sys.stdout.write(to_toml(_run_config(args)))
     return 0
 
 
@@ -170,8 +214,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from .campaign.driver import run_sweep
+    from .campaign.schema import with_overrides
 
-    run_sweep(args.sweep, Path(args.out), workers=args.workers, scheduler=args.scheduler,
+    spec: Any = with_overrides(args.sweep, args.set) if args.set else args.sweep
+    _compile_note()
+    run_sweep(spec, Path(args.out), workers=args.workers, scheduler=args.scheduler,
               resume=args.resume, progress=True)
     print(f"results: {args.out}/  report: {args.out}/report.md")
     return 0
@@ -218,6 +265,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     pr = sub.add_parser("run", help="run one configuration (or replay one run of a sweep)")
     pr.add_argument("config", nargs="?", type=Path, help="configuration TOML file")
+    pr.add_argument("--scenario", default=None,
+                    help="a shipped scenario instead of a file (see `vsasfm scenarios`)")
     pr.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a key")
     pr.add_argument("--from-sweep", type=Path, default=None, help="a sweep output directory")
     pr.add_argument("--run", default=None, help="run_id to replay (with --from-sweep)")
@@ -239,10 +288,28 @@ def build_parser() -> argparse.ArgumentParser:
                     "one per core)")
     ps.add_argument("--scheduler", default=None, help="tcp://HOST:PORT of an existing cluster")
     ps.add_argument("--resume", action="store_true", help="skip runs already done")
+    ps.add_argument("--set", action="append", metavar="TABLE.KEY=VALUE",
+                    help="override a key of the sweep file, e.g. --set sweep.n_runs=50, "
+                         "--set base.sensing.noise_px=0.5, --set grid.gains.k_sigma=[0.5,1]")
     ps.set_defaults(func=cmd_sweep)
 
     pc = sub.add_parser("scenarios", help="list the shipped scenarios")
     pc.set_defaults(func=cmd_scenarios)
+
+    pg = sub.add_parser("config", help="the configuration reference (--list), or a resolved "
+                                       "configuration as TOML",
+                        description="--list: every configuration key with its type, default, "
+                                    "unit, allowed values and description (the documentation "
+                                    "site's reference page is generated from the same "
+                                    "schema). Without --list: the resolved configuration of "
+                                    "CONFIG or --scenario (default: default) with --set.")
+    pg.add_argument("config", nargs="?", type=Path, help="configuration TOML file")
+    pg.add_argument("--scenario", default=None, help="a shipped scenario")
+    pg.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a key")
+    pg.add_argument("--list", action="store_true", help="print the reference of every key")
+    pg.add_argument("--markdown", action="store_true",
+                    help="with --list: as the Markdown page of the documentation site")
+    pg.set_defaults(func=cmd_config)
     return p
 
 

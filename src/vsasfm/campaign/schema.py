@@ -316,3 +316,40 @@ def load_sweep(path_or_dict: str | Path | Mapping[str, Any]) -> Sweep:
                  success_nu_ratio=sw["success_nu_ratio"], max_redraws=sw["max_redraws"],
                  base_overrides=base_over, base_config=base_cfg, domain=domain,
                  grid=tuple(grid), spec=spec)
+
+
+def with_overrides(path_or_dict: str | Path | Mapping[str, Any],
+                   overrides: list[str] | None) -> dict[str, Any]:
+    """The sweep file's tables with ``TABLE.key=value`` overrides applied (``vsasfm sweep
+    --set``), not yet validated (:func:`load_sweep` validates the result as a file).
+
+    ``sweep.n_runs=50``, ``base.sensing.noise_px=0.5``, ``domain.rotation_deg.z=[-5, 5]``,
+    ``grid.gains.k_sigma=[0.5, 1.0]``; the value in TOML syntax (a bare word is a string).
+    """
+    from ..sim.config import parse_override
+
+    raw = _read_spec(path_or_dict)
+    for text in overrides or []:
+        table, rest, value = parse_override(text)
+        if table not in SWEEP_TABLES:
+            raise _err(f"--set {text}", f"unknown table {table!r} (allowed: "
+                       f"{', '.join(SWEEP_TABLES)})")
+        tab = raw.setdefault(table, {})
+        if not isinstance(tab, dict):
+            raise _err(table, f"expected a table, got {tab!r}")
+        if table == "grid":  # grid keys are run-config keys "section.key"
+            flat = _flatten_grid(tab)
+            flat[rest] = value
+            raw["grid"] = flat
+            continue
+        *parents, leaf = rest.split(".")
+        if table == "sweep" and parents:
+            raise _err(f"--set {text}", "expected sweep.KEY=VALUE (keys: "
+                       + ", ".join(SWEEP_SCHEMA) + ")")
+        for p in parents:
+            nxt = tab.setdefault(p, {})
+            if not isinstance(nxt, dict):
+                raise _err(f"{table}.{p}", f"expected a table, got {nxt!r}")
+            tab = nxt
+        tab[leaf] = value
+    return raw

@@ -76,6 +76,8 @@ class SecondOrderController:
     skip_phase2 : bool
         Go from phase 1 straight to phase 3 (Fig. 5, magenta).
 
+    Notes
+    -----
     The evaluation is the compiled :func:`vsasfm.core.kernels.controller_core` (the same
     step :class:`vsasfm.loop.ServoLoop` and the simulator run). For a redundant robot
     (``n > 2N``) law (9) also damps the self-motion in the null space of ``J``:

@@ -32,6 +32,7 @@ class Key:
     length: int | None = None  # for lists of floats; with ``item_length``: None (any)
     item_length: int | None = None  # for lists of vectors: the length of each vector
     empty_ok: bool = False  # the empty list stands for "not set" (a key of another target)
+    unit: str = ""  # physical unit; "" = inferred (vsasfm.sim.reference.key_unit)
 
 
 def _pos(x: Any) -> bool:
@@ -150,9 +151,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                        _nonneg, ">= 0"),
     },
     "gains": {
-        "k_p": Key(float, 0.16, "proportional gain of (9), (10)", _pos, "> 0"),
-        "k_v": Key(float, 0.8, "derivative gain of (9), (10)", _pos, "> 0"),
-        "k_d1": Key(float, 27.0, "null-space damping of (11)", _pos, "> 0"),
+        "k_p": Key(float, 0.16, "proportional gain of (9), (10)", _pos, "> 0", unit="1/s^2"),
+        "k_v": Key(float, 0.8, "derivative gain of (9), (10)", _pos, "> 0", unit="1/s"),
+        "k_d1": Key(float, 27.0, "null-space damping of (11)", _pos, "> 0", unit="1/s"),
         "k_d2": Key(float, 10.0, "alignment gain of (15)", _pos, "> 0"),
         "k_sigma": Key(float, 0.85, "active-term gain of (8)", _nonneg, ">= 0"),
         "nu_T": Key(float, 0.12, "phase 1 -> 2 threshold", _pos, "> 0"),
