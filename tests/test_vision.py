@@ -260,18 +260,16 @@ def test_lost_dots_merging():
     assert np.hypot(*(c[1] - c[0])) < 2 * 12.0 + 6.0  # raised when they touch, not before
 
 
-def test_tracking_speed_synthetic():
-    import time
-
+def test_tracking_a_drifting_square():
+    """The tracker follows 4 disks drifting 0.58 px per frame over 20 frames (its speed is
+    measured by benchmarks/bench_tracker.py, not asserted here)."""
     c = SQUARE_UV.copy()
     imgs = [draw_disks(c + [0.5 * k, 0.3 * k], 24.0) for k in range(21)]
     t = DotTracker()
     t.initialize(imgs[0], c)
-    t0 = time.perf_counter()
-    for im in imgs[1:]:
-        t.track(im)
-    per = (time.perf_counter() - t0) / 20
-    assert per < 0.010  # measured ~1 ms on the 2-core CI machine
+    for k, im in enumerate(imgs[1:], start=1):
+        got = t.track(im)
+        assert np.max(np.abs(got - (c + [0.5 * k, 0.3 * k]))) < 0.05
 
 
 # --------------------------------------------------------------------------- rendering
