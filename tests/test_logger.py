@@ -214,3 +214,17 @@ def test_fig5b_y_range_is_the_windows(drawn: dict) -> None:
     sel = (tr["t"] >= lo) & (tr["t"] <= hi)
     top = float(np.max(np.sqrt(tr["delta_sq"][sel])))
     assert ax.get_ylim()[1] == pytest.approx(1.15 * top)  # not the t = 0 value (~1)
+
+
+def test_own_loop_example_logs_a_plottable_run(tmp_path: Path) -> None:
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "own_loop.py"
+    spec = importlib.util.spec_from_file_location("own_loop_log", path)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.main(duration_s=1.0, out_dir=str(tmp_path / "log"))
+    tr, summ, _ = load_run(tmp_path / "log")
+    assert len(tr["t"]) == 101 and tr["t"][-1] == 1.0 and summ["writer"] == "RunLogger"
+    assert main(["plot", str(tmp_path / "log")]) == 0
