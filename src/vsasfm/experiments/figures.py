@@ -215,15 +215,15 @@ def fig4b_features(tr: dict[str, FloatArray], out: Path, intr: dict[str, float] 
 
 
 def _window_ylim(ax: Any, curves: list[tuple[FloatArray, FloatArray]], lo: float,
-                 hi: float) -> None:
-    """y range of the curves inside the time window ``[lo, hi]`` (from 0)."""
+                 hi: float, margin: float = 1.15) -> None:
+    """y range ``[0, margin * max]`` of the curves inside the time window ``[lo, hi]``."""
     top = 0.0
     for t, y in curves:
         sel = (t >= lo) & (t <= hi) & np.isfinite(y)
         if sel.any():
             top = max(top, float(np.max(y[sel])))
     if top > 0.0:
-        ax.set_ylim(0, 1.15 * top)
+        ax.set_ylim(0, margin * top)
 
 
 def fig5(traces: dict[str, dict[str, FloatArray]], summaries: dict[str, dict[str, Any]],
@@ -258,8 +258,12 @@ def fig5(traces: dict[str, dict[str, FloatArray]], summaries: dict[str, dict[str
             lo, hi = max(0.0, min(ts) - 4.0), min(ts) + 10.0
             ax.set_xlim(lo, hi)
             # the y range of what is inside the window (the start of the run, outside it,
-            # would squash the curves: |delta| is largest at t = 0)
-            _window_ylim(ax, curves[:1] if key == "nu" else curves, lo, hi)
+            # would squash the curves: |delta| is largest at t = 0); for nu, room above
+            # case 1 for the overshoot of the run without phase 2
+            if key == "nu":
+                _window_ylim(ax, curves[:1], lo, np.inf, margin=1.5)
+            else:
+                _window_ylim(ax, curves, lo, hi)
         _legend(ax)
         ax.grid(alpha=0.3)
         paths += _save(fig, out, name)
