@@ -115,6 +115,10 @@ def test_logger_rejects_bad_input() -> None:
     loop.tick(0.0, s0, scene.q0, np.zeros(6))
     with pytest.raises(ValueError, match="s_true"):
         log.record(scene.q0, s0)
+    with pytest.raises(ValueError, match=r"q: expected shape \(6,\)"):
+        RunLogger(loop).record(np.zeros(5))
+    with pytest.raises(ValueError, match="s_meas: expected shape"):
+        RunLogger(loop).record(scene.q0, np.zeros((3, 2)))
     with pytest.raises(ValueError, match="end_reason"):
         RunLogger(loop).summary("crashed")
 

@@ -394,6 +394,8 @@ def run_figures(run_dir: Path, notes: list[str] | None = None) -> list[Path]:
         else:
             s_star = summ.get("s_star", meta.get("s_star"))
             star = None if s_star is None else np.asarray(s_star, dtype=np.float64)
+            if star is None:
+                notes.append("fig4b_features: no desired markers (no s_star in summary.json)")
             paths += fig4b_features(tr, fdir, cfg.get("sensing"), star, name=name)
     return paths
 

@@ -50,6 +50,17 @@ POSE_COLUMNS = ("px", "py", "pz", "ax", "ay", "az")
 INTRINSICS = ("width", "height", "px", "py", "u0", "v0")
 
 
+def _arr(x: ArrayLike, shape: tuple[int, ...], name: str) -> FloatArray:
+    """``x`` as a C-contiguous float64 array of ``shape`` (no copy when it already is one)."""
+    if (type(x) is np.ndarray and x.shape == shape and x.dtype == np.float64
+            and x.flags.c_contiguous):
+        return x
+    a = np.ascontiguousarray(x, dtype=np.float64)
+    if a.shape != shape:
+        raise ValueError(f"{name}: expected shape {shape}, got {a.shape}")
+    return a
+
+
 def logged_columns(n_points: int, n_dof: int, ground_truth: bool,
                    world_pose: bool) -> list[str]:
     """The columns a :class:`RunLogger` writes: :func:`~vsasfm.sim.types.trace_columns` minus
@@ -142,9 +153,12 @@ class RunLogger:
         self._rows = 0  # rows kept
         self._calls = 0  # ticks recorded
         self._pending = False  # the last recorded tick sits in _buf[_rows], not kept yet
-        self._last_meas: FloatArray | None = None
+        self._last_meas = np.zeros((self._N, 2))
+        self._have_meas = False
         self._eye = np.eye(4)
         self._s_star = loop.s_star
+        self._view = loop.last_output  # the loop's output views (fixed for its lifetime)
+        self._nq = int(loop.robot.nq)
 
     def __len__(self) -> int:
         """The number of rows :meth:`save` would write."""
@@ -163,28 +177,29 @@ class RunLogger:
         simulator's), by default this tick's integrated command. The time, the estimate and
         the diagnostics are the loop's.
         """
-        v = self.loop.last_output
+        v = self._view
         if s_meas is not None:
-            self._last_meas = np.array(s_meas, dtype=np.float64).reshape(self._N, 2)
-        elif self._last_meas is None:
-            self._last_meas = v.s_bar.copy()
+            self._last_meas[...] = _arr(s_meas, (self._N, 2), "s_meas")
+            self._have_meas = True
+        elif not self._have_meas:
+            self._last_meas[...] = v.s_bar
+            self._have_meas = True
         if self.ground_truth:
             if s_true is None or chi_true is None:
                 raise ValueError("s_true, chi_true: required every record with "
                                  "ground_truth=True")
-            s = np.ascontiguousarray(s_true, dtype=np.float64).reshape(self._N, 2)
-            chi = np.ascontiguousarray(chi_true, dtype=np.float64).reshape(self._N)
+            s = _arr(s_true, (self._N, 2), "s_true")
+            chi = _arr(chi_true, (self._N,), "chi_true")
         else:
             s, chi = v.s_bar, v.chi_hat  # placeholders: their columns are not written
         if self.world_pose:
             if wMc is None:
                 raise ValueError("wMc: required every record with world_pose=True")
-            pose = np.ascontiguousarray(wMc, dtype=np.float64).reshape(4, 4)
+            pose = _arr(wMc, (4, 4), "wMc")
         else:
             pose = self._eye
-        qv = np.ascontiguousarray(q, dtype=np.float64).reshape(-1)
-        qd = v.q_dot_cmd if q_dot_sent is None else np.ascontiguousarray(
-            q_dot_sent, dtype=np.float64).reshape(self._n)
+        qv = _arr(q, (self._nq,), "q")
+        qd = v.q_dot_cmd if q_dot_sent is None else _arr(q_dot_sent, (self._n,), "q_dot_sent")
         if self._rows + 1 >= self._buf.shape[0]:
             self._buf = np.concatenate([self._buf, np.zeros_like(self._buf)])
         K.trace_row(self._buf[self._rows], self.loop.t, s, self._s_star, chi, v.chi_hat,
