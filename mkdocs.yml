@@ -9,6 +9,7 @@ strict: true
 
 theme:
   name: material
+  font: false  # no Google Fonts request from the built pages
   features:
     - navigation.sections
     - navigation.top
@@ -46,14 +47,10 @@ markdown_extensions:
   - tables
   - toc:
       permalink: true
-  - pymdownx.arithmatex:
-      generic: true
   - pymdownx.highlight
   - pymdownx.superfences
   - pymdownx.details
 
-extra_javascript:
-  - https://unpkg.com/mathjax@3/es5/tex-mml-chtml.js
 
 nav:
   - Home: index.md
