@@ -14,6 +14,7 @@ kernel                                 formula
 :func:`feature_rates_into`             ``s_dot = f_m + Omega^T chi``, ``chi_dot = f_u`` (1)
 :func:`sfm_terms_into`                 ``f_m``, ``Omega``, ``sigma^2``, ``J_v``, ``J_s`` (1), (4)
 :func:`project_into`, :func:`outside_image`  perspective projection, image-border test
+:func:`distort_pt`, :func:`undistort_pt`  Brown-Conrady lens distortion and its inverse
 :func:`camera_pose_into` ...           Afma6 / free-camera kinematics (``J_C``, ``J_C_dot``)
 :func:`observer_step_into`             [P] Eq. (2), Euler / RK4
 :func:`switching_lambda`, :func:`next_phase`  Fig. 1, Sec. III-C
@@ -100,14 +101,25 @@ C_VAR = C_R + R_SIZE
  LS_NONPOSITIVE_CHI, LS_NONFINITE_Q, LS_BAD_TIME) = range(8)
 
 # fused simulation: integer configuration ``ic``
-(IC_CMD_EVERY, IC_HZ, IC_NTICKS, IC_LAT, IC_MODE, IC_NOISE, IC_VSTRICT, IC_SIZE) = range(8)
+#: (``IC_LENS``: the camera's lens distorts, the image check is on the distorted pixels;
+#: ``IC_LENS_MEAS``: the measurements go through the lens, ``LENS_MEAS_*``)
+(IC_CMD_EVERY, IC_HZ, IC_NTICKS, IC_LAT, IC_MODE, IC_NOISE, IC_VSTRICT, IC_LENS, IC_LENS_MEAS,
+ IC_SIZE) = range(10)
 # fused simulation: float configuration ``fc``
+#: (``FC_K1`` ...: the lens's Brown-Conrady coefficients ``k1, k2, p1, p2, k3``, ``LENS_*``)
 (FC_ZMIN, FC_MARGIN, FC_WLIM, FC_HLIM, FC_U0, FC_V0, FC_PX, FC_PY, FC_STOPNU, FC_DT,
- FC_SIZE) = range(11)
+ FC_K1, FC_K2, FC_P1, FC_P2, FC_K3, FC_SIZE) = range(16)
 # fused simulation: evolving integer state ``st_i``
 SI_NEXT_FRAME, SI_NEXT_DELIVER, SI_SIZE = range(3)
 
 MODE_IDEAL, MODE_CAMERA = 0, 1
+#: what a distorting lens does to the measurements: nothing (no lens, or the image engine,
+#: whose sensor applies it), distorted (no correction), distorted then undistorted
+LENS_MEAS_NONE, LENS_MEAS_DISTORTED, LENS_MEAS_UNDISTORTED = 0, 1, 2
+#: Brown-Conrady coefficients ``dc`` in OpenCV's order
+LENS_K1, LENS_K2, LENS_P1, LENS_P2, LENS_K3, LENS_SIZE = range(6)
+#: Newton iterations of :func:`undistort_pt` at most (it converges in 3-6 inside the image)
+LENS_NEWTON_MAX = 30
 
 # end codes returned by run_ticks
 (END_NONE, END_COMPLETED, END_CONVERGED, END_BEHIND, END_OUT_OF_IMAGE, END_JOINT_LIMIT,
@@ -297,6 +309,142 @@ def outside_image_mask(s, u0, v0, px, py, margin, width, height, out):
     cnt = 0
     for i in range(s.shape[0]):
         b = outside_image(s[i, 0], s[i, 1], u0, v0, px, py, margin, wlim, hlim)
+        out[i] = b
+        if b:
+            cnt += 1
+    return cnt
+
+
+# ----------------------------------------------------------------------------- lens
+# The Brown-Conrady ("plumb bob") model of OpenCV and ROS on normalized coordinates, once.
+@_jit_inline
+def distort_pt(x, y, dc):
+    """Distorted normalized point of the pinhole point ``(x, y)``: with ``r^2 = x^2 + y^2``,
+    ``x_d = x (1 + k1 r^2 + k2 r^4 + k3 r^6) + 2 p1 x y + p2 (r^2 + 2 x^2)``,
+    ``y_d = y (1 + k1 r^2 + k2 r^4 + k3 r^6) + p1 (r^2 + 2 y^2) + 2 p2 x y``
+    (``dc = (k1, k2, p1, p2, k3)``, OpenCV's ``distortion_coefficients`` order)."""
+    k1 = dc[LENS_K1]
+    k2 = dc[LENS_K2]
+    p1 = dc[LENS_P1]
+    p2 = dc[LENS_P2]
+    k3 = dc[LENS_K3]
+    xy = x * y
+    r2 = x * x + y * y
+    rad = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    return (x * rad + 2.0 * p1 * xy + p2 * (r2 + 2.0 * x * x),
+            y * rad + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * xy)
+
+
+@_jit_inline
+def distort_jacobian_pt(x, y, dc):
+    """``d(x_d, y_d) / d(x, y)`` of :func:`distort_pt` as ``(a, b, c, d)`` =
+    ``[[dxd/dx, dxd/dy], [dyd/dx, dyd/dy]]``."""
+    k1 = dc[LENS_K1]
+    k2 = dc[LENS_K2]
+    p1 = dc[LENS_P1]
+    p2 = dc[LENS_P2]
+    k3 = dc[LENS_K3]
+    r2 = x * x + y * y
+    rad = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    drad = k1 + r2 * (2.0 * k2 + 3.0 * r2 * k3)  # d rad / d r^2
+    cross = 2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y
+    return (rad + 2.0 * x * x * drad + 2.0 * p1 * y + 6.0 * p2 * x, cross, cross,
+            rad + 2.0 * y * y * drad + 6.0 * p1 * y + 2.0 * p2 * x)
+
+
+@_jit_inline
+def undistort_pt(xd, yd, dc):
+    """The pinhole point ``(x, y)`` whose :func:`distort_pt` is ``(xd, yd)``: Newton's method
+    from ``(xd, yd)`` with :func:`distort_jacobian_pt`, to a residual of 1e-15 (OpenCV's
+    ``undistortPoints`` iterates the fixed point instead). ``(nan, nan)`` when there is no
+    such point inside the lens's valid region (the Jacobian's determinant turns <= 0, past
+    the radius where the polynomial folds back, or no convergence)."""
+    x = xd
+    y = yd
+    for _ in range(LENS_NEWTON_MAX):
+        fx, fy = distort_pt(x, y, dc)
+        fx -= xd
+        fy -= yd
+        if abs(fx) <= 1e-15 and abs(fy) <= 1e-15:
+            return x, y
+        a, b, c, d = distort_jacobian_pt(x, y, dc)
+        det = a * d - b * c
+        if not det > 0.0:
+            break
+        x -= (d * fx - b * fy) / det
+        y -= (a * fy - c * fx) / det
+    fx, fy = distort_pt(x, y, dc)
+    if abs(fx - xd) <= 1e-12 and abs(fy - yd) <= 1e-12:
+        a, b, c, d = distort_jacobian_pt(x, y, dc)
+        if a * d - b * c > 0.0:
+            return x, y
+    return math.nan, math.nan
+
+
+@_jit
+def distort_points_into(s, dc, out):
+    """:func:`distort_pt` of N points ``s`` (N, 2) into ``out``."""
+    for i in range(s.shape[0]):
+        out[i, 0], out[i, 1] = distort_pt(s[i, 0], s[i, 1], dc)
+
+
+@_jit
+def undistort_points_into(sd, dc, out):
+    """:func:`undistort_pt` of N distorted points ``sd`` (N, 2) into ``out``; returns how many
+    have no undistorted point (their rows are NaN)."""
+    bad = 0
+    for i in range(sd.shape[0]):
+        x, y = undistort_pt(sd[i, 0], sd[i, 1], dc)
+        out[i, 0] = x
+        out[i, 1] = y
+        if x != x:
+            bad += 1
+    return bad
+
+
+@_jit_inline
+def lens_measure_into(s, off, has_off, dc, undistort, out):
+    """What a camera with a distorting lens measures of the pinhole features ``s`` (N, 2):
+    the distorted points, plus the offsets ``off`` (pixel noise / focal, in the distorted
+    image) when ``has_off``, then undistorted when ``undistort`` (the correction), else taken
+    as they are (no correction)."""
+    for i in range(s.shape[0]):
+        xd, yd = distort_pt(s[i, 0], s[i, 1], dc)
+        if has_off:
+            xd += off[i, 0]
+            yd += off[i, 1]
+        if undistort:
+            xd, yd = undistort_pt(xd, yd, dc)
+        out[i, 0] = xd
+        out[i, 1] = yd
+
+
+@_jit
+def lens_measure(s, off, has_off, dc, undistort, out):
+    """:func:`lens_measure_into` for the Python sensors (the stepped engine)."""
+    lens_measure_into(s, off, has_off, dc, undistort, out)
+
+
+@_jit_inline
+def lens_outside_image(x, y, dc, u0, v0, px, py, margin, wlim, hlim):
+    """:func:`outside_image` of the pinhole point ``(x, y)`` seen through the lens: its
+    distorted pixel, and outside the lens's valid region (the distortion's Jacobian
+    determinant <= 0, where the polynomial folds back) counts as outside."""
+    a, b, c, d = distort_jacobian_pt(x, y, dc)
+    if not a * d - b * c > 0.0:
+        return True
+    xd, yd = distort_pt(x, y, dc)
+    return outside_image(xd, yd, u0, v0, px, py, margin, wlim, hlim)
+
+
+@_jit
+def lens_outside_image_mask(s, dc, u0, v0, px, py, margin, width, height, out):
+    """:func:`lens_outside_image` for N points into ``out``; returns the count."""
+    wlim = width - 1 - margin
+    hlim = height - 1 - margin
+    cnt = 0
+    for i in range(s.shape[0]):
+        b = lens_outside_image(s[i, 0], s[i, 1], dc, u0, v0, px, py, margin, wlim, hlim)
         out[i] = b
         if b:
             cnt += 1
@@ -1878,6 +2026,10 @@ def run_ticks(k0, k1, ic, fc, cst, points_w, cap_ticks, noise, fb, q, qd_app, xs
     py = fc[FC_PY]
     stop_nu = fc[FC_STOPNU]
     dt = fc[FC_DT]
+    lens = ic[IC_LENS] != 0
+    lens_meas = ic[IC_LENS_MEAS]
+    dc = fc[FC_K1:FC_K1 + LENS_SIZE]
+    undist = lens_meas == LENS_MEAS_UNDISTORTED
     o = loop_workspace_size(N, n)
     lw = carve_loop(wk[:o], N, n)
     JC = lw[7]
@@ -1908,20 +2060,31 @@ def run_ticks(k0, k1, ic, fc, cst, points_w, cap_ticks, noise, fb, q, qd_app, xs
         if project_into(points_w, wMc, P, s, chi) <= zmin:
             return k, END_BEHIND
         for i in range(N):
-            if outside_image(s[i, 0], s[i, 1], u0, v0, px, py, margin, wlim, hlim):
+            if lens:
+                if lens_outside_image(s[i, 0], s[i, 1], dc, u0, v0, px, py, margin, wlim,
+                                      hlim):
+                    return k, END_OUT_OF_IMAGE
+            elif outside_image(s[i, 0], s[i, 1], u0, v0, px, py, margin, wlim, hlim):
                 return k, END_OUT_OF_IMAGE
         # ---- sensing
         have = False
         delay = 0.0
         got = -1
         if mode == MODE_IDEAL:
-            for i in range(N):
-                meas[i, 0] = s[i, 0]
-                meas[i, 1] = s[i, 1]
+            if lens_meas != LENS_MEAS_NONE:
+                lens_measure_into(s, s, False, dc, undist, meas)
+            else:
+                for i in range(N):
+                    meas[i, 0] = s[i, 0]
+                    meas[i, 1] = s[i, 1]
             have = True
         else:
             nf = st_i[SI_NEXT_FRAME]
             while nf < F and cap_ticks[nf] <= k:
+                if lens_meas != LENS_MEAS_NONE:
+                    lens_measure_into(s, noise[nf], has_noise, dc, undist, fb[nf])
+                    nf += 1
+                    continue
                 for i in range(N):
                     if has_noise:
                         fb[nf, i, 0] = s[i, 0] + noise[nf, i, 0]
@@ -1945,9 +2108,12 @@ def run_ticks(k0, k1, ic, fc, cst, points_w, cap_ticks, noise, fb, q, qd_app, xs
         if k == 0 and not have:
             # the run starts once the first frame is available: with latency, the loop is
             # initialized on the exact features of the first capture
-            for i in range(N):
-                meas[i, 0] = s[i, 0]
-                meas[i, 1] = s[i, 1]
+            if lens_meas != LENS_MEAS_NONE:
+                lens_measure_into(s, s, False, dc, undist, meas)
+            else:
+                for i in range(N):
+                    meas[i, 0] = s[i, 0]
+                    meas[i, 1] = s[i, 1]
             have = True
             delay = 0.0
         # ---- ServoLoop.tick

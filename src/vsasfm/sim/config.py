@@ -148,6 +148,19 @@ SCHEMA: dict[str, dict[str, Key]] = {
                            "(0-255 scale)", _nonneg, ">= 0"),
         "blur_px": Key(float, 0.0, "Gaussian blur sigma of rendered images (px)",
                        _nonneg, ">= 0"),
+        "calibration": Key(str, "", "camera calibration file with lens distortion (OpenCV "
+                           "FileStorage YAML/XML or ROS camera_info YAML: intrinsics + "
+                           "k1, k2, p1, p2, k3; docs/lens.md): 'package:NAME' for a shipped "
+                           "one (configs/calibration/), or a path (relative: to the "
+                           "configuration file's folder, to the current directory in --set); "
+                           "its intrinsics replace sensing.width ... v0, which must then be "
+                           "left at their defaults or agree; '' = the distortion-free pinhole "
+                           "camera of sensing.width ... v0",
+                           allowed="'' or a calibration file path"),
+        "undistort": Key(bool, True, "with sensing.calibration: undistort the measured points "
+                         "(OpenCV's undistortPoints, the kernels' undistort_pt) before the "
+                         "loop; false feeds the loop the distorted points as if pinhole",
+                         allowed="true or false"),
     },
     "gains": {
         "k_p": Key(float, 0.16, "proportional gain of (9), (10)", _pos, "> 0"),
@@ -195,6 +208,9 @@ def _coerce(sec: str, name: str, key: Key, value: Any) -> Any:
                 value = int(value)
             else:
                 raise ConfigError(f"{full}: expected an integer, got {value!r}")
+    elif key.type is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{full}: expected true or false, got {value!r}")
     elif key.type is str:
         if not isinstance(value, str):
             raise ConfigError(f"{full}: expected a string ({key.allowed}), got {value!r}")
@@ -290,17 +306,18 @@ def check_urdf_keys(rb: Mapping[str, Any]) -> None:
 
 
 def _resolve_file_paths(data: dict[str, Any], folder: Path) -> None:
-    """Rewrite a relative ``robot.urdf`` of a configuration file against the file's folder
-    (``package:`` names and absolute paths are kept), so the resolved configuration written
-    beside the results names the same file from anywhere."""
-    rb = data.get("robot")
-    if not isinstance(rb, dict):
-        return
-    v = rb.get("urdf")
-    if isinstance(v, str) and v.strip() and not v.startswith("package:"):
-        p = Path(v).expanduser()
-        if not p.is_absolute():
-            rb["urdf"] = str((folder / p).resolve())
+    """Rewrite a relative ``robot.urdf`` or ``sensing.calibration`` of a configuration file
+    against the file's folder (``package:`` names and absolute paths are kept), so the
+    resolved configuration written beside the results names the same file from anywhere."""
+    for sec, key in (("robot", "urdf"), ("sensing", "calibration")):
+        tab = data.get(sec)
+        if not isinstance(tab, dict):
+            continue
+        v = tab.get(key)
+        if isinstance(v, str) and v.strip() and not v.startswith("package:"):
+            p = Path(v).expanduser()
+            if not p.is_absolute():
+                tab[key] = str((folder / p).resolve())
 
 
 def check_target(sc: Mapping[str, Any]) -> None:
@@ -471,6 +488,8 @@ class SensingSection:
     margin_px: float
     image_noise: float
     blur_px: float
+    calibration: str
+    undistort: bool
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,7 @@ rejects and redraws it through the same function with the margin.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -43,6 +44,9 @@ from ..robots import make_robot
 from ..robots.base import Robot
 from ..robots.ik import dls_ik
 from ..vision.intrinsics import CameraIntrinsics
+
+if TYPE_CHECKING:
+    from ..vision.calibration import Calibration
 from .config import TARGET_KEYS, CfgLike, ConfigError, SceneSection, typed
 from .types import Z_MIN
 
@@ -106,11 +110,54 @@ def visibility_issue(P_c: FloatArray, K_: CameraIntrinsics, margin_px: float = 0
     return None
 
 
-def intrinsics_of(cfg: CfgLike) -> CameraIntrinsics:
-    """The pinhole intrinsics of the ``[sensing]`` section."""
+_INTRINSIC_KEYS = ("width", "height", "px", "py", "u0", "v0")
+
+
+def calibration_of(cfg: CfgLike) -> Calibration | None:
+    """The :class:`vsasfm.vision.calibration.Calibration` of ``sensing.calibration``, or
+    ``None`` when it is not set (the pinhole camera of ``sensing.width ... v0``).
+
+    The file's intrinsics replace ``sensing.width ... v0``: each of those keys must be left
+    at its default or agree with the file, else a :class:`ConfigError` names it (a
+    configuration never carries a value that is silently ignored)."""
     cfg = typed(cfg)
     se = cfg.sensing
+    if not se.calibration.strip():
+        return None
+    from ..vision.calibration import load_calibration
+
+    cal = load_calibration(se.calibration)
+    from .config import SCHEMA
+
+    for k in _INTRINSIC_KEYS:
+        mine, theirs = getattr(se, k), getattr(cal.intrinsics, k)
+        if mine != SCHEMA["sensing"][k].default and mine != theirs:
+            raise ConfigError(f"sensing.{k}: {mine} disagrees with {theirs} of "
+                              f"sensing.calibration = {se.calibration!r} (allowed: leave it "
+                              f"at its default, the calibration file sets it, or {theirs})")
+    return cal
+
+
+def intrinsics_of(cfg: CfgLike) -> CameraIntrinsics:
+    """The pinhole intrinsics of the ``[sensing]`` section (of its calibration file when
+    ``sensing.calibration`` is set, :func:`calibration_of`)."""
+    cfg = typed(cfg)
+    se = cfg.sensing
+    if se.calibration.strip():
+        cal = calibration_of(cfg)
+        assert cal is not None
+        return cal.intrinsics
     return CameraIntrinsics(se.width, se.height, se.px, se.py, se.u0, se.v0)
+
+
+def lens_of(cfg: CfgLike) -> tuple[FloatArray, bool] | None:
+    """``(dc, undistort)``: the lens's coefficients ``(k1, k2, p1, p2, k3)`` and
+    ``sensing.undistort``, or ``None`` for a distortion-free camera (no calibration file, or
+    one whose coefficients are all zero: the pinhole path, bit-identical to no file)."""
+    cal = calibration_of(cfg)
+    if cal is None or not cal.distorts:
+        return None
+    return cal.dist_array, bool(typed(cfg).sensing.undistort)
 
 
 def home_configuration(robot: Robot, sc: SceneSection) -> FloatArray:

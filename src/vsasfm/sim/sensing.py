@@ -42,14 +42,37 @@ class Measurement:
     frame: int  # frame index (-1 for the ideal sensor)
 
 
+class Lens:
+    """A distorting lens in front of the ideal / camera sensors: ``dc = (k1, k2, p1, p2, k3)``
+    and whether the measurements are undistorted (``sensing.undistort``). :meth:`measure` is
+    :func:`vsasfm.core.kernels.lens_measure_into`, the step the fused engine runs."""
+
+    def __init__(self, dc: FloatArray, undistort: bool) -> None:
+        self.dc = np.ascontiguousarray(dc, dtype=np.float64)
+        self.undistort = bool(undistort)
+
+    def measure(self, s: FloatArray, offsets: FloatArray | None = None) -> FloatArray:
+        """Distort ``s`` (N, 2), add ``offsets`` (normalized, in the distorted image), undistort
+        if :attr:`undistort`; a new array."""
+        from ..core import kernels as K
+
+        s = np.ascontiguousarray(s, dtype=np.float64)
+        out = np.empty_like(s)
+        off = s if offsets is None else np.ascontiguousarray(offsets, dtype=np.float64)
+        K.lens_measure(s, off, offsets is not None, self.dc, self.undistort, out)
+        return out
+
+
 class IdealSensor:
     """Exact features at every control tick (``s_true`` itself: the engines pass a fresh
-    array each tick and never modify it)."""
+    array each tick and never modify it); through ``lens`` when the camera has one."""
 
-    def __init__(self) -> None:
-        pass
+    def __init__(self, lens: Lens | None = None) -> None:
+        self.lens = lens
 
     def measure(self, tick: int, wMc: FloatArray, s_true: FloatArray) -> Measurement | None:
+        if self.lens is not None:
+            return Measurement(self.lens.measure(s_true), 0.0, -1)
         return Measurement(s_true, 0.0, -1)
 
 
@@ -99,13 +122,23 @@ class CameraSensor(FrameSensor):
         noise_px: float,
         latency_ticks: int,
         rng: np.random.Generator,
+        lens: Lens | None = None,
     ) -> None:
         super().__init__(control_hz, fps, latency_ticks)
         self.K = intrinsics
         self.noise_px = float(noise_px)
         self.rng = rng
+        self.lens = lens
 
     def capture(self, frame: int, wMc: FloatArray, s_true: FloatArray) -> FloatArray:
+        if self.lens is not None:  # the noise is in the (distorted) image
+            off = None
+            if self.noise_px > 0.0:
+                n = self.rng.standard_normal(s_true.shape) * self.noise_px
+                off = np.empty_like(n)
+                off[:, 0] = n[:, 0] / self.K.px
+                off[:, 1] = n[:, 1] / self.K.py
+            return self.lens.measure(s_true, off)
         s = s_true.copy()
         if self.noise_px > 0.0:
             n = self.rng.standard_normal(s.shape) * self.noise_px

@@ -34,7 +34,7 @@ import numpy as np
 from ...core import kernels as K
 from ...core.pack import pack_loop, robot_kind
 from ..config import CfgLike, typed
-from ..scene import Scene, build_scene
+from ..scene import Scene, build_scene, lens_of
 from ..types import Z_MIN, RunResult, summary_of, trace_columns
 from .setup import FeatureChecks, intrinsics_of, make_loop, make_sensor, velocity_limit_detail
 
@@ -150,6 +150,12 @@ class FastRun:
         fc[K.FC_PY] = K_int.py
         fc[K.FC_STOPNU] = float(run.stop_nu)
         fc[K.FC_DT] = 1.0 / hz
+        lens = lens_of(cfg)
+        if lens is not None:  # a distorting lens (sensing.calibration)
+            ic[K.IC_LENS] = 1
+            ic[K.IC_LENS_MEAS] = (K.LENS_MEAS_UNDISTORTED if lens[1]
+                                  else K.LENS_MEAS_DISTORTED)
+            fc[K.FC_K1:K.FC_K1 + K.LENS_SIZE] = lens[0]
         self.ic, self.fc = ic, fc
         self.points_w = _f64(scene.points_w)
         #: frame capture ticks (F,) and per-frame measurement offsets (F, N, 2): the kernel

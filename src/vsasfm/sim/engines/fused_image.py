@@ -40,6 +40,7 @@ def simulate_image_fast(
     fr.cfg = cfg  # summaries and configuration of the image run
     ic, noise, cap = fr.ic, fr.meas_offsets, fr.capture_ticks
     ic[K.IC_NOISE] = 1  # use the offsets table, filled frame by frame below
+    ic[K.IC_LENS_MEAS] = K.LENS_MEAS_NONE  # a lens: the image sensor applies it (remap, undistort)
     rng = np.random.default_rng(cfg.run.seed)
     sensor = ImageSensor(cfg, scene, intrinsics_of(cfg), int(ic[K.IC_LAT]), rng, video_path)
     robot = scene.robot

@@ -16,8 +16,8 @@ from ...features.points import FloatArray
 from ...loop import ServoLoop
 from ..config import CfgLike, typed
 from ..plants import KinematicPlant
-from ..scene import Scene, intrinsics_of
-from ..sensing import CameraSensor, IdealSensor
+from ..scene import Scene, intrinsics_of, lens_of
+from ..sensing import CameraSensor, IdealSensor, Lens
 from ..types import CASE_SPECS, Z_MIN, CaseSpec
 
 
@@ -54,11 +54,13 @@ def make_sensor(cfg: CfgLike, scene: Scene, video_path: Any = None) -> Any:
     se = cfg.sensing
     mode = se.mode
     rng = np.random.default_rng(cfg.run.seed)
+    lens = lens_of(cfg)
+    lens_model = None if lens is None else Lens(*lens)
     if mode == "ideal":
-        return IdealSensor()
+        return IdealSensor(lens_model)
     if mode == "camera":
         return CameraSensor(intrinsics_of(cfg), cfg.run.control_hz, se.fps,
-                            se.noise_px, latency_ticks(cfg), rng)
+                            se.noise_px, latency_ticks(cfg), rng, lens_model)
     from ..sensing import ImageSensor  # imports the vision parts lazily
 
     return ImageSensor(cfg, scene, intrinsics_of(cfg), latency_ticks(cfg), rng,
@@ -82,7 +84,8 @@ def make_plant(cfg: CfgLike, scene: Scene) -> Any:
 
 class FeatureChecks:
     """The true features seen from a camera pose and the two image faults, with the kernels
-    of the fused engine (:func:`kernels.project_into`, :func:`kernels.outside_image_mask`)."""
+    of the fused engine (:func:`kernels.project_into`, :func:`kernels.outside_image_mask`;
+    :func:`kernels.lens_outside_image_mask` through a distorting lens)."""
 
     def __init__(self, cfg: CfgLike, scene: Scene) -> None:
         cfg = typed(cfg)
@@ -94,6 +97,9 @@ class FeatureChecks:
         self._out = np.zeros(N, dtype=np.bool_)
         Ki = self.K
         self._im = (Ki.u0, Ki.v0, Ki.px, Ki.py, self.margin, float(Ki.width), float(Ki.height))
+        lens = lens_of(cfg)
+        #: a distorting lens: the border test is on the distorted pixels
+        self.lens_dc = None if lens is None else lens[0]
 
     def features(self, wMc: FloatArray) -> tuple[FloatArray, FloatArray, float]:
         """``(s (N, 2), chi (N,), min Z)`` of the points seen from ``wMc``."""
@@ -109,7 +115,10 @@ class FeatureChecks:
 
     def outside(self, s: FloatArray) -> list[int]:
         """Indices of the points outside the image (closer than the margin to the border)."""
-        if K.outside_image_mask(s, *self._im, self._out) == 0:
+        if self.lens_dc is not None:
+            if K.lens_outside_image_mask(s, self.lens_dc, *self._im, self._out) == 0:
+                return []
+        elif K.outside_image_mask(s, *self._im, self._out) == 0:
             return []
         return np.flatnonzero(self._out).tolist()
 

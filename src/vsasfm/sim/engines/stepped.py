@@ -101,7 +101,8 @@ def simulate_stepped(
             if k == 0 and meas is None:
                 # the run starts once the first frame is available: with latency, the loop
                 # is initialized on the exact features of the first capture
-                meas = Measurement(s.copy(), 0.0, 0)
+                lens = getattr(sensor, "lens", None)
+                meas = Measurement(s.copy() if lens is None else lens.measure(s), 0.0, 0)
             try:
                 out = loop.tick(t, None if meas is None else meas.s, q, q_dot_applied,
                                 chi_true=chi, meas_delay=0.0 if meas is None else meas.delay_s,

@@ -1,0 +1,16 @@
+%YAML 1.2
+---
+calibration_time: synthetic (vsasfm example)
+image_width: 640
+image_height: 480
+camera_matrix: !!opencv-matrix
+   rows: 3
+   cols: 3
+   dt: d
+   data: [ 600., 0., 319.5, 0., 600., 239.5, 0., 0., 1. ]
+distortion_coefficients: !!opencv-matrix
+   rows: 1
+   cols: 5
+   dt: d
+   data: [ -0.28000000000000003, 0.089999999999999997,
+       0.00080000000000000004, -0.00050000000000000001, 0. ]

@@ -1,0 +1,215 @@
+"""Camera calibration files: pinhole intrinsics + Brown-Conrady lens distortion.
+
+Two formats are read, the ones calibration tools write:
+
+- **OpenCV** ``FileStorage`` YAML or XML (``cv::calibrateCamera`` samples, ``camera_calibration``
+  of OpenCV's tutorials), read with :class:`cv2.FileStorage`: ``image_width``,
+  ``image_height``, ``camera_matrix`` (3x3 ``opencv-matrix``) and
+  ``distortion_coefficients`` (1x5 / 5x1, or 4 values: ``k3 = 0``);
+- **ROS** ``camera_info`` YAML (``camera_calibration_parsers``, written by the ROS camera
+  calibrator), read with PyYAML: ``image_width``, ``image_height``,
+  ``camera_matrix: {rows: 3, cols: 3, data: [...]}``, ``distortion_model: plumb_bob`` and
+  ``distortion_coefficients: {rows: 1, cols: 5, data: [k1, k2, p1, p2, k3]}``.
+
+The model is OpenCV's and ROS's ``plumb_bob`` (Brown-Conrady: radial ``k1, k2, k3``,
+tangential ``p1, p2``) on normalized coordinates; its one implementation is
+:func:`vsasfm.core.kernels.distort_pt` / :func:`~vsasfm.core.kernels.undistort_pt`. Skew and
+the rational / fisheye models are not supported (a clear error says so). Every error is a
+:class:`vsasfm.errors.ConfigError` naming the file and the field.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigError
+from .intrinsics import CameraIntrinsics
+
+__all__ = ["CALIBRATION_DIR", "Calibration", "calibration_path", "load_calibration",
+           "write_opencv_yaml"]
+
+#: Folder of the calibration files shipped with vsasfm (``"package:NAME"``).
+CALIBRATION_DIR = Path(__file__).resolve().parents[1] / "configs" / "calibration"
+_PACKAGE = "package:"
+
+_FIELDS = ("image_width", "image_height", "camera_matrix", "distortion_coefficients")
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """A calibrated camera: ``intrinsics`` and ``dist = (k1, k2, p1, p2, k3)``."""
+
+    intrinsics: CameraIntrinsics
+    dist: tuple[float, float, float, float, float]
+    source: str = ""
+    format: str = ""
+
+    @property
+    def distorts(self) -> bool:
+        """Whether any coefficient is non-zero (a zero lens is the pinhole camera)."""
+        return any(c != 0.0 for c in self.dist)
+
+    @property
+    def dist_array(self) -> np.ndarray:
+        return np.array(self.dist, dtype=np.float64)
+
+
+def _err(path: Path, field: str, what: str) -> ConfigError:
+    return ConfigError(f"sensing.calibration: {path}: {field}: {what}")
+
+
+def _camera_matrix(path: Path, M: Any) -> tuple[float, float, float, float]:
+    try:
+        A = np.asarray(M, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise _err(path, "camera_matrix", f"expected 9 numbers, got {M!r}") from None
+    if A.size != 9:
+        raise _err(path, "camera_matrix", f"expected a 3x3 matrix (9 numbers), got "
+                                          f"{A.size} values")
+    A = A.reshape(3, 3)
+    if not np.all(np.isfinite(A)):
+        raise _err(path, "camera_matrix", "contains non-finite values")
+    if A[0, 1] != 0.0:
+        raise _err(path, "camera_matrix", f"skew {A[0, 1]} is not supported (allowed: "
+                                          "[[fx, 0, cx], [0, fy, cy], [0, 0, 1]])")
+    if A[1, 0] != 0.0 or A[2, 0] != 0.0 or A[2, 1] != 0.0 or A[2, 2] != 1.0:
+        raise _err(path, "camera_matrix", "expected [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]")
+    if not (A[0, 0] > 0.0 and A[1, 1] > 0.0):
+        raise _err(path, "camera_matrix", f"focal lengths fx = {A[0, 0]}, fy = {A[1, 1]} "
+                                          "must be positive")
+    return float(A[0, 0]), float(A[1, 1]), float(A[0, 2]), float(A[1, 2])
+
+
+def _dist(path: Path, D: Any) -> tuple[float, float, float, float, float]:
+    try:
+        d = np.asarray(D, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise _err(path, "distortion_coefficients", f"expected numbers, got {D!r}") from None
+    if not np.all(np.isfinite(d)):
+        raise _err(path, "distortion_coefficients", "contains non-finite values")
+    if d.size not in (0, 4, 5, 8, 12, 14) or (d.size > 5 and np.any(d[5:] != 0.0)):
+        raise _err(path, "distortion_coefficients",
+                   f"{d.size} values {d.tolist()}; allowed: k1, k2, p1, p2[, k3] (4 or 5 "
+                   "values; longer OpenCV vectors only with zeros past k3)")
+    out = np.zeros(5)
+    out[:min(d.size, 5)] = d[:5]
+    return tuple(float(x) for x in out)  # type: ignore[return-value]
+
+
+def _size(path: Path, name: str, v: Any) -> int:
+    if isinstance(v, float) and v.is_integer():
+        v = int(v)
+    if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
+        raise _err(path, name, f"expected a positive integer, got {v!r}")
+    return v
+
+
+def _read_opencv(path: Path) -> dict[str, Any]:
+    import cv2
+
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    try:
+        if not fs.isOpened():
+            raise ConfigError(f"sensing.calibration: {path}: not a readable OpenCV "
+                              "FileStorage file")
+        out: dict[str, Any] = {}
+        for name in _FIELDS:
+            node = fs.getNode(name)
+            if node.empty():
+                continue
+            if node.isInt() or node.isReal():
+                out[name] = node.real()
+                if node.isInt():
+                    out[name] = int(node.real())
+            else:
+                m = node.mat()
+                if m is None:
+                    raise _err(path, name, "expected an opencv-matrix")
+                out[name] = m
+        return out
+    finally:
+        fs.release()
+
+
+def _read_ros(path: Path, text: str) -> dict[str, Any]:
+    import yaml
+
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"sensing.calibration: {path}: not valid YAML "
+                          f"({str(exc).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"sensing.calibration: {path}: expected a ROS camera_info mapping "
+                          f"({', '.join(_FIELDS)}, distortion_model)")
+    model = data.get("distortion_model", "plumb_bob")
+    if model not in ("plumb_bob", "radtan"):
+        raise _err(path, "distortion_model", f"{model!r} is not supported (allowed: "
+                                             "'plumb_bob')")
+    out: dict[str, Any] = {}
+    for name in _FIELDS:
+        if name not in data:
+            continue
+        v = data[name]
+        if name in ("camera_matrix", "distortion_coefficients"):
+            if not isinstance(v, dict) or "data" not in v:
+                raise _err(path, name, "expected a mapping {rows, cols, data: [...]}")
+            v = v["data"]
+        out[name] = v
+    return out
+
+
+def calibration_path(text: str | Path) -> Path:
+    """The file of ``sensing.calibration``: ``"package:NAME"`` is ``CALIBRATION_DIR / NAME``,
+    anything else a path (``~`` expanded)."""
+    s = str(text)
+    if s.startswith(_PACKAGE):
+        return CALIBRATION_DIR / s[len(_PACKAGE):]
+    return Path(s).expanduser()
+
+
+def load_calibration(path: str | Path) -> Calibration:
+    """The :class:`Calibration` of an OpenCV FileStorage (YAML / XML) or ROS camera_info
+    (YAML) file; the format is recognized from the content (a ``%YAML`` directive, ``!!opencv-matrix`` tags or XML:
+    OpenCV; otherwise ROS)."""
+    p = calibration_path(path)
+    if not p.is_file():
+        raise ConfigError(f"sensing.calibration: no such file {str(p)!r} (allowed: an OpenCV "
+                          "FileStorage YAML/XML or a ROS camera_info YAML file)")
+    try:
+        text = p.read_text(errors="replace")
+    except OSError as exc:
+        raise ConfigError(f"sensing.calibration: {p}: cannot read it ({exc})") from None
+    head = text.lstrip()[:64]
+    if head.startswith(("%YAML", "<")) or "opencv-matrix" in text:
+        fmt, data = "opencv", _read_opencv(p)
+    else:
+        fmt, data = "ros", _read_ros(p, text)
+    for name in _FIELDS:
+        if name not in data:
+            raise _err(p, name, f"missing (a {fmt} calibration needs {', '.join(_FIELDS)})")
+    W = _size(p, "image_width", data["image_width"])
+    H = _size(p, "image_height", data["image_height"])
+    fx, fy, cx, cy = _camera_matrix(p, data["camera_matrix"])
+    dist = _dist(p, data["distortion_coefficients"])
+    return Calibration(CameraIntrinsics(W, H, fx, fy, cx, cy), dist, str(p), fmt)
+
+
+def write_opencv_yaml(path: str | Path, cal: Calibration) -> None:
+    """Write ``cal`` as an OpenCV FileStorage YAML file (what :func:`load_calibration` reads
+    back exactly: ``cv2.FileStorage`` writes doubles with 17 significant digits)."""
+    import cv2
+
+    K = cal.intrinsics
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    try:
+        fs.write("image_width", int(K.width))
+        fs.write("image_height", int(K.height))
+        fs.write("camera_matrix", K.K)
+        fs.write("distortion_coefficients", cal.dist_array.reshape(1, 5))
+    finally:
+        fs.release()
