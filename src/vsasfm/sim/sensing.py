@@ -22,6 +22,7 @@ without the vision extra.
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -61,6 +62,24 @@ class Lens:
         off = s if offsets is None else np.ascontiguousarray(offsets, dtype=np.float64)
         K.lens_measure(s, off, offsets is not None, self.dc, self.undistort, out)
         return out
+
+    def distort(self, s: FloatArray) -> FloatArray:
+        """The distorted normalized points of ``s`` (N, 2) (:func:`kernels.distort_pt`)."""
+        from ..core import kernels as K
+
+        s = np.ascontiguousarray(s, dtype=np.float64)
+        out = np.empty_like(s)
+        K.distort_points_into(s, self.dc, out)
+        return out
+
+    def undistort_pixels(self, uv: FloatArray, intrinsics: CameraIntrinsics) -> FloatArray:
+        """Normalized undistorted points of distorted pixels ``uv`` (N, 2):
+        ``cv2.undistortPoints`` iterated to convergence (its default, 5 fixed-point
+        iterations, leaves ~0.01 px near the corners of a k1 = -0.28 lens)."""
+        from ..vision.calibration import undistort_pixels
+
+        return undistort_pixels(uv, intrinsics, self.dc)
+
 
 
 class IdealSensor:
@@ -166,20 +185,29 @@ class ImageSensor(FrameSensor):
 
     def __init__(self, cfg: CfgLike, scene: Any, intrinsics: CameraIntrinsics,
                  latency_ticks: int, rng: np.random.Generator,
-                 video_path: str | Path | None = None) -> None:
+                 video_path: str | Path | None = None,
+                 frame_hook: Callable[[int, int, Any], None] | None = None) -> None:
         cfg = typed(cfg)
         from ..vision.render import TargetRenderer
         from ..vision.tracker import DotTracker
+        from .scene import lens_of
 
         se = cfg.sensing
         super().__init__(int(cfg.run.control_hz), se.fps, latency_ticks)
         self.K = intrinsics
+        #: ``frame_hook(frame, capture_tick, image)``: sees every rendered image (recording)
+        self.frame_hook = frame_hook
+        lens = lens_of(cfg)
+        #: a distorting lens (``sensing.calibration``): images are distorted, the tracked
+        #: centroids undistorted by ``cv2.undistortPoints`` when ``sensing.undistort``
+        self.lens = None if lens is None else Lens(*lens)
         pts = np.asarray(scene.points_o, dtype=np.float64)
         try:
             self.renderer = TargetRenderer(intrinsics, scene.wMo,
                                            half_side=0.5 * cfg.scene.side_m,
                                            points_o=pts, noise_std=se.image_noise,
-                                           blur_sigma=se.blur_px, rng=rng)
+                                           blur_sigma=se.blur_px, rng=rng,
+                                           distortion=None if lens is None else lens[0])
         except ValueError as exc:  # overlapping dots: the target cannot be drawn
             key = "scene.points_m" if cfg.scene.target == "points" else "scene"
             raise ConfigError(f"{key}: cannot draw the target for sensing.mode='image' "
@@ -190,7 +218,8 @@ class ImageSensor(FrameSensor):
         self.errors_px: list[FloatArray] = []  # per frame (N,) |tracked - projected centre|
         self.errors_disk_px: list[FloatArray] = []  # per frame |tracked - disk's centroid|
         self.status_text = ""
-        self.desired_uv = intrinsics.normalized_to_pixel(scene.s_star)
+        self.desired_uv = intrinsics.normalized_to_pixel(
+            scene.s_star if self.lens is None else self.lens.distort(scene.s_star))
         self.video = None
         if video_path is not None:
             from ..vision.video import VideoWriter
@@ -208,10 +237,14 @@ class ImageSensor(FrameSensor):
         from ..vision.tracker import FeatureLostError
 
         img = self.renderer.render(wMc)
+        if self.frame_hook is not None:
+            self.frame_hook(frame, self.capture_tick(frame), img)
         exact_uv = self.K.normalized_to_pixel(s_true)
+        lens = self.lens
+        seen_uv = exact_uv if lens is None else self.K.normalized_to_pixel(lens.distort(s_true))
         try:
             if frame == 0:
-                uv = self.tracker.initialize(img, exact_uv)
+                uv = self.tracker.initialize(img, seen_uv)
             else:
                 uv = self.tracker.track(img)
         except FeatureLostError as exc:
@@ -223,16 +256,25 @@ class ImageSensor(FrameSensor):
             raise SensingError(
                 f"image sensing: cannot initialize the dot tracker on the first frame ({exc})"
             ) from None
-        self.errors_px.append(np.linalg.norm(uv - exact_uv, axis=1))
+        if lens is None:
+            s = self.K.pixel_to_normalized(uv)
+            uv_p = uv
+        else:
+            s = lens.undistort_pixels(uv, self.K) if lens.undistort \
+                else self.K.pixel_to_normalized(uv)
+            uv_p = self.K.normalized_to_pixel(s)  # in the pinhole image
+        self.errors_px.append(np.linalg.norm(uv_p - exact_uv, axis=1))
         self.errors_disk_px.append(
-            np.linalg.norm(uv - self.renderer.expected_centroids(wMc), axis=1))
+            np.linalg.norm(uv_p - self.renderer.expected_centroids(wMc), axis=1))
         if self.video is not None:
             self.video.add(img, tracked_uv=uv, desired_uv=self.desired_uv,
                            text=[f"frame {frame}  {self.status_text}"])
-        return self.K.pixel_to_normalized(uv)
+        return s
 
     def stats(self) -> dict[str, Any]:
-        """Distances (px) of the tracked centroids to the projections of the dot centres
+        """Distances (px, in the pinhole image: undistorted centroids with a lens; without
+        correction, the distorted ones taken as pinhole) of the tracked centroids to the
+        projections of the dot centres
         (``centroid_err_*``: what the loop sees as measurement error, perspective bias
         included) and to the exact centroids of the projected disks (``tracker_err_*``: the
         tracker's own accuracy)."""

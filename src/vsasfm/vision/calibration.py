@@ -29,8 +29,8 @@ import numpy as np
 from ..errors import ConfigError
 from .intrinsics import CameraIntrinsics
 
-__all__ = ["CALIBRATION_DIR", "Calibration", "calibration_path", "load_calibration",
-           "write_opencv_yaml"]
+__all__ = ["CALIBRATION_DIR", "UNDISTORT_CRITERIA", "Calibration", "calibration_path",
+           "load_calibration", "undistort_pixels", "write_opencv_yaml"]
 
 #: Folder of the calibration files shipped with vsasfm (``"package:NAME"``).
 CALIBRATION_DIR = Path(__file__).resolve().parents[1] / "configs" / "calibration"
@@ -174,8 +174,8 @@ def calibration_path(text: str | Path) -> Path:
 
 def load_calibration(path: str | Path) -> Calibration:
     """The :class:`Calibration` of an OpenCV FileStorage (YAML / XML) or ROS camera_info
-    (YAML) file; the format is recognized from the content (a ``%YAML`` directive, ``!!opencv-matrix`` tags or XML:
-    OpenCV; otherwise ROS)."""
+    (YAML) file; the format is recognized from the content (a ``%YAML`` directive,
+    ``!!opencv-matrix`` tags or XML: OpenCV; otherwise ROS)."""
     p = calibration_path(path)
     if not p.is_file():
         raise ConfigError(f"sensing.calibration: no such file {str(p)!r} (allowed: an OpenCV "
@@ -213,3 +213,20 @@ def write_opencv_yaml(path: str | Path, cal: Calibration) -> None:
         fs.write("distortion_coefficients", cal.dist_array.reshape(1, 5))
     finally:
         fs.release()
+
+
+#: ``cv2.undistortPoints`` to convergence (``COUNT | EPS``, 100, 1e-12): it then agrees with
+#: :func:`vsasfm.core.kernels.undistort_pt` to ~1e-14 (its default, 5 fixed-point iterations,
+#: leaves ~2e-5, 0.01 px, near the corners of a k1 = -0.28 lens)
+UNDISTORT_CRITERIA = (3, 100, 1e-12)
+
+
+def undistort_pixels(uv: Any, intrinsics: CameraIntrinsics, dc: Any) -> np.ndarray:
+    """Normalized undistorted points ``(N, 2)`` of the distorted pixels ``uv`` (N, 2):
+    OpenCV's ``cv2.undistortPoints`` iterated to convergence."""
+    import cv2
+
+    pts = np.ascontiguousarray(uv, dtype=np.float64).reshape(-1, 1, 2)
+    out = cv2.undistortPoints(pts, intrinsics.K, np.asarray(dc, dtype=np.float64),
+                              criteria=UNDISTORT_CRITERIA)
+    return np.asarray(out, dtype=np.float64).reshape(-1, 2)

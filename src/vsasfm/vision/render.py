@@ -65,6 +65,7 @@ __all__ = [
     "TARGET_HALF_SIDE",
     "RenderBackendError",
     "TargetRenderer",
+    "distortion_maps",
     "projected_disk_centers",
     "select_gl_backend",
     "target_points",
@@ -156,6 +157,47 @@ def projected_disk_centers(cMo: ArrayLike, intrinsics: CameraIntrinsics,
             raise ValueError(f"disk {i} does not project to an ellipse (not fully in front)")
         out[i] = -np.linalg.solve(A, b)
     return out
+
+
+def distortion_maps(intrinsics: CameraIntrinsics, dc: ArrayLike
+                    ) -> tuple[CameraIntrinsics, NDArray[np.float32], NDArray[np.float32]]:
+    """The pinhole camera to render and the ``cv2.remap`` maps that distort its image.
+
+    For each pixel ``(u, v)`` of the distorted ``W x H`` image, its normalized point
+    ``((u - u0) / px, (v - v0) / py)`` is undistorted
+    (:func:`vsasfm.core.kernels.undistort_points_into`, the inverse of
+    :func:`~vsasfm.core.kernels.distort_pt`) and mapped to the pinhole pixel it comes from
+    (the inverse of the maps ``cv2.initUndistortRectifyMap`` builds to undistort an image).
+    The pinhole camera has the same focal lengths, enlarged by a border (shifted principal
+    point) so that every source pixel lies inside it with 2 px to spare. Raises
+    ``ValueError`` when a pixel of the image has no undistorted point (the polynomial folds
+    back inside the image: the coefficients are not valid over the whole sensor).
+    """
+    from ..core import kernels as K
+
+    Ki = intrinsics
+    W, H = Ki.width, Ki.height
+    uu, vv = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+    sd = np.empty((H * W, 2))
+    sd[:, 0] = (uu.ravel() - Ki.u0) / Ki.px
+    sd[:, 1] = (vv.ravel() - Ki.v0) / Ki.py
+    s = np.empty_like(sd)
+    dca = np.ascontiguousarray(dc, dtype=np.float64)
+    bad = K.undistort_points_into(sd, dca, s)
+    if bad:
+        raise ValueError(f"distortion {dca.tolist()}: {bad} pixels of the {W}x{H} image have "
+                         "no undistorted point (the lens model folds back inside the image)")
+    mu = Ki.u0 + Ki.px * s[:, 0]
+    mv = Ki.v0 + Ki.py * s[:, 1]
+    left = max(0, int(np.ceil(-mu.min())) + 2)
+    top = max(0, int(np.ceil(-mv.min())) + 2)
+    right = max(0, int(np.ceil(mu.max() - (W - 1))) + 2)
+    bottom = max(0, int(np.ceil(mv.max() - (H - 1))) + 2)
+    Kr = CameraIntrinsics(W + left + right, H + top + bottom, Ki.px, Ki.py, Ki.u0 + left,
+                          Ki.v0 + top)
+    mx = (mu + left).reshape(H, W).astype(np.float32)
+    my = (mv + top).reshape(H, W).astype(np.float32)
+    return Kr, mx, my
 
 
 # --------------------------------------------------------------------------- renderer
@@ -266,6 +308,14 @@ class TargetRenderer:
         Standard deviation (px) of a Gaussian blur, applied before the noise (0 = none).
     rng : numpy Generator or int or None
         Source of the image noise (seeded generator -> reproducible images).
+    distortion : 5 floats, optional
+        Brown-Conrady coefficients ``(k1, k2, p1, p2, k3)`` of the lens (OpenCV's order,
+        :mod:`vsasfm.vision.calibration`): the image is the pinhole render warped by
+        ``cv2.remap`` (bilinear) with the inverse map ``distorted pixel -> where its ray
+        meets the pinhole image`` (:func:`distortion_maps`, the kernels'
+        :func:`~vsasfm.core.kernels.undistort_pt`), before the blur and the noise (which
+        belong to the sensor). The pinhole render is enlarged to hold every source pixel
+        (a barrel lens sees more than its pinhole). ``None`` or all zeros: no distortion.
 
     Notes
     -----
@@ -293,10 +343,23 @@ class TargetRenderer:
         noise_std: float = 0.0,
         blur_sigma: float = 0.0,
         rng: np.random.Generator | int | None = None,
+        distortion: ArrayLike | None = None,
     ) -> None:
         self.intrinsics = intrinsics if intrinsics is not None else CameraIntrinsics()
         if not isinstance(self.intrinsics, CameraIntrinsics):
             raise TypeError("intrinsics must be a CameraIntrinsics")
+        #: the pinhole camera MuJoCo renders (the intrinsics, enlarged behind a barrel lens)
+        self.render_intrinsics = self.intrinsics
+        self.distortion: FloatArray | None = None
+        self._maps: tuple[NDArray[np.float32], NDArray[np.float32]] | None = None
+        if distortion is not None:
+            dc = np.asarray(distortion, dtype=np.float64).reshape(-1)
+            if dc.shape != (5,) or not np.all(np.isfinite(dc)):
+                raise ValueError("distortion must be 5 finite numbers (k1, k2, p1, p2, k3)")
+            if np.any(dc != 0.0):
+                self.distortion = dc
+                self.render_intrinsics, mx, my = distortion_maps(self.intrinsics, dc)
+                self._maps = (mx, my)
         self.target_wMo = _check_pose(np.eye(4) if target_wMo is None else target_wMo,
                                       "target_wMo").copy()
         if not dot_radius > 0.0:
@@ -347,7 +410,7 @@ class TargetRenderer:
         mujoco.mj_forward(self.model, self.data)
         self._cam_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, "cam")
         self._target_body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "target")
-        W, H = self.intrinsics.width, self.intrinsics.height
+        W, H = self.render_intrinsics.width, self.render_intrinsics.height
         self._renderer = _make_renderer(self.model, H, W)
         _LIVE.add(self)
         self._rgb = np.empty((H, W, 3), dtype=np.uint8)
@@ -359,7 +422,7 @@ class TargetRenderer:
     def _build_mjcf(self, board_size: float, board_gray: float, dot_gray: float,
                     background_gray: float, ambient: float, diffuse: float,
                     multisample: int) -> str:
-        K = self.intrinsics
+        K = self.render_intrinsics
         p = self.target_wMo[:3, 3]
         q = _mat2quat(self.target_wMo[:3, :3])
         dz = 5e-5  # dot half thickness: dots span z_o in [0, 1e-4], board face at z_o = dz
@@ -430,7 +493,8 @@ class TargetRenderer:
 
     # ------------------------------------------------------------------ rendering
     def render_rgb(self, wMc: ArrayLike) -> NDArray[np.uint8]:
-        """Noise-free, blur-free RGB image ``(H, W, 3)`` (a view on an internal buffer)."""
+        """Noise-free, blur-free RGB image ``(H, W, 3)`` (a view on an internal buffer); the
+        pinhole render of :attr:`render_intrinsics` (not distorted) when there is a lens."""
         if self._renderer is None:
             raise RuntimeError("render called after close()")
         T = _check_pose(wMc, "wMc")
@@ -445,6 +509,9 @@ class TargetRenderer:
         """Grayscale image ``(H, W)`` uint8 seen from camera pose ``wMc`` (a new array)."""
         rgb = self.render_rgb(wMc)
         gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY, dst=self._gray)
+        if self._maps is not None:  # the lens
+            gray = cv2.remap(gray, self._maps[0], self._maps[1], cv2.INTER_LINEAR,
+                             borderMode=cv2.BORDER_REPLICATE)
         if self.blur_sigma > 0.0:
             gray = cv2.GaussianBlur(gray, (0, 0), self.blur_sigma)
         if self.noise_std > 0.0:
