@@ -8,6 +8,8 @@
     vsasfm bench [--json]
     vsasfm sweep SWEEP.toml [--out DIR] [--workers N] [--scheduler ADDRESS] [--resume]
     vsasfm scenarios
+    vsasfm record [CONFIG.toml | --scenario NAME] [--sensing image|camera] [--set ...] --out DIR
+    vsasfm estimate SEQUENCE [--out DIR] [--every N] [--skip-missing]
 """
 
 from __future__ import annotations
@@ -173,6 +175,41 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_record(args: argparse.Namespace) -> int:
+    from .experiments.sequence import record
+
+    args.config = args.config_file or args.config
+    cfg = _base_config(args)
+    prog = _Progress(1)
+    try:
+        summ = record(cfg, Path(args.out),
+                      progress=lambda k, n: prog(cfg["run"]["case"], k, n))
+    finally:
+        prog.close()
+    print(f"{summ['run']}: end_reason={summ['end_reason']}  sequence -> {args.out}/")
+    return 0
+
+
+def cmd_estimate(args: argparse.Namespace) -> int:
+    from .experiments.sequence import estimate
+
+    if args.every < 1:
+        from .sim.config import ConfigError
+
+        raise ConfigError(f"--every: {args.every} (allowed: an integer >= 1)")
+    s = estimate(Path(args.sequence), Path(args.out), every=args.every,
+                 skip_missing=args.skip_missing)
+    z = ", ".join(f"{v:.4f}" for v in s["Z_hat_end"])
+    extra = ""
+    if "rel_err_end_vs_truth_max" in s:
+        extra += f"  |Z_hat/Z - 1| at the end <= {s['rel_err_end_vs_truth_max']:.2%}"
+    if s.get("rel_err_vs_live_max") is not None:
+        extra += f"  vs the live run <= {s['rel_err_vs_live_max']:.2e}"
+    print(f"{s['frames_used']} frames: Z_hat(t={s['t_end']:.3f}s) = [{z}] m{extra}"
+          f"  -> {args.out}/")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="vsasfm",
@@ -230,6 +267,35 @@ def build_parser() -> argparse.ArgumentParser:
 
     pc = sub.add_parser("scenarios", help="list the shipped scenarios")
     pc.set_defaults(func=cmd_scenarios)
+
+    prc = sub.add_parser("record", help="simulate a run and write it as a recorded sequence",
+                         description="Writes the images (sensing.mode = image) or the "
+                                     "measured pixels (camera), the camera twists, the "
+                                     "calibration, the target and the ground truth in the "
+                                     "sequence format of docs/sequences.md.")
+    prc.add_argument("config_file", nargs="?", type=Path, default=None,
+                     help="configuration TOML file (or --scenario)")
+    grc = prc.add_mutually_exclusive_group()
+    grc.add_argument("--scenario", default="default", help="a shipped scenario (default: "
+                     "default)")
+    grc.add_argument("--config", type=Path, default=None, help=argparse.SUPPRESS)
+    prc.add_argument("--sensing", choices=["camera", "image"], default=None,
+                     help="image: rendered PNG images; camera: a points CSV")
+    prc.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a key")
+    prc.add_argument("--out", required=True, help="the sequence folder (new or empty)")
+    prc.set_defaults(func=cmd_record)
+
+    pe = sub.add_parser("estimate", help="run the tracker and the depth estimator on a "
+                        "recorded sequence", description="Writes estimates.csv, summary.json "
+                        "and figures/depths.png (docs/sequences.md).")
+    pe.add_argument("sequence", help="a sequence folder (sequence.toml)")
+    pe.add_argument("--out", default="out/estimate", help="output directory (default: "
+                    "out/estimate)")
+    pe.add_argument("--every", type=int, default=10, help="write every N-th motion sample "
+                    "(default 10)")
+    pe.add_argument("--skip-missing", action="store_true", help="skip frames whose image "
+                    "file is missing instead of failing")
+    pe.set_defaults(func=cmd_estimate)
     return p
 
 

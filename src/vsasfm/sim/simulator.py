@@ -55,10 +55,13 @@ def simulate(
     progress: Callable[[int, int], None] | None = None,
     scene: Scene | None = None,
     video_path: Any = None,
+    frame_hook: Callable[[int, int, Any], None] | None = None,
 ) -> RunResult:
     """Run one closed-loop simulation of a resolved configuration (see module docstring).
 
     ``scene`` may carry a user's own robot (``build_scene(cfg, robot=...)``).
+    ``frame_hook(frame, capture_tick, image)``: called with every rendered image (image
+    sensing; :func:`vsasfm.experiments.sequence.record` writes them).
     """
     cfg = typed(load() if cfg is None else cfg)
     scene = build_scene(cfg) if scene is None else scene
@@ -71,9 +74,9 @@ def simulate(
         from .engines.fused_image import simulate_image_fast
 
         return simulate_image_fast(cfg, name=name, progress=progress, scene=scene,
-                                   video_path=video_path)
+                                   video_path=video_path, frame_hook=frame_hook)
     return simulate_stepped(cfg, name=name, progress=progress, scene=scene,
-                            video_path=video_path)
+                            video_path=video_path, frame_hook=frame_hook)
 
 
 __all__ = ["CASE_SPECS", "Z_MIN", "CaseSpec", "FeatureLost", "RunResult", "SensingError",

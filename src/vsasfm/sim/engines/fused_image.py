@@ -32,6 +32,7 @@ def simulate_image_fast(
     progress: Callable[[int, int], None] | None = None,
     scene: Scene | None = None,
     video_path: Any = None,
+    frame_hook: Callable[[int, int, Any], None] | None = None,
 ) -> RunResult:
     cfg = typed(cfg)
     scene = build_scene(cfg) if scene is None else scene
@@ -42,7 +43,8 @@ def simulate_image_fast(
     ic[K.IC_NOISE] = 1  # use the offsets table, filled frame by frame below
     ic[K.IC_LENS_MEAS] = K.LENS_MEAS_NONE  # a lens: the image sensor applies it (remap, undistort)
     rng = np.random.default_rng(cfg.run.seed)
-    sensor = ImageSensor(cfg, scene, intrinsics_of(cfg), int(ic[K.IC_LAT]), rng, video_path)
+    sensor = ImageSensor(cfg, scene, intrinsics_of(cfg), int(ic[K.IC_LAT]), rng, video_path,
+                         frame_hook)
     robot = scene.robot
     checks = FeatureChecks(cfg, scene)
     lost: tuple[int, str] | None = None

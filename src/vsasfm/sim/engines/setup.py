@@ -49,7 +49,8 @@ def latency_ticks(cfg: CfgLike) -> int:
     return int(round(cfg.sensing.latency_ms * 1e-3 * cfg.run.control_hz))
 
 
-def make_sensor(cfg: CfgLike, scene: Scene, video_path: Any = None) -> Any:
+def make_sensor(cfg: CfgLike, scene: Scene, video_path: Any = None,
+                frame_hook: Any = None) -> Any:
     cfg = typed(cfg)
     se = cfg.sensing
     mode = se.mode
@@ -64,7 +65,7 @@ def make_sensor(cfg: CfgLike, scene: Scene, video_path: Any = None) -> Any:
     from ..sensing import ImageSensor  # imports the vision parts lazily
 
     return ImageSensor(cfg, scene, intrinsics_of(cfg), latency_ticks(cfg), rng,
-                       video_path=video_path)
+                       video_path=video_path, frame_hook=frame_hook)
 
 
 def make_plant(cfg: CfgLike, scene: Scene) -> Any:

@@ -41,6 +41,7 @@ def simulate_stepped(
     scene: Scene | None = None,
     video_path: Any = None,
     loop: Any = None,
+    frame_hook: Callable[[int, int, Any], None] | None = None,
 ) -> RunResult:
     """One closed-loop run, tick by tick (see the module docstring).
 
@@ -53,7 +54,7 @@ def simulate_stepped(
     scene = build_scene(cfg) if scene is None else scene
     robot = scene.robot
     loop = make_loop(cfg, scene) if loop is None else loop
-    sensor = make_sensor(cfg, scene, video_path)
+    sensor = make_sensor(cfg, scene, video_path, frame_hook)
     plant = make_plant(cfg, scene)
     checks = FeatureChecks(cfg, scene)
     hz = run.control_hz

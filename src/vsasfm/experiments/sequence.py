@@ -1,0 +1,619 @@
+"""Recorded sequences: the data of one experiment, replayed by the standalone depth estimator.
+
+A *sequence* is a folder a user fills from a real experiment (or :func:`record` fills from a
+simulated run); :func:`estimate` runs the dot tracker (images) and the standalone
+:class:`vsasfm.estimation.DepthEstimator` ([P] Eq. (2) with the loop's between-frames
+predictor) on it. The format is described in ``docs/sequences.md``; in short::
+
+    SEQ/
+      sequence.toml        manifest (below)
+      calibration.yaml     the camera: OpenCV FileStorage YAML/XML or ROS camera_info YAML
+      target.toml          [scene] target keys (as in a configuration) + [first_frame] uv_px
+      images.csv, images/  t,file  + PNG images           (features.kind = "images")
+      points.csv           t,u0,v0,u1,v1,...  pixels       (features.kind = "points")
+      twists.csv           t,vx,vy,vz,wx,wy,wz  camera frame (motion.kind = "twists")
+      joints.csv           t,q0..,qd0..  + [motion] robot  (motion.kind = "joints")
+      ground_truth.csv     t,Z0..  true depths (m), optional
+      live_estimates.csv   t,Z_hat0..  the estimates of the run that recorded it (optional)
+
+Times are seconds on one clock. A frame is timestamped at *capture*; it reaches the
+estimator ``sequence.latency_s`` later (the first motion sample at or after
+``t + latency_s``) and is moved forward over its age (the loop's latency compensation).
+Pixels are those of the (distorted) image; they are undistorted with the calibration when
+``camera.undistort`` (default true).
+
+Faults (each a :class:`vsasfm.errors.ConfigError`, exit 2, naming the file and the row,
+unless documented as a skip): a missing image file (or ``--skip-missing``: the frame is
+skipped and listed in the summary); timestamps not strictly increasing; a gap between two
+frames longer than ``sequence.max_gap_s`` (default 5 median frame periods) is *not* an
+error: the estimator predicts across it and the summary lists it; frames after the end of
+the motion file (a twist file shorter than the images) or before its start are skipped and
+counted in the summary (``frames_outside_motion``), with a warning on stderr.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import sys
+import tomllib
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..estimation.estimator import DepthEstimator
+from ..estimation.observer import ActiveSfMObserver
+from ..features.points import FloatArray
+from ..sim.config import CfgLike, defaults, merge, to_toml, typed
+from .io import write_json, write_text_atomic
+
+__all__ = ["FORMAT", "SequenceError", "estimate", "read_sequence", "record"]
+
+FORMAT = "vsasfm-sequence"
+VERSION = 1
+_WRITTEN_BY = "vsasfm record"
+
+
+class SequenceError(ConfigError):
+    """A sequence folder that cannot be read (names the file, the field or the row)."""
+
+
+# ----------------------------------------------------------------------------- CSV helpers
+def _write_csv(path: Path, header: list[str], rows: FloatArray, fmt: str = "%.17g") -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    np.savetxt(tmp, np.asarray(rows, dtype=np.float64).reshape(len(rows), len(header)),
+               delimiter=",", header=",".join(header), comments="", fmt=fmt)
+    tmp.replace(path)
+
+
+def _read_csv(path: Path, want: list[str] | None = None, prefix: str = "") -> tuple[
+        list[str], FloatArray]:
+    if not path.is_file():
+        raise SequenceError(f"{path}: no such file")
+    with open(path, newline="") as fh:
+        rd = csv.reader(fh)
+        try:
+            header = [h.strip() for h in next(rd)]
+        except StopIteration:
+            raise SequenceError(f"{path}: empty file (expected a header row)") from None
+        if want is not None and header[:len(want)] != want:
+            raise SequenceError(f"{path}: header {','.join(header)!r}; expected "
+                                f"{','.join(want)}{prefix}")
+        rows = []
+        for i, r in enumerate(rd, start=2):
+            if not r or all(not c.strip() for c in r):
+                continue
+            if len(r) != len(header):
+                raise SequenceError(f"{path}: line {i}: {len(r)} values, the header has "
+                                    f"{len(header)}")
+            try:
+                rows.append([float(c) for c in r])
+            except ValueError:
+                raise SequenceError(f"{path}: line {i}: not a number in {r!r}") from None
+    data = np.array(rows, dtype=np.float64).reshape(len(rows), len(header))
+    return header, data
+
+
+def _increasing(path: Path, t: FloatArray) -> None:
+    if t.size == 0:
+        raise SequenceError(f"{path}: no rows")
+    if not np.all(np.isfinite(t)):
+        raise SequenceError(f"{path}: non-finite timestamp at line "
+                            f"{int(np.flatnonzero(~np.isfinite(t))[0]) + 2}")
+    bad = np.flatnonzero(np.diff(t) <= 0.0)
+    if bad.size:
+        i = int(bad[0])
+        raise SequenceError(f"{path}: timestamps must increase strictly: line {i + 3} has "
+                            f"t = {t[i + 1]!r} after t = {t[i]!r}")
+
+
+# ----------------------------------------------------------------------------- reading
+def _manifest(seq: Path) -> dict[str, Any]:
+    p = seq / "sequence.toml"
+    if not p.is_file():
+        raise SequenceError(f"{seq}: not a sequence folder (no sequence.toml; see "
+                            "docs/sequences.md)")
+    try:
+        m = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise SequenceError(f"{p}: not valid TOML ({exc})") from None
+    s = m.get("sequence", {})
+    if s.get("format") != FORMAT:
+        raise SequenceError(f"{p}: sequence.format: expected {FORMAT!r}, got "
+                            f"{s.get('format')!r}")
+    for sec in ("camera", "features", "motion", "target"):
+        if not isinstance(m.get(sec), dict):
+            raise SequenceError(f"{p}: [{sec}]: missing table")
+    return m
+
+
+def _field(m: dict[str, Any], sec: str, key: str, allowed: str, default: Any = None) -> Any:
+    v = m.get(sec, {}).get(key, default)
+    if v is None:
+        raise SequenceError(f"sequence.toml: {sec}.{key}: missing (allowed: {allowed})")
+    return v
+
+
+def _file(seq: Path, m: dict[str, Any], sec: str, key: str, default: str) -> Path:
+    v = m.get(sec, {}).get(key, default)
+    if not isinstance(v, str) or not v:
+        raise SequenceError(f"sequence.toml: {sec}.{key}: expected a file name, got {v!r}")
+    p = Path(v).expanduser()
+    return p if p.is_absolute() else seq / p
+
+
+def _target(path: Path) -> tuple[int, FloatArray | None, dict[str, Any]]:
+    """``(N, first-frame uv or None, scene keys)`` of a target.toml."""
+    if not path.is_file():
+        raise SequenceError(f"{path}: no such file (the target description)")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise SequenceError(f"{path}: not valid TOML ({exc})") from None
+    scene = data.get("scene")
+    if not isinstance(scene, dict):
+        raise SequenceError(f"{path}: [scene]: missing (the target keys of a configuration: "
+                            "target, side_m / size_m / points_m)")
+    try:
+        cfg = typed(merge(defaults(), {"scene": scene}))
+    except ConfigError as exc:
+        raise SequenceError(f"{path}: {exc}") from None
+    from ..sim.scene import target_points
+
+    N = int(target_points(cfg.scene).shape[0])
+    uv = data.get("first_frame", {}).get("uv_px")
+    if uv is not None:
+        a = np.asarray(uv, dtype=np.float64)
+        if a.shape != (N, 2) or not np.all(np.isfinite(a)):
+            raise SequenceError(f"{path}: first_frame.uv_px: expected {N} [u, v] pixels (the "
+                                f"target's points in the first image), got shape {a.shape}")
+        uv = a
+    return N, uv, scene
+
+
+def read_sequence(seq: str | Path, skip_missing: bool = False) -> dict[str, Any]:
+    """Everything :func:`estimate` needs, validated (see the module docstring for faults)."""
+    from ..vision.calibration import load_calibration
+
+    seq = Path(seq)
+    m = _manifest(seq)
+    latency = float(m["sequence"].get("latency_s", 0.0))
+    if not (latency >= 0.0 and math.isfinite(latency)):
+        raise SequenceError(f"sequence.toml: sequence.latency_s: {latency!r} (allowed: >= 0)")
+    cal = load_calibration(_file(seq, m, "camera", "calibration", "calibration.yaml"))
+    undistort = m["camera"].get("undistort", True)
+    if not isinstance(undistort, bool):
+        raise SequenceError("sequence.toml: camera.undistort: expected true or false")
+    N, uv0, scene = _target(_file(seq, m, "target", "file", "target.toml"))
+    out: dict[str, Any] = {"dir": seq, "manifest": m, "latency_s": latency, "calibration": cal,
+                           "undistort": undistort, "n_points": N, "first_uv": uv0,
+                           "scene": scene, "skipped_missing": []}
+    kind = _field(m, "features", "kind", "'images' or 'points'")
+    if kind == "images":
+        idx = _file(seq, m, "features", "index", "images.csv")
+        if not idx.is_file():
+            raise SequenceError(f"{idx}: no such file (features.index: t,file)")
+        with open(idx, newline="") as fh:
+            rd = csv.reader(fh)
+            header = [h.strip() for h in next(rd, [])]
+            if header[:2] != ["t", "file"]:
+                raise SequenceError(f"{idx}: header {','.join(header)!r}; expected t,file")
+            ts, files = [], []
+            for i, r in enumerate(rd, start=2):
+                if not r:
+                    continue
+                try:
+                    t = float(r[0])
+                except (ValueError, IndexError):
+                    raise SequenceError(f"{idx}: line {i}: bad timestamp {r!r}") from None
+                f = idx.parent / r[1].strip()
+                if not f.is_file():
+                    if skip_missing:
+                        out["skipped_missing"].append(r[1].strip())
+                        continue
+                    raise SequenceError(f"{idx}: line {i}: missing image {r[1].strip()!r} "
+                                        "(use --skip-missing to skip missing frames)")
+                ts.append(t)
+                files.append(f)
+        t_img = np.array(ts, dtype=np.float64)
+        _increasing(idx, t_img)
+        out.update(kind="images", t_frames=t_img, files=files)
+    elif kind == "points":
+        pth = _file(seq, m, "features", "points", "points.csv")
+        want = ["t"] + [f"{c}{i}" for i in range(N) for c in ("u", "v")]
+        _, data = _read_csv(pth, want, f" ({N} points of {seq / 'target.toml'})")
+        _increasing(pth, data[:, 0])
+        if not np.all(np.isfinite(data[:, 1:])):
+            r = int(np.flatnonzero(~np.all(np.isfinite(data[:, 1:]), axis=1))[0])
+            raise SequenceError(f"{pth}: line {r + 2}: a point is not seen (NaN)")
+        out.update(kind="points", t_frames=data[:, 0].copy(),
+                   uv=data[:, 1:].reshape(-1, N, 2).copy())
+    else:
+        raise SequenceError(f"sequence.toml: features.kind: {kind!r} (allowed: 'images', "
+                            "'points')")
+    mk = _field(m, "motion", "kind", "'twists' or 'joints'")
+    if mk == "twists":
+        p = _file(seq, m, "motion", "file", "twists.csv")
+        _, d = _read_csv(p, ["t", "vx", "vy", "vz", "wx", "wy", "wz"])
+        _increasing(p, d[:, 0])
+        out.update(t_motion=d[:, 0].copy(), twists=np.ascontiguousarray(d[:, 1:7]))
+    elif mk == "joints":
+        p = _file(seq, m, "motion", "file", "joints.csv")
+        robot = _robot(m)
+        n = int(robot.nq)
+        want = ["t"] + [f"q{j}" for j in range(n)] + [f"qd{j}" for j in range(robot.n_dof)]
+        _, d = _read_csv(p, want, f" (robot {robot.name!r}: nq = {n})")
+        _increasing(p, d[:, 0])
+        U = np.empty((d.shape[0], 6))
+        for k in range(d.shape[0]):
+            U[k] = robot.camera_jacobian(d[k, 1:1 + n]) @ d[k, 1 + n:]
+        out.update(t_motion=d[:, 0].copy(), twists=U)
+    else:
+        raise SequenceError(f"sequence.toml: motion.kind: {mk!r} (allowed: 'twists', "
+                            "'joints')")
+    gt = m.get("ground_truth", {}).get("file", "ground_truth.csv")
+    gp = seq / gt
+    if gp.is_file():
+        _, d = _read_csv(gp, ["t"] + [f"Z{i}" for i in range(N)])
+        out.update(gt_t=d[:, 0].copy(), gt_Z=d[:, 1:].copy())
+    lp = seq / m.get("live", {}).get("file", "live_estimates.csv")
+    if lp.is_file():
+        _, d = _read_csv(lp, ["t"] + [f"Z_hat{i}" for i in range(N)])
+        out.update(live_t=d[:, 0].copy(), live_Z=d[:, 1:].copy())
+    est = m.get("estimator", {})
+    try:
+        out["observer"] = ActiveSfMObserver(**{k: est[k] for k in (
+            "alpha", "h_mode", "h_min", "h_const", "integrator") if k in est})
+    except (TypeError, ValueError) as exc:
+        raise SequenceError(f"sequence.toml: [estimator]: {exc}") from None
+    out["z_hat0"] = float(est.get("z_hat0_m", 0.2))
+    return out
+
+
+def _robot(m: dict[str, Any]) -> Any:
+    from ..robots import make_robot
+
+    mo = m["motion"]
+    name = mo.get("robot")
+    if name in ("gantry", "afma6"):
+        return make_robot("gantry")
+    if name == "urdf":
+        path, frame = mo.get("urdf"), mo.get("camera_frame")
+        if not path or not frame:
+            raise SequenceError("sequence.toml: motion.urdf and motion.camera_frame: required "
+                                "by motion.robot = 'urdf'")
+        return make_robot("urdf", urdf_path=path, camera_frame=frame)
+    raise SequenceError(f"sequence.toml: motion.robot: {name!r} (allowed: 'gantry', 'urdf' "
+                        "with motion.urdf and motion.camera_frame) for motion.kind = 'joints'")
+
+
+# ----------------------------------------------------------------------------- estimate
+def _measure_frames(sq: dict[str, Any]) -> FloatArray:
+    """Normalized (undistorted if ``camera.undistort``) features of every frame (F, N, 2)."""
+    from ..vision.calibration import undistort_pixels
+
+    cal = sq["calibration"]
+    K = cal.intrinsics
+    N = sq["n_points"]
+    if sq["kind"] == "images":
+        import cv2
+
+        from ..vision.tracker import DotTracker, FeatureLostError
+
+        uv_all = np.empty((len(sq["files"]), N, 2))
+        tr = DotTracker(N)
+        for f, path in enumerate(sq["files"]):
+            img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+            if img is None:
+                raise SequenceError(f"{path}: not a readable image")
+            try:
+                if f == 0:
+                    if sq["first_uv"] is None:
+                        raise SequenceError("target.toml: first_frame.uv_px: required with "
+                                            "images (where the target's points are in the "
+                                            "first image, in the target's order)")
+                    uv_all[f] = tr.initialize(img, sq["first_uv"])
+                else:
+                    uv_all[f] = tr.track(img)
+            except FeatureLostError as exc:
+                raise SequenceError(f"{path}: frame {f}: a dot is lost ({exc})") from None
+            except ValueError as exc:
+                raise SequenceError(f"{path}: frame {f}: cannot identify the {N} dots "
+                                    f"({exc})") from None
+    else:
+        uv_all = sq["uv"]
+    s = np.empty_like(uv_all)
+    for f in range(uv_all.shape[0]):
+        if cal.distorts and sq["undistort"]:
+            s[f] = undistort_pixels(uv_all[f], K, cal.dist_array)
+        else:
+            s[f] = K.pixel_to_normalized(uv_all[f])
+    return s
+
+
+def estimate(seq: str | Path, out: str | Path, every: int = 10, skip_missing: bool = False,
+             figure: bool = True, warn: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Run the tracker and the standalone estimator on a sequence; write ``estimates.csv``
+    (``t``, ``Z_hat_i``, ``chi_hat_i`` at every ``every``-th motion sample and the last),
+    ``summary.json`` and ``figures/depths.png`` into ``out``. Returns the summary."""
+    warn = warn if warn is not None else (lambda msg: print(f"vsasfm: warning: {msg}",
+                                                             file=sys.stderr))
+    sq = read_sequence(seq, skip_missing)
+    N = sq["n_points"]
+    tm, U = sq["t_motion"], sq["twists"]
+    tf = sq["t_frames"]
+    lat = sq["latency_s"]
+    inside = (tf >= tm[0] - 1e-9) & (tf + lat <= tm[-1] + 1e-9)
+    n_out = int(np.count_nonzero(~inside))
+    if n_out:
+        warn(f"{n_out} frame(s) outside the motion file's time span "
+             f"[{tm[0]:.6g}, {tm[-1]:.6g}] s skipped (e.g. a twist file shorter than the images)")
+    if not np.any(inside):
+        raise SequenceError(f"{sq['dir']}: no frame inside the motion file's time span "
+                            f"[{tm[0]:.6g}, {tm[-1]:.6g}] s")
+    s_all = _measure_frames(sq)
+    keep = np.flatnonzero(inside)
+    tf_k, s_k = tf[keep], s_all[keep]
+    dtf = np.diff(tf_k)
+    max_gap = float(sq["manifest"]["sequence"].get(
+        "max_gap_s", 5.0 * float(np.median(dtf)) if dtf.size else math.inf))
+    gaps = [[float(tf_k[i]), float(tf_k[i + 1])] for i in np.flatnonzero(dtf > max_gap)]
+    if gaps:
+        warn(f"{len(gaps)} gap(s) between frames longer than {max_gap:.4g} s: the estimator "
+             f"predicts across them (first: {gaps[0][0]:.6g} -> {gaps[0][1]:.6g} s)")
+    est = DepthEstimator(N, sq["observer"], z_hat0=sq["z_hat0"])
+    # the first motion sample at or after each frame's arrival
+    arrive = np.searchsorted(tm, tf_k + lat - 1e-9, side="left")
+    nxt = 0
+    rows = []
+    k_first = int(np.searchsorted(tm, tf_k[0] - 1e-9, side="left"))
+    last = tm.shape[0] - 1
+    for k in range(k_first, tm.shape[0]):
+        sm, delay = None, 0.0
+        if k == k_first:  # start on the first frame (the loop starts on the first capture)
+            sm = s_k[0]
+        while nxt < keep.size and arrive[nxt] <= k:
+            sm, delay = s_k[nxt], max(0.0, float(tm[k] - tf_k[nxt]))
+            nxt += 1
+        chi = est.update(float(tm[k]), sm, U[k], meas_delay=delay)
+        if (k - k_first) % every == 0 or k == last:
+            rows.append(np.concatenate([[tm[k]], 1.0 / chi, chi]))
+    outd = Path(out)
+    outd.mkdir(parents=True, exist_ok=True)
+    R = np.array(rows)
+    _write_csv(outd / "estimates.csv", ["t"] + [f"Z_hat{i}" for i in range(N)]
+               + [f"chi_hat{i}" for i in range(N)], R, fmt="%.12g")
+    summ: dict[str, Any] = {
+        "sequence": str(sq["dir"]), "n_points": N, "features": sq["kind"],
+        "frames": int(tf.size), "frames_used": int(keep.size),
+        "frames_outside_motion": n_out, "frames_missing_skipped": sq["skipped_missing"],
+        "gaps": gaps, "max_gap_s": max_gap, "latency_s": lat,
+        "undistort": bool(sq["undistort"] and sq["calibration"].distorts),
+        "t_end": float(R[-1, 0]), "Z_hat_end": R[-1, 1:1 + N].tolist(),
+    }
+    if "gt_t" in sq:
+        Zt = np.array([np.interp(R[-1, 0], sq["gt_t"], sq["gt_Z"][:, i]) for i in range(N)])
+        summ["Z_true_end"] = Zt.tolist()
+        summ["rel_err_end_vs_truth"] = (np.abs(R[-1, 1:1 + N] / Zt - 1.0)).tolist()
+        summ["rel_err_end_vs_truth_max"] = float(np.max(summ["rel_err_end_vs_truth"]))
+    if "live_t" in sq:
+        common = np.intersect1d(np.round(R[:, 0], 9), np.round(sq["live_t"], 9))
+        ia = np.searchsorted(np.round(R[:, 0], 9), common)
+        ib = np.searchsorted(np.round(sq["live_t"], 9), common)
+        rel = np.abs(R[ia, 1:1 + N] / sq["live_Z"][ib] - 1.0)
+        summ["rel_err_vs_live_max"] = float(rel.max()) if rel.size else None
+        summ["rel_err_vs_live_end"] = rel[-1].tolist() if rel.size else None
+        summ["compared_samples"] = int(common.size)
+    write_json(outd / "summary.json", summ)
+    if figure:
+        _figure(outd, R, N, sq)
+    return summ
+
+
+def _figure(outd: Path, R: FloatArray, N: int, sq: dict[str, Any]) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    (outd / "figures").mkdir(exist_ok=True)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for i in range(N):
+        line, = ax.plot(R[:, 0], R[:, 1 + i], label=f"$\\hat Z_{i}$")
+        if "gt_t" in sq:
+            ax.plot(sq["gt_t"], sq["gt_Z"][:, i], "--", color=line.get_color(), lw=1,
+                    label=f"$Z_{i}$ (truth)" if i == 0 else None)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("depth (m)")
+    ax.set_title(f"vsasfm estimate: {Path(sq['dir']).name}")
+    ax.grid(alpha=0.3)
+    ax.legend(ncol=2, fontsize=8)
+    p = outd / "figures" / "depths.png"
+    fig.tight_layout()
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    return p
+
+
+# ----------------------------------------------------------------------------- record
+def _check_out(out: Path) -> None:
+    if out.exists() and any(out.iterdir()):
+        man = out / "sequence.toml"
+        ok = man.is_file() and _WRITTEN_BY in man.read_text(errors="replace")
+        if not ok:
+            raise ConfigError(f"--out: {out} exists and is not empty (and not a sequence "
+                              "written by vsasfm record); allowed: a new or empty folder")
+
+
+def record(cfg: CfgLike, out: str | Path, progress: Callable[[int, int], None] | None = None
+           ) -> dict[str, Any]:
+    """Simulate ``cfg`` and write it as a sequence into ``out`` (see the module docstring).
+
+    ``sensing.mode = "image"``: the rendered images (PNG, lossless) + ``images.csv``;
+    ``"camera"``: the measured pixels of every frame (``points.csv``: distorted + pixel
+    noise, as a camera with that lens measures them; the fused engine); ``"ideal"`` has no
+    frames and is refused. Also written: ``twists.csv`` (the camera twist the loop's observer
+    used at every tick, ``J_C(q) q_dot``), ``joints.csv`` (gantry: ``q``, ``q_dot`` at every
+    tick), ``ground_truth.csv`` and ``live_estimates.csv`` (at ``run.log_hz``), the
+    calibration (OpenCV YAML), ``target.toml``, ``config.toml`` (the resolved run) and the
+    run's ``summary.json``. Returns the run's summary.
+    """
+    from ..core import kernels as K
+    from ..sim.scene import build_scene, calibration_of
+    from ..vision.calibration import Calibration, write_opencv_yaml
+
+    cfg = typed(cfg)
+    mode = cfg.sensing.mode
+    if mode not in ("image", "camera"):
+        raise ConfigError(f"sensing.mode: {mode!r} has no camera frames to record (allowed for "
+                          "vsasfm record: 'image', 'camera')")
+    outd = Path(out)
+    _check_out(outd)
+    scene = build_scene(cfg)
+    robot = scene.robot
+    cal = calibration_of(cfg)
+    from ..sim.scene import intrinsics_of
+
+    Ki = intrinsics_of(cfg)
+    if cal is None:
+        cal = Calibration(Ki, (0.0, 0.0, 0.0, 0.0, 0.0))
+    outd.mkdir(parents=True, exist_ok=True)
+    hz = int(cfg.run.control_hz)
+    frames: list[tuple[float, str]] = []
+    if mode == "image":
+        import cv2
+
+        from ..sim.simulator import simulate
+
+        (outd / "images").mkdir(exist_ok=True)
+
+        def hook(frame: int, tick: int, img: Any) -> None:
+            name = f"images/{frame:06d}.png"
+            cv2.imwrite(str(outd / name), img)
+            frames.append((tick / hz, name))
+
+        res = simulate(cfg, progress=progress, scene=scene, frame_hook=hook)
+    else:
+        from ..sim.engines.fused import FastRun, eligible
+
+        if cfg.run.engine != "fast" or not eligible(cfg, robot):
+            raise ConfigError("vsasfm record with sensing.mode = 'camera' needs the fused "
+                              "engine (run.engine = 'fast', robot.plant = 'kinematic')")
+        fr = FastRun(cfg, scene)
+        fr.advance(fr.n_ticks + 1)
+        res = fr.result()
+        nf = int(fr.st_i[K.SI_NEXT_FRAME])
+        meas = fr.fb[:nf]  # what the loop received: undistorted if sensing.undistort
+        uv = np.empty_like(meas)
+        lens_undistorted = int(fr.ic[K.IC_LENS_MEAS]) == K.LENS_MEAS_UNDISTORTED
+        for f in range(nf):
+            m = meas[f]
+            if lens_undistorted:  # back to the distorted image the camera measured
+                md = np.empty_like(m)
+                K.distort_points_into(np.ascontiguousarray(m), cal.dist_array, md)
+                m = md
+            uv[f] = Ki.normalized_to_pixel(m)
+        t_cap = fr.capture_ticks[:nf] / hz
+        N = uv.shape[1]
+        _write_csv(outd / "points.csv",
+                   ["t"] + [f"{c}{i}" for i in range(N) for c in ("u", "v")],
+                   np.column_stack([t_cap, uv.reshape(nf, -1)]))
+    tr = res.trace
+    N = scene.points_w.shape[0]
+    n = robot.n_dof
+    T = tr["t"]
+    Q = np.column_stack([tr[f"q{j}"] for j in range(n)])
+    QD = np.column_stack([tr[f"qd{j}"] for j in range(n)])
+    # the velocity measured at tick k is the one applied since tick k-1 (the trace logs the
+    # command applied from k on); the twist is J_C(q_k) times it: what the observer used
+    QDm = np.vstack([np.zeros((1, n)), QD[:-1]])
+    free = robot.name == "free"
+    U = np.empty((T.size, 6))
+    for k in range(T.size):
+        U[k] = QDm[k] if free else robot.camera_jacobian(Q[k]) @ QDm[k]
+    _write_csv(outd / "twists.csv", ["t", "vx", "vy", "vz", "wx", "wy", "wz"],
+               np.column_stack([T, U]))
+    motion = {"kind": "twists", "file": "twists.csv"}
+    if cfg.robot.name == "gantry":
+        _write_csv(outd / "joints.csv", ["t"] + [f"q{j}" for j in range(n)]
+                   + [f"qd{j}" for j in range(n)], np.column_stack([T, Q, QDm]))
+    every = max(1, hz // int(cfg.run.log_hz))
+    idx = np.arange(0, T.size, every)
+    if idx.size and idx[-1] != T.size - 1:
+        idx = np.append(idx, T.size - 1)
+    chi = np.column_stack([tr[f"chi{i}"] for i in range(N)])
+    chih = np.column_stack([tr[f"chi_hat{i}"] for i in range(N)])
+    _write_csv(outd / "ground_truth.csv", ["t"] + [f"Z{i}" for i in range(N)],
+               np.column_stack([T[idx], 1.0 / chi[idx]]))
+    _write_csv(outd / "live_estimates.csv", ["t"] + [f"Z_hat{i}" for i in range(N)],
+               np.column_stack([T[idx], 1.0 / chih[idx]]))
+    if mode == "image":
+        with open(outd / "images.csv.tmp", "w") as fh:
+            fh.write("t,file\n")
+            for t, name in frames:
+                fh.write(f"{t!r},{name}\n")
+        (outd / "images.csv.tmp").replace(outd / "images.csv")
+    write_opencv_yaml(outd / "calibration.yaml", cal)
+    # the target and where its points are in the first image (identifies the dots)
+    sc = cfg.to_dict()["scene"]
+    keys = {"target": sc["target"]}
+    from ..sim.config import TARGET_KEYS
+
+    keys[TARGET_KEYS.get(sc["target"], "side_m")] = sc[TARGET_KEYS.get(sc["target"], "side_m")]
+    s0, _, _ = scene.features(robot.camera_pose(scene.q0))
+    sd0 = np.empty_like(s0)
+    K.distort_points_into(np.ascontiguousarray(s0), cal.dist_array, sd0)
+    uv0 = Ki.normalized_to_pixel(sd0)
+    tt = to_toml({"scene": keys})
+    tt += "\n[first_frame]\n# approximate pixels of the target's points in the first image, " \
+          "in the target's order\nuv_px = [" + ", ".join(
+              f"[{u:.3f}, {v:.3f}]" for u, v in uv0) + "]\n"
+    write_text_atomic(outd / "target.toml", tt)
+    ob = cfg.observer
+    lat = round(cfg.sensing.latency_ms * 1e-3 * hz) / hz
+    man = f"""# A vsasfm sequence (docs/sequences.md), written by {_WRITTEN_BY} (simulated).
+[sequence]
+format = "{FORMAT}"
+version = {VERSION}
+written_by = "{_WRITTEN_BY}"
+description = "simulated run {res.summary.get('run', cfg.run.case)}, sensing.mode = {mode}"
+latency_s = {lat!r}
+
+[camera]
+calibration = "calibration.yaml"
+undistort = {'true' if cfg.sensing.undistort else 'false'}
+
+[features]
+kind = "{'images' if mode == 'image' else 'points'}"
+{'index = "images.csv"' if mode == 'image' else 'points = "points.csv"'}
+
+[motion]
+kind = "{motion['kind']}"
+file = "{motion['file']}"
+# joints.csv (t, q, q_dot) with robot = "gantry" is the same motion: kind = "joints",
+# file = "joints.csv", robot = "gantry"
+
+[target]
+file = "target.toml"
+
+[ground_truth]
+file = "ground_truth.csv"
+
+[live]
+file = "live_estimates.csv"
+
+[estimator]
+alpha = {ob.alpha!r}
+h_mode = "{ob.h_mode}"
+h_min = {ob.h_min!r}
+h_const = {ob.h_const!r}
+integrator = "{ob.integrator}"
+z_hat0_m = {cfg.scene.z_hat0_m!r}
+"""
+    write_text_atomic(outd / "config.toml", to_toml(cfg.to_dict()))
+    write_json(outd / "summary.json", res.summary)
+    write_text_atomic(outd / "sequence.toml", man)
+    return res.summary
