@@ -359,3 +359,27 @@ def test_image_sensing_through_the_lens() -> None:
     assert on.summary["centroid_err_mean_px"] < 0.3
     assert off.summary["centroid_err_mean_px"] > 2.0
     assert np.abs(on.trace["nu"] - base.trace["nu"]).max() < 2e-3
+
+
+@needs_render
+def test_opencv_undistorts_the_distorted_render_back_to_the_pinhole_render() -> None:
+    """The renderer's lens against OpenCV's independent inverse (initUndistortRectifyMap)."""
+    import cv2
+
+    from vsasfm.geometry import pose
+    from vsasfm.vision.intrinsics import CameraIntrinsics
+    from vsasfm.vision.render import TargetRenderer
+
+    Ki = CameraIntrinsics()
+    wMo = pose(np.eye(3), [0.0, 0.0, 0.5])
+    wMc = pose(np.eye(3), [0.02, 0.01, 0.02])
+    with TargetRenderer(Ki, wMo) as r0, TargetRenderer(Ki, wMo, distortion=WIDE) as r1:
+        pin = r0.render(wMc).astype(np.float64)
+        dist = r1.render(wMc)
+    m1, m2 = cv2.initUndistortRectifyMap(Ki.K, np.array(WIDE), None, Ki.K, (640, 480),
+                                         cv2.CV_32FC1)
+    back = cv2.remap(dist, m1, m2, cv2.INTER_LINEAR).astype(np.float64)
+    inner = (slice(40, 440), slice(40, 600))
+    diff = np.abs(back[inner] - pin[inner])
+    assert diff.mean() < 0.5  # grey levels (0.16 measured; the wrong lens sign: 6)
+    assert np.abs(dist.astype(np.float64)[inner] - pin[inner]).mean() > 3 * diff.mean()
