@@ -199,8 +199,9 @@ class ImageSensor(FrameSensor):
         self.frame_hook = frame_hook
         lens = lens_of(cfg)
         #: a distorting lens (``sensing.calibration``): images are distorted, the tracked
-        #: centroids undistorted by ``cv2.undistortPoints`` when ``sensing.undistort``
-        self.lens = None if lens is None else Lens(*lens)
+        #: centroids undistorted by ``cv2.undistortPoints`` when ``sensing.undistort`` (not
+        #: ``lens``: the engines start image runs on the exact pinhole features)
+        self.image_lens = None if lens is None else Lens(*lens)
         pts = np.asarray(scene.points_o, dtype=np.float64)
         try:
             self.renderer = TargetRenderer(intrinsics, scene.wMo,
@@ -219,7 +220,7 @@ class ImageSensor(FrameSensor):
         self.errors_disk_px: list[FloatArray] = []  # per frame |tracked - disk's centroid|
         self.status_text = ""
         self.desired_uv = intrinsics.normalized_to_pixel(
-            scene.s_star if self.lens is None else self.lens.distort(scene.s_star))
+            scene.s_star if self.image_lens is None else self.image_lens.distort(scene.s_star))
         self.video = None
         if video_path is not None:
             from ..vision.video import VideoWriter
@@ -240,7 +241,7 @@ class ImageSensor(FrameSensor):
         if self.frame_hook is not None:
             self.frame_hook(frame, self.capture_tick(frame), img)
         exact_uv = self.K.normalized_to_pixel(s_true)
-        lens = self.lens
+        lens = self.image_lens
         seen_uv = exact_uv if lens is None else self.K.normalized_to_pixel(lens.distort(s_true))
         try:
             if frame == 0:
