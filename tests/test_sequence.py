@@ -166,6 +166,17 @@ def test_bad_sequences_are_named(tmp_path, camera_seq) -> None:
         estimate(seq, tmp_path / "e")
 
 
+def test_estimate_refuses_a_foreign_output_folder(camera_seq, tmp_path) -> None:
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "summary.json").write_text("{}")
+    with pytest.raises(ConfigError, match="--out: .* not an output of vsasfm estimate"):
+        estimate(camera_seq, out, warn=_quiet([]))
+    assert (out / "summary.json").read_text() == "{}"
+    estimate(camera_seq, tmp_path / "e", figure=False, warn=_quiet([]))
+    estimate(camera_seq, tmp_path / "e", figure=False, warn=_quiet([]))  # its own: replaced
+
+
 def test_record_refuses_a_foreign_folder_and_ideal_sensing(tmp_path) -> None:
     (tmp_path / "mine.txt").write_text("user data")
     with pytest.raises(ConfigError, match="--out: .* exists and is not empty"):

@@ -341,6 +341,7 @@ def estimate(seq: str | Path, out: str | Path, every: int = 10, skip_missing: bo
     ``summary.json`` and ``figures/depths.png`` into ``out``. Returns the summary."""
     warn = warn if warn is not None else (lambda msg: print(f"vsasfm: warning: {msg}",
                                                              file=sys.stderr))
+    _check_estimate_out(Path(out))
     sq = read_sequence(seq, skip_missing)
     N = sq["n_points"]
     tm, U = sq["t_motion"], sq["twists"]
@@ -436,6 +437,18 @@ def _figure(outd: Path, R: FloatArray, N: int, sq: dict[str, Any]) -> Path:
     fig.savefig(p, dpi=110)
     plt.close(fig)
     return p
+
+
+def _check_estimate_out(out: Path) -> None:
+    """``out`` is new, empty, or an earlier output of :func:`estimate` (its files are
+    replaced); anything else is refused, so that no file vsasfm did not write is overwritten."""
+    if not out.exists() or not any(out.iterdir()):
+        return
+    est = out / "estimates.csv"
+    ok = est.is_file() and est.read_text(errors="replace")[:8] == "t,Z_hat0"
+    if not ok:
+        raise ConfigError(f"--out: {out} exists and is not empty (and not an output of "
+                          "vsasfm estimate); allowed: a new or empty folder")
 
 
 # ----------------------------------------------------------------------------- record
