@@ -230,6 +230,8 @@ def test_config_keys_and_relative_path(tmp_path) -> None:
     assert und is False and dc[0] == -0.21
     with pytest.raises(ConfigError, match="sensing.undistort: expected true or false"):
         load(overrides=["sensing.undistort=1"])
+    with pytest.raises(ConfigError, match="sensing.undistort: goes with sensing.calibration"):
+        load(overrides=["sensing.undistort=false"])
     bad = load(tmp_path / "run.toml", ["sensing.px=650"])
     with pytest.raises(ConfigError, match="sensing.px: 650.0 disagrees with 700.0"):
         intrinsics_of(bad)

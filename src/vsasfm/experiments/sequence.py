@@ -180,9 +180,11 @@ def read_sequence(seq: str | Path, skip_missing: bool = False) -> dict[str, Any]
 
     seq = Path(seq)
     m = _manifest(seq)
-    latency = float(m["sequence"].get("latency_s", 0.0))
+    lat_v = m["sequence"].get("latency_s", 0.0)
+    latency = float(lat_v) if isinstance(lat_v, (int, float)) else math.nan
     if not (latency >= 0.0 and math.isfinite(latency)):
-        raise SequenceError(f"sequence.toml: sequence.latency_s: {latency!r} (allowed: >= 0)")
+        raise SequenceError(f"sequence.toml: sequence.latency_s: {lat_v!r} (allowed: a number "
+                            ">= 0, seconds)")
     cal = load_calibration(_file(seq, m, "camera", "calibration", "calibration.yaml"))
     undistort = m["camera"].get("undistort", True)
     if not isinstance(undistort, bool):
@@ -359,8 +361,12 @@ def estimate(seq: str | Path, out: str | Path, every: int = 10, skip_missing: bo
     keep = np.flatnonzero(inside)
     tf_k, s_k = tf[keep], s_all[keep]
     dtf = np.diff(tf_k)
-    max_gap = float(sq["manifest"]["sequence"].get(
-        "max_gap_s", 5.0 * float(np.median(dtf)) if dtf.size else math.inf))
+    gap_v = sq["manifest"]["sequence"].get(
+        "max_gap_s", 5.0 * float(np.median(dtf)) if dtf.size else math.inf)
+    if isinstance(gap_v, bool) or not isinstance(gap_v, (int, float)) or not gap_v > 0:
+        raise SequenceError(f"sequence.toml: sequence.max_gap_s: {gap_v!r} (allowed: a number "
+                            "> 0, seconds)")
+    max_gap = float(gap_v)
     gaps = [[float(tf_k[i]), float(tf_k[i + 1])] for i in np.flatnonzero(dtf > max_gap)]
     if gaps:
         warn(f"{len(gaps)} gap(s) between frames longer than {max_gap:.4g} s: the estimator "

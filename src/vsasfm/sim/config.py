@@ -282,6 +282,10 @@ def check_consistency(cfg: Mapping[str, Mapping[str, Any]]) -> None:
                           "'urdf'")
     check_urdf_keys(cfg["robot"])
     check_target(cfg["scene"])
+    se = cfg["sensing"]
+    if not se["calibration"].strip() and se["undistort"] is not True:
+        raise ConfigError("sensing.undistort: goes with sensing.calibration (a camera without "
+                          "a calibration file has no distortion to correct); remove it")
 
 
 def check_urdf_keys(rb: Mapping[str, Any]) -> None:

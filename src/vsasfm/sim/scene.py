@@ -90,11 +90,13 @@ def target_points(sc: SceneSection) -> FloatArray:
 
 
 def visibility_issue(P_c: FloatArray, K_: CameraIntrinsics, margin_px: float = 0.0,
-                     z_min: float = Z_MIN) -> tuple[str, list[int]] | None:
+                     z_min: float = Z_MIN, lens: FloatArray | None = None
+                     ) -> tuple[str, list[int]] | None:
     """Why camera-frame points ``P_c`` (N, 3) are not all seen (``None`` if they are).
 
     ``("behind_camera", idx)`` when a depth is ``<= z_min``; ``("out_of_image", idx)`` when
-    a projection is outside ``[margin, size - 1 - margin]`` (the simulator's loss test).
+    a projection is outside ``[margin, size - 1 - margin]`` (the simulator's loss test; its
+    distorted pixel when ``lens``, the coefficients of :func:`lens_of`, is given).
     """
     Z = P_c[:, 2]
     bad = np.flatnonzero(Z <= z_min)
@@ -102,8 +104,13 @@ def visibility_issue(P_c: FloatArray, K_: CameraIntrinsics, margin_px: float = 0
         return "behind_camera", bad.tolist()
     s = np.ascontiguousarray(P_c[:, :2] / Z[:, None])
     out = np.zeros(s.shape[0], dtype=np.bool_)
-    K.outside_image_mask(s, K_.u0, K_.v0, K_.px, K_.py, float(margin_px), float(K_.width),
-                         float(K_.height), out)
+    if lens is not None:
+        K.lens_outside_image_mask(s, np.ascontiguousarray(lens, dtype=np.float64), K_.u0,
+                                  K_.v0, K_.px, K_.py, float(margin_px), float(K_.width),
+                                  float(K_.height), out)
+    else:
+        K.outside_image_mask(s, K_.u0, K_.v0, K_.px, K_.py, float(margin_px), float(K_.width),
+                             float(K_.height), out)
     bad = np.flatnonzero(out)
     if bad.size:
         return "out_of_image", bad.tolist()
@@ -285,7 +292,8 @@ def build_scene(cfg: CfgLike, robot: Robot | None = None) -> Scene:
     geom_key = f"scene.{TARGET_KEYS[sc.target]}"
     cMo_star = pose_inv(wMc_star) @ wMo
     Ps = pts_o @ cMo_star[:3, :3].T + cMo_star[:3, 3]
-    issue = visibility_issue(Ps, K)
+    lens = lens_of(cfg)
+    issue = visibility_issue(Ps, K, lens=None if lens is None else lens[0])
     if issue is not None:
         where = "behind the camera" if issue[0] == "behind_camera" else "outside the image"
         raise PoseInfeasible(
