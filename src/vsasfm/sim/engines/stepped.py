@@ -41,6 +41,7 @@ def simulate_stepped(
     scene: Scene | None = None,
     video_path: Any = None,
     loop: Any = None,
+    frame_hook: Callable[[int, int, Any], None] | None = None,
 ) -> RunResult:
     """One closed-loop run, tick by tick (see the module docstring).
 
@@ -53,7 +54,7 @@ def simulate_stepped(
     scene = build_scene(cfg) if scene is None else scene
     robot = scene.robot
     loop = make_loop(cfg, scene) if loop is None else loop
-    sensor = make_sensor(cfg, scene, video_path)
+    sensor = make_sensor(cfg, scene, video_path, frame_hook)
     plant = make_plant(cfg, scene)
     checks = FeatureChecks(cfg, scene)
     hz = run.control_hz
@@ -101,7 +102,8 @@ def simulate_stepped(
             if k == 0 and meas is None:
                 # the run starts once the first frame is available: with latency, the loop
                 # is initialized on the exact features of the first capture
-                meas = Measurement(s.copy(), 0.0, 0)
+                lens = getattr(sensor, "lens", None)
+                meas = Measurement(s.copy() if lens is None else lens.measure(s), 0.0, 0)
             try:
                 out = loop.tick(t, None if meas is None else meas.s, q, q_dot_applied,
                                 chi_true=chi, meas_delay=0.0 if meas is None else meas.delay_s,
