@@ -8,6 +8,7 @@
     vsasfm bench [--json]
     vsasfm sweep SWEEP.toml [--out DIR] [--workers N] [--scheduler ADDRESS] [--resume]
     vsasfm scenarios
+    vsasfm study NAME [--out DIR] [--reduced] [--workers N] [--no-publish] [--report-only]
 """
 
 from __future__ import annotations
@@ -173,6 +174,43 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_study(args: argparse.Namespace) -> int:
+    from .study.driver import report_only, run_study
+    from .study.spec import find_study, load_study
+
+    if args.workers is not None and args.workers < 1:
+        from .sim.config import ConfigError
+
+        raise ConfigError(f"--workers: {args.workers} is not allowed (allowed: an integer >= 1)")
+    if args.report_only:
+        study = load_study(find_study(args.name), reduced=args.reduced)
+        out = Path(args.out) if args.out else Path("out") / "study" / (
+            study.name + ("_reduced" if args.reduced else ""))
+        res = report_only(out, publish_page=not args.no_publish)
+    else:
+        from tqdm import tqdm
+
+        bar = tqdm(total=0, unit="run", desc=f"study {args.name}", file=sys.stderr,
+                   delay=1.0)
+
+        def prog(k: int, n: int) -> None:
+            bar.total = n
+            bar.n = k
+            bar.refresh()
+
+        try:
+            res = run_study(args.name, args.out, reduced=args.reduced,
+                            workers=args.workers or 1, progress=prog,
+                            publish_page=not args.no_publish)
+        finally:
+            bar.close()
+        print(f"{res['n_runs']} runs in {res['wall_s']:.0f} s")
+    print(f"data: {res['out']}/data/  figures: {res['out']}/figures/  page: {res['page']}")
+    for p in res["published"]:
+        print(f"published: {p}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="vsasfm",
@@ -230,6 +268,24 @@ def build_parser() -> argparse.ArgumentParser:
 
     pc = sub.add_parser("scenarios", help="list the shipped scenarios")
     pc.set_defaults(func=cmd_scenarios)
+
+    pst = sub.add_parser("study", help="run a study and generate its page (docs/findings.md)",
+                         description="Runs the study file configs/studies/NAME.toml (or a "
+                                     ".toml path), writes its data, figures and page into "
+                                     "--out, and publishes the page to the file's study.page "
+                                     "(a full study only).")
+    pst.add_argument("name", help="a study name (configs/studies/NAME.toml) or a .toml path; "
+                     "`findings` generates docs/findings.md")
+    pst.add_argument("--out", default=None, help="output folder (default: out/study/NAME, "
+                     "out/study/NAME_reduced with --reduced)")
+    pst.add_argument("--reduced", action="store_true", help="the reduced form (the study "
+                     "file's [reduced]: few starts, short runs; nothing is published)")
+    pst.add_argument("--workers", type=int, default=None, help="processes (default: 1)")
+    pst.add_argument("--no-publish", action="store_true", help="do not copy the page and its "
+                     "figures to the study file's study.page / study.figures")
+    pst.add_argument("--report-only", action="store_true", help="regenerate the figures and "
+                     "the page from the data already in --out (no simulation)")
+    pst.set_defaults(func=cmd_study)
     return p
 
 

@@ -144,3 +144,66 @@ def match_time(t: FloatArray, nu: FloatArray, t_ref: FloatArray, nu_ref: FloatAr
         return None
     ref = np.interp(t[:n], t_ref, nu_ref)
     return settle_time(t[:n], np.abs(nu[:n] - ref), tol) if n == len(t) else None
+
+
+def _straightness(X: FloatArray, Y: FloatArray) -> float | None:
+    """``max distance from the chord / chord length`` of a planar path (``None`` if it has
+    fewer than 3 samples or a chord shorter than 1e-9)."""
+    if len(X) < 3:
+        return None
+    d = np.array([X[-1] - X[0], Y[-1] - Y[0]])
+    L = float(np.hypot(*d))
+    if L < 1e-9:
+        return None
+    off = np.abs((X - X[0]) * d[1] - (Y - Y[0]) * d[0]) / L
+    return float(np.max(off) / L)
+
+
+def motion_metrics(trace: dict[str, FloatArray], n_points: int) -> dict[str, Any]:
+    """What the camera's motion costs and looks like, from a trace (the study's metrics):
+
+    - ``path_length_m``: length of the camera's path (sum of ``|Delta p|``);
+    - ``peak_speed_mps``: largest translational speed ``|Delta p| / Delta t``;
+    - ``sigma2_integral``: ``int sigma^2 dt`` over the run (the excitation the observer got);
+    - ``nu_peak_ratio``: ``max nu / nu(0)`` (the initial overshoot of nu, Fig. 2);
+    - ``phase1_planarity``: smallest / largest singular value of the camera positions in
+      phase 1 (0: a planar path, Fig. 4a's "almost planar spiral");
+    - ``phase1_turn_deg``: the angle the phase-1 path turns about its centroid in its best
+      plane (a spiral turns by more than 360 deg);
+    - ``phase1_straightness``, ``phase3_straightness``: the largest, over the points, of a
+      feature path's largest distance from its chord over the chord's length, in phase 1 and
+      in phase 3 (0: a straight line, Fig. 4b).
+
+    The ``phase*`` entries are ``None`` for runs without the three-phase strategy or phase.
+    """
+    t = trace["t"]
+    out: dict[str, Any] = {"path_length_m": None, "peak_speed_mps": None,
+                           "sigma2_integral": None, "nu_peak_ratio": None,
+                           "phase1_planarity": None, "phase1_turn_deg": None,
+                           "phase1_straightness": None, "phase3_straightness": None}
+    if len(t) < 2:
+        return out
+    P = np.stack([trace["px"], trace["py"], trace["pz"]], axis=1)
+    step = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    out["path_length_m"] = float(np.sum(step))
+    out["peak_speed_mps"] = float(np.max(step / np.diff(t)))
+    out["sigma2_integral"] = float(np.trapezoid(trace["sigma2"], t))
+    nu = trace["nu"]
+    out["nu_peak_ratio"] = float(np.max(nu) / nu[0]) if nu[0] > 0 else None
+    ph = trace["phase"]
+    if ph[0] != 1:
+        return out
+    p1 = ph == 1
+    if np.count_nonzero(p1) >= 3:
+        C = P[p1] - P[p1].mean(axis=0)
+        _, sv, vt = np.linalg.svd(C, full_matrices=False)
+        if sv[0] > 0:
+            out["phase1_planarity"] = float(sv[2] / sv[0])
+            a = np.unwrap(np.arctan2(C @ vt[1], C @ vt[0]))
+            out["phase1_turn_deg"] = float(np.degrees(abs(a[-1] - a[0])))
+    for name, mask in (("phase1_straightness", p1), ("phase3_straightness", ph == 3)):
+        vals = [_straightness(trace[f"x{i}"][mask], trace[f"y{i}"][mask])
+                for i in range(n_points)]
+        ok = [v for v in vals if v is not None]
+        out[name] = float(max(ok)) if ok else None
+    return out

@@ -1,0 +1,203 @@
+"""``vsasfm study NAME``: validate, run, write the data, the figures and the page, publish.
+
+Output folder rules: the study is written into ``OUT.partial`` (a sibling) and renamed to
+``OUT`` when complete, so an interrupted study leaves nothing half-written in ``OUT``; an
+existing ``OUT`` (or ``OUT.partial``) is replaced only if ``vsasfm study`` wrote it (it holds
+``study.json``), an existing page only if its first line is the generator's marker, an
+existing figures folder only if it holds the marker file. Everything is checked before the
+first run.
+
+Publishing (a full study whose file sets ``study.page``; not with ``--reduced``, whose
+numbers are not findings): the page, with its figure links rewritten, and the figures it
+links are copied to the project's ``docs`` (paths in the study file).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sys
+import time
+from collections.abc import Callable
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from ..errors import ConfigError
+from ..experiments.io import write_trace_csv
+from .analysis import followups
+from .report import (
+    FIG_MARKER,
+    PAGE_MARKER,
+    _write_text,
+    load_output,
+    page_text,
+    analyze,
+    write_report,
+    write_rows,
+)
+from .runner import execute, plan_study, run_group
+from .spec import Study, find_study, load_study
+
+GENERATOR = "vsasfm study"
+
+
+def _ours(d: Path) -> bool:
+    sj = d / "study.json"
+    if not sj.is_file():
+        return False
+    try:
+        return json.loads(sj.read_text()).get("generator") == GENERATOR
+    except (OSError, ValueError):
+        return False
+
+
+def check_out(out: Path) -> None:
+    """``out`` (and its ``.partial`` sibling) may be written: new, empty, or ours."""
+    for d in (out, out.with_name(out.name + ".partial")):
+        if d.exists() and not (d.is_dir() and (not any(d.iterdir()) or _ours(d))):
+            raise ConfigError(f"--out: {d} exists and was not written by `vsasfm study` "
+                              "(allowed: a new or empty folder, or a study output folder)")
+
+
+def check_publish(study: Study) -> None:
+    """The page and figures folder of ``study`` may be (over)written."""
+    if study.page is not None and study.page.exists():
+        first = study.page.read_text().split("\n", 1)[0] if study.page.is_file() else ""
+        if first != PAGE_MARKER.format(name=study.name):
+            raise ConfigError(f"study.page: {study.page} exists and was not written by "
+                              f"`vsasfm study {study.name}` (move it away, or set another "
+                              "study.page)")
+    f = study.figures
+    if f is not None and f.exists() and not (f.is_dir() and (
+            not any(f.iterdir()) or (f / FIG_MARKER).is_file())):
+        raise ConfigError(f"study.figures: {f} exists and was not written by `vsasfm study` "
+                          "(allowed: a new or empty folder, or one it wrote)")
+
+
+def _replace_dir(stage: Path, dest: Path) -> None:
+    """Move the complete ``stage`` to ``dest`` (an old ``dest`` of ours removed after)."""
+    old = None
+    if dest.exists():
+        old = dest.with_name(f"{dest.name}.old-{os.getpid()}")
+        dest.rename(old)
+    stage.rename(dest)
+    if old is not None:
+        shutil.rmtree(old)
+
+
+def publish(study: Study, out: Path) -> list[Path]:
+    """Copy the page of a finished study directory and its figures to ``study.page`` /
+    ``study.figures`` (checked by :func:`check_publish`)."""
+    if study.page is None:
+        return []
+    check_publish(study)
+    st, meta, rows, traces = load_output(out)
+    written = []
+    fig_src = out / "figures"
+    page_dir = study.page.parent
+    page_dir.mkdir(parents=True, exist_ok=True)
+    figs = sorted(p.stem for p in fig_src.glob("*.png"))
+    if study.figures is not None:
+        stage = study.figures.with_name(study.figures.name + ".partial")
+        if stage.exists():
+            shutil.rmtree(stage)
+        stage.mkdir(parents=True)
+        for name in figs:
+            shutil.copy2(fig_src / f"{name}.png", stage / f"{name}.png")
+        (stage / FIG_MARKER).write_text(f"written by vsasfm study {study.name}\n")
+        _replace_dir(stage, study.figures)
+        written.append(study.figures)
+        prefix = os.path.relpath(study.figures, page_dir)
+    else:
+        prefix = os.path.relpath(fig_src, page_dir)
+    values = json.loads((out / "data" / "values.json").read_text())
+    tables = json.loads((out / "data" / "tables.json").read_text())
+    lines = json.loads((out / "data" / "statements.json").read_text())
+    tpl = (out / "template.md.in").read_text()
+    _write_text(study.page, page_text(st, tpl, values, tables, figs, meta.get("skipped", {}),
+                                      lines, prefix))
+    written.append(study.page)
+    return written
+
+
+def _trace_runs(study: Study, groups: list[list[dict[str, Any]]],
+                rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Re-run the groups the analyses draw (:func:`~vsasfm.study.analysis.followups`)
+    keeping their traces; the rows of these re-runs (with ``"trace"``)."""
+    out = []
+    for part in study.running_parts():
+        prow = [r for r in rows if r["part"] == part.name]
+        for start, pose, point in followups(part, prow):
+            for g in groups:
+                s0 = g[0]
+                if (s0["part"], s0["start"], s0["pose_index"], s0["point"]) == (
+                        part.name, start, pose, point):
+                    out += [r for r in run_group([{**s, "keep_trace": True} for s in g],
+                                                 study.success_nu_ratio) if "trace" in r]
+                    break
+    return out
+
+
+def run_study(name_or_path: str | Path, out: str | Path | None = None, reduced: bool = False,
+              workers: int = 1, progress: Callable[[int, int], None] | None = None,
+              publish_page: bool = True, log: Callable[[str], None] | None = None
+              ) -> dict[str, Any]:
+    """Run a study (see the module docstring); returns ``{"out", "page", "published",
+    "n_runs", "skipped", "wall_s"}``."""
+    say = log or (lambda s: print(s, file=sys.stderr))
+    path = find_study(str(name_or_path))
+    study = load_study(path, reduced=reduced)
+    out_dir = Path(out) if out is not None else Path("out") / "study" / (
+        study.name + ("_reduced" if reduced else ""))
+    check_out(out_dir)
+    do_publish = publish_page and not reduced and study.page is not None
+    if do_publish:
+        check_publish(study)
+    skipped = {p.name: p.skipped for p in study.parts if p.skipped}
+    for n, why in skipped.items():
+        say(f"vsasfm study: part {n!r} skipped: it {why}")
+    t0 = time.perf_counter()
+    groups = plan_study(study)
+    stage = out_dir.with_name(out_dir.name + ".partial")
+    if stage.exists():
+        shutil.rmtree(stage)
+    (stage / "data").mkdir(parents=True)
+    try:
+        meta = {"generator": GENERATOR, "name": study.name, "reduced": reduced,
+                "study_file": str(path), "spec": study.spec, "skipped": skipped,
+                "created": datetime.now(UTC).isoformat(timespec="seconds")}
+        _write_text(stage / "study.json", json.dumps(meta, indent=1) + "\n")
+        rows = execute(groups, study.success_nu_ratio, workers, progress)
+        traced = _trace_runs(study, groups, rows)
+        (stage / "traces").mkdir()
+        for r in traced:
+            write_trace_csv(stage / "traces" / f"{r['run_id']}.csv", r["trace"])
+        write_rows(stage / "data" / "runs.csv", rows)
+        if study.template is not None:
+            shutil.copy2(study.template, stage / "template.md.in")
+        meta.update({"n_runs": len(rows), "wall_s": time.perf_counter() - t0})
+        _write_text(stage / "study.json", json.dumps(meta, indent=1) + "\n")
+        write_report(stage)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    _replace_dir(stage, out_dir)
+    published = publish(study, out_dir) if do_publish else []
+    return {"out": out_dir, "page": out_dir / f"{study.name}.md", "published": published,
+            "n_runs": len(rows), "skipped": skipped, "wall_s": time.perf_counter() - t0}
+
+
+def report_only(out: str | Path, publish_page: bool = False) -> dict[str, Any]:
+    """Regenerate the figures and the page of a finished study directory from its data."""
+    out = Path(out)
+    page = write_report(out)
+    study, _, _, _ = load_output(out)
+    published = []
+    if publish_page and not study.reduced and study.page is not None:
+        published = publish(study, out)
+    return {"out": out, "page": page, "published": published}
+
+
+__all__ = ["analyze", "check_out", "check_publish", "publish", "report_only", "run_study"]
