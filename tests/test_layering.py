@@ -58,6 +58,14 @@ CONTRACT: list[tuple[str, tuple[str, ...]]] = [
     ("L9.3 campaign.store", ("vsasfm.campaign.store",)),
     ("L9.4 campaign.report", ("vsasfm.campaign.report",)),
     ("L9.5 campaign.driver", ("vsasfm.campaign", "vsasfm.campaign.driver")),
+    # study (`vsasfm study`, runs sweeps of starts as the campaign plans them): the study file
+    # < the analyses (rows -> numbers, tables, figures) < the runner < the data on disk and
+    # the page < the driver (and the package __init__).
+    ("L9.6 study.spec", ("vsasfm.study.spec",)),
+    ("L9.7 study.analysis", ("vsasfm.study.analysis",)),
+    ("L9.8 study.runner", ("vsasfm.study.runner",)),
+    ("L9.9 study.report", ("vsasfm.study.report",)),
+    ("L9.10 study.driver", ("vsasfm.study", "vsasfm.study.driver")),
     # Entry points.
     ("L10 entry points", ("vsasfm.bench", "vsasfm.cli")),
 ]

@@ -186,7 +186,7 @@ def cmd_study(args: argparse.Namespace) -> int:
         study = load_study(find_study(args.name), reduced=args.reduced)
         out = Path(args.out) if args.out else Path("out") / "study" / (
             study.name + ("_reduced" if args.reduced else ""))
-        res = report_only(out, publish_page=not args.no_publish)
+        res = report_only(out, study, publish_page=not args.no_publish)
     else:
         from tqdm import tqdm
 

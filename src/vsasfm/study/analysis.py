@@ -34,6 +34,8 @@ class Ctx:
     fig_dir: Path
     all_rows: list[dict[str, Any]] = field(default_factory=list)
     figures: list[str] = field(default_factory=list)
+    #: figures an analysis has but could not draw from this data: name -> why
+    undrawn: dict[str, str] = field(default_factory=dict)
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -92,8 +94,8 @@ def pct(v: float | None) -> str:
 
 def md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    out += ["| " + " | ".join(c if isinstance(c, str) else fmt(c) for c in r) + " |"
-            for r in rows]
+    out += ["| " + " | ".join(c.replace("|", "\\|") if isinstance(c, str) else fmt(c)
+                              for c in r) + " |" for r in rows]
     return "\n".join(out)
 
 
@@ -389,6 +391,7 @@ def analyze_case2_map(ctx: Ctx) -> tuple[dict[str, Any], dict[str, str]]:
                                                    rr.get("sigma2_integral"))
     # the map: one table and one panel per translation amplitude
     plt = _plt()
+    maps: list[str] = []
     fig, axs = plt.subplots(1, len(ts), figsize=(4.2 * len(ts), 3.6), squeeze=False)
     for k, tv in enumerate(ts):
         M = np.full((len(zs), len(rs) or 1), np.nan)
@@ -405,16 +408,22 @@ def analyze_case2_map(ctx: Ctx) -> tuple[dict[str, Any], dict[str, str]]:
             trows.append(line)
         title = f"{tk} = {fmt(tv)}" if tv is not None else "case 2"
         tables[f"{p}.map.{k}"] = md_table([f"{zk} \\ {rk}"] + [fmt(r) for r in rs], trows)
+        maps.append(f"{title}:\n\n" + tables[f"{p}.map.{k}"])
         im = _heat(axs[0, k], M, rs or [0], zs, rk, zk, title, C, cmap="coolwarm",
                    vmin=-2.0, vmax=2.0)
     fig.colorbar(im, ax=axs[0, -1], label="log10 |z(T)| / |z(0)| (case 2)")
     fig.suptitle("Case 2: z_settle_s (s), × = never settles, fault = run ended early, "
                  "– = start infeasible", fontsize=9)
     save_fig(ctx, fig, f"{p}_map")
+    tables[f"{p}.maps"] = "\n\n".join(maps)
+    vals[f"{p}.converged_per_prior"] = "; ".join(
+        f"{fmt(z)} m: {vals[f'{p}.converged_at_zhat.{fmt(z)}']}" for z in zs)
     vals[f"{p}.translation_scales"] = ", ".join(fmt(t) for t in ts if t is not None)
     # the mechanism on the reference run
     tr2 = trace_of(ctx, "base", 0, g_ref, "case2")
     tr1 = trace_of(ctx, "base", 0, g_ref, "case1")
+    if tr2 is None:
+        ctx.undrawn[f"{p}_mechanism"] = "no trace of the reference start"
     if tr2 is not None:
         n = sum(1 for c in tr2 if c.startswith("zrate"))
         fig, axs = plt.subplots(4, 1, figsize=(7, 8.5), sharex=True)
@@ -530,9 +539,9 @@ def analyze_phase2_map(ctx: Ctx) -> tuple[dict[str, Any], dict[str, str]]:
     ok_switch = [r for r in sel(rows, case="case1")
                  if (num(r.get("phase2_duration_s")) or 0.0) > 0.0]
     dT = {g: part.config_at(pt)["gains"]["delta_T"] for g, pt in enumerate(pts)}
-    vals[f"{p}.delta_below_T_where_lasts"] = (
-        f"{sum(1 for r in ok_switch if (num(r.get('delta_sq_at_switch')) or 0.0) <= dT[int(r['point'])] * (1 + 1e-9))}"
-        f"/{len(ok_switch)}")
+    n_below = sum(1 for r in ok_switch if (num(r.get("delta_sq_at_switch")) or 0.0)
+                  <= dT[int(r["point"])] * (1 + 1e-9))
+    vals[f"{p}.delta_below_T_where_lasts"] = f"{n_below}/{len(ok_switch)}"
     # figure: delta at nu_T against k_d1 / nu_T / k_sigma (starts and base), Fig. 5a replay
     plt = _plt()
     fkeys = [k for k in ("gains.k_d1", "gains.nu_T", "gains.k_sigma") if k in dn]
@@ -556,6 +565,7 @@ def analyze_phase2_map(ctx: Ctx) -> tuple[dict[str, Any], dict[str, str]]:
         fig.suptitle("Phase 2 lasts where delta^T delta > delta_T (dotted lines) at nu_T",
                      fontsize=9)
         save_fig(ctx, fig, f"{p}_delta")
+    ctx.undrawn[f"{p}_fig5a"] = "no run switched to phase 3 without phase 2"
     if best is not None:
         ta = trace_of(ctx, best["start"], int(best["pose_index"]), int(best["point"]), "case1")
         tb = trace_of(ctx, best["start"], int(best["pose_index"]), int(best["point"]),
@@ -577,6 +587,7 @@ def analyze_phase2_map(ctx: Ctx) -> tuple[dict[str, Any], dict[str, str]]:
             ax.set_title("Fig. 5a replayed on the run with the largest overshoot "
                          "without phase 2", fontsize=9)
             save_fig(ctx, fig, f"{p}_fig5a")
+            ctx.undrawn.pop(f"{p}_fig5a")
     return vals, tables
 
 
@@ -609,6 +620,7 @@ def analyze_near_goal(ctx: Ctx) -> tuple[dict[str, Any], dict[str, str]]:
     tables = {f"{p}.starts": md_table([d.key for d in part.dims] + [
         "case", "starts", "success", "failures", "median nu_final / nu0"], body)}
     fu = followups(part, rows)
+    ctx.undrawn[f"{p}_failure"] = "no failing start of case 1"
     if fu:
         start, pose, g = fu[0]
         t1 = trace_of(ctx, start, pose, g, "case1")
@@ -631,6 +643,7 @@ def analyze_near_goal(ctx: Ctx) -> tuple[dict[str, Any], dict[str, str]]:
             axs[0].set_title(f"A failing near-goal start (#{pose}): the switch ignores the "
                              "estimate", fontsize=9)
             save_fig(ctx, fig, f"{p}_failure")
+            ctx.undrawn.pop(f"{p}_failure")
             k = np.nonzero(t1["phase"] >= 3)[0]
             vals[f"{p}.fail.pose"] = pose
             vals[f"{p}.fail.t_phase3_s"] = float(t1["t"][k[0]]) if len(k) else None
@@ -655,6 +668,27 @@ def analyze_claims(ctx: Ctx) -> tuple[dict[str, Any], dict[str, str]]:
         r = one(sel(rows, start="base", case=case))
         for k in keys:
             vals[f"{part.name}.{case}.{k}"] = r.get(k)
+    t0 = trace_of(ctx, "base", 0, 0, "case0")
+    if t0 is not None:
+        from ..experiments.metrics import closed_form_deviation
+        from ..sim.scene import build_scene
+
+        s_star = build_scene(part.base).s_star
+        vals[f"{part.name}.case0.closed_form_dev"] = closed_form_deviation(
+            t0, s_star, part.base["gains"], s_star.shape[0])
+        for case in part.cases:
+            tr = trace_of(ctx, "base", 0, 0, case)
+            if tr is None or case == "case0":
+                continue
+            n = min(len(tr["t"]), len(t0["t"]))
+            early = tr["t"][:n] <= 10.0
+            exc = (tr["nu"][:n] - t0["nu"][:n])[early]
+            vals[f"{part.name}.{case}.nu_excess_max"] = (
+                float(max(0.0, np.max(exc)) / t0["nu"][0]) if len(exc) else None)
+    else:
+        vals[f"{part.name}.case0.closed_form_dev"] = None
+        for case in part.cases:
+            vals[f"{part.name}.{case}.nu_excess_max"] = None
     tables = {f"{part.name}.runs": md_table(
         ["run", "end", "z_settle_s", "nu_match_s", "z_final", "nu_peak_ratio", "t_phase3_s",
          "nu overshoot after switch", "dev. from (12)"],
@@ -736,14 +770,17 @@ def statements(values: dict[str, Any], names: dict[str, str]) -> list[dict[str, 
             REPRODUCED if m1 is not None and (m2 is None or m2 > m1) else NOT),
         f"nu_match_s case 2 = {fmt(m2) if m2 is not None else NEVER} vs case 1 {fmt(m1)}")
     p1, p2 = num(v(c, "case1.nu_peak_ratio")), num(v(c, "case2.nu_peak_ratio"))
+    x1, x2 = num(v(c, "case1.nu_excess_max")), num(v(c, "case2.nu_excess_max"))
     add("S6", "case 2 has a higher initial overshoot of nu than case 1 (Fig. 2)",
-        UNTESTED if not have(c) else (REPRODUCED if p1 is not None and p2 is not None
-                                      and p2 > p1 else NOT),
-        f"max nu / nu(0): case 2 {fmt(p2, 4)}, case 1 {fmt(p1, 4)}")
+        UNTESTED if not have(c) else (REPRODUCED if x1 is not None and x2 is not None
+                                      and x2 > x1 else NOT),
+        f"largest excess of nu over case 0's in the first 10 s, / nu(0): case 2 {fmt(x2)}, "
+        f"case 1 {fmt(x1)}; max nu / nu(0): case 2 {fmt(p2, 4)}, case 1 {fmt(p1, 4)} "
+        "(1: nu never rises above nu(0))")
     m3 = num(v(c, "case3.nu_match_s"))
     add("S7", "case 3 reaches case 0's behaviour only at the end of the motion (Fig. 2)",
         UNTESTED if not have(c) else (
-            REPRODUCED if m3 is None or (m1 is not None and m3 > m1) else NOT),
+            REPRODUCED if m1 is not None and (m3 is None or m3 > m1) else NOT),
         f"nu_match_s case 3 = {fmt(m3) if m3 is not None else NEVER} (case 1: {fmt(m1)})")
     pl, turn = num(v(c, "case1.phase1_planarity")), num(v(c, "case1.phase1_turn_deg"))
     planar, spiral = pl is not None and pl < 0.2, turn is not None and turn >= 360.0
@@ -783,8 +820,8 @@ def statements(values: dict[str, Any], names: dict[str, str]) -> list[dict[str, 
         f"{fmt(v(c, 'case1_no_phase2.delta_sq_at_switch'))} already at nu_T); phase 2 lasts "
         f"at {v(p, 'n_phase2_lasts')} of {v(p, 'n_points')} map points, delta^T delta "
         f"<= delta_T at the switch in {v(p, 'delta_below_T_where_lasts')} runs where it lasts; "
-        f"departure from (12) without / with phase 2 there: {fmt(v(p, 'dev_ratio_where_phase2_lasts'))}x "
-        "(median)")
+        "departure from (12) without / with phase 2 there: "
+        f"{fmt(v(p, 'dev_ratio_where_phase2_lasts'))}x (median)")
     d = "decomposition"
     gain = num(v(d, "active_gain_pct"))
     best = num(v(d, "best.speedup"))
@@ -797,4 +834,10 @@ def statements(values: dict[str, Any], names: dict[str, str]) -> list[dict[str, 
         f"paper gains: norm law alone / case 1 z_settle = {fmt(num(v(d, 'speedup')))} "
         f"({fmt(gain, 2)} %); best over the k_sigma x k_d1 grid without losing success: "
         f"{fmt(best)}x (k_sigma = {fmt(v(d, 'best.k_sigma'))}, k_d1 = {fmt(v(d, 'best.k_d1'))})")
+    cf = num(v(c, "case0.closed_form_dev"))
+    add("S13", "case 0 ((9) with the true depths) follows the ideal response "
+        "e_ddot + k_v e_dot + k_p e = 0 (13) (Sec. III, the reference of Fig. 2)",
+        UNTESTED if not have(c) else (REPRODUCED if cf is not None and cf < 0.05 else NOT),
+        f"max_t |e - e_(13)| / |e(0)| = {fmt(cf)} with camera sensing (30 fps, noise, latency; "
+        "reproduced below 0.05)")
     return out

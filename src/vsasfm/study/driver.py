@@ -31,9 +31,9 @@ from .report import (
     FIG_MARKER,
     PAGE_MARKER,
     _write_text,
+    analyze,
     load_output,
     page_text,
-    analyze,
     write_report,
     write_rows,
 )
@@ -115,9 +115,10 @@ def publish(study: Study, out: Path) -> list[Path]:
     values = json.loads((out / "data" / "values.json").read_text())
     tables = json.loads((out / "data" / "tables.json").read_text())
     lines = json.loads((out / "data" / "statements.json").read_text())
+    undrawn = json.loads((out / "data" / "undrawn.json").read_text())
     tpl = (out / "template.md.in").read_text()
     _write_text(study.page, page_text(st, tpl, values, tables, figs, meta.get("skipped", {}),
-                                      lines, prefix))
+                                      lines, prefix, undrawn))
     written.append(study.page)
     return written
 
@@ -170,7 +171,7 @@ def run_study(name_or_path: str | Path, out: str | Path | None = None, reduced: 
                 "created": datetime.now(UTC).isoformat(timespec="seconds")}
         _write_text(stage / "study.json", json.dumps(meta, indent=1) + "\n")
         rows = execute(groups, study.success_nu_ratio, workers, progress)
-        traced = _trace_runs(study, groups, rows)
+        traced = [r for r in rows if "trace" in r] + _trace_runs(study, groups, rows)
         (stage / "traces").mkdir()
         for r in traced:
             write_trace_csv(stage / "traces" / f"{r['run_id']}.csv", r["trace"])
@@ -189,13 +190,24 @@ def run_study(name_or_path: str | Path, out: str | Path | None = None, reduced: 
             "n_runs": len(rows), "skipped": skipped, "wall_s": time.perf_counter() - t0}
 
 
-def report_only(out: str | Path, publish_page: bool = False) -> dict[str, Any]:
-    """Regenerate the figures and the page of a finished study directory from its data."""
+def report_only(out: str | Path, study: Study | None = None,
+                publish_page: bool = False) -> dict[str, Any]:
+    """Regenerate the figures and the page of a finished study directory from its data
+    (with ``study``, the study loaded from its file: its current template, and publishing to
+    its ``study.page``)."""
     out = Path(out)
+    if not _ours(out):
+        raise ConfigError(f"--out: {out} is not a `vsasfm study` output folder (no study.json)")
+    if study is not None:
+        saved, _, _, _ = load_output(out)
+        if saved.name != study.name or saved.reduced != study.reduced:
+            raise ConfigError(f"--out: {out} holds study {saved.name!r} (reduced: "
+                              f"{saved.reduced}), not {study.name!r} (reduced: {study.reduced})")
+        if study.template is not None:
+            shutil.copy2(study.template, out / "template.md.in")
     page = write_report(out)
-    study, _, _, _ = load_output(out)
     published = []
-    if publish_page and not study.reduced and study.page is not None:
+    if publish_page and study is not None and not study.reduced and study.page is not None:
         published = publish(study, out)
     return {"out": out, "page": page, "published": published}
 

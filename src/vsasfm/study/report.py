@@ -99,9 +99,10 @@ def read_rows(path: Path) -> list[dict[str, Any]]:
 # ----------------------------------------------------------------------------- the page
 def render(template: str, values: Mapping[str, Any], tables: Mapping[str, str],
            figures: Mapping[str, str], skipped: Mapping[str, str],
-           statements_md: str) -> str:
+           statements_md: str, undrawn: Mapping[str, str] | None = None) -> str:
     """The page from its template (placeholders: module docstring); ``figures``: name ->
-    path relative to the page."""
+    path relative to the page; ``undrawn``: figures the data could not draw -> why."""
+    undrawn = undrawn or {}
     def sub(m: re.Match[str]) -> str:
         name, opt = m.group(1).strip(), (m.group(2) or "").strip()
         kind, _, rest = name.partition(":")
@@ -121,6 +122,8 @@ def render(template: str, values: Mapping[str, Any], tables: Mapping[str, str],
                                   f"{', '.join(sorted(tables)) or 'none'})")
             return tables[rest]
         if kind == "figure" and rest:
+            if rest in undrawn and rest not in figures:
+                return f"_(Figure `{rest}` not drawn: {undrawn[rest]}.)_"
             if rest not in figures:
                 raise ConfigError(f"template: {{{{ {name} }}}} names no figure (figures: "
                                   f"{', '.join(sorted(figures)) or 'none'})")
@@ -149,11 +152,12 @@ def statements_table(lines: list[dict[str, str]]) -> str:
 
 def analyze(study: Study, rows: list[dict[str, Any]], traces: dict[str, dict[str, Any]],
             fig_dir: Path) -> tuple[dict[str, Any], dict[str, str], list[str],
-                                    list[dict[str, str]]]:
-    """``(values, tables, figure names, statements)`` of a study's data."""
+                                    list[dict[str, str]], dict[str, str]]:
+    """``(values, tables, figure names, statements, undrawn figures)`` of a study's data."""
     values: dict[str, Any] = {"study.reduced": study.reduced, "study.n_runs": len(rows)}
     tables: dict[str, str] = {}
     figs: list[str] = []
+    undrawn: dict[str, str] = {}
     for part in study.running_parts():
         ctx = Ctx(part, [r for r in rows if r.get("part") == part.name], traces, fig_dir,
                   rows)
@@ -161,6 +165,7 @@ def analyze(study: Study, rows: list[dict[str, Any]], traces: dict[str, dict[str
         values.update(v)
         tables.update(t)
         figs += ctx.figures
+        undrawn.update(ctx.undrawn)
         values[f"{part.name}.n_runs"] = len(ctx.rows)
         sd = part.starts
         values[f"{part.name}.starts.n_runs"] = sd["n_runs"] if sd else 0
@@ -168,7 +173,7 @@ def analyze(study: Study, rows: list[dict[str, Any]], traces: dict[str, dict[str
     lines = statements(values, names)
     for s in lines:
         values[f"statement.{s['id']}.verdict"] = s["verdict"]
-    return values, tables, figs, lines
+    return values, tables, figs, lines, undrawn
 
 
 def load_output(out: Path) -> tuple[Study, dict[str, Any], list[dict[str, Any]],
@@ -196,26 +201,29 @@ def write_report(out: Path, template: str | None = None) -> Path:
     if fig_dir.is_dir():
         for f in fig_dir.glob("*.png"):
             f.unlink()
-    values, tables, figs, lines = analyze(study, rows, traces, fig_dir)
+    values, tables, figs, lines, undrawn = analyze(study, rows, traces, fig_dir)
     fig_dir.mkdir(parents=True, exist_ok=True)
     (fig_dir / FIG_MARKER).write_text(f"written by vsasfm study {study.name}\n")
     data = out / "data"
     _write_text(data / "values.json", json.dumps(_clean(values), indent=1) + "\n")
     _write_text(data / "tables.json", json.dumps(tables, indent=1) + "\n")
     _write_text(data / "statements.json", json.dumps(lines, indent=1) + "\n")
+    _write_text(data / "undrawn.json", json.dumps(undrawn, indent=1) + "\n")
     tpl = template if template is not None else (out / "template.md.in").read_text() \
         if (out / "template.md.in").is_file() else _default_template(study)
     page = page_text(study, tpl, values, tables, figs, meta.get("skipped", {}), lines,
-                     "figures")
+                     "figures", undrawn)
     _write_text(out / f"{study.name}.md", page)
     return out / f"{study.name}.md"
 
 
 def page_text(study: Study, template: str, values: Mapping[str, Any],
               tables: Mapping[str, str], figs: list[str], skipped: Mapping[str, str],
-              lines: list[dict[str, str]], fig_prefix: str) -> str:
+              lines: list[dict[str, str]], fig_prefix: str,
+              undrawn: Mapping[str, str] | None = None) -> str:
     figures = {f: f"{fig_prefix}/{f}.png" for f in figs}
-    body = render(template, values, tables, figures, skipped, statements_table(lines))
+    body = render(template, values, tables, figures, skipped, statements_table(lines),
+                  undrawn)
     head = PAGE_MARKER.format(name=study.name)
     if study.reduced:
         head += ("\n\n> **Reduced study** (`--reduced`: few starts, short runs): the numbers "
