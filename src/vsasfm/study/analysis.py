@@ -275,9 +275,9 @@ def analyze_decomposition(ctx: Ctx) -> tuple[dict[str, Any], dict[str, str]]:
                 rn = one(sel(rows, start="base", point=g, case="case1_no_active"))
                 s = ratio(rn.get("z_settle_s"), r1.get("z_settle_s"))
                 ok1 = r1.get("success") is True
-                S[i, j] = s if s is not None and ok1 else np.nan
-                cS[i, j] = (fmt(s, 2) if ok1 else r1.get("fail_reason") or "fail") \
-                    if s is not None or not ok1 else NEVER
+                S[i, j] = s if s is not None else np.nan
+                why = "" if ok1 else "\n" + str(r1.get("fail_reason") or "fail")
+                cS[i, j] = (fmt(s, 3) if s is not None else NEVER) + why
                 sr1 = success_rate(sel(rows, start="starts", point=g, case="case1"))
                 srn = success_rate(sel(rows, start="starts", point=g, case="case1_no_active"))
                 R[i, j] = np.nan if sr1 is None else sr1
@@ -300,7 +300,8 @@ def analyze_decomposition(ctx: Ctx) -> tuple[dict[str, Any], dict[str, str]]:
         plt = _plt()
         fig, axs = plt.subplots(1, 2, figsize=(11, 3.8))
         im = _heat(axs[0], S, ks, kd, "k_sigma", "k_d1",
-                   "z_settle(norm law alone) / z_settle(case 1), default start", cS,
+                   "z_settle(norm law alone) / z_settle(case 1), default start\n"
+                   "(a failed case 1 run: its reason)", cS,
                    cmap="viridis")
         fig.colorbar(im, ax=axs[0])
         im = _heat(axs[1], R, ks, kd, "k_sigma", "k_d1",
@@ -546,20 +547,27 @@ def analyze_phase2_map(ctx: Ctx) -> tuple[dict[str, Any], dict[str, str]]:
     plt = _plt()
     fkeys = [k for k in ("gains.k_d1", "gains.nu_T", "gains.k_sigma") if k in dn]
     if fkeys:
-        fig, axs = plt.subplots(1, len(fkeys), figsize=(4 * len(fkeys), 3.4), squeeze=False)
+        fig, axs = plt.subplots(1, len(fkeys), figsize=(4.3 * len(fkeys), 3.4),
+                                squeeze=False)
+        jit = np.random.default_rng(0)
         for j, k in enumerate(fkeys):
-            for start, mk in (("starts", "."), ("base", "o")):
+            kv = dim_values(part, k)
+            for start, mk, lab in (("starts", ".", "starts around it"),
+                                   ("base", "o", "default start")):
                 rs = [r for r in sel(rows, start=start, case="case1_no_phase2")
                       if num(r.get("delta_sq_at_switch")) is not None]
-                axs[0, j].scatter([num(r.get(k)) for r in rs],
-                                  [max(r["delta_sq_at_switch"], 1e-12) for r in rs],
-                                  marker=mk, s=14 if mk == "." else 30, alpha=0.6,
-                                  label=f"{start} start" + ("s" if start == "starts" else ""))
+                xs = [kv.index(next(x for x in kv if _eq(x, r.get(k))))
+                      + jit.uniform(-0.15, 0.15) for r in rs]
+                axs[0, j].scatter(xs, [max(r["delta_sq_at_switch"], 1e-12) for r in rs],
+                                  marker=mk, s=14 if mk == "." else 30, alpha=0.6, label=lab)
+            axs[0, j].set_xticks(range(len(kv)), [fmt(x) for x in kv])
+            axs[0, j].set_xlim(-0.5, len(kv) - 0.5)
             for v in sorted({part.config_at(pt)["gains"]["delta_T"] for pt in pts}):
                 axs[0, j].axhline(v, color="k", ls=":", lw=0.8)
             axs[0, j].set_yscale("log")
             axs[0, j].set_xlabel(k)
-            axs[0, j].set_ylabel("delta^T delta when nu reaches nu_T")
+            if j == 0:
+                axs[0, j].set_ylabel("delta^T delta when nu reaches nu_T\n(no phase 2)")
             axs[0, j].legend(fontsize=7)
             axs[0, j].grid(alpha=0.3)
         fig.suptitle("Phase 2 lasts where delta^T delta > delta_T (dotted lines) at nu_T",

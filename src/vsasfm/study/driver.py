@@ -5,7 +5,9 @@ Output folder rules: the study is written into ``OUT.partial`` (a sibling) and r
 existing ``OUT`` (or ``OUT.partial``) is replaced only if ``vsasfm study`` wrote it (it holds
 ``study.json``), an existing page only if its first line is the generator's marker, an
 existing figures folder only if it holds the marker file. Everything is checked before the
-first run.
+first run. If the runs complete but the page cannot be generated (a template naming a
+value the data do not have), the data stay in ``OUT.partial`` and the error says how to
+finish with ``--report-only --out OUT.partial``.
 
 Publishing (a full study whose file sets ``study.page``; not with ``--reduced``, whose
 numbers are not findings): the page, with its figure links rewritten, and the figures it
@@ -180,10 +182,15 @@ def run_study(name_or_path: str | Path, out: str | Path | None = None, reduced: 
             shutil.copy2(study.template, stage / "template.md.in")
         meta.update({"n_runs": len(rows), "wall_s": time.perf_counter() - t0})
         _write_text(stage / "study.json", json.dumps(meta, indent=1) + "\n")
-        write_report(stage)
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         raise
+    try:
+        write_report(stage)
+    except ConfigError as exc:  # the data are complete: keep them for --report-only
+        raise ConfigError(f"{exc} -- the runs' data are kept in {stage} (fix the template "
+                          f"or analysis, then: vsasfm study {study.name} --report-only "
+                          f"--out {stage})") from None
     _replace_dir(stage, out_dir)
     published = publish(study, out_dir) if do_publish else []
     return {"out": out_dir, "page": out_dir / f"{study.name}.md", "published": published,
