@@ -220,11 +220,48 @@ def test_render_from_a_small_table():
                   "{{ table:a.t }} {{ figure:a_f | cap }} {{ skipped:b }}{{ b.z }}",
                   vals, {"a.t": "|T|"}, {"a_f": "figures/a_f.png"}, {"b": "needs k"}, "")
     assert page == ("x=0.123 y=0.12 r=50 % n=7 |T| ![cap](figures/a_f.png) "
-                    "_needs k._—")
+                    "_Not run in this build: part `b` needs k._—")
+    # a skipped part's note appears once, its tables after the note render empty
+    page = render("{{ table:b.t }}|{{ table:b.u }}", vals, {}, {}, {"b": "needs k"}, "")
+    assert page == "_Not run in this build: part `b` needs k._|"
     with pytest.raises(ConfigError, match="names no value"):
         render("{{ a.typo }}", vals, {}, {}, {}, "")
     with pytest.raises(ConfigError, match="names no figure"):
         render("{{ figure:a_g }}", vals, {}, {}, {}, "")
+
+
+def test_strategies_analysis_on_synthetic_rows(tmp_path):
+    """The strategies part's speed-up table and verdict, from rows made by hand (the part
+    runs on any dimension: here gains.k_sigma stands for active.strategy)."""
+    from vsasfm.study.analysis import Ctx, analyze_strategies
+
+    st = load_study(_mini(kind="strategies", cases=["case1_no_active", "case1"],
+                          dims={"gains.k_sigma": [0.5, 1.0]}))
+    part = st.parts[0]
+    rows = []
+    for g, (z1, ok1) in enumerate(((2.0, True), (1.0, True))):
+        rows.append({"part": "p", "start": "base", "point": g, "pose_index": 0,
+                     "case": "case1", "z_settle_s": z1, "success": ok1,
+                     "end_reason": "completed", "run_id": f"b{g}1"})
+        rows.append({"part": "p", "start": "base", "point": g, "pose_index": 0,
+                     "case": "case1_no_active", "z_settle_s": 3.0, "success": True,
+                     "end_reason": "completed", "run_id": f"b{g}n"})
+        for i in range(4):
+            rows.append({"part": "p", "start": "starts", "point": g, "pose_index": i,
+                         "case": "case1", "z_settle_s": z1, "end_reason": "completed",
+                         "success": g == 0 or i < 2, "run_id": f"s{g}{i}1"})
+            rows.append({"part": "p", "start": "starts", "point": g, "pose_index": i,
+                         "case": "case1_no_active", "z_settle_s": 3.0,
+                         "end_reason": "completed", "success": True, "run_id": f"s{g}{i}n"})
+    vals, tables = analyze_strategies(Ctx(part, rows, {}, tmp_path))
+    assert vals["p.g0.speedup"] == pytest.approx(1.5)
+    assert vals["p.g1.speedup"] == pytest.approx(3.0)
+    assert vals["p.g1.speedup_starts_median"] == pytest.approx(3.0)
+    # point 1 is faster but loses success on the starts (50 % vs 100 %): point 0 is best
+    assert vals["p.best.speedup"] == pytest.approx(1.5)
+    assert vals["p.best.point"] == "gains.k_sigma = 0.5"
+    assert vals["p.meets_1p5x"] is True
+    assert "| 1 | 3 | completed | 3 | 50 % | 100 % |" in tables["p.speedup"]
 
 
 def test_statements_follow_the_numbers():

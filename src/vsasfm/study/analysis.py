@@ -356,8 +356,48 @@ def analyze_decomposition(ctx: Ctx) -> tuple[dict[str, Any], dict[str, str]]:
 
 
 def analyze_strategies(ctx: Ctx) -> tuple[dict[str, Any], dict[str, str]]:
-    """The active strategies side by side (generic tables per point and case)."""
-    return generic(ctx)
+    """The active strategies side by side: the generic tables per point and case, and per
+    point (a strategy, with whatever other dimensions) how much faster case 1's z settles
+    than the norm law alone's (``case1_no_active``) on the base start and, paired start by
+    start, on the starts, with both success rates; ``best`` is the largest base-start
+    speed-up among the points that keep case 1's success on the starts at least the norm
+    law's (the issue's question: 1.5x without losing success rate)."""
+    part, rows = ctx.part, ctx.rows
+    p = part.name
+    vals, tables = generic(ctx)
+    body = []
+    best: tuple[float, int] | None = None
+    for g, point in enumerate(part.points()):
+        r1 = one(sel(rows, start="base", point=g, case="case1"))
+        rn = one(sel(rows, start="base", point=g, case="case1_no_active"))
+        sp = ratio(rn.get("z_settle_s"), r1.get("z_settle_s"))
+        s1 = sel(rows, start="starts", point=g, case="case1")
+        paired = []
+        for r in s1:
+            q = one(sel(rows, start="starts", point=g, case="case1_no_active",
+                        pose_index=r["pose_index"]))
+            x = ratio(q.get("z_settle_s"), r.get("z_settle_s"))
+            if x is not None:
+                paired.append(x)
+        sr1 = success_rate(s1)
+        srn = success_rate(sel(rows, start="starts", point=g, case="case1_no_active"))
+        vals[f"{p}.g{g}.speedup"] = sp
+        vals[f"{p}.g{g}.speedup_starts_median"] = median(paired)
+        body.append([fmt(point[d.key]) for d in part.dims]
+                    + [sp, r1.get("end_reason", "—"), median(paired), pct(sr1), pct(srn)])
+        if sp is not None and r1.get("success") is True and (sr1 or 0.0) >= (srn or 0.0) \
+                and (best is None or sp > best[0]):
+            best = (sp, g)
+    tables[f"{p}.speedup"] = md_table(
+        [d.key for d in part.dims] + ["speed-up of z over the norm law alone (base start)",
+                                      "case 1 end", "median speed-up (starts, paired)",
+                                      "case 1 success (starts)",
+                                      "norm law alone success (starts)"], body)
+    vals[f"{p}.best.speedup"] = best[0] if best else None
+    vals[f"{p}.best.point"] = (", ".join(f"{k} = {fmt(v)}" for k, v in
+                                         part.points()[best[1]].items()) if best else "—")
+    vals[f"{p}.meets_1p5x"] = bool(best and best[0] >= 1.5)
+    return vals, tables
 
 
 def _cell_state(r: dict[str, Any]) -> tuple[float, str]:

@@ -15,8 +15,9 @@ Markdown with placeholders: ``{{ NAME }}`` a value (``{{ NAME | pct }}`` as a pe
 ``{{ NAME | 2 }}`` with 2 significant digits), ``{{ table:NAME }}`` a table,
 ``{{ figure:NAME | caption }}`` a figure, ``{{ statements }}`` the table of [P] Sec. IV's
 statements, ``{{ skipped:PART }}`` the note of a part that did not run (empty if it ran). A
-name of a skipped part renders as "—" (a table or figure: as the note); any other unknown
-name is an error, so a page never shows a number that is not in the data.
+name of a skipped part renders as "—" (its first table or figure, or its ``skipped:``, as
+the note, once); any other unknown name is an error, so a page never shows a number that
+is not in the data.
 """
 
 from __future__ import annotations
@@ -103,6 +104,7 @@ def render(template: str, values: Mapping[str, Any], tables: Mapping[str, str],
     """The page from its template (placeholders: module docstring); ``figures``: name ->
     path relative to the page; ``undrawn``: figures the data could not draw -> why."""
     undrawn = undrawn or {}
+    noted: set[str] = set()
     def sub(m: re.Match[str]) -> str:
         name, opt = m.group(1).strip(), (m.group(2) or "").strip()
         kind, _, rest = name.partition(":")
@@ -111,9 +113,15 @@ def render(template: str, values: Mapping[str, Any], tables: Mapping[str, str],
         if name == "statements":
             return statements_md
         if kind == "skipped" and rest:
-            return f"_{skipped[rest]}._" if rest in skipped else ""
+            if rest not in skipped or rest in noted:
+                return ""
+            noted.add(rest)
+            return f"_Not run in this build: part `{rest}` {skipped[rest]}._"
         if part in skipped:
             if kind in ("table", "figure") and rest:
+                if part in noted:
+                    return ""
+                noted.add(part)
                 return f"_Not run in this build: part `{part}` {skipped[part]}._"
             return "—"
         if kind == "table" and rest:
