@@ -88,6 +88,14 @@ def test_requires_skips_a_part_with_unknown_keys_only():
     assert st.running_parts() == []
     with pytest.raises(ConfigError, match="unknown section 'active'"):
         load_study(_mini(dims={"active.nope": [1, 2]}))  # without `requires`: an error
+    # in a skipped part, the keys this build has are still checked
+    with pytest.raises(ConfigError, match='part.p.dims."gains.k_foo": unknown key'):
+        load_study(_mini(requires=["active.nope"], dims={"active.nope": [1, 2],
+                                                         "gains.k_foo": [1.0]}))
+    with pytest.raises(ConfigError, match="gains.k_sigma: -1.0 is not allowed"):
+        load_study(_mini(requires=["active.nope"], dims={"gains.k_sigma": [-1.0]}))
+    with pytest.raises(ConfigError, match="part.p.base.run.duration_s"):
+        load_study(_mini(requires=["active.nope"], base={"run": {"duration_s": -1.0}}))
 
 
 def test_list_dimensions_set_a_component_or_scale():

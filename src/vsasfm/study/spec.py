@@ -28,6 +28,8 @@ Study file (TOML), ``configs/studies/NAME.toml``
     cases = ["case0", "case1_no_active", "case1"]
     requires = []                     # run-config keys the part needs; if one is not in
                                       # this build's schema the part is skipped, with a note
+                                      # (a key of the part this build lacks must be listed
+                                      # here; the keys it has are validated all the same)
     traces = false                    # keep the traces of the base-start runs
     [part.base]                       # run-config overrides (as a sweep's [base])
     run.duration_s = 30.0
@@ -328,6 +330,23 @@ def _parse_part(i: int, raw: Any, names: set[str], reduced: dict[str, Any] | Non
         if not isinstance(v, Mapping):
             raise _err(f"{where}.{tab}", f"expected a table, got {v!r}")
     if missing:
+        # what can be checked is: a key this build lacks must be listed in `requires`, a key
+        # it has must take valid values (the points cannot be merged without the others)
+        for tab, flat_tab in (("base", _flatten(base_raw)), ("dims", _flatten(dims_raw))):
+            for key, vals in flat_tab.items():
+                m = _DIM_RE.match(key)
+                plain = f"{m.group(1)}.{m.group(2)}" if m else key
+                if plain in requires:
+                    continue
+                where_k = f'{where}.{tab}."{key}"'
+                if tab == "base":
+                    try:
+                        merge(defaults(), {plain.partition(".")[0]:
+                                           {plain.partition(".")[2]: vals}})
+                    except ConfigError as exc:
+                        raise ConfigError(f"{where}.base.{exc}") from None
+                else:
+                    _parse_dim(where_k, key, vals, defaults())
         note = (f"needs {', '.join(missing)}, which this build's configuration schema does "
                 "not have")
         return Part(name, kind, tuple(cases), tuple(requires), traces, defaults(), (),
