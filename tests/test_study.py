@@ -117,6 +117,8 @@ def test_cli_bad_study_exits_2(tmp_path, capsys):
     assert not (tmp_path / "o").exists() and not (tmp_path / "o.partial").exists()
     assert main(["study", "no_such_study"]) == 2
     assert "unknown study 'no_such_study'" in capsys.readouterr().err
+    assert main(["study", "findings", "--reduced", "--workers", "0"]) == 2
+    assert "--workers: 0 is not allowed" in capsys.readouterr().err
 
 
 # ----------------------------------------------------------------------------- metrics
