@@ -91,3 +91,22 @@ def test_no_dots_in_the_first_image_is_a_clear_error(monkeypatch) -> None:
                         lambda self, wMc: np.full((480, 640), 200, dtype=np.uint8))
     with pytest.raises(SensingError, match="first frame"):
         simulate(_cfg("case0", "image", 0.5))
+
+
+def test_cli_run_with_image_sensing_writes_the_camera_video(tmp_path) -> None:
+    pytest.importorskip("imageio_ffmpeg")
+    from vsasfm.cli import SCENARIO_DIR, main
+
+    out = tmp_path / "run"
+    rc = main(["run", str(SCENARIO_DIR / "default.toml"), "--set", 'sensing.mode="image"',
+               "--set", "run.duration_s=0.5", "--out", str(out)])
+    assert rc == 0
+    assert (out / "summary.json").is_file()
+    video = out / "camera.mp4"
+    assert video.is_file() and video.stat().st_size > 10_000
+    import imageio.v2 as iio
+
+    rd = iio.get_reader(str(video))
+    assert rd.count_frames() == 16  # frames 0..15 of 0.5 s at 30 fps
+    rd.close()
+    assert (out / "camera_00000.png").is_file()

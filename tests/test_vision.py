@@ -486,3 +486,24 @@ def test_video_mp4_gif_png(tmp_path):
         assert im.n_frames == 4 and im.size == (W, H)
     with pytest.raises(ValueError, match="extension"):
         VideoWriter(tmp_path / "x.avi")
+
+
+def test_overlay_text_outline_is_anchored_with_the_text():
+    """The black outline surrounds the white text along the whole line (it used to be a
+    thicker stroke whose wider glyph advance drifted ~12 px to the right over a line)."""
+    from vsasfm.vision.video import draw_overlay
+
+    line = "frame 150  t=4.97s phase 1 nu=0.498"
+    ov = draw_overlay(np.full((H, W), 90, dtype=np.uint8), text=[line])
+    band = ov[:40].astype(int).sum(axis=2)
+    white_cols = np.flatnonzero((band > 600).any(axis=0))
+    black_cols = np.flatnonzero((band < 60).any(axis=0))
+    assert white_cols.size > 100 and black_cols.size > 100
+    # the outline extends the text by ~1 px on each side, nowhere further
+    assert abs(black_cols.max() - white_cols.max()) <= 2
+    assert abs(black_cols.min() - white_cols.min()) <= 2
+    # and every white text pixel has outline pixels next to it (no outline shifted away)
+    white = band > 600
+    dark = (band < 60).astype(np.uint8)
+    near = cv2.dilate(dark, np.ones((5, 5), np.uint8)) > 0
+    assert near[white].mean() > 0.95

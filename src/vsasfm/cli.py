@@ -118,9 +118,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         from .sim.simulator import simulate
 
         cfg = load(args.config, args.set)
+        # image sensing: the camera's view with the tracking overlay, beside the results
+        video = Path(args.out) / "camera.mp4" if cfg["sensing"]["mode"] == "image" else None
         prog = _Progress(1)
         try:
-            res = simulate(cfg, progress=lambda k, n: prog(cfg["run"]["case"], k, n))
+            res = simulate(cfg, progress=lambda k, n: prog(cfg["run"]["case"], k, n),
+                           video_path=video)
         finally:
             prog.close()
     summary = dict(res.summary)

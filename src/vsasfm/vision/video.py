@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["VideoWriter", "draw_overlay", "save_png", "write_video"]
+__all__ = ["VideoWriter", "draw_outlined_text", "draw_overlay", "save_png", "write_video"]
 
 U8Image = NDArray[np.uint8]
 
@@ -88,12 +88,29 @@ def draw_overlay(image: ArrayLike, tracked_uv: ArrayLike | None = None,
     if text:
         lines = [text] if isinstance(text, str) else list(text)
         for k, line in enumerate(lines):
-            org = (8, 20 + 18 * k)
-            cv2.putText(out, line, org, cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 3,
-                        cv2.LINE_AA)
-            cv2.putText(out, line, org, cv2.FONT_HERSHEY_SIMPLEX, 0.5, TEXT_BGR, 1,
-                        cv2.LINE_AA)
+            draw_outlined_text(out, line, (8, 20 + 18 * k))
     return out
+
+
+#: Offsets of the outline copies of :func:`draw_outlined_text` (the 8 neighbours).
+_OUTLINE_OFFSETS = tuple((dx, dy) for dy in (-1, 0, 1) for dx in (-1, 0, 1) if dx or dy)
+
+
+def draw_outlined_text(img: U8Image, text: str, org: tuple[int, int], scale: float = 0.5,
+                       color: tuple[int, int, int] = TEXT_BGR) -> None:
+    """White (``color``) text with a 1 px black outline, in place, anchored at ``org``.
+
+    The outline is the same thickness-1 text drawn at the 8 one-pixel offsets, not one
+    thicker stroke: in OpenCV 5 the glyph advance grows with the thickness (the width of
+    ``"frame 150 t=4.97s"`` at scale 0.5 is 260 px with thickness 1, 272 px with 3), so a
+    thick outline drawn at the same origin drifts away from the text along the line (the
+    garbled overlay of the camera videos).
+    """
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    for dx, dy in _OUTLINE_OFFSETS:
+        cv2.putText(img, text, (org[0] + dx, org[1] + dy), font, scale, (0, 0, 0), 1,
+                    cv2.LINE_AA)
+    cv2.putText(img, text, org, font, scale, color, 1, cv2.LINE_AA)
 
 
 def save_png(path: str | os.PathLike[str], image: ArrayLike) -> Path:
