@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError  # re-exported: the leaf module owns it
+from ..vision.tags import TAG36H11_COUNT
 from .types import CASES  # the one case registry
 
 
@@ -32,6 +33,7 @@ class Key:
     length: int | None = None  # for lists of floats; with ``item_length``: None (any)
     item_length: int | None = None  # for lists of vectors: the length of each vector
     empty_ok: bool = False  # the empty list stands for "not set" (a key of another target)
+    ints: bool = False  # a list of integers (not floats)
 
 
 def _pos(x: Any) -> bool:
@@ -54,10 +56,14 @@ _hm_chk, _hm_allowed = _choice("critical", "constant")
 _int_chk, _int_allowed = _choice("euler", "rk4")
 _vf_chk, _vf_allowed = _choice("commanded", "measured")
 _plant_chk, _plant_allowed = _choice("kinematic", "mujoco")
-TARGETS = ("square", "rectangle", "points")
+TARGETS = ("square", "rectangle", "points", "apriltag")
 _target_chk, _target_allowed = _choice(*TARGETS)
 #: Which geometry key goes with which ``scene.target``.
-TARGET_KEYS = {"square": "side_m", "rectangle": "size_m", "points": "points_m"}
+TARGET_KEYS = {"square": "side_m", "rectangle": "size_m", "points": "points_m",
+               "apriltag": "tag_size_m"}
+#: The keys an AprilTag target reads besides ``scene.tag_size_m`` (left at their defaults by
+#: the other targets).
+TAG_KEYS = ("tag_size_m", "tag_ids", "tag_spacing_m")
 #: Two target points closer than this (m) are coincident; a target whose points all lie
 #: within this distance of one line is collinear.
 POINT_TOL_M = 1e-3
@@ -104,7 +110,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "scene": {
         "target": Key(str, "square", "target geometry: square (scene.side_m, [P] Sec. IV), "
-                      "rectangle (scene.size_m) or points (scene.points_m)",
+                      "rectangle (scene.size_m), points (scene.points_m) or apriltag (the "
+                      "corners of AprilTag 36h11 tags: scene.tag_size_m, scene.tag_ids, "
+                      "scene.tag_spacing_m; rendered and detected with sensing.mode = "
+                      "'image')",
                       _target_chk, _target_allowed),
         "side_m": Key(float, 0.25, "side of the square target (m); target = 'square'",
                       _pos, "> 0"),
@@ -116,6 +125,20 @@ SCHEMA: dict[str, dict[str, Key]] = {
                         "the camera at the desired pose, the board is its plane z = 0; "
                         "target = 'points'", None, "[] or a list of N >= 3 [x, y, z]", None,
                         3, empty_ok=True),
+        "tag_size_m": Key(float, 0.25, "side of each AprilTag (36h11) of the target (m): its "
+                          "black border square, outer edge to outer edge (the corners OpenCV "
+                          "returns; the white quiet zone is outside it); target = 'apriltag' "
+                          "(0.25: one tag's corners are [P]'s square)", _pos, "> 0"),
+        "tag_ids": Key(list, [0], "AprilTag 36h11 ids of the target, target = 'apriltag': one "
+                       "id = one tag (4 points), k ids = a board of k tags (4k points, tag j "
+                       "gives points 4j..4j+3 in OpenCV's corner order: top-left, top-right, "
+                       "bottom-right, bottom-left of the marker), laid out row-major on a grid "
+                       "of ceil(sqrt(k)) columns centred on the target frame's origin",
+                       None, f"1 to 64 distinct integers in 0..{TAG36H11_COUNT - 1}", -1,
+                       ints=True),
+        "tag_spacing_m": Key(float, 0.0, "gap between the black borders of neighbouring tags "
+                             "of a board (m); 0: tag_size_m / 4 (2 cells, the smallest "
+                             "allowed); target = 'apriltag'", _nonneg, ">= 0"),
         "z_star_m": Key(float, 0.5, "depth of the target at the desired pose (m)", _pos, "> 0"),
         "init_translation_m": Key(list, [-0.1, -0.1, -0.15], "initial camera position in the "
                                   "desired camera frame (m)", None, "3 floats", 3),
@@ -201,6 +224,8 @@ def _coerce(sec: str, name: str, key: Key, value: Any) -> Any:
     elif key.type is list and key.empty_ok and isinstance(value, (list, tuple)) \
             and len(value) == 0:
         return []  # not set
+    elif key.type is list and key.ints:
+        value = _int_list(full, value)
     elif key.type is list and key.item_length is not None:
         n = key.item_length
         if not isinstance(value, (list, tuple)):
@@ -229,6 +254,16 @@ def _float_list(full: str, value: Any, length: int | None) -> list[float]:
                               f"got {value!r}")
         out.append(float(v))
     return out
+
+
+def _int_list(full: str, value: Any) -> list[int]:
+    """``value`` as a list of 1 to 64 integers, or a :class:`ConfigError`."""
+    ok = isinstance(value, (list, tuple)) and 1 <= len(value) <= 64 and all(
+        (isinstance(v, int) and not isinstance(v, bool))
+        or (isinstance(v, float) and v.is_integer()) for v in value)
+    if not ok:
+        raise ConfigError(f"{full}: expected a list of 1 to 64 integers, got {value!r}")
+    return [int(v) for v in value]
 
 
 def merge(base: Mapping[str, Mapping[str, Any]], update: Mapping[str, Any]) -> dict:
@@ -317,14 +352,21 @@ def check_target(sc: Mapping[str, Any]) -> None:
     """
     kind = sc["target"]
     want = TARGET_KEYS[kind]
-    side_default = SCHEMA["scene"]["side_m"].default
-    for other, key in TARGET_KEYS.items():
-        if key == want:
+    keys_of = {other: (TAG_KEYS if other == "apriltag" else (key,))
+               for other, key in TARGET_KEYS.items()}
+    for other, keys in keys_of.items():
+        if other == kind:
             continue
-        unset = sc[key] == side_default if key == "side_m" else not sc[key]
-        if not unset:
-            raise ConfigError(f"scene.{key}: goes with scene.target={other!r}, not with "
-                              f"scene.target={kind!r} (which reads scene.{want}); remove it")
+        for key in keys:
+            default = SCHEMA["scene"][key].default
+            unset = sc[key] == default if key in ("side_m", *TAG_KEYS) else not sc[key]
+            if not unset:
+                raise ConfigError(f"scene.{key}: goes with scene.target={other!r}, not with "
+                                  f"scene.target={kind!r} (which reads scene.{want}); "
+                                  "remove it")
+    if kind == "apriltag":
+        check_tags(sc)
+        return
     if kind != "square" and not sc[want]:
         raise ConfigError(f"scene.{want}: required by scene.target={kind!r} "
                           f"(allowed: {SCHEMA['scene'][want].allowed.removeprefix('[] or ')})")
@@ -349,6 +391,25 @@ def check_target(sc: Mapping[str, Any]) -> None:
                           f"{off_line:.3g} m of one line): the rotation about that line is "
                           "unobservable, the interaction matrix has rank < 6 (allowed: points "
                           "spanning a plane or a volume)")
+
+
+def check_tags(sc: Mapping[str, Any]) -> None:
+    """An AprilTag target: ids of the 36h11 family, distinct; a board's spacing leaves each
+    tag a white quiet zone of at least one cell (``tag_spacing_m >= tag_size_m / 4``)."""
+    ids = list(sc["tag_ids"])
+    bad = [i for i in ids if not 0 <= i < TAG36H11_COUNT]
+    if bad:
+        raise ConfigError(f"scene.tag_ids: {bad[0]} is not an AprilTag 36h11 id (allowed: "
+                          f"distinct integers in 0..{TAG36H11_COUNT - 1})")
+    if len(set(ids)) != len(ids):
+        dup = next(i for i in ids if ids.count(i) > 1)
+        raise ConfigError(f"scene.tag_ids: id {dup} appears twice (allowed: distinct "
+                          f"integers in 0..{TAG36H11_COUNT - 1})")
+    sp, size = sc["tag_spacing_m"], sc["tag_size_m"]
+    if len(ids) > 1 and 0.0 < sp < 0.25 * size:
+        raise ConfigError(f"scene.tag_spacing_m: {sp} m leaves the tags less than a 1-cell "
+                          f"quiet zone (allowed: 0 (auto) or >= tag_size_m / 4 = "
+                          f"{0.25 * size:.6g} m)")
 
 
 def parse_override(text: str) -> tuple[str, str, Any]:
@@ -449,6 +510,9 @@ class SceneSection:
     side_m: float
     size_m: tuple[float, ...]
     points_m: tuple[tuple[float, ...], ...]
+    tag_size_m: float
+    tag_ids: tuple[int, ...]
+    tag_spacing_m: float
     z_star_m: float
     init_translation_m: tuple[float, ...]
     init_rotation_deg: tuple[float, ...]

@@ -2,7 +2,9 @@
 
 [P] Sec. IV uses 4 points at the corners of a 0.25 m square (``scene.target = "square"``,
 the default); ``"rectangle"`` (``scene.size_m``) and ``"points"`` (``scene.points_m``, any
-N >= 3 points, coplanar or not) generalize it (:func:`target_points`).
+N >= 3 points, coplanar or not) generalize it (:func:`target_points`); ``"apriltag"``
+(``scene.tag_size_m``, ``scene.tag_ids``, ``scene.tag_spacing_m``) takes the corners of
+AprilTag 36h11 tags, rendered and detected by image sensing.
 
 The paper gives neither the initial nor the desired pose. A scenario fixes them as:
 
@@ -43,6 +45,7 @@ from ..robots import make_robot
 from ..robots.base import Robot
 from ..robots.ik import dls_ik
 from ..vision.intrinsics import CameraIntrinsics
+from ..vision.tags import board_spacing, tag_corners
 from .config import TARGET_KEYS, CfgLike, ConfigError, SceneSection, typed
 from .types import Z_MIN
 
@@ -75,13 +78,19 @@ def target_points(sc: SceneSection) -> FloatArray:
 
     ``square``: :func:`square_points` of ``side_m`` (exactly [P]'s points, bit for bit);
     ``rectangle``: :func:`rectangle_points` of ``size_m``; ``points``: ``points_m`` as given
-    (validated by :func:`vsasfm.sim.config.check_target`).
+    (validated by :func:`vsasfm.sim.config.check_target`); ``apriltag``: the corners of the
+    tags ``tag_ids`` (:func:`vsasfm.vision.tags.tag_corners`: tag ``j`` gives points
+    ``4j .. 4j+3`` in OpenCV's corner order; one 0.25 m tag gives exactly the square's
+    points).
     """
     kind = sc.target
     if kind == "square":
         return square_points(sc.side_m)
     if kind == "rectangle":
         return rectangle_points(*sc.size_m)
+    if kind == "apriltag":
+        return tag_corners(sc.tag_ids, sc.tag_size_m,
+                           board_spacing(sc.tag_size_m, sc.tag_spacing_m))
     return np.array(sc.points_m, dtype=np.float64).reshape(-1, 3)
 
 

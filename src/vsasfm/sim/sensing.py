@@ -10,7 +10,8 @@ measurement when one *arrives* at this tick.
   noise of std ``noise_px`` through the pinhole intrinsics, delivered ``latency`` ticks after
   capture.
 - :class:`ImageSensor` (vision extra): rendered images + dot tracking, one dot per target
-  point.
+  point (or, with ``scene.target = "apriltag"``, the tags detected and their corners
+  refined, :mod:`vsasfm.vision.apriltag`).
 
 The image sensor lives here, with the other sensors, rather than in :mod:`vsasfm.vision`: it
 is a simulation component built on :class:`FrameSensor`, while ``vision`` (renderer,
@@ -124,6 +125,12 @@ class ImageSensor(FrameSensor):
     target points, i.e. by geometry; search windows after), converts the centroids to
     normalized coordinates with the intrinsics, and delivers them after the latency.
 
+    With ``scene.target = "apriltag"`` the renderer draws the tags' textures and
+    :class:`vsasfm.vision.apriltag.TagTracker` detects them in every frame: each corner is
+    identified by its tag id and corner index (no matching by geometry), a tag missing
+    from the first frame is a :class:`vsasfm.errors.SensingError`, a tag lost later ends the
+    run with ``feature_lost`` like a lost dot.
+
     It records, per frame, the distance in pixels between each tracked centroid and the
     exact projection of the disk centre (the centroid of a projected disk is not the
     projection of its centre: perspective shifts it), reported by :meth:`stats`. A lost dot
@@ -142,17 +149,23 @@ class ImageSensor(FrameSensor):
         super().__init__(int(cfg.run.control_hz), se.fps, latency_ticks)
         self.K = intrinsics
         pts = np.asarray(scene.points_o, dtype=np.float64)
-        try:
-            self.renderer = TargetRenderer(intrinsics, scene.wMo,
-                                           half_side=0.5 * cfg.scene.side_m,
-                                           points_o=pts, noise_std=se.image_noise,
-                                           blur_sigma=se.blur_px, rng=rng)
-        except ValueError as exc:  # overlapping dots: the target cannot be drawn
-            key = "scene.points_m" if cfg.scene.target == "points" else "scene"
-            raise ConfigError(f"{key}: cannot draw the target for sensing.mode='image' "
-                              f"({exc}); allowed: dot centres more than 2 dot radii apart"
-                              ) from None
-        self.tracker = DotTracker(pts.shape[0])
+        self.scene_wMo = scene.wMo
+        self.tags = cfg.scene.target == "apriltag"
+        self.tracker: Any
+        if self.tags:
+            self.renderer, self.tracker = self._tag_target(cfg, pts, rng)
+        else:
+            try:
+                self.renderer = TargetRenderer(intrinsics, scene.wMo,
+                                               half_side=0.5 * cfg.scene.side_m,
+                                               points_o=pts, noise_std=se.image_noise,
+                                               blur_sigma=se.blur_px, rng=rng)
+            except ValueError as exc:  # overlapping dots: the target cannot be drawn
+                key = "scene.points_m" if cfg.scene.target == "points" else "scene"
+                raise ConfigError(f"{key}: cannot draw the target for sensing.mode='image' "
+                                  f"({exc}); allowed: dot centres more than 2 dot radii "
+                                  "apart") from None
+            self.tracker = DotTracker(pts.shape[0])
         self.scene = scene
         self.errors_px: list[FloatArray] = []  # per frame (N,) |tracked - projected centre|
         self.errors_disk_px: list[FloatArray] = []  # per frame |tracked - disk's centroid|
@@ -165,8 +178,25 @@ class ImageSensor(FrameSensor):
             self.video = VideoWriter(video_path, fps=float(se.fps),
                                      snapshot_frames=(0, 30, 90, 150, -1))
 
+    def _tag_target(self, cfg: Any, pts: FloatArray, rng: np.random.Generator
+                    ) -> tuple[Any, Any]:
+        """Renderer and tracker of an AprilTag target (:mod:`vsasfm.vision.apriltag`)."""
+        from ..vision.apriltag import TagTracker, tag_textures, texels_per_cell_for
+        from ..vision.render import TargetRenderer
+        from ..vision.tags import TAG_CELLS, board_spacing
+
+        sc, se = cfg.scene, cfg.sensing
+        spacing = board_spacing(sc.tag_size_m, sc.tag_spacing_m)
+        cell_px = sc.tag_size_m / TAG_CELLS * min(self.K.px, self.K.py) / sc.z_star_m
+        patches = tag_textures(sc.tag_ids, sc.tag_size_m, spacing,
+                               texels_per_cell_for(cell_px))
+        renderer = TargetRenderer(self.K, self.scene_wMo, points_o=pts, patches=patches,
+                                  noise_std=se.image_noise, blur_sigma=se.blur_px, rng=rng)
+        return renderer, TagTracker(sc.tag_ids)
+
     def capture(self, frame: int, wMc: FloatArray, s_true: FloatArray) -> FloatArray:
-        """Render frame ``frame`` from ``wMc``, track the dots; normalized features (N, 2).
+        """Render frame ``frame`` from ``wMc``, track the dots (or detect the tags);
+        normalized features (N, 2).
 
         Raises :class:`vsasfm.errors.FeatureLost` when a dot is lost, and
         :class:`vsasfm.errors.SensingError` when, at the first frame, the dots cannot all be
@@ -176,23 +206,31 @@ class ImageSensor(FrameSensor):
 
         img = self.renderer.render(wMc)
         exact_uv = self.K.normalized_to_pixel(s_true)
+        what = "tag" if self.tags else "dot"
         try:
             if frame == 0:
-                uv = self.tracker.initialize(img, exact_uv)
+                uv = (self.tracker.initialize(img) if self.tags
+                      else self.tracker.initialize(img, exact_uv))
             else:
                 uv = self.tracker.track(img)
         except FeatureLostError as exc:
+            if frame == 0:  # a tag not found in the first image
+                raise SensingError(f"image sensing: cannot initialize the tag tracker on the "
+                                   f"first frame ({exc})") from None
             if self.video is not None:
                 self.video.add(img, tracked_uv=None, desired_uv=self.desired_uv,
-                               text=[f"frame {frame}: dot lost", self.status_text])
+                               text=[f"frame {frame}: {what} lost", self.status_text])
             raise FeatureLost(frame, str(exc)) from None
         except ValueError as exc:  # no dots, or the wrong number, in the first image
             raise SensingError(
                 f"image sensing: cannot initialize the dot tracker on the first frame ({exc})"
             ) from None
-        self.errors_px.append(np.linalg.norm(uv - exact_uv, axis=1))
-        self.errors_disk_px.append(
-            np.linalg.norm(uv - self.renderer.expected_centroids(wMc), axis=1))
+        err = np.linalg.norm(uv - exact_uv, axis=1)
+        self.errors_px.append(err)
+        # a tag corner is a point: its exact image is its projection (a disk's centroid is
+        # not the projection of its centre)
+        self.errors_disk_px.append(err if self.tags else np.linalg.norm(
+            uv - self.renderer.expected_centroids(wMc), axis=1))
         if self.video is not None:
             self.video.add(img, tracked_uv=uv, desired_uv=self.desired_uv,
                            text=[f"frame {frame}  {self.status_text}"])
@@ -207,9 +245,13 @@ class ImageSensor(FrameSensor):
             return {"centroid_err_mean_px": None, "centroid_err_max_px": None, "frames": 0}
         e = np.concatenate(self.errors_px)
         d = np.concatenate(self.errors_disk_px)
-        return {"centroid_err_mean_px": float(e.mean()), "centroid_err_max_px": float(e.max()),
-                "tracker_err_mean_px": float(d.mean()), "tracker_err_max_px": float(d.max()),
-                "frames": len(self.errors_px)}
+        out = {"centroid_err_mean_px": float(e.mean()), "centroid_err_max_px": float(e.max()),
+               "tracker_err_mean_px": float(d.mean()), "tracker_err_max_px": float(d.max()),
+               "frames": len(self.errors_px)}
+        if self.tags:  # corners vs their exact projections, over the whole run
+            out["corner_err_median_px"] = float(np.median(e))
+            out["full_frame_searches"] = int(self.tracker.full_frame_searches)
+        return out
 
     def close(self) -> None:
         if self.video is not None:

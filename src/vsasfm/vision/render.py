@@ -266,6 +266,18 @@ class TargetRenderer:
         Standard deviation (px) of a Gaussian blur, applied before the noise (0 = none).
     rng : numpy Generator or int or None
         Source of the image noise (seeded generator -> reproducible images).
+    patches : list of ``(image, (x0, y0, x1, y1))``, optional
+        Textured squares drawn on the board face ``z_o = 0`` (e.g. AprilTags,
+        :func:`vsasfm.vision.apriltag.tag_textures`): ``image`` (uint8, gray) covers the
+        target-frame rectangle ``[x0, x1] x [y0, y1]``, its row 0 along ``y = y0`` and its
+        column 0 along ``x = x0`` (so an image seen upright at the desired pose, where
+        ``x_o`` is right and ``y_o`` down, is rendered upright). Each is a thin textured
+        mesh (a 2-triangle front face with explicit texture coordinates, facing ``-z_o``).
+        The texture is modulated by ``board_gray`` (its white renders as the board does,
+        so a tag's quiet zone and the board around it make one light region: a step between
+        them would be a second, concentric quad that the ArUco detector merges with the tag
+        and fails to decode). With patches the dots are not drawn (``points_o`` are then
+        only the points the projection helpers use); patches must not overlap.
 
     Notes
     -----
@@ -293,6 +305,8 @@ class TargetRenderer:
         noise_std: float = 0.0,
         blur_sigma: float = 0.0,
         rng: np.random.Generator | int | None = None,
+        patches: Sequence[tuple[NDArray[np.uint8], tuple[float, float, float, float]]]
+        | None = None,
     ) -> None:
         self.intrinsics = intrinsics if intrinsics is not None else CameraIntrinsics()
         if not isinstance(self.intrinsics, CameraIntrinsics):
@@ -309,7 +323,7 @@ class TargetRenderer:
             pts = np.array(points_o, dtype=np.float64).reshape(-1, 3)
             if pts.shape[0] < 1 or not np.all(np.isfinite(pts)):
                 raise ValueError("points_o must be a finite (N, 3) array, N >= 1")
-            if pts.shape[0] > 1:
+            if pts.shape[0] > 1 and not patches:
                 d = np.linalg.norm(pts[:, None, :2] - pts[None, :, :2], axis=2)
                 d[np.diag_indices_from(d)] = np.inf
                 i, j = np.unravel_index(int(np.argmin(d)), d.shape)
@@ -318,7 +332,18 @@ class TargetRenderer:
                         f"dots {min(i, j)} and {max(i, j)} overlap: their centres are "
                         f"{d[i, j]:.4g} m apart across the board, at most 2 dot_radius = "
                         f"{2.0 * dot_radius:.4g} m")
+        self.patches = [] if patches is None else [
+            (np.ascontiguousarray(img, dtype=np.uint8), tuple(float(v) for v in ext))
+            for img, ext in patches]
+        for img, (x0, y0, x1, y1) in self.patches:
+            if img.ndim != 2 or min(img.shape) < 2 or not (x1 > x0 and y1 > y0):
+                raise ValueError("patches: each needs a 2-D uint8 image and x1 > x0, y1 > y0")
         reach = float(np.abs(pts[:, :2]).max()) + dot_radius
+        if self.patches:
+            pz = pts[:, 2]
+            if np.any(pz != 0.0):
+                raise ValueError("patches: the points of a textured target lie on z_o = 0")
+            reach = max(max(abs(v) for v in ext) for _, ext in self.patches)
         if board_size is None:
             board_size = 0.6 if 0.6 > 2.0 * reach else 2.0 * reach + 0.1
         if not board_size > 2.0 * reach:
@@ -344,6 +369,7 @@ class TargetRenderer:
         self._renderer: Any = None
         self.model = mujoco.MjModel.from_xml_string(self.mjcf)
         self.data = mujoco.MjData(self.model)
+        self._upload_patches()
         mujoco.mj_forward(self.model, self.data)
         self._cam_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, "cam")
         self._target_body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "target")
@@ -382,7 +408,27 @@ class TargetRenderer:
             f'      <geom name="dot{i}" type="cylinder" size="{self.dot_radius:.12g} {dz}" '
             f'pos="{X:.12g} {Y:.12g} {dz if Z == 0.0 else f"{Z + dz:.12g}"}" '
             f'rgba="{g(dot_gray)} 1"/>'
-            for i, (X, Y, Z) in enumerate(self.points_o))
+            for i, (X, Y, Z) in enumerate(self.points_o)) if not self.patches else ""
+        assets = ""
+        for i, (img, (x0, y0, x1, y1)) in enumerate(self.patches):
+            # front face (z_o = 0, normal -z_o: triangles wound clockwise in x-y) and a
+            # back face dz behind it (MuJoCo needs a volume for the mesh's convex hull);
+            # texcoord (0, 0) is the image's first row and column
+            v = (f"{x0:.12g} {y0:.12g} 0 {x1:.12g} {y0:.12g} 0 {x1:.12g} {y1:.12g} 0 "
+                 f"{x0:.12g} {y1:.12g} 0 {x0:.12g} {y0:.12g} {dz} {x1:.12g} {y0:.12g} {dz} "
+                 f"{x1:.12g} {y1:.12g} {dz} {x0:.12g} {y1:.12g} {dz}")
+            assets += (
+                f'    <texture name="patch{i}" type="2d" builtin="flat" width="{img.shape[1]}"'
+                f' height="{img.shape[0]}" rgb1="1 1 1" rgb2="1 1 1"/>\n'
+                f'    <material name="patch{i}" texture="patch{i}" rgba="{g(board_gray)} 1" '
+                f'specular="0" shininess="0"/>\n'
+                f'    <mesh name="patch{i}" vertex="{v}" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 '
+                f'0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" '
+                f'texcoord="0 0 1 0 1 1 0 1 0 0 1 0 1 1 0 1"/>\n')
+            dots += (f'\n      <geom name="patch{i}" type="mesh" mesh="patch{i}" '
+                     f'material="patch{i}" contype="0" conaffinity="0"/>')
+        if assets:
+            assets = f"  <asset>\n{assets}  </asset>\n"
         return f"""<mujoco model="vsasfm_target">
   <statistic extent="1" center="0 0 0"/>
   <visual>
@@ -391,7 +437,7 @@ class TargetRenderer:
     <headlight active="1" ambient="{g(ambient)}" diffuse="{g(diffuse)}" specular="0 0 0"/>
     <map znear="0.005" zfar="50"/>
   </visual>
-  <worldbody>
+{assets}  <worldbody>
     <body name="target" pos="{p[0]:.12g} {p[1]:.12g} {p[2]:.12g}"
           quat="{q[0]:.12g} {q[1]:.12g} {q[2]:.12g} {q[3]:.12g}">
       <geom name="board" type="box" size="{board_size / 2:.12g} {board_size / 2:.12g} {bt}"
@@ -403,6 +449,17 @@ class TargetRenderer:
   </worldbody>
 </mujoco>
 """
+
+    def _upload_patches(self) -> None:
+        """Write the patch images into the model's textures (before the GL context is made,
+        which uploads them): MJCF has no in-memory texture data."""
+        for i, (img, _) in enumerate(self.patches):
+            t = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_TEXTURE, f"patch{i}")
+            adr, nc = int(self.model.tex_adr[t]), int(self.model.tex_nchannel[t])
+            n = img.size * nc
+            self.model.tex_data[adr:adr + n] = np.repeat(img.reshape(-1), nc) if nc != 4 \
+                else np.column_stack([np.repeat(img.reshape(-1, 1), 3, axis=1),
+                                      np.full((img.size, 1), 255, np.uint8)]).reshape(-1)
 
     # ------------------------------------------------------------------ poses
     def set_target_pose(self, target_wMo: ArrayLike) -> None:
