@@ -4,6 +4,9 @@
 - :mod:`vsasfm.vision.render`     -- :class:`TargetRenderer` (needs mujoco + an OpenGL backend)
 - :mod:`vsasfm.vision.tracker`    -- :class:`DotTracker`, :class:`FeatureLostError` (OpenCV)
 - :mod:`vsasfm.vision.video`      -- MP4/GIF/PNG output with overlays
+- :mod:`vsasfm.vision.tags`       -- AprilTag 36h11 board geometry (numpy only)
+- :mod:`vsasfm.vision.apriltag`   -- :class:`TagTracker`: tag textures, detection by id,
+  line-fit corner refinement (OpenCV)
 
 Only the intrinsics are imported eagerly, so ``import vsasfm.vision`` works without the
 optional ``vision`` dependencies; the other names are loaded on first access.
@@ -23,6 +26,10 @@ _LAZY = {
     "target_points": "render",
     "DotTracker": "tracker",
     "FeatureLostError": "tracker",
+    "TagTracker": "apriltag",
+    "TagLostError": "apriltag",
+    "tag_textures": "apriltag",
+    "tag_corners": "tags",
     "VideoWriter": "video",
     "draw_overlay": "video",
     "write_video": "video",

@@ -412,8 +412,10 @@ class TargetRenderer:
         assets = ""
         for i, (img, (x0, y0, x1, y1)) in enumerate(self.patches):
             # front face (z_o = 0, normal -z_o: triangles wound clockwise in x-y) and a
-            # back face dz behind it (MuJoCo needs a volume for the mesh's convex hull);
-            # texcoord (0, 0) is the image's first row and column
+            # back face dz behind it, on the board (MuJoCo needs non-coplanar vertices for
+            # the mesh's convex hull); no side faces: seen edge-on, unlit, they put dark
+            # specks on the patch's border under MSAA. texcoord (0, 0) is the image's
+            # first row and column
             v = (f"{x0:.12g} {y0:.12g} 0 {x1:.12g} {y0:.12g} 0 {x1:.12g} {y1:.12g} 0 "
                  f"{x0:.12g} {y1:.12g} 0 {x0:.12g} {y0:.12g} {dz} {x1:.12g} {y0:.12g} {dz} "
                  f"{x1:.12g} {y1:.12g} {dz} {x0:.12g} {y1:.12g} {dz}")
@@ -422,8 +424,7 @@ class TargetRenderer:
                 f' height="{img.shape[0]}" rgb1="1 1 1" rgb2="1 1 1"/>\n'
                 f'    <material name="patch{i}" texture="patch{i}" rgba="{g(board_gray)} 1" '
                 f'specular="0" shininess="0"/>\n'
-                f'    <mesh name="patch{i}" vertex="{v}" face="0 2 1 0 3 2 4 5 6 4 6 7 0 1 5 '
-                f'0 5 4 1 2 6 1 6 5 2 3 7 2 7 6 3 0 4 3 4 7" '
+                f'    <mesh name="patch{i}" vertex="{v}" face="0 2 1 0 3 2 4 5 6 4 6 7" '
                 f'texcoord="0 0 1 0 1 1 0 1 0 0 1 0 1 1 0 1"/>\n')
             dots += (f'\n      <geom name="patch{i}" type="mesh" mesh="patch{i}" '
                      f'material="patch{i}" contype="0" conaffinity="0"/>')
