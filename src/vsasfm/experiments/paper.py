@@ -268,7 +268,19 @@ def render_report(top: dict[str, Any], cfg: dict[str, Any]) -> str:
         lines += ["", "Claims with ideal sensing: " + ", ".join(
             f"{c['id']}: {({True: 'yes', False: 'no', None: 'n/a'})[c['holds']]}"
             for c in top["claims_ideal"])]
-    if any(m.get("centroid_err_mean_px") is not None for m in s.values()):
+    if any(m.get("corner_err_median_px") is not None for m in s.values()):
+        lines += ["", "## Detected tag corners vs their exact projections (px)", "",
+                  "AprilTag corners (detected by id and corner index, refined by line fits) "
+                  "against the pinhole projections of the tag corners, over every frame.", "",
+                  "| run | frames | median | mean | max | full-frame searches |",
+                  "|---|---|---|---|---|---|"]
+        for name, m in s.items():
+            lines.append(f"| {name} | {_fmt(m.get('frames'))} | "
+                         f"{_fmt(m.get('corner_err_median_px'))} | "
+                         f"{_fmt(m.get('centroid_err_mean_px'))} | "
+                         f"{_fmt(m.get('centroid_err_max_px'))} | "
+                         f"{_fmt(m.get('full_frame_searches'))} |")
+    elif any(m.get("centroid_err_mean_px") is not None for m in s.values()):
         lines += ["", "## Tracked centroids vs exact projections of the dot centres (px)", "",
                   "Against the projection of each dot's centre (what the loop takes as truth: "
                   "the perspective bias of a disk's centroid is included) and against the exact "
