@@ -302,3 +302,42 @@ def test_no_tag_in_the_first_image_is_a_sensing_error(monkeypatch) -> None:
                         lambda self, wMc: np.full((H, W), 200, dtype=np.uint8))
     with pytest.raises(SensingError, match="first frame.*tag 0"):
         simulate(_img_cfg(0.3))
+
+
+def test_resolved_tag_config_round_trips_through_toml() -> None:
+    import tomllib
+
+    from vsasfm.sim.config import defaults, merge, to_toml
+
+    cfg = load(overrides=['scene.target="apriltag"', "scene.tag_ids=[9, 2, 30]",
+                          "scene.tag_size_m=0.08", "scene.tag_spacing_m=0.03"])
+    back = merge(defaults(), tomllib.loads(to_toml(cfg)))
+    assert back == cfg
+    assert back["scene"]["tag_ids"] == [9, 2, 30]
+    assert all(type(i) is int for i in back["scene"]["tag_ids"])
+    assert typed(back).scene.tag_ids == (9, 2, 30)
+    np.testing.assert_array_equal(target_points(typed(back).scene),
+                                  tag_corners([9, 2, 30], 0.08, 0.03))
+
+
+@needs_render
+def test_fast_image_engine_matches_the_stepped_engine_on_tags() -> None:
+    from vsasfm.sim.simulator import simulate
+
+    fast = simulate(_img_cfg(0.5, 'run.case="case1"'))
+    ref = simulate(_img_cfg(0.5, 'run.case="case1"', 'run.engine="reference"'))
+    assert fast.extras.get("engine") == "fast+image"
+    for c in ref.trace:
+        np.testing.assert_allclose(fast.trace[c], ref.trace[c], rtol=1e-9, atol=1e-9)
+    assert fast.summary["corner_err_median_px"] == ref.summary["corner_err_median_px"]
+
+
+@needs_render
+def test_paper_report_has_the_tag_corner_table(tmp_path) -> None:
+    from vsasfm.experiments.paper import run_paper
+
+    run_paper(_img_cfg(0.3), tmp_path / "p", runs=("case0",), figures=False)
+    rep = (tmp_path / "p" / "report.md").read_text()
+    assert "## Detected tag corners vs their exact projections (px)" in rep
+    assert "Tracked centroids" not in rep
+    assert (tmp_path / "p" / "case0" / "camera.mp4").is_file()
