@@ -37,11 +37,11 @@ black border is located to sub-pixel precision along perpendicular intensity pro
 (the coverage-integral edge position of an anti-aliased step), a line is fitted to each
 side and the corners are the intersections of consecutive lines (a line stays a line
 through a pinhole camera). Measured on rendered 640x480 frames
-(``benchmarks/bench_vision.py --target apriltag``): OpenCV's ``CORNER_REFINE_SUBPIX`` is
-biased ~0.1 px toward the inside of the corner wedge (median 0.18 px), its
-``CORNER_REFINE_APRILTAG`` is accurate once its half-pixel convention is undone (median
-0.12 px) but costs ~13 ms per frame, the line fit is both accurate and fast (numbers in
-README.md).
+(``benchmarks/bench_vision.py --target apriltag``, corner error median / max, CPU time):
+the line fit 0.004 / 0.06 px, 2.8 ms per frame with the detection; OpenCV's
+``CORNER_REFINE_SUBPIX`` 0.15 / 0.37 px (biased ~0.07 px per axis toward the inside of the
+corner's wedge), 1.4 ms; its ``CORNER_REFINE_APRILTAG`` 0.08 / 0.72 px once its
+half-pixel convention is undone, 2.8 ms, 56 ms with image noise (table in README.md).
 
 Between frames the detector runs on a crop around the prediction (previous corners +
 their last displacement, plus a margin); when a tag is not found there, on the whole

@@ -1,4 +1,4 @@
-"""Offscreen CPU rendering of the N-dot target with MuJoCo (what the camera sees).
+"""Offscreen CPU rendering of the N-dot (or textured) target with MuJoCo (what the camera sees).
 
 The scene is built in memory as MJCF: a light-grey board whose front face is the target
 plane ``z_o = 0``, one dark disk of radius ``dot_radius`` centred on each target point
@@ -16,6 +16,13 @@ moved back to ``z_o = max_i z_i`` (the choice that keeps every dot visible and l
 board at ``z_o = 0`` for every target with no point behind that plane, the square's
 included: its MJCF, hence its pixels, are today's). A disk standing off the board can
 occlude another one in an oblique view: that is what a real camera would see.
+
+Textured targets. With ``patches`` (e.g. AprilTags, :mod:`vsasfm.vision.apriltag`) the
+board carries textured squares instead of dots: each is a thin mesh whose front face lies
+in ``z_o = 0`` with explicit texture coordinates (the image's row 0 along ``y_o = y0``, so
+it is upright as seen from the desired pose), its texture written into the compiled model
+before the GL context uploads it (MJCF has no in-memory texture data), modulated by the
+board's albedo so that the tag's quiet zone and the board are one light region.
 
 Camera frames. Ours (``C``, ViSP's): ``z`` forward, ``x`` right, ``y`` down. MuJoCo's camera
 (``M``) looks along its ``-z`` axis with ``y`` up and ``x`` right, so ``cRm = diag(1, -1, -1)``
