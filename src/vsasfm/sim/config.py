@@ -341,9 +341,11 @@ def _resolve_file_paths(data: dict[str, Any], folder: Path) -> None:
 def check_target(sc: Mapping[str, Any]) -> None:
     """The target keys of ``[scene]``: one geometry key per ``scene.target``, a sound geometry.
 
-    Each target kind reads one key (:data:`TARGET_KEYS`); the keys of the other kinds must be
-    left unset (``[]``; ``side_m`` at its default, since a resolved configuration always
-    carries it), so that a configuration never holds a geometry that is silently ignored.
+    Each target kind reads one key (:data:`TARGET_KEYS`; ``apriltag`` the three
+    :data:`TAG_KEYS`); the keys of the other kinds must be left unset (``[]``; ``side_m`` and
+    the tag keys at their defaults, since a resolved configuration always carries them), so
+    that a configuration never holds a geometry that is silently ignored. An ``apriltag``
+    target is checked by :func:`check_tags`.
     A ``points`` target needs ``N >= 3`` points, no two closer than :data:`POINT_TOL_M`, not
     all within :data:`POINT_TOL_M` of one line: collinear points leave the rotation about
     their line unobservable (the interaction matrix has rank < 6 at every pose), so no
