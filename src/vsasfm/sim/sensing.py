@@ -240,7 +240,10 @@ class ImageSensor(FrameSensor):
         """Distances (px) of the tracked centroids to the projections of the dot centres
         (``centroid_err_*``: what the loop sees as measurement error, perspective bias
         included) and to the exact centroids of the projected disks (``tracker_err_*``: the
-        tracker's own accuracy)."""
+        tracker's own accuracy). For an AprilTag target both are the distances of the
+        detected corners to their exact projections, plus ``corner_err_median_px`` (over
+        every corner of every frame) and ``full_frame_searches`` (frames where the predicted
+        crop did not contain every tag)."""
         if not self.errors_px:
             return {"centroid_err_mean_px": None, "centroid_err_max_px": None, "frames": 0}
         e = np.concatenate(self.errors_px)
