@@ -122,13 +122,24 @@ def ratio(a: Any, b: Any) -> float | None:
     return None if fa is None or fb is None or fb == 0 else fa / fb
 
 
+class _Figures:
+    """``subplots``/``close`` on :class:`matplotlib.figure.Figure` objects, without pyplot (the
+    caller's matplotlib backend is left alone)."""
+
+    @staticmethod
+    def subplots(nrows: int = 1, ncols: int = 1, figsize: Any = None, **kw: Any) -> Any:
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=figsize)
+        return fig, fig.subplots(nrows, ncols, **kw)
+
+    @staticmethod
+    def close(fig: Any) -> None:
+        """Nothing to release: a Figure without pyplot is not registered anywhere."""
+
+
 def _plt() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    return _Figures
 
 
 def save_fig(ctx: Ctx, fig: Any, name: str) -> None:
