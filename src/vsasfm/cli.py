@@ -57,9 +57,11 @@ class _Progress:
             self._last = now
             self.bar.refresh()
 
-    def close(self) -> None:
-        self.bar.n = self.bar.total
-        self.bar.refresh()
+    def close(self, ok: bool = True) -> None:
+        """Close the bar; ``ok``: show it complete (an error leaves it as it is, or unshown)."""
+        if ok:
+            self.bar.n = self.bar.total
+            self.bar.refresh()
         self.bar.close()
 
 
@@ -80,71 +82,125 @@ def _base_config(args: argparse.Namespace) -> dict[str, Any]:
 
 def cmd_paper(args: argparse.Namespace) -> int:
     cfg = _base_config(args)
-    from .experiments.paper import PAPER_RUNS, run_paper
+    from .experiments.paper import PAPER_RUNS, claim_verdict, run_paper
 
     out = Path(args.out)
     prog = _Progress(len(PAPER_RUNS))
     try:
-        top = run_paper(cfg, out, progress=prog, compare_ideal=not args.no_ideal)
-    finally:
-        prog.close()
+        top = run_paper(cfg, out, progress=prog, compare_ideal=not args.no_ideal,
+                        force=args.force)
+    except BaseException:
+        prog.close(ok=False)
+        raise
+    prog.close()
+    for name, m in top["runs"].items():
+        if m.get("end_reason") not in ("completed", "converged"):
+            print(f"{name}: ended early: {_end_text(m)}")
     for c in top["claims"]:
-        h = {True: "holds", False: "DOES NOT HOLD", None: "n/a"}[c["holds"]]
-        print(f"claim {c['id']}: {h:13s} {c['claim']}")
+        print(f"claim {c['id']}: {claim_verdict(c):13s} {c['claim']}")
     print(f"results: {out}/  figures: {out}/figures/  report: {out}/report.md")
     return 0
+
+
+def _end_text(summary: dict[str, Any]) -> str:
+    """``joint_limit at 0.95 s (detail)`` of a run summary."""
+    t = summary.get("t_end_s")
+    detail = summary.get("end_detail") or ""
+    return (f"{summary.get('end_reason')} at {_num(t)} s"
+            + (f" ({detail})" if detail else ""))
+
+
+def _num(x: Any) -> str:
+    return "n/a" if x is None else f"{x:.3g}" if isinstance(x, float) else str(x)
+
+
+#: The top-level entries of a ``vsasfm run`` output.
+RUN_FILES = ("trace.csv", "summary.json", "config.toml", "figures")
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     from .experiments.io import save_run
     from .experiments.metrics import run_metrics
+    from .outdir import output_folder
+    from .sim.config import ConfigError
 
     if args.from_sweep:
+        if args.config is not None or args.set:
+            raise ConfigError("--from-sweep: replays the sweep's saved run configuration; "
+                              "a CONFIG file or --set cannot be combined with it (allowed: "
+                              "--from-sweep DIR --run ID [--out DIR])")
         if args.run is None:
-            from .sim.config import ConfigError
-
             raise ConfigError("--run: required with --from-sweep (a run_id of the sweep)")
         from .campaign.driver import replay
+        from .campaign.store import run_record
 
-        res = replay(Path(args.from_sweep), args.run, None)
-        cfg = res.config
+        run_record(Path(args.from_sweep), args.run)  # validated before the folder is made
+        with output_folder(args.out, "run", args.force, entries=RUN_FILES) as stage:
+            res = replay(Path(args.from_sweep), args.run, None)
+            cfg = res.config
+            summary = _write_run(stage, res, cfg, save_run, run_metrics)
     else:
         if args.config is None:
-            from .sim.config import ConfigError
-
             raise ConfigError("CONFIG: a configuration file (or --from-sweep DIR --run ID) "
                               "is required")
+        if args.run is not None:
+            raise ConfigError("--run: goes with --from-sweep (allowed: CONFIG [--set ...] "
+                              "or --from-sweep DIR --run ID)")
         from .sim.config import load
         from .sim.simulator import simulate
 
         cfg = load(args.config, args.set)
-        prog = _Progress(1)
-        try:
-            res = simulate(cfg, progress=lambda k, n: prog(cfg["run"]["case"], k, n))
-        finally:
+        with output_folder(args.out, "run", args.force, entries=RUN_FILES) as stage:
+            prog = _Progress(1)
+            try:
+                res = simulate(cfg, progress=lambda k, n: prog(cfg["run"]["case"], k, n))
+            except BaseException:
+                prog.close(ok=False)
+                raise
             prog.close()
-    summary = dict(res.summary)
-    summary.update(run_metrics(res.trace, cfg["gains"]))
+            summary = _write_run(stage, res, cfg, save_run, run_metrics)
     out = Path(args.out)
-    save_run(out, res.trace, summary, cfg, cfg["run"]["control_hz"] // cfg["run"]["log_hz"])
-    from .experiments.figures import run_figures
-
-    run_figures(out)
-    print(f"{summary['run']}: end_reason={summary['end_reason']} nu_final={summary['nu_final']:.3g}"
-          f" z_settle_s={summary['z_settle_s']}  -> {out}/")
+    end = ("" if summary["end_reason"] in ("completed", "converged")
+           else f" (ended early: {_end_text(summary)})")
+    print(f"{summary['run']}: end_reason={summary['end_reason']}{end} "
+          f"nu_final={_num(summary.get('nu_final'))} z_settle_s={_num(summary.get('z_settle_s'))}"
+          f"  -> {out}/")
     return 0
 
 
-def cmd_plot(args: argparse.Namespace) -> int:
-    d = Path(args.run_dir)
-    if (d / "summary.json").is_file() and (d / "case1").is_dir():
-        from .experiments.paper import make_figures
-
-        paths = make_figures(d)
-    else:
+def _write_run(stage: Path, res: Any, cfg: dict[str, Any], save_run: Any,
+               run_metrics: Any) -> dict[str, Any]:
+    """Write one run (trace, summary, config, figures) into ``stage``; its summary."""
+    summary = dict(res.summary)
+    summary.update(run_metrics(res.trace, cfg["gains"]))
+    save_run(stage, res.trace, summary, cfg, cfg["run"]["control_hz"] // cfg["run"]["log_hz"])
+    if len(res.trace["t"]) >= 2:  # a run that ended at its first tick has nothing to draw
         from .experiments.figures import run_figures
 
-        paths = run_figures(d)
+        run_figures(stage)
+    return summary
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from .experiments.io import check_results_folder
+    from .outdir import adopt
+    from .sim.config import ConfigError
+
+    d = Path(args.run_dir)
+    kind = check_results_folder(d)
+    try:
+        if kind == "paper":
+            from .experiments.paper import make_figures
+
+            paths = make_figures(d)
+        else:
+            from .experiments.figures import run_figures
+
+            paths = run_figures(d)
+    except KeyError as exc:  # a trace without a column a figure needs
+        raise ConfigError(f"run_dir: {d}: a trace lacks the column {exc.args[0]!r} that a "
+                          "figure needs") from None
+    adopt(d, ["figures"])
     print(f"{len(paths)} files written to {d / 'figures'}")
     return 0
 
@@ -173,6 +229,10 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
+_FORCE_HELP = ("write into a non-empty folder that is not a vsasfm output of this kind (or "
+               "replace a sweep): only vsasfm's own files are replaced, never a user's")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="vsasfm",
@@ -198,6 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
     pp.add_argument("--set", action="append", metavar="KEY=VALUE",
                     help="override a configuration key, e.g. --set gains.k_sigma=0.5")
     pp.add_argument("--out", default="out/paper", help="output directory (default: out/paper)")
+    pp.add_argument("--force", action="store_true", help=_FORCE_HELP)
     pp.add_argument("--no-ideal", action="store_true",
                     help="do not also simulate the runs with ideal sensing for comparison "
                          "(done by default when --sensing is not ideal or --plant is mujoco)")
@@ -209,6 +270,7 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--from-sweep", type=Path, default=None, help="a sweep output directory")
     pr.add_argument("--run", default=None, help="run_id to replay (with --from-sweep)")
     pr.add_argument("--out", default="out/run", help="output directory (default: out/run)")
+    pr.add_argument("--force", action="store_true", help=_FORCE_HELP)
     pr.set_defaults(func=cmd_run)
 
     pl = sub.add_parser("plot", help="draw figures from saved results (no re-simulation)")
@@ -226,6 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "one per core)")
     ps.add_argument("--scheduler", default=None, help="tcp://HOST:PORT of an existing cluster")
     ps.add_argument("--resume", action="store_true", help="skip runs already done")
+    ps.add_argument("--force", action="store_true", help=_FORCE_HELP)
     ps.set_defaults(func=cmd_sweep)
 
     pc = sub.add_parser("scenarios", help="list the shipped scenarios")

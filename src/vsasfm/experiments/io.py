@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import ConfigError
 from ..features.points import FloatArray
 from ..sim.config import to_toml
 
@@ -87,3 +88,68 @@ def load_run(run_dir: Path) -> tuple[dict[str, FloatArray], dict[str, Any], dict
     summary = json.loads((run_dir / "summary.json").read_text())
     config = tomllib.loads((run_dir / "config.toml").read_text())
     return trace, summary, config
+
+
+def _bad(d: Path, what: str) -> ConfigError:
+    return ConfigError(f"run_dir: {d}: {what} (allowed: a `vsasfm paper` or `vsasfm run` "
+                       "output folder)")
+
+
+def _check_run_folder(d: Path) -> None:
+    """A run folder whose three files are present and readable, with a trace to draw."""
+    for f in ("trace.csv", "summary.json", "config.toml"):
+        if not (d / f).is_file():
+            raise _bad(d, f"missing {f}")
+    try:
+        summary = json.loads((d / "summary.json").read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise _bad(d, f"summary.json is damaged ({type(exc).__name__})") from None
+    if not isinstance(summary, dict):
+        raise _bad(d, "summary.json is not a JSON object")
+    try:
+        tomllib.loads((d / "config.toml").read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise _bad(d, f"config.toml is damaged ({type(exc).__name__})") from None
+    try:
+        trace = read_trace_csv(d / "trace.csv")
+    except (UnicodeDecodeError, ValueError, IndexError) as exc:
+        raise _bad(d, f"trace.csv is damaged ({type(exc).__name__})") from None
+    if "t" not in trace or "nu" not in trace:
+        raise _bad(d, "trace.csv has no 't' and 'nu' columns")
+    if len(trace["t"]) < 2:
+        raise _bad(d, f"trace.csv has {len(trace['t'])} row(s), nothing to draw (the run "
+                   "ended at its start)")
+
+
+def check_results_folder(d: Path) -> str:
+    """``"paper"`` or ``"run"``: the kind of a results folder that can be plotted, checked
+    (files present and readable, traces numeric) before anything is drawn; otherwise a
+    one-line :class:`~vsasfm.errors.ConfigError` naming the folder and what is wrong."""
+    d = Path(d)
+    if not d.exists():
+        raise ConfigError(f"run_dir: no such folder {str(d)!r}")
+    if not d.is_dir():
+        raise _bad(d, "is a file")
+    from ..outdir import read_marker
+
+    m = read_marker(d)
+    kind = m["kind"] if m else ("paper" if (d / "case1").is_dir() else "run")
+    if kind not in ("paper", "run"):
+        raise _bad(d, f"a vsasfm {kind} output has no such figures")
+    if kind == "run":
+        _check_run_folder(d)
+        return kind
+    try:
+        top = json.loads((d / "summary.json").read_text(encoding="utf-8"))
+        tomllib.loads((d / "config.toml").read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise _bad(d, f"missing {Path(str(exc.filename)).name}") from None
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise _bad(d, f"summary.json or config.toml is damaged ({type(exc).__name__})") from None
+    if not isinstance(top, dict) or not isinstance(top.get("runs"), dict) or not top["runs"]:
+        raise _bad(d, "summary.json has no 'runs'")
+    for name in top["runs"]:
+        if not isinstance(name, str) or "/" in name or name in (".", ".."):
+            raise _bad(d, f"summary.json names a bad run {name!r}")
+        _check_run_folder(d / name)
+    return kind

@@ -8,18 +8,25 @@ what the active term brings from what the norm law alone brings).
 
 Output directory layout: ``DIR/<run>/{trace.csv, summary.json, config.toml}``,
 ``DIR/summary.json``, ``DIR/config.toml`` (the resolved base configuration),
-``DIR/figures/*.png|pdf``, ``DIR/report.md``. Everything is written into ``DIR.partial`` and
-moved to ``DIR`` at the end, so an interrupted or failed run leaves nothing half-written.
+``DIR/figures/*.png|pdf``, ``DIR/report.md``, and the marker ``DIR/.vsasfm.json`` (kind
+``paper``). Everything is written into a hidden temporary sibling and moved to ``DIR`` at the
+end (:func:`vsasfm.outdir.output_folder`: a folder that is not a vsasfm paper output is
+refused, files vsasfm did not write are never deleted), so an interrupted or failed run
+leaves nothing half-written.
+
+Claims are judged only on runs that completed: a claim that needs a run that ended early
+(``end_reason`` other than ``completed``/``converged``) is not applicable, ``holds = None``
+with ``na_reason`` such as ``"case1 ended: joint_limit at 0.95 s"`` (:data:`CLAIM_RUNS`).
 """
 
 from __future__ import annotations
 
 import copy
-import shutil
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from ..outdir import output_folder
 from ..sim.config import to_toml
 from ..sim.scene import build_scene
 from ..sim.simulator import simulate
@@ -28,6 +35,18 @@ from .io import load_run, save_run, write_json, write_text_atomic
 from .metrics import closed_form_deviation, match_time, run_metrics
 
 PAPER_RUNS = CASES  # the six runs of Sec. IV: every case of the registry
+
+#: The top-level entries of a paper output (besides one folder per run).
+PAPER_FILES = ("summary.json", "config.toml", "figures", "report.md")
+
+#: The runs each claim is measured on (a claim needing a run that ended early is n/a).
+CLAIM_RUNS: dict[int, tuple[str, ...]] = {
+    1: ("case1", "case2"), 2: ("case0", "case1", "case2"), 3: ("case1", "case1_no_phase2"),
+    4: ("case1",), 5: ("case0",), 6: ("case0", "case1", "case2", "case3"),
+    7: ("case1", "case1_no_active")}
+
+#: End reasons of a run that completed (others: the run ended early on a fault).
+COMPLETED = ("completed", "converged")
 
 
 def _simulate_runs(
@@ -52,7 +71,7 @@ def _simulate_runs(
         s.update(run_metrics(r.trace, gains))
         s["description"] = CASE_SPECS[name].description
         summaries[name] = s
-    if "case0" in results:
+    if "case0" in results and len(results["case0"].trace["t"]):
         ref = results["case0"].trace
         nu0 = float(ref["nu"][0])
         for name in ("case1", "case2", "case3", "case1_no_phase2", "case1_no_active"):
@@ -72,20 +91,32 @@ def run_paper(
     figures: bool = True,
     runs: tuple[str, ...] = PAPER_RUNS,
     compare_ideal: bool = False,
+    force: bool = False,
 ) -> dict[str, Any]:
     """Simulate the runs, evaluate the claims, write results (if ``out_dir``) and figures.
+
+    ``out_dir`` is checked before anything is simulated (:func:`vsasfm.outdir.output_folder`,
+    ``force`` as there); a :class:`~vsasfm.errors.ConfigError` if it cannot be used.
 
     With ``compare_ideal`` (and a sensing mode other than ``ideal``) the same runs are also
     simulated with ideal sensing on the kinematic plant, and their metrics are put beside
     (``summary.json["ideal_reference"]``, a table in ``report.md``).
     """
+    if out_dir is None:
+        return _run_paper(cfg, None, progress, figures, runs, compare_ideal)
+    with output_folder(out_dir, "paper", force, entries=(*runs, *PAPER_FILES)) as stage:
+        return _run_paper(cfg, stage, progress, figures, runs, compare_ideal)
+
+
+def _run_paper(cfg: dict[str, Any], stage: Path | None,
+               progress: Callable[[str, int, int], None] | None, figures: bool,
+               runs: tuple[str, ...], compare_ideal: bool) -> dict[str, Any]:
+    """:func:`run_paper` writing (if ``stage``) into the folder ``stage``."""
     scene = build_scene(cfg)
-    video_dir = None
-    if out_dir is not None and cfg["sensing"]["mode"] == "image":
-        video_dir = Path(out_dir).with_name(Path(out_dir).name + ".video")
-        shutil.rmtree(video_dir, ignore_errors=True)
+    video_dir = stage if stage is not None and cfg["sensing"]["mode"] == "image" else None
     results, summaries = _simulate_runs(cfg, runs, scene, progress, video_dir)
-    nu0 = float(results["case0"].trace["nu"][0]) if "case0" in results else None
+    nu0 = (float(results["case0"].trace["nu"][0])
+           if "case0" in results and len(results["case0"].trace["t"]) else None)
     ideal = None
     if compare_ideal and (cfg["sensing"]["mode"] != "ideal"
                           or cfg["robot"]["plant"] != "kinematic"):
@@ -102,8 +133,8 @@ def run_paper(
         top["ideal_reference"] = ideal
         top["claims_ideal"] = evaluate_claims(ideal, {**cfg, "sensing": {**cfg["sensing"],
                                                                        "mode": "ideal"}})
-    if out_dir is not None:
-        write_outputs(Path(out_dir), results, top, cfg, figures, video_dir)
+    if stage is not None:
+        write_outputs(stage, results, top, cfg, figures)
     return top
 
 
@@ -176,37 +207,46 @@ def evaluate_claims(s: dict[str, dict[str, Any]], cfg: dict[str, Any]) -> list[d
                     f" 0-5 s: {val('case1', 'sigma2_mean_0_5s')} vs "
                     f"{val('case1_no_active', 'sigma2_mean_0_5s')}",
         "holds": z1 is not None and num(z1) < num(za)})
+    for c in out:
+        why = ended_early(s, CLAIM_RUNS[c["id"]])
+        if why:
+            c["holds"] = None
+            c["na_reason"] = why
     return out
 
 
+def ended_early(s: dict[str, dict[str, Any]], runs: tuple[str, ...]) -> str:
+    """``"case1 ended: joint_limit at 0.95 s"`` for the runs of ``runs`` (present in ``s``)
+    that did not complete, ``"; "``-joined; ``""`` if all completed."""
+    out = []
+    for r in runs:
+        m = s.get(r)
+        if m is not None and m.get("end_reason") not in COMPLETED:
+            t = m.get("t_end_s")
+            at = f" at {t:.3g} s" if isinstance(t, (int, float)) else ""
+            out.append(f"{r} ended: {m.get('end_reason')}{at}")
+    return "; ".join(out)
+
+
+def claim_verdict(c: dict[str, Any], words: tuple[str, str] = ("holds", "DOES NOT HOLD")) -> str:
+    """The verdict of a claim: ``words[0]``, ``words[1]``, ``"n/a"`` or ``"n/a (why)"``."""
+    if c["holds"] is None:
+        return f"n/a ({c['na_reason']})" if c.get("na_reason") else "n/a"
+    return words[0] if c["holds"] else words[1]
+
+
 def write_outputs(out: Path, results: dict[str, Any], top: dict[str, Any], cfg: dict[str, Any],
-                  figures: bool, video_dir: Path | None = None) -> None:
+                  figures: bool) -> None:
+    """Write the paper's results into the folder ``out`` (a stage of :func:`run_paper`)."""
     out = Path(out)
-    stage = out.with_name(out.name + ".partial")
-    if stage.exists():
-        shutil.rmtree(stage)
-    stage.mkdir(parents=True)
-    try:
-        log_every = cfg["run"]["control_hz"] // cfg["run"]["log_hz"]
-        for name, r in results.items():
-            save_run(stage / name, r.trace, top["runs"][name], r.config, log_every)
-            if video_dir is not None and (video_dir / name).is_dir():
-                for f in (video_dir / name).iterdir():
-                    shutil.move(str(f), stage / name / f.name)
-        write_json(stage / "summary.json", top)
-        write_text_atomic(stage / "config.toml", to_toml(cfg))
-        if figures:
-            make_figures(stage)
-        write_text_atomic(stage / "report.md", render_report(top, cfg))
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
-    finally:
-        if video_dir is not None:
-            shutil.rmtree(video_dir, ignore_errors=True)
-    if out.exists():
-        shutil.rmtree(out)
-    stage.rename(out)
+    log_every = cfg["run"]["control_hz"] // cfg["run"]["log_hz"]
+    for name, r in results.items():
+        save_run(out / name, r.trace, top["runs"][name], r.config, log_every)
+    write_json(out / "summary.json", top)
+    write_text_atomic(out / "config.toml", to_toml(cfg))
+    if figures and all(len(r.trace["t"]) >= 2 for r in results.values()):
+        make_figures(out)  # (a run that ended at its first tick has nothing to draw)
+    write_text_atomic(out / "report.md", render_report(top, cfg))
 
 
 def make_figures(out_dir: Path) -> list[Path]:
@@ -244,7 +284,7 @@ def render_report(top: dict[str, Any], cfg: dict[str, Any]) -> str:
              "## The paper's claims beside what was measured", "",
              "| # | claim | measured | holds |", "|---|---|---|---|"]
     for c in top["claims"]:
-        h = {True: "yes", False: "**no**", None: "n/a"}[c["holds"]]
+        h = claim_verdict(c, ("yes", "**no**"))
         lines.append(f"| {c['id']} | {c['claim']} | {c['measured']} | {h} |")
     keys = ["end_reason", "t_end_s", "nu_final", "z_settle_s", "nu_match_s", "t_phase2_s",
             "t_phase3_s", "delta_sq_at_switch", "nu_overshoot_after_switch",
@@ -266,7 +306,7 @@ def render_report(top: dict[str, Any], cfg: dict[str, Any]) -> str:
             lines.append(f"| {name} | " + " | ".join(
                 f"{_fmt(m.get(k))} / {_fmt(mi.get(k))}" for k in cmp_keys) + " |")
         lines += ["", "Claims with ideal sensing: " + ", ".join(
-            f"{c['id']}: {({True: 'yes', False: 'no', None: 'n/a'})[c['holds']]}"
+            f"{c['id']}: {claim_verdict(c, ('yes', 'no'))}"
             for c in top["claims_ideal"])]
     if any(m.get("centroid_err_mean_px") is not None for m in s.values()):
         lines += ["", "## Tracked centroids vs exact projections of the dot centres (px)", "",
