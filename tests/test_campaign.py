@@ -195,7 +195,7 @@ def test_resume_runs_only_the_missing_runs(small_sweep, tmp_path):
     src, df0 = small_sweep
     out = tmp_path / "out"
     shutil.copytree(src, out)
-    with pytest.raises(ConfigError, match="already holds a sweep"):
+    with pytest.raises(ConfigError, match="already holds a vsasfm sweep"):
         run_sweep(small_spec(), out, workers=1, progress=False)
     # an interrupted sweep: two runs lost; and one more pose draw requested
     (out / "runs" / "p00000_g000_case0.json").unlink()

@@ -215,7 +215,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from .campaign.driver import run_sweep
 
     run_sweep(args.sweep, Path(args.out), workers=args.workers, scheduler=args.scheduler,
-              resume=args.resume, progress=True)
+              resume=args.resume, progress=True, force=args.force)
     print(f"results: {args.out}/  report: {args.out}/report.md")
     return 0
 

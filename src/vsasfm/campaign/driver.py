@@ -10,25 +10,32 @@ from __future__ import annotations
 
 import logging
 import os
+import re
+import signal
+import threading
 import time
 import traceback
 import uuid
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from ..sim.config import defaults, merge
+from ..outdir import discard_created, prepare_in_place
+from ..sim.config import ConfigError, defaults, merge
 from ..sim.simulator import simulate
 from ..sim.types import RunResult
 from .plan import _batches, plan
 from .report import write_report
 from .schema import Sweep, load_sweep
 from .store import (
+    SWEEP_ENTRIES,
     _check_out_dir,
     _done_runs,
     close_session,
     consolidate,
     open_session,
+    planned_ids,
     run_record,
     write_run,
 )
@@ -50,17 +57,72 @@ def _error_rows(batch: list[dict[str, Any]], exc: BaseException | None, text: st
     return rows
 
 
+#: Seconds to wait for a scheduler to answer, then for it to have a worker.
+CONNECT_TIMEOUT_S = 10.0
+WORKER_TIMEOUT_S = 30.0
+_ADDRESS_RE = re.compile(r"^(?:(tcp|tls|ws|wss)://)?(\[[0-9A-Fa-f:]+\]|[A-Za-z0-9_.-]+):"
+                         r"(\d{1,5})$")
+
+
+def max_workers() -> int:
+    """The most LocalCluster worker processes (``--workers``): 4 per core, at least 8."""
+    return max(8, 4 * (os.cpu_count() or 1))
+
+
+def check_cluster_options(workers: int | None, scheduler: str | None) -> None:
+    """``--workers`` and ``--scheduler`` checked before anything is planned or written."""
+    if workers is not None:
+        if isinstance(workers, bool) or not isinstance(workers, int) \
+                or not 1 <= workers <= max_workers():
+            raise ConfigError(f"--workers: {workers!r} is not allowed (allowed: an integer "
+                              f">= 1 and <= {max_workers()}, 4 per core)")
+    if scheduler is not None:
+        if isinstance(scheduler, str) and re.match(r"^inproc://\S+$", scheduler):
+            return  # an in-process cluster (tests, notebooks)
+        m = _ADDRESS_RE.match(scheduler) if isinstance(scheduler, str) else None
+        if m is None or not 1 <= int(m.group(3)) <= 65535:
+            raise ConfigError(f"--scheduler: {scheduler!r} is not an address (allowed: "
+                              "tcp://HOST:PORT, PORT 1-65535, or inproc://...)")
+
+
 def _make_client(workers: int | None, scheduler: str | None) -> tuple[Any, Any, int]:
     from distributed import Client, LocalCluster
 
     if scheduler:
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ConfigError(f"--scheduler: no scheduler answered at {scheduler} within "
+                              f"{CONNECT_TIMEOUT_S:g} s ({type(exc).__name__})") from None
+        try:
+            client.wait_for_workers(1, timeout=WORKER_TIMEOUT_S)
+        except (OSError, TimeoutError) as exc:
+            client.close()
+            raise ConfigError(f"--scheduler: the scheduler at {scheduler} has no worker "
+                              f"(waited {WORKER_TIMEOUT_S:g} s; start one with `dask worker "
+                              f"{scheduler}`)") from exc
         return client, None, len(client.scheduler_info().get("workers", {}))
     n = workers or (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
                     else os.cpu_count() or 1)
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=":0", silence_logs=logging.ERROR)
+    with _sigint_ignored():  # the worker processes inherit it: Ctrl-C reaches the driver only
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=":0", silence_logs=logging.ERROR)
     return Client(cluster), cluster, n
+
+
+@contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored while the worker processes start (in the main thread only): they keep
+    the disposition, so Ctrl-C interrupts the driver, which stops them, instead of printing
+    each worker's KeyboardInterrupt traceback."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
 
 
 def run_sweep(
@@ -71,11 +133,16 @@ def run_sweep(
     resume: bool = False,
     progress: bool = True,
     report: bool = True,
+    force: bool = False,
 ) -> Any:
     """Run a sweep into ``out_dir`` and return its results as a :class:`pandas.DataFrame`.
 
-    The sweep is validated, planned (pose draws) and ``out_dir`` checked before anything
-    is written. Tasks (batches of whole pose/grid groups) run on an embedded
+    The sweep, the cluster options and ``out_dir`` (:func:`vsasfm.outdir.check_output_folder`:
+    a new or empty folder, or with ``resume`` a sweep output whose stored sweep, manifest
+    and run records are sound; ``force`` replaces a sweep output, or writes into a foreign
+    folder keeping its files) are checked, the sweep planned (pose draws) and the cluster
+    reached before anything is written; a start that fails before its first run leaves no
+    folder behind. Tasks (batches of whole pose/grid groups) run on an embedded
     ``LocalCluster`` (``workers`` processes, default one per core, one thread each) or on
     the cluster at ``scheduler`` (``"tcp://host:port"``; ``workers`` is then ignored and the
     workers need ``vsasfm`` installed). Each finished task's runs are written to
@@ -83,12 +150,14 @@ def run_sweep(
     ``results.parquet`` and, with ``report``, ``report.md`` + ``figures/``.
     """
     sweep = load_sweep(path_or_dict)
+    check_cluster_options(workers, scheduler)
+    target = _check_out_dir(Path(out_dir), sweep, resume, force)
     the_plan = plan(sweep)
-    out = Path(out_dir)
-    _check_out_dir(out, sweep, resume)
+    out = target.path
 
     runs_dir = out / "runs"
-    done = _done_runs(runs_dir)
+    done = (_done_runs(runs_dir, planned_ids(sweep)) if resume and target.state == "own"
+            else {})
     n_done = sum(1 for e in done.values() if e != "task_error")
     todo_groups = []
     for g in the_plan.groups:
@@ -106,34 +175,52 @@ def run_sweep(
         todo_groups.append({**g, "runs": runs})
     n_todo = sum(1 for g in todo_groups for r in g["runs"] if not r.get("reference_only"))
 
-    manifest, session = open_session(out, sweep, the_plan.redraws, n_done, n_todo, scheduler)
-
+    client = _make_client(workers, scheduler) if todo_groups else None
+    try:
+        prepare_in_place(out, "sweep", SWEEP_ENTRIES, force, resume)
+        manifest, session = open_session(out, sweep, the_plan.redraws, n_done, n_todo,
+                                         scheduler)
+    except BaseException:
+        _close_client(client)
+        raise
     specs = {r["run_id"]: r for r in the_plan.runs()}
     t_start = time.perf_counter()
     try:
         if todo_groups:
-            _execute(sweep, todo_groups, specs, runs_dir, workers, scheduler, progress,
-                     session, n_done)
+            _execute(sweep, todo_groups, specs, runs_dir, client, progress, session, n_done)
         session["status"] = "finished"
-    except KeyboardInterrupt:
-        session["status"] = "interrupted"
-        raise
-    finally:
+    except BaseException as exc:
+        session["status"] = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
+        if n_done == 0 and session["executed"] == 0:
+            discard_created(target)  # nothing worth keeping: a retry starts afresh
+            raise
         close_session(out, manifest, session, time.perf_counter() - t_start)
-        df = consolidate(out, sweep)
+        consolidate(out, sweep)
+        raise
+    close_session(out, manifest, session, time.perf_counter() - t_start)
+    df = consolidate(out, sweep)
     if report:
         write_report(out, df)
     return df
 
 
+def _close_client(client: Any) -> None:
+    if client is None:
+        return
+    c, cluster, _ = client
+    c.close()
+    if cluster is not None:
+        cluster.close()
+
+
 def _execute(sweep: Sweep, groups: list[dict[str, Any]], specs: dict[str, dict[str, Any]],
-             runs_dir: Path, workers: int | None, scheduler: str | None, progress: bool,
+             runs_dir: Path, made: tuple[Any, Any, int], progress: bool,
              session: dict[str, Any], n_done: int) -> None:
     from distributed import as_completed
     from tqdm import tqdm
 
     batches = _batches(groups, sweep.batch_size, len(sweep.cases))
-    client, cluster, n_workers = _make_client(workers, scheduler)
+    client, cluster, n_workers = made
     session["workers"] = n_workers
     tag = uuid.uuid4().hex[:8]
     bar = tqdm(total=sweep.n_total, initial=n_done, unit="run", desc=sweep.name,

@@ -42,13 +42,12 @@ import copy
 import itertools
 import math
 import re
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..sim.config import SCHEMA, ConfigError, defaults, merge
+from ..sim.config import SCHEMA, ConfigError, _short, defaults, merge, read_toml
 from ..sim.types import CASE_SPECS
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
@@ -64,17 +63,24 @@ class Field:
 
 _REQUIRED = object()
 
+#: The most runs of a sweep (``n_runs`` x grid points x cases): every run's resolved
+#: configuration is planned in memory first (about 5 kB each).
+MAX_RUNS = 100_000
+
 #: Keys of the ``[sweep]`` table.
 SWEEP_SCHEMA: dict[str, Field] = {
-    "name": Field(str, _REQUIRED, "sweep name", "[A-Za-z0-9_.-]+"),
-    "n_runs": Field(int, _REQUIRED, "number of initial-pose draws", "integer > 0"),
-    "seed": Field(int, 0, "sweep seed", "integer >= 0"),
+    "name": Field(str, _REQUIRED, "sweep name", "[A-Za-z0-9_.-]+, at most 100 characters"),
+    "n_runs": Field(int, _REQUIRED, "number of initial-pose draws",
+                    f"integer > 0 and <= {MAX_RUNS}"),
+    "seed": Field(int, 0, "sweep seed", "integer >= 0 and <= 2**63 - 1"),
     "cases": Field(list, _REQUIRED, "cases run for every pose and grid point",
                    "non-empty list of distinct names among " + ", ".join(CASE_SPECS)),
-    "batch_size": Field(int, 8, "runs per task (rounded up to whole groups)", "integer > 0"),
-    "retries": Field(int, 2, "Dask retries of a failing task", "integer >= 0"),
+    "batch_size": Field(int, 8, "runs per task (rounded up to whole groups)",
+                        "integer > 0 and <= 10000"),
+    "retries": Field(int, 2, "Dask retries of a failing task", "integer >= 0 and <= 100"),
     "success_nu_ratio": Field(float, 0.01, "success: nu_final < ratio * nu0", "0 < x < 1"),
-    "max_redraws": Field(int, 1000, "infeasible draws tolerated per pose", "integer > 0"),
+    "max_redraws": Field(int, 1000, "infeasible draws tolerated per pose",
+                         "integer > 0 and <= 100000"),
 }
 
 #: Top-level tables of a sweep file.
@@ -88,6 +94,14 @@ POSE_KEYS = {"scene.init_translation_m": "drawn from [domain]",
              "scene.init_rotation_deg": "drawn from [domain]"}
 
 
+def _finite_num(x: int | float) -> bool:
+    """``x`` is a finite number a float can hold (a huge integer is not)."""
+    try:
+        return math.isfinite(float(x))
+    except OverflowError:
+        return False
+
+
 def _err(key: str, msg: str) -> ConfigError:
     return ConfigError(f"{key}: {msg}")
 
@@ -96,29 +110,29 @@ def _check_field(name: str, f: Field, v: Any) -> Any:
     key = f"sweep.{name}"
     if f.type is int:
         if isinstance(v, bool) or not isinstance(v, int):
-            raise _err(key, f"expected an integer ({f.allowed}), got {v!r}")
+            raise _err(key, f"expected an integer ({f.allowed}), got {_short(v)}")
     elif f.type is float:
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise _err(key, f"expected a number ({f.allowed}), got {v!r}")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite_num(v):
+            raise _err(key, f"expected a number ({f.allowed}), got {_short(v)}")
         v = float(v)
     elif f.type is str:
         if not isinstance(v, str):
-            raise _err(key, f"expected a string ({f.allowed}), got {v!r}")
+            raise _err(key, f"expected a string ({f.allowed}), got {_short(v)}")
     elif f.type is list and not isinstance(v, list):
-        raise _err(key, f"expected a list ({f.allowed}), got {v!r}")
+        raise _err(key, f"expected a list ({f.allowed}), got {_short(v)}")
     ok = {
-        "name": lambda x: bool(_NAME_RE.match(x)),
-        "n_runs": lambda x: x > 0,
-        "seed": lambda x: x >= 0,
-        "batch_size": lambda x: x > 0,
-        "retries": lambda x: x >= 0,
+        "name": lambda x: bool(_NAME_RE.match(x)) and len(x) <= 100,
+        "n_runs": lambda x: 0 < x <= MAX_RUNS,
+        "seed": lambda x: 0 <= x <= 2**63 - 1,
+        "batch_size": lambda x: 0 < x <= 10_000,
+        "retries": lambda x: 0 <= x <= 100,
         "success_nu_ratio": lambda x: 0.0 < x < 1.0,
-        "max_redraws": lambda x: x > 0,
+        "max_redraws": lambda x: 0 < x <= 100_000,
         "cases": lambda x: (len(x) > 0 and all(isinstance(c, str) and c in CASE_SPECS for c in x)
                             and len(set(x)) == len(x)),
     }[name]
     if not ok(v):
-        raise _err(key, f"{v!r} is not allowed (allowed: {f.allowed})")
+        raise _err(key, f"{_short(v)} is not allowed (allowed: {f.allowed})")
     return list(v) if f.type is list else v
 
 
@@ -186,10 +200,7 @@ def _read_spec(path_or_dict: str | Path | Mapping[str, Any]) -> dict[str, Any]:
     p = Path(path_or_dict)
     if not p.is_file():
         raise ConfigError(f"sweep: no such file {str(p)!r}")
-    try:
-        return tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"sweep: {p} is not valid TOML ({exc})") from None
+    return read_toml(p, "sweep")
 
 
 def load_sweep(path_or_dict: str | Path | Mapping[str, Any]) -> Sweep:
@@ -203,7 +214,7 @@ def load_sweep(path_or_dict: str | Path | Mapping[str, Any]) -> Sweep:
             raise _err(k, f"unknown table (allowed: {', '.join(SWEEP_TABLES)})")
     for k in SWEEP_TABLES:
         if k in raw and not isinstance(raw[k], Mapping):
-            raise _err(k, f"expected a table, got {raw[k]!r}")
+            raise _err(k, f"expected a table, got {_short(raw[k])}")
     if "sweep" not in raw:
         raise _err("sweep", "missing table [sweep] (keys: " + ", ".join(SWEEP_SCHEMA) + ")")
 
@@ -247,7 +258,7 @@ def load_sweep(path_or_dict: str | Path | Mapping[str, Any]) -> Sweep:
         tab = dom_raw.get(k, {})
         if not isinstance(tab, Mapping):
             raise _err(f"domain.{k}", f"expected a table {{ x = [lo, hi], y = [lo, hi], "
-                       f"z = [lo, hi] }}, got {tab!r}")
+                       f"z = [lo, hi] }}, got {_short(tab)}")
         unit = "m" if k.endswith("_m") else "deg"
         axes: dict[str, tuple[float, float]] = {}
         for ax in tab:
@@ -258,8 +269,8 @@ def load_sweep(path_or_dict: str | Path | Mapping[str, Any]) -> Sweep:
             key = f"domain.{k}.{ax}"
             if (not isinstance(v, list) or len(v) != 2
                     or any(isinstance(x, bool) or not isinstance(x, (int, float))
-                           or not math.isfinite(x) for x in v)):
-                raise _err(key, f"expected [lo, hi] (2 finite numbers, {unit}), got {v!r}")
+                           or not _finite_num(x) for x in v)):
+                raise _err(key, f"expected [lo, hi] (2 finite numbers, {unit}), got {_short(v)}")
             lo, hi = float(v[0]), float(v[1])
             if lo > hi:
                 raise _err(key, f"lo > hi in {v!r} (allowed: lo <= hi)")
@@ -286,8 +297,9 @@ def load_sweep(path_or_dict: str | Path | Mapping[str, Any]) -> Sweep:
             raise _err(gkey, f"cannot be gridded ({why})")
         if SCHEMA[sec][name].type is list:
             raise _err(gkey, "list-valued keys cannot be gridded")
-        if not isinstance(vals, list) or len(vals) == 0:
-            raise _err(gkey, f"expected a non-empty list of values, got {vals!r}")
+        if not isinstance(vals, list) or not 0 < len(vals) <= 10_000:
+            raise _err(gkey, f"expected a non-empty list of at most 10000 values, got "
+                       f"{_short(vals)}")
         coerced = []
         for v in vals:
             try:
@@ -296,8 +308,14 @@ def load_sweep(path_or_dict: str | Path | Mapping[str, Any]) -> Sweep:
                 raise ConfigError(f"grid.{exc}") from None
             coerced.append(merged[sec][name])
         if len(set(map(repr, coerced))) != len(coerced):
-            raise _err(gkey, f"duplicate values in {vals!r}")
+            raise _err(gkey, f"duplicate values in {_short(vals)}")
         grid.append((key, tuple(coerced)))
+    n_points = math.prod(len(v) for _, v in grid)
+    n_total = sw["n_runs"] * n_points * len(sw["cases"])
+    if n_total > MAX_RUNS:
+        raise _err("sweep.n_runs", f"{sw['n_runs']} pose draws x {n_points} grid points x "
+                   f"{len(sw['cases'])} cases = {n_total} runs (allowed: at most {MAX_RUNS} "
+                   "runs in one sweep)")
     for point in (dict(zip([k for k, _ in grid], p, strict=True))
                   for p in itertools.product(*(v for _, v in grid))):
         try:

@@ -19,7 +19,9 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from ..outdir import Target, check_output_folder
 from ..sim.config import ConfigError, defaults
+from .plan import run_id
 from .schema import SWEEP_TABLES, Sweep, load_sweep
 
 
@@ -61,43 +63,94 @@ def _resume_compatible(stored: Mapping[str, Any], spec: Mapping[str, Any]) -> li
     return diffs
 
 
-def _done_runs(runs_dir: Path) -> dict[str, str]:
-    """``run_id -> end_reason`` of the run files present."""
-    out = {}
-    if runs_dir.is_dir():
-        for p in runs_dir.glob("*.json"):
-            try:
-                out[p.stem] = json.loads(p.read_text()).get("end_reason", "")
-            except (OSError, json.JSONDecodeError):
-                continue  # a torn file cannot exist (os.replace), but be lenient
+#: The top-level entries of a sweep output folder (recorded in its marker).
+SWEEP_ENTRIES = ("sweep.json", "manifest.json", "runs", "results.parquet", "results.csv",
+                 "report.md", "figures")
+
+
+def _read_json(path: Path, what: str) -> Any:
+    """The JSON of a file vsasfm wrote, or a one-line :class:`ConfigError` if damaged."""
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ConfigError(f"{what}: {path} is damaged ({type(exc).__name__}); restore it, "
+                          "or delete it to start that part again") from None
+
+
+def planned_ids(sweep: Sweep) -> list[str]:
+    """The run ids of ``sweep`` in plan order (without drawing the poses)."""
+    n_g = len(sweep.grid_points())
+    order = sweep.case_order()
+    return [run_id(i, g, c) for i in range(sweep.n_runs) for g in range(n_g) for c in order]
+
+
+def _done_runs(runs_dir: Path, ids: list[str] | None = None) -> dict[str, str]:
+    """``run_id -> end_reason`` of the run records present among ``ids`` (all ``*.json``
+    when ``None``). A damaged record is a :class:`ConfigError` naming it; any other file
+    in ``runs/`` (not a record of this sweep: a larger ``n_runs`` of before, a user's
+    file) is left alone and not read; vsasfm's own leftover temporary files are removed."""
+    out: dict[str, str] = {}
+    if not runs_dir.exists():
+        return out
+    if not runs_dir.is_dir():
+        raise ConfigError(f"out_dir: {runs_dir} is not a folder (allowed: the runs/ folder "
+                          "of a sweep)")
+    for p in runs_dir.glob(".*.tmp"):
+        p.unlink(missing_ok=True)  # a write of ours cut short (the record was not replaced)
+    names = ([f"{i}.json" for i in ids] if ids is not None
+             else sorted(p.name for p in runs_dir.glob("*.json")))
+    for name in names:
+        p = runs_dir / name
+        if not p.is_file():
+            continue
+        rec = _read_json(p, "run record")
+        rid = name[:-5]
+        if (not isinstance(rec, dict) or rec.get("run_id") != rid
+                or not isinstance(rec.get("end_reason"), str)):
+            raise ConfigError(f"run record: {p} is damaged (not the record of run {rid}); "
+                              "delete it to run that run again")
+        out[rid] = rec["end_reason"]
     return out
 
 
-def _check_out_dir(out: Path, sweep: Sweep, resume: bool) -> None:
+def _check_out_dir(out: Path, sweep: Sweep, resume: bool, force: bool = False) -> Target:
+    """Check the output folder of a sweep before anything is planned or written
+    (:func:`vsasfm.outdir.check_output_folder`; with ``resume``: the stored sweep, manifest
+    and run records too). Returns the checked :class:`~vsasfm.outdir.Target`."""
+    t = check_output_folder(out, "sweep", force, "keep" if resume else "refuse",
+                            entries=SWEEP_ENTRIES)
+    if not (resume and t.state == "own"):
+        return t
+    out = t.path
     sj = out / "sweep.json"
-    if sj.is_file():
-        if not resume:
-            raise ConfigError(f"out_dir: {out} already holds a sweep (pass resume=True / "
-                              f"--resume, or choose another directory)")
-        stored = json.loads(sj.read_text())
-        diffs = _resume_compatible(stored, json.loads(json.dumps(sweep.spec)))
-        if diffs:
-            raise ConfigError(f"out_dir: {out} holds a different sweep ({', '.join(diffs)} "
-                              f"differ); only sweep.n_runs, sweep.batch_size and "
-                              f"sweep.retries may change on resume")
-        mp = out / "manifest.json"
-        old = json.loads(mp.read_text()).get("base_config", {}) if mp.is_file() else {}
-        now = json.loads(json.dumps(sweep.base_config))
-        changed = [f"{sec}.{k}" for sec, vals in old.items() for k, v in vals.items()
-                   if k not in now.get(sec, {}) or now[sec][k] != v]
-        if changed:
-            raise ConfigError(f"out_dir: the resolved base configuration of {out} differs from "
-                              f"this code's ({', '.join(changed)}: the defaults changed since "
-                              f"the sweep started); resume it with the same code, or start a "
-                              f"new directory")
-    elif out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise ConfigError(f"out_dir: {out} exists and is not a sweep directory "
-                          f"(allowed: a new or empty directory, or a sweep to resume)")
+    if not sj.is_file():
+        return t  # a start that wrote nothing yet: a fresh start
+    stored = _read_json(sj, "sweep.json")
+    if not isinstance(stored, dict):
+        raise ConfigError(f"sweep.json: {sj} is damaged (not a JSON object); restore it, or "
+                          "start a new folder")
+    diffs = _resume_compatible(stored, json.loads(json.dumps(sweep.spec)))
+    if diffs:
+        raise ConfigError(f"out_dir: {out} holds a different sweep ({', '.join(diffs)} "
+                          f"differ); only sweep.n_runs, sweep.batch_size and "
+                          f"sweep.retries may change on resume")
+    mp = out / "manifest.json"
+    man = _read_json(mp, "manifest.json") if mp.is_file() else {}
+    old = man.get("base_config", {}) if isinstance(man, dict) else None
+    if not isinstance(old, dict) or not all(isinstance(v, dict) for v in old.values()) \
+            or not isinstance(man.get("sessions", []), list):
+        raise ConfigError(f"manifest.json: {mp} is damaged (no base_config/sessions); "
+                          "restore it, or start a new folder")
+    now = json.loads(json.dumps(sweep.base_config))
+    changed = [f"{sec}.{k}" for sec, vals in old.items() for k, v in vals.items()
+               if k not in now.get(sec, {}) or now[sec][k] != v]
+    if changed:
+        raise ConfigError(f"out_dir: the resolved base configuration of {out} differs from "
+                          f"this code's ({', '.join(changed)}: the defaults changed since "
+                          f"the sweep started); resume it with the same code, or start a "
+                          f"new directory")
+    _done_runs(out / "runs", planned_ids(sweep))  # damaged records: refused now
+    return t
 
 
 def write_run(runs_dir: Path, row: Mapping[str, Any], config: Any) -> None:
@@ -115,7 +168,7 @@ def open_session(out: Path, sweep: Sweep, redraws: dict[str, int], n_done: int, 
     (out / "runs").mkdir(parents=True, exist_ok=True)
     _write_json(out / "sweep.json", sweep.spec)
     manifest_path = out / "manifest.json"
-    manifest = (json.loads(manifest_path.read_text()) if manifest_path.is_file()
+    manifest = (_read_json(manifest_path, "manifest.json") if manifest_path.is_file()
                 else {"name": sweep.name, "created": _now(), "sessions": []})
     manifest.update({
         "n_pose_draws": sweep.n_runs, "n_grid_points": len(sweep.grid_points()),
@@ -149,10 +202,16 @@ def consolidate(out_dir: str | Path, sweep: Sweep | None = None) -> Any:
 
     out = Path(out_dir)
     if sweep is None:
-        sweep = load_sweep(json.loads((out / "sweep.json").read_text()))
+        sweep = _stored_sweep(out)
     recs = []
-    for p in sorted((out / "runs").glob("*.json")):
-        rec = json.loads(p.read_text())
+    for rid in planned_ids(sweep):  # records of a larger n_runs of before are not rows
+        p = out / "runs" / f"{rid}.json"
+        if not p.is_file():
+            continue
+        rec = _read_json(p, "run record")
+        if not isinstance(rec, dict):
+            raise ConfigError(f"run record: {p} is damaged (not a JSON object); delete it "
+                              "to run that run again")
         cfg = rec.pop("config", None)
         rec["overrides"] = json.dumps(_diff(cfg), sort_keys=True) if cfg else ""
         recs.append(rec)
@@ -186,6 +245,19 @@ def consolidate(out_dir: str | Path, sweep: Sweep | None = None) -> Any:
     return df
 
 
+def _stored_sweep(out: Path) -> Sweep:
+    """The sweep stored in ``out/sweep.json`` (a :class:`ConfigError` if missing/damaged)."""
+    sj = out / "sweep.json"
+    if not sj.is_file():
+        raise ConfigError(f"out_dir: {out} holds no sweep.json (allowed: a sweep output "
+                          "folder)")
+    spec = _read_json(sj, "sweep.json")
+    try:
+        return load_sweep(spec if isinstance(spec, dict) else {"": spec})
+    except ConfigError as exc:
+        raise ConfigError(f"sweep.json: {sj} is damaged ({exc})") from None
+
+
 def load_results(out_dir: str | Path) -> Any:
     """The consolidated results table of a sweep directory."""
     import pandas as pd
@@ -200,8 +272,14 @@ def load_results(out_dir: str | Path) -> Any:
 
 def run_record(out_dir: str | Path, run_id: str) -> dict[str, Any]:
     """The saved JSON of one run (row + resolved configuration)."""
-    p = Path(out_dir) / "runs" / f"{run_id}.json"
-    if not p.is_file():
+    d = Path(out_dir)
+    if not (d / "sweep.json").is_file():
+        raise ConfigError(f"--from-sweep: {d} is not a sweep output folder (no sweep.json)")
+    p = d / "runs" / f"{run_id}.json"
+    if "/" in run_id or run_id.startswith(".") or not p.is_file():
         raise ConfigError(f"run_id: no run {run_id!r} in {out_dir} (allowed: the names of "
                           f"{Path(out_dir) / 'runs'}/*.json)")
-    return json.loads(p.read_text())
+    rec = _read_json(p, "run record")
+    if not isinstance(rec, dict) or not isinstance(rec.get("config"), dict):
+        raise ConfigError(f"run record: {p} is damaged (no resolved configuration)")
+    return rec

@@ -66,12 +66,30 @@ POINT_TOL_M = 1e-3
 def _all_pos(v: list[float]) -> bool:
     return all(x > 0 for x in v)
 
+
+def _range(lo: float, hi: float, lo_open: bool = False) -> tuple[Callable[[Any], bool], str]:
+    """``lo <= x <= hi`` (``lo < x`` with ``lo_open``): a bound that keeps memory and time
+    finite (the limit is in the message)."""
+    if lo_open:
+        return (lambda x: lo < x <= hi), f"> {lo} and <= {hi}"
+    return (lambda x: lo <= x <= hi), f">= {lo} and <= {hi}"
+
+
+#: The most control ticks of one run (``run.duration_s * run.control_hz``): the trace of a
+#: run is held in memory (about 0.5 kB a tick), the paper keeps twelve; 2e6 ticks is
+#: 33 min at 1 kHz, about 1 GB of trace.
+MAX_TICKS = 2_000_000
+#: The largest integer a configuration key takes (a signed 64-bit integer).
+MAX_INT = 2**63 - 1
+#: The most points of a ``points`` target.
+MAX_POINTS = 64
+
 SCHEMA: dict[str, dict[str, Key]] = {
     "run": {
         "case": Key(str, "case1", "which controller/depth combination ([P] Sec. IV)",
                     _case_chk, _case_allowed),
         "duration_s": Key(float, 30.0, "simulated time (s)", _pos, "> 0"),
-        "control_hz": Key(int, 1000, "controller and observer rate (Hz)", _pos, "> 0"),
+        "control_hz": Key(int, 1000, "controller and observer rate (Hz)", *_range(1, 100_000)),
         "command_hz": Key(int, 100, "rate of the velocity commands to the robot (Hz); "
                           "must divide control_hz", _pos, "> 0"),
         "log_hz": Key(int, 100, "rate of the rows written to trace.csv (Hz); "
@@ -132,12 +150,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "mode": Key(str, "camera", "ideal: exact features every tick; camera: projected "
                     "at fps with noise and latency; image: rendered and tracked",
                     _mode_chk, _mode_allowed),
-        "fps": Key(float, 30.0, "camera frame rate (Hz)", _pos, "> 0"),
+        "fps": Key(float, 30.0, "camera frame rate (Hz); <= run.control_hz",
+                   *_range(0.01, 100_000)),
         "noise_px": Key(float, 0.25, "std of the pixel noise (px)", _nonneg, ">= 0"),
         "latency_ms": Key(float, 10.0, "measurement latency (ms), rounded to ticks",
-                          _nonneg, ">= 0"),
-        "width": Key(int, 640, "image width (px)", _pos, "> 0"),
-        "height": Key(int, 480, "image height (px)", _pos, "> 0"),
+                          *_range(0, 60_000)),
+        "width": Key(int, 640, "image width (px)", *_range(1, 16_384)),
+        "height": Key(int, 480, "image height (px)", *_range(1, 16_384)),
         "px": Key(float, 600.0, "focal length (px)", _pos, "> 0"),
         "py": Key(float, 600.0, "focal length (px)", _pos, "> 0"),
         "u0": Key(float, 319.5, "principal point (px)"),
@@ -185,33 +204,55 @@ def _coerce(sec: str, name: str, key: Key, value: Any) -> Any:
     full = f"{sec}.{name}"
     if key.type is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{full}: expected a number, got {value!r}")
-        value = float(value)
-        if not math.isfinite(value):
-            raise ConfigError(f"{full}: expected a finite number, got {value!r}")
+            raise ConfigError(f"{full}: expected a number, got {_short(value)}")
+        value = _finite(full, value)
     elif key.type is int:
         if isinstance(value, bool) or not isinstance(value, int):
             if isinstance(value, float) and value.is_integer():
                 value = int(value)
             else:
-                raise ConfigError(f"{full}: expected an integer, got {value!r}")
+                raise ConfigError(f"{full}: expected an integer, got {_short(value)}")
+        if abs(value) > MAX_INT:
+            raise ConfigError(f"{full}: {_short(value)} is too large (allowed: "
+                              f"{key.allowed or 'an integer'} and |x| <= 2**63 - 1)")
     elif key.type is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{full}: expected a string ({key.allowed}), got {value!r}")
+            raise ConfigError(f"{full}: expected a string ({key.allowed}), got {_short(value)}")
     elif key.type is list and key.empty_ok and isinstance(value, (list, tuple)) \
             and len(value) == 0:
         return []  # not set
     elif key.type is list and key.item_length is not None:
         n = key.item_length
-        if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{full}: expected a list of [{', '.join('x' * n)}] lists of "
-                              f"{n} numbers ({key.allowed}), got {value!r}")
+        if not isinstance(value, (list, tuple)) or len(value) > MAX_POINTS:
+            raise ConfigError(f"{full}: expected a list of at most {MAX_POINTS} "
+                              f"[{', '.join('x' * n)}] lists of {n} numbers ({key.allowed}), "
+                              f"got {_short(value)}")
         value = [_float_list(f"{full}[{i}]", v, n) for i, v in enumerate(value)]
     elif key.type is list:
         value = _float_list(full, value, key.length)
     if key.check is not None and not key.check(value):
-        raise ConfigError(f"{full}: {value!r} is not allowed (allowed: {key.allowed})")
+        raise ConfigError(f"{full}: {_short(value)} is not allowed (allowed: {key.allowed})")
     return value
+
+
+def _short(value: Any, n: int = 80) -> str:
+    """``repr(value)`` cut to ``n`` characters (a message stays one readable line)."""
+    r = repr(value)
+    if isinstance(value, int) and len(r) > n:
+        return f"an integer of {len(r)} digits"
+    return r if len(r) <= n else r[:n - 3] + "..."
+
+
+def _finite(full: str, v: Any) -> float:
+    """``v`` (an int or float) as a finite float, or a :class:`ConfigError`."""
+    try:
+        f = float(v)
+    except OverflowError:
+        raise ConfigError(f"{full}: {_short(v)} is too large for a number (allowed: finite "
+                          "numbers, |x| < 1.8e308)") from None
+    if not math.isfinite(f):
+        raise ConfigError(f"{full}: expected a finite number, got {_short(v)}")
+    return f
 
 
 def _float_list(full: str, value: Any, length: int | None) -> list[float]:
@@ -221,13 +262,14 @@ def _float_list(full: str, value: Any, length: int | None) -> list[float]:
         1 <= len(value) <= 64 if length == -1 else len(value) == length)
     if not ok:
         what = "1 to 64" if length == -1 else str(length)
-        raise ConfigError(f"{full}: expected a list of {what} numbers, got {value!r}")
+        raise ConfigError(f"{full}: expected a list of {what} numbers, got {_short(value)}")
     out = []
     for v in value:
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise ConfigError(f"{full}: expected a list of {length} finite numbers, "
-                              f"got {value!r}")
-        out.append(float(v))
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            what = "1 to 64" if length == -1 else str(length)
+            raise ConfigError(f"{full}: expected a list of {what} finite numbers, "
+                              f"got {_short(value)}")
+        out.append(_finite(full, v))
     return out
 
 
@@ -238,7 +280,7 @@ def merge(base: Mapping[str, Mapping[str, Any]], update: Mapping[str, Any]) -> d
         if sec not in SCHEMA:
             raise ConfigError(f"{sec}: unknown section (allowed: {', '.join(SCHEMA)})")
         if not isinstance(vals, Mapping):
-            raise ConfigError(f"{sec}: expected a table of keys, got {vals!r}")
+            raise ConfigError(f"{sec}: expected a table of keys, got {_short(vals)}")
         for name, value in vals.items():
             if name not in SCHEMA[sec]:
                 raise ConfigError(f"{sec}.{name}: unknown key (allowed in [{sec}]: "
@@ -261,6 +303,12 @@ def check_consistency(cfg: Mapping[str, Mapping[str, Any]]) -> None:
                               f"(got {r[k]})")
     if cfg["sensing"]["fps"] > r["control_hz"]:
         raise ConfigError("sensing.fps: must be <= run.control_hz")
+    ticks = r["duration_s"] * r["control_hz"]
+    if ticks > MAX_TICKS:
+        raise ConfigError(f"run.duration_s: {r['duration_s']:g} s at run.control_hz = "
+                          f"{r['control_hz']} Hz is {ticks:.3g} ticks (allowed: "
+                          f"duration_s * control_hz <= {MAX_TICKS} ticks, the trace is held "
+                          "in memory)")
     if cfg["robot"]["plant"] == "mujoco" and cfg["robot"]["name"] not in ("gantry", "urdf"):
         raise ConfigError("robot.plant: 'mujoco' is available for robot.name = 'gantry' or "
                           "'urdf'")
@@ -359,9 +407,37 @@ def parse_override(text: str) -> tuple[str, str, Any]:
     sec, name = lhs.strip().split(".", 1)
     try:
         value = tomllib.loads(f"v = {rhs.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, KeyError, RecursionError):
         value = rhs.strip()
     return sec, name, value
+
+
+#: The largest configuration or sweep file read (a TOML file of settings is a few kB).
+MAX_FILE_BYTES = 1_000_000
+
+
+def read_toml(p: Path, what: str) -> dict[str, Any]:
+    """The TOML file ``p`` as a dict, or a one-line :class:`ConfigError` starting with
+    ``what`` (not a readable file, larger than :data:`MAX_FILE_BYTES`, not UTF-8, not TOML)."""
+    try:
+        size = p.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ConfigError(f"{what}: {p} is {size} bytes (allowed: a TOML file of at most "
+                              f"{MAX_FILE_BYTES} bytes)")
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"{what}: cannot read {str(p)!r} ({exc.strerror})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{what}: {p} is not UTF-8 text (byte {raw[exc.start]:#04x} at "
+                          f"offset {exc.start}; allowed: a TOML file)") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{what}: {p} is not valid TOML ({exc})") from None
+    except RecursionError:
+        raise ConfigError(f"{what}: {p} is nested too deeply to be a configuration") from None
 
 
 def load(
@@ -375,10 +451,7 @@ def load(
         p = Path(path)
         if not p.is_file():
             raise ConfigError(f"config: no such file {str(p)!r}")
-        try:
-            data = tomllib.loads(p.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"config: {p} is not valid TOML ({exc})") from None
+        data = read_toml(p, "config")
         data.pop("meta", None)
         _resolve_file_paths(data, p.resolve().parent)
         cfg = merge(cfg, data)
