@@ -68,13 +68,16 @@ SWEEP_ENTRIES = ("sweep.json", "manifest.json", "runs", "results.parquet", "resu
                  "report.md", "figures")
 
 
-def _read_json(path: Path, what: str) -> Any:
+def _read_json(path: Path, what: str,
+               fix: str = "restore it, or delete it to run that run again") -> Any:
     """The JSON of a file vsasfm wrote, or a one-line :class:`ConfigError` if damaged."""
     try:
         return json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise ConfigError(f"{what}: {path} is damaged ({type(exc).__name__}); restore it, "
-                          "or delete it to start that part again") from None
+        raise ConfigError(f"{what}: {path} is damaged ({type(exc).__name__}); {fix}") from None
+
+
+_NO_FIX = "restore it, or start a new folder"
 
 
 def planned_ids(sweep: Sweep) -> list[str]:
@@ -124,8 +127,11 @@ def _check_out_dir(out: Path, sweep: Sweep, resume: bool, force: bool = False) -
     out = t.path
     sj = out / "sweep.json"
     if not sj.is_file():
+        if any((out / "runs").glob("*.json")):
+            raise ConfigError(f"sweep.json: missing in {out}, which holds run records; "
+                              "restore it, or start a new folder")
         return t  # a start that wrote nothing yet: a fresh start
-    stored = _read_json(sj, "sweep.json")
+    stored = _read_json(sj, "sweep.json", _NO_FIX)
     if not isinstance(stored, dict):
         raise ConfigError(f"sweep.json: {sj} is damaged (not a JSON object); restore it, or "
                           "start a new folder")
@@ -135,7 +141,7 @@ def _check_out_dir(out: Path, sweep: Sweep, resume: bool, force: bool = False) -
                           f"differ); only sweep.n_runs, sweep.batch_size and "
                           f"sweep.retries may change on resume")
     mp = out / "manifest.json"
-    man = _read_json(mp, "manifest.json") if mp.is_file() else {}
+    man = _read_json(mp, "manifest.json", _NO_FIX) if mp.is_file() else {}
     old = man.get("base_config", {}) if isinstance(man, dict) else None
     if not isinstance(old, dict) or not all(isinstance(v, dict) for v in old.values()) \
             or not isinstance(man.get("sessions", []), list):
@@ -168,7 +174,7 @@ def open_session(out: Path, sweep: Sweep, redraws: dict[str, int], n_done: int, 
     (out / "runs").mkdir(parents=True, exist_ok=True)
     _write_json(out / "sweep.json", sweep.spec)
     manifest_path = out / "manifest.json"
-    manifest = (_read_json(manifest_path, "manifest.json") if manifest_path.is_file()
+    manifest = (_read_json(manifest_path, "manifest.json", _NO_FIX) if manifest_path.is_file()
                 else {"name": sweep.name, "created": _now(), "sessions": []})
     manifest.update({
         "n_pose_draws": sweep.n_runs, "n_grid_points": len(sweep.grid_points()),
@@ -251,7 +257,7 @@ def _stored_sweep(out: Path) -> Sweep:
     if not sj.is_file():
         raise ConfigError(f"out_dir: {out} holds no sweep.json (allowed: a sweep output "
                           "folder)")
-    spec = _read_json(sj, "sweep.json")
+    spec = _read_json(sj, "sweep.json", _NO_FIX)
     try:
         return load_sweep(spec if isinstance(spec, dict) else {"": spec})
     except ConfigError as exc:
