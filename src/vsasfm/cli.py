@@ -296,6 +296,11 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _one_line(exc: BaseException) -> str:
+    """The message of ``exc`` on one line (a TOML or OS message may carry line breaks)."""
+    return " ".join(str(exc).split())
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -304,12 +309,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args))
     except ConfigError as exc:
-        print(f"vsasfm: error: {exc}", file=sys.stderr)
+        print(f"vsasfm: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_CONFIG
     except Exception as exc:  # known run-time failures get one line, not a traceback
         name = type(exc).__name__
         if name in ("SensingError", "RenderBackendError"):
-            print(f"vsasfm: error: {exc}", file=sys.stderr)
+            print(f"vsasfm: error: {_one_line(exc)}", file=sys.stderr)
             return 1
         raise
     except KeyboardInterrupt:

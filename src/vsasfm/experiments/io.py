@@ -6,6 +6,7 @@ import json
 import math
 import os
 import tomllib
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -111,7 +112,9 @@ def _check_run_folder(d: Path) -> None:
     except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise _bad(d, f"config.toml is damaged ({type(exc).__name__})") from None
     try:
-        trace = read_trace_csv(d / "trace.csv")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # numpy's "input contained no data": said below
+            trace = read_trace_csv(d / "trace.csv")
     except (UnicodeDecodeError, ValueError, IndexError) as exc:
         raise _bad(d, f"trace.csv is damaged ({type(exc).__name__})") from None
     if "t" not in trace or "nu" not in trace:
