@@ -280,3 +280,139 @@ def test_run_batch_measures_nu_match_against_case0_of_the_group(monkeypatch):
     groups[0]["runs"][0]["reference_only"] = True
     rows = worker_mod.run_batch(groups, 0.01)
     assert [r["case"] for r in rows] == ["case1"] and rows[0]["nu_match_s"] == expect
+
+
+# ----------------------------------------------------------------------------- issue 13
+def test_resume_with_a_damaged_store_is_one_clear_error(small_sweep, tmp_path):
+    src, _ = small_sweep
+    for damage, msg in [
+        (lambda o: (o / "runs" / "p00000_g000_case0.json").write_text("{torn"),
+         "run record: .*p00000_g000_case0.json is damaged"),
+        (lambda o: (o / "runs" / "p00000_g000_case1.json").write_text('{"run_id": "x"}'),
+         "not the record of run p00000_g000_case1"),
+        (lambda o: (o / "sweep.json").write_text("[1"), "sweep.json: .* is damaged"),
+        (lambda o: (o / "manifest.json").write_bytes(b"\xff"), "manifest.json: .* is damaged"),
+        (lambda o: (o / "sweep.json").unlink(), "sweep.json: missing"),
+    ]:
+        out = tmp_path / "out"
+        shutil.rmtree(out, ignore_errors=True)
+        shutil.copytree(src, out)
+        damage(out)
+        before = {p.name: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+        with pytest.raises(ConfigError, match=msg):
+            run_sweep(small_spec(), out, workers=1, resume=True, progress=False)
+        assert {p.name: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+
+
+def test_resume_smaller_n_runs_drops_rows_keeps_records_ignores_strays(small_sweep, tmp_path):
+    src, df0 = small_sweep
+    out = tmp_path / "out"
+    shutil.copytree(src, out)
+    (out / "runs" / "notes.txt").write_text("a user's file")
+    (out / "runs" / "other.json").write_text("not ours")
+    (out / "runs" / ".p00000_g000_case0.json.123.tmp").write_text("{torn")  # a cut write
+    df = run_sweep(small_spec(1), out, workers=1, resume=True, progress=False)
+    assert len(df) == 2 and set(df["pose_index"]) == {0}  # the old rows of pose 1: dropped
+    assert (out / "runs" / "p00001_g000_case1.json").is_file()  # ...but kept on disk
+    assert (out / "runs" / "notes.txt").read_text() == "a user's file"
+    assert not list((out / "runs").glob(".*.tmp"))
+    df = run_sweep(small_spec(2), out, workers=1, resume=True, progress=False)
+    assert len(df) == len(df0)  # growing back: nothing was lost, nothing re-run
+    assert json.loads((out / "manifest.json").read_text())["sessions"][-1]["executed"] == 0
+
+
+def test_sweep_options_checked_before_anything(tmp_path, monkeypatch):
+    from vsasfm.campaign import driver
+
+    out = tmp_path / "out"
+    for kw, msg in [({"workers": -1}, "--workers: -1 is not allowed"),
+                    ({"workers": 10**6}, "--workers"),
+                    ({"scheduler": "tcp://nohost"}, "--scheduler: 'tcp://nohost' is not"),
+                    ({"scheduler": "tcp://h:99999"}, "--scheduler"),
+                    ({"scheduler": "http://h:1"}, "--scheduler")]:
+        with pytest.raises(ConfigError, match=msg):
+            run_sweep(small_spec(), out, progress=False, **kw)
+        assert not out.exists()
+    monkeypatch.setattr(driver, "CONNECT_TIMEOUT_S", 2.0)
+    with pytest.raises(ConfigError, match="no scheduler answered at tcp://127.0.0.1:1 "
+                                          "within 2 s"):
+        run_sweep(small_spec(), out, scheduler="tcp://127.0.0.1:1", progress=False)
+    assert list(tmp_path.iterdir()) == []  # and a retry is not blocked
+
+
+def test_scheduler_without_workers_is_a_message_in_bounded_time(tmp_path, monkeypatch):
+    from distributed import LocalCluster
+
+    from vsasfm.campaign import driver
+
+    monkeypatch.setattr(driver, "WORKER_TIMEOUT_S", 1.0)
+    out = tmp_path / "out"
+    with LocalCluster(n_workers=0, processes=False, dashboard_address=":0") as cluster:
+        with pytest.raises(ConfigError, match="has no worker"):
+            run_sweep(small_spec(), out, scheduler=cluster.scheduler_address, progress=False)
+    assert not out.exists()
+
+
+def test_interrupt_loses_nothing_and_resume_completes(tmp_path, monkeypatch):
+    from distributed import LocalCluster
+
+    from vsasfm.campaign import driver
+
+    real = driver.write_run
+    calls = []
+
+    def write_then_interrupt(runs_dir, row, config):
+        real(runs_dir, row, config)
+        calls.append(row["run_id"])
+        if len(calls) == 2:  # after the first task (one group, two runs)
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(driver, "write_run", write_then_interrupt)
+    out = tmp_path / "out"
+    spec = small_spec(3)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                      dashboard_address=":0") as cluster:
+        with pytest.raises(KeyboardInterrupt):
+            run_sweep(spec, out, scheduler=cluster.scheduler_address, progress=False)
+        kept = sorted(p.name for p in (out / "runs").glob("*.json"))
+        assert kept == sorted(f"{c}.json" for c in calls)
+        man = json.loads((out / "manifest.json").read_text())
+        assert man["sessions"][-1]["status"] == "interrupted"
+        monkeypatch.undo()
+        df = run_sweep(spec, out, scheduler=cluster.scheduler_address, resume=True,
+                       progress=False)
+    assert len(df) == 6
+    assert json.loads((out / "manifest.json").read_text())["sessions"][-1]["executed"] == 4
+
+
+def test_worker_processes_start_with_sigint_ignored():
+    import signal
+
+    from vsasfm.campaign.driver import _sigint_ignored
+
+    before = signal.getsignal(signal.SIGINT)
+    with _sigint_ignored():
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    assert signal.getsignal(signal.SIGINT) is before
+
+
+def test_force_replaces_a_sweep_and_a_failed_start_leaves_no_folder(small_sweep, tmp_path,
+                                                                     monkeypatch):
+    from vsasfm.campaign import driver
+
+    src, _ = small_sweep
+    out = tmp_path / "out"
+    shutil.copytree(src, out)
+    (out / "mine.txt").write_text("user")
+
+    def no_cluster(workers, scheduler):
+        raise ConfigError("--scheduler: unreachable (test)")
+
+    monkeypatch.setattr(driver, "_make_client", no_cluster)
+    with pytest.raises(ConfigError, match="unreachable"):
+        run_sweep(small_spec(), out, workers=1, progress=False, force=True)
+    assert (out / "runs").is_dir() and (out / "mine.txt").is_file()  # nothing removed yet
+    fresh = tmp_path / "fresh"
+    with pytest.raises(ConfigError, match="unreachable"):
+        run_sweep(small_spec(), fresh, workers=1, progress=False)
+    assert not fresh.exists()

@@ -191,8 +191,8 @@ def run_sweep(
         session["status"] = "finished"
     except BaseException as exc:
         session["status"] = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
-        if n_done == 0 and session["executed"] == 0:
-            discard_created(target)  # nothing worth keeping: a retry starts afresh
+        if not any(runs_dir.glob("*.json")):
+            discard_created(target)  # no run recorded: nothing to keep, a retry starts afresh
             raise
         close_session(out, manifest, session, time.perf_counter() - t_start)
         consolidate(out, sweep)
