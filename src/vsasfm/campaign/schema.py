@@ -80,7 +80,7 @@ SWEEP_SCHEMA: dict[str, Field] = {
     "retries": Field(int, 2, "Dask retries of a failing task", "integer >= 0 and <= 100"),
     "success_nu_ratio": Field(float, 0.01, "success: nu_final < ratio * nu0", "0 < x < 1"),
     "max_redraws": Field(int, 1000, "infeasible draws tolerated per pose",
-                         "integer > 0 and <= 100000"),
+                         "integer > 0 and <= 10000"),
 }
 
 #: Top-level tables of a sweep file.
@@ -127,7 +127,7 @@ def _check_field(name: str, f: Field, v: Any) -> Any:
         "batch_size": lambda x: 0 < x <= 10_000,
         "retries": lambda x: 0 <= x <= 100,
         "success_nu_ratio": lambda x: 0.0 < x < 1.0,
-        "max_redraws": lambda x: 0 < x <= 100_000,
+        "max_redraws": lambda x: 0 < x <= 10_000,
         "cases": lambda x: (len(x) > 0 and all(isinstance(c, str) and c in CASE_SPECS for c in x)
                             and len(set(x)) == len(x)),
     }[name]

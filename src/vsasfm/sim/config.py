@@ -67,6 +67,10 @@ def _all_pos(v: list[float]) -> bool:
     return all(x > 0 for x in v)
 
 
+def _all_within(bound: float) -> Callable[[Any], bool]:
+    return lambda v: all(abs(x) <= bound for x in v)
+
+
 def _range(lo: float, hi: float, lo_open: bool = False) -> tuple[Callable[[Any], bool], str]:
     """``lo <= x <= hi`` (``lo < x`` with ``lo_open``): a bound that keeps memory and time
     finite (the limit is in the message)."""
@@ -136,9 +140,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
                         3, empty_ok=True),
         "z_star_m": Key(float, 0.5, "depth of the target at the desired pose (m)", _pos, "> 0"),
         "init_translation_m": Key(list, [-0.1, -0.1, -0.15], "initial camera position in the "
-                                  "desired camera frame (m)", None, "3 floats", 3),
+                                  "desired camera frame (m)", _all_within(100.0),
+                                  "3 floats, each |x| <= 100", 3),
         "init_rotation_deg": Key(list, [10.0, 10.0, 110.0], "initial camera rotation w.r.t. "
-                                 "the desired camera frame, theta-u (deg)", None, "3 floats", 3),
+                                 "the desired camera frame, theta-u (deg)", _all_within(360.0),
+                                 "3 floats, each |x| <= 360", 3),
         "home_q": Key(list, [0.0, -0.1, 0.4, 0.0, 0.15, 0.0], "robot configuration at the "
                       "desired pose (m, rad), one value per joint (the gantry: the camera "
                       "looks along (0, -sin q4, cos q4) of the base frame, with room to "
