@@ -179,3 +179,24 @@ def test_damaged_marker_is_not_a_vsasfm_output(tmp_path: Path) -> None:
         check_output_folder(out, "run")
     (out / MARKER).write_text(json.dumps({"kind": "run", "entries": ["../x", "x"]}))
     assert read_marker(out)["entries"] == ["x"]
+
+
+def test_outputs_from_before_markers_are_recognized(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    run.mkdir()
+    for f, text in {"trace.csv": "t,nu\n", "config.toml": "", "notes.txt": "mine",
+                    "summary.json": json.dumps({"end_reason": "completed"})}.items():
+        (run / f).write_text(text)
+    t = check_output_folder(run, "run")
+    assert t.state == "own" and "notes.txt" in t.foreign and "trace.csv" in t.owned
+    with output_folder(run, "run") as st:
+        _write(st, {"trace.csv": "new"})
+    assert (run / "notes.txt").read_text() == "mine" and not (run / "summary.json").exists()
+    paper = tmp_path / "paper"
+    (paper / "case1").mkdir(parents=True)
+    (paper / "config.toml").write_text("")
+    (paper / "summary.json").write_text(json.dumps({"runs": {"case1": {}}, "claims": []}))
+    assert check_output_folder(paper, "paper").owned == ["case1", "config.toml",
+                                                          "summary.json"]
+    with pytest.raises(ConfigError, match="vsasfm paper output, not a run output"):
+        check_output_folder(paper, "run")

@@ -74,16 +74,28 @@ def read_marker(path: str | Path) -> dict[str, Any] | None:
     return data
 
 
-def _legacy_kind(p: Path) -> str | None:
-    """Outputs written before markers existed: a sweep folder (``sweep.json`` beside
-    ``manifest.json`` and ``runs/``) is recognized, so a long sweep can still be resumed."""
+def _legacy(p: Path) -> tuple[str | None, list[str]]:
+    """``(kind, entries)`` of an output written before markers existed (``(None, [])`` if
+    it is not one): a sweep (``sweep.json`` beside ``manifest.json`` and ``runs/``, so a
+    long sweep can still be resumed), a paper (``summary.json`` with ``runs`` and
+    ``claims``, ``config.toml``) or a run (``trace.csv``, ``config.toml`` and a
+    ``summary.json`` with an ``end_reason``)."""
     if (p / "sweep.json").is_file() and (p / "manifest.json").is_file() and (p / "runs").is_dir():
-        return "sweep"
-    return None
-
-
-LEGACY_ENTRIES = {"sweep": ["sweep.json", "manifest.json", "runs", "results.parquet",
-                            "results.csv", "report.md", "figures"]}
+        return "sweep", ["sweep.json", "manifest.json", "runs", "results.parquet",
+                         "results.csv", "report.md", "figures"]
+    try:
+        top = json.loads((p / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None, []
+    if not isinstance(top, dict) or not (p / "config.toml").is_file():
+        return None, []
+    if isinstance(top.get("runs"), dict) and "claims" in top:
+        runs = [r for r in top["runs"] if isinstance(r, str) and "/" not in r
+                and r not in (".", "..") and (p / r).is_dir()]
+        return "paper", ["summary.json", "config.toml", "report.md", "figures", *runs]
+    if "end_reason" in top and (p / "trace.csv").is_file():
+        return "run", ["trace.csv", "summary.json", "config.toml", "figures"]
+    return None, []
 
 
 def _usable(arg: str, path: Path) -> tuple[Path, list[Path]]:
@@ -139,8 +151,7 @@ def check_output_folder(path: str | Path, kind: str, force: bool = False,
     if not names:
         return Target(p, kind, "empty")
     marker = read_marker(p)
-    have = marker["kind"] if marker else _legacy_kind(p)
-    recorded = (marker["entries"] if marker else LEGACY_ENTRIES.get(have or "", []))
+    have, recorded = (marker["kind"], marker["entries"]) if marker else _legacy(p)
     owned = [n for n in names if n in recorded]
     foreign = [n for n in names if n not in recorded and n != MARKER
                and _TMP_TAG not in n]

@@ -114,7 +114,8 @@ def _make_client(workers: int | None, scheduler: str | None) -> tuple[Any, Any, 
 def _sigint_ignored() -> Iterator[None]:
     """SIGINT ignored while the worker processes start (in the main thread only): they keep
     the disposition, so Ctrl-C interrupts the driver, which stops them, instead of printing
-    each worker's KeyboardInterrupt traceback."""
+    each worker's KeyboardInterrupt traceback. (A Ctrl-C during those few seconds of start-up
+    is ignored: an ignored signal is what a child process inherits across ``exec``.)"""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -267,11 +268,16 @@ def replay(out_dir: str | Path, run_id: str, dest: str | Path | None = None) -> 
     Returns the :class:`RunResult`; ``extras`` holds the recomputed ``metrics``, the saved
     ``row`` and ``matches_sweep`` (the recomputed end reason and ``nu_final`` equal the saved
     ones). With ``dest``, the run is also written there by
-    :func:`vsasfm.experiments.io.save_run` (trace, summary, config).
+    :func:`vsasfm.experiments.io.save_run` (trace, summary, config), as a ``run`` output
+    folder (:func:`vsasfm.outdir.output_folder`: a foreign folder is refused).
     """
     from ..experiments.metrics import run_metrics
 
     rec = run_record(out_dir, run_id)
+    if dest is not None:
+        from ..outdir import check_output_folder
+
+        check_output_folder(dest, "run", arg="dest")  # before simulating
     cfg = merge(defaults(), rec["config"])
     res = simulate(cfg, name=run_id)
     m = run_metrics(res.trace, cfg["gains"])
@@ -281,10 +287,12 @@ def replay(out_dir: str | Path, run_id: str, dest: str | Path | None = None) -> 
                        "matches_sweep": bool(same)})
     if dest is not None:
         from ..experiments.io import save_run
+        from ..outdir import output_folder
 
         summary = {**res.summary, "metrics": m, "sweep_dir": str(out_dir), "run_id": run_id}
-        save_run(Path(dest), res.trace, summary, cfg,
-                 cfg["run"]["control_hz"] // cfg["run"]["log_hz"])
+        with output_folder(dest, "run", arg="dest") as stage:
+            save_run(stage, res.trace, summary, cfg,
+                     cfg["run"]["control_hz"] // cfg["run"]["log_hz"])
     return res
 
 
