@@ -1,13 +1,17 @@
 """Command-line interface: a thin layer over the library (imports are lazy so --help is fast).
 
     vsasfm paper [--sensing camera|ideal|image] [--robot gantry|free] [--plant kinematic|mujoco]
-                 [--scenario NAME | --config FILE] [--set key=value ...] [--out DIR]
-    vsasfm run CONFIG.toml [--set key=value ...] [--out DIR]
-    vsasfm run --from-sweep DIR --run ID [--out DIR]
+                 [--scenario NAME | --config FILE] [--set key=value ...] [--out DIR] [--force]
+    vsasfm run CONFIG.toml [--set key=value ...] [--out DIR] [--force]
+    vsasfm run --from-sweep DIR --run ID [--out DIR] [--force]
     vsasfm plot RUN_DIR
     vsasfm bench [--json]
-    vsasfm sweep SWEEP.toml [--out DIR] [--workers N] [--scheduler ADDRESS] [--resume]
+    vsasfm sweep SWEEP.toml [--out DIR] [--workers N] [--scheduler ADDRESS] [--resume] [--force]
     vsasfm scenarios
+
+Output folders: :mod:`vsasfm.outdir` (a foreign non-empty folder is refused, exit 2;
+``--force`` replaces only vsasfm's own files). Every bad input is one line on stderr and
+exit 2 (:class:`~vsasfm.errors.ConfigError`); Ctrl-C is one line and exit 130.
 """
 
 from __future__ import annotations
@@ -119,8 +123,6 @@ RUN_FILES = ("trace.csv", "summary.json", "config.toml", "figures")
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .experiments.io import save_run
-    from .experiments.metrics import run_metrics
     from .outdir import output_folder
     from .sim.config import ConfigError
 
@@ -138,7 +140,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         with output_folder(args.out, "run", args.force, entries=RUN_FILES) as stage:
             res = replay(Path(args.from_sweep), args.run, None)
             cfg = res.config
-            summary = _write_run(stage, res, cfg, save_run, run_metrics)
+            summary = _write_run(stage, res, cfg)
     else:
         if args.config is None:
             raise ConfigError("CONFIG: a configuration file (or --from-sweep DIR --run ID) "
@@ -158,7 +160,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                 prog.close(ok=False)
                 raise
             prog.close()
-            summary = _write_run(stage, res, cfg, save_run, run_metrics)
+            summary = _write_run(stage, res, cfg)
     out = Path(args.out)
     end = ("" if summary["end_reason"] in ("completed", "converged")
            else f" (ended early: {_end_text(summary)})")
@@ -168,9 +170,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_run(stage: Path, res: Any, cfg: dict[str, Any], save_run: Any,
-               run_metrics: Any) -> dict[str, Any]:
+def _write_run(stage: Path, res: Any, cfg: dict[str, Any]) -> dict[str, Any]:
     """Write one run (trace, summary, config, figures) into ``stage``; its summary."""
+    from .experiments.io import save_run
+    from .experiments.metrics import run_metrics
+
     summary = dict(res.summary)
     summary.update(run_metrics(res.trace, cfg["gains"]))
     save_run(stage, res.trace, summary, cfg, cfg["run"]["control_hz"] // cfg["run"]["log_hz"])
