@@ -138,7 +138,11 @@ def test_logger_does_not_import_the_simulator() -> None:
             " 'vsasfm.vision', 'vsasfm.campaign'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout
-    assert eval(out) == ["vsasfm.sim.config", "vsasfm.sim.types"]
+    # sim.config validates AprilTag keys with vision.tags (NumPy only): no simulator, no
+    # engine, no renderer, no OpenCV / MuJoCo
+    assert set(eval(out)) <= {"vsasfm.sim.config", "vsasfm.sim.types", "vsasfm.vision",
+                              "vsasfm.vision.intrinsics", "vsasfm.vision.tags"}
+    assert "vsasfm.sim.config" in eval(out)
 
 
 def test_figures_keep_the_users_matplotlib_backend(tmp_path: Path) -> None:
