@@ -54,6 +54,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .control.controller import Diagnostics, SecondOrderController
+from .control.limits import JointLimitAvoidance
 from .control.switching import PHASES, Phase
 from .core import kernels as K
 from .core.pack import pack_loop, robot_kind
@@ -131,6 +132,13 @@ class ServoLoop:
     velocity_limits : bool
         Scale the integrated command uniformly into the robot's joint velocity limits
         (``robot.velocity_limits()``, when it has them; ViSP's ``saturateVelocities``).
+    acceleration_limits : bool
+        Scale ``q_ddot`` uniformly into the robot's joint acceleration limits
+        (``robot.acceleration_limits()``, when it has them).
+    joint_limit_avoidance : JointLimitAvoidance or None
+        The joint-limit avoidance in the null space of (10)
+        (:func:`vsasfm.core.kernels.joint_limit_term_into`; needs ``q`` at each tick and a
+        robot with finite ``joint_limits()``); ``None`` (default): none.
     """
 
     def __init__(
@@ -144,6 +152,8 @@ class ServoLoop:
         chi_star: ArrayLike | None = None,
         velocity_feedback: Literal["commanded", "measured"] = "commanded",
         velocity_limits: bool = True,
+        acceleration_limits: bool = True,
+        joint_limit_avoidance: JointLimitAvoidance | None = None,
     ) -> None:
         for name in ("n_dof", "nq"):
             v = getattr(robot, name, None)
@@ -189,7 +199,8 @@ class ServoLoop:
         self._kin_into = hook if callable(hook) else None
         self._cst = pack_loop(self.controller, self.observer, robot, depth_source,
                               velocity_feedback, self.s_star, self.chi_star, self.chi_hat0,
-                              velocity_limits)
+                              velocity_limits, acceleration_limits,
+                              joint_limit_avoidance)
         self._xs = np.zeros(K.loop_state_size(n, nd))
         self._wk = np.zeros(K.loop_workspace_size(n, nd))
         self._JC, self._JCd = K.given_kinematics_views(self._wk, n, nd)

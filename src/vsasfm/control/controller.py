@@ -30,6 +30,9 @@ from .laws import task_inputs
 from .switching import PHASES, Phase, SwitchingStrategy
 
 Strategy = Literal["classical", "three_phase"]
+#: ``(k_jl, rho, rho1)`` with ``k_jl = 0``: the controller alone runs no joint-limit
+#: avoidance (the loop does, :class:`vsasfm.loop.ServoLoop`)
+_NO_AVOIDANCE = np.zeros(3)
 
 
 class Diagnostics(NamedTuple):
@@ -48,6 +51,8 @@ class Diagnostics(NamedTuple):
     mu: float
     handover: float
     vel_scale: float = 1.0  # the loop's uniform scaling of the command to the velocity limits
+    acc_scale: float = 1.0  # the loop's uniform scaling of q_ddot to the acceleration limits
+    jl_weight: float = 0.0  # largest weight of the joint-limit avoidance (0: no joint near)
 
     @classmethod
     def from_vector(cls, d: FloatArray) -> Diagnostics:
@@ -55,7 +60,7 @@ class Diagnostics(NamedTuple):
         return cls(float(d[K.D_NU]), float(d[K.D_NU_DOT]), float(d[K.D_DELTA_SQ]),
                    float(d[K.D_SIGMA2]), float(d[K.D_LAM]), int(d[K.D_PHASE]),
                    float(d[K.D_RHO]), float(d[K.D_MU]), float(d[K.D_HANDOVER]),
-                   float(d[K.D_VSCALE]))
+                   float(d[K.D_VSCALE]), float(d[K.D_ASCALE]), float(d[K.D_JLW]))
 
 
 class ControlOutput(NamedTuple):
@@ -119,9 +124,12 @@ class SecondOrderController:
             raise ValueError(f"phase: must be a Phase (1, 2 or 3) or None, got {phase!r}") from None
         p, ps, c, qd, JC, JCd = task_inputs(s, chi_hat, q, q_dot, robot, s_star)
         strat, skip2 = strategy_code(self)
+        n = qd.shape[0]
         qdd, ph_out, diag = K.controller_eval(p, c, qd, ps, int(ph), strat, skip2,
                                               self.gains.packed, JC, JCd,
-                                              robot_kind(robot) == K.ROBOT_FREE)
+                                              robot_kind(robot) == K.ROBOT_FREE, qd,
+                                              _NO_AVOIDANCE, np.full(n, -np.inf),
+                                              np.full(n, np.inf))
         if not np.all(np.isfinite(qdd)):
             raise NumericalFault("controller produced a non-finite q_ddot")
         d = Diagnostics.from_vector(diag)

@@ -25,6 +25,7 @@ kernel                                 formula
 :func:`norm_singularity`               the guard of (10) near its singularity (``mu``, ``h``)
 :func:`active_term_into`               [P] Eq. (8) summed over the points (Sec. IV)
 :func:`alignment_into`, :func:`r_align_into`  ``delta = P_e e_dot``, [P] Eq. (15)
+:func:`joint_limit_term_into`          joint-limit avoidance in ``r`` of (10)
 :func:`controller_core`                the controller of Sec. III-C (phase, law, r of (16))
 :func:`loop_tick_core`                 one tick of :class:`vsasfm.loop.ServoLoop`
 :func:`run_ticks`                      the fused multi-rate simulation (kinematic plant)
@@ -84,15 +85,18 @@ VELFB_COMMANDED, VELFB_MEASURED = 0, 1
 #: diagnostics vector written by the controller (the singularity guard of (10) last:
 #: ``rho``, ``mu`` and the hand-over weight ``h`` of :func:`norm_singularity`)
 (D_NU, D_NU_DOT, D_DELTA_SQ, D_SIGMA2, D_LAM, D_PHASE, D_RHO, D_MU, D_HANDOVER,
- D_VSCALE, D_SIZE) = range(11)
+ D_VSCALE, D_ASCALE, D_JLW, D_SIZE) = range(13)
 
 #: loop constants ``cst``: gains, observer, codes, robot, then s* (2N), chi* (N), chi_hat0 (N),
-#: the joint velocity limits (n; used when ``cst[C_VLIM] != 0``)
+#: the joint velocity limits (n; used when ``cst[C_VLIM] != 0``), the joint acceleration
+#: limits (n; used when ``cst[C_ALIM] != 0``), the joint position limits ``q_min``, ``q_max``
+#: (n each; read by the joint-limit avoidance, :func:`joint_limit_term_into`, whose gain
+#: and thresholds are ``C_JLK, C_JLRHO, C_JLRHO1``; ``C_JLK = 0``: no avoidance)
 C_G = 0
 C_O = C_G + G_SIZE
-(C_STRATEGY, C_SKIP2, C_HMODE, C_INTEG, C_DEPTH, C_VELFB, C_VLIM) = range(C_O + O_SIZE,
-                                                                       C_O + O_SIZE + 7)
-C_R = C_VLIM + 1
+(C_STRATEGY, C_SKIP2, C_HMODE, C_INTEG, C_DEPTH, C_VELFB, C_VLIM, C_ALIM, C_JLK, C_JLRHO,
+ C_JLRHO1) = range(C_O + O_SIZE, C_O + O_SIZE + 11)
+C_R = C_JLRHO1 + 1
 C_VAR = C_R + R_SIZE
 
 #: loop status codes (0: tick accepted)
@@ -1288,10 +1292,72 @@ def r_align_into(J, delta, k_d2, out):
         out[j] = -k_d2 * acc
 
 
+@_jit_inline
+def joint_limit_term_into(q, jl, q_lo, q_hi, out):
+    """Joint-limit avoidance at the acceleration level, added into ``out`` (n): the ``r`` of
+    (10), so it acts in the null space of the error norm only; returns the largest
+    activation weight (0: no joint in its zone, ``out`` untouched).
+
+    ``jl = (k_jl, rho, rho1)`` (``cst[C_JLK:C_JLRHO1 + 1]``); joint ``j`` with the range
+    ``w_j = q_max_j - q_min_j`` (finite limits only; ``k_jl = 0``: off) has two zones, as
+    ViSP's ``vpServo::secondaryTaskJointLimitAvoidance`` (Marey & Chaumette 2010): the term
+    switches on at ``rho w_j`` from a limit and is at full strength from ``rho1 w_j``
+    (``0 <= rho1 < rho < 1/2``). With ``p_j >= 0`` the penetration into the zone (``q_min +
+    rho w - q`` below, ``q - (q_max - rho w)`` above) and ``x_j = p_j / ((rho - rho1) w_j)``::
+
+        r_jl_j = +- k_jl S(x_j) p_j,      S(x) = 3x^2 - 2x^3 on [0, 1], 1 above,
+
+    ``+`` in the lower zone (pushes ``q_j`` up), ``-`` in the upper one: a spring towards the
+    zone's border whose stiffness is switched on smoothly. ``S(x) p`` is ``C^1`` in ``q``
+    (value and slope 0 at the border), and exactly 0 outside the zones, so away from the
+    limits the controller is the paper's bit for bit. At the acceleration level the spring
+    needs damping: it is the ``-k_d1 q_dot`` of (11), already in ``r``, so ``k_jl`` near
+    ``k_d1^2 / 4`` is close to critical damping in the null space.
+
+    How it is combined with the active term and the alignment term of (16): summed, with
+    weight 1, after ``r = lambda (q_ddot_sigma - k_d1 q_dot) + (1 - lambda) r_align``.
+    It is not weighted by ``lambda`` because a joint limit matters in phase 2 as much as in
+    phase 1; it needs no explicit priority because its magnitude grows with the
+    penetration while the others stay bounded, so deep in the zone it dominates ``r``. The
+    sum is then projected by ``P_nu`` in (10): ``J_nu P_nu = 0``, so the error norm still
+    follows (12) whatever ``r_jl`` is (tested); the avoidance only uses the n - 1 directions
+    that (12) leaves free. Law (9) on a 6-dof robot with 2N >= 6 has no null space: there
+    the limits are kept by the QP (``control.limits = "qp"``, :mod:`vsasfm.control.qp`).
+    """
+    k = jl[0]
+    if not k > 0.0:
+        return 0.0
+    rho = jl[1]
+    rho1 = jl[2]
+    wmax = 0.0
+    for j in range(out.shape[0]):
+        lo = q_lo[j]
+        hi = q_hi[j]
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            continue
+        w = hi - lo
+        p_lo = lo + rho * w - q[j]
+        p_hi = q[j] - (hi - rho * w)
+        if p_lo > 0.0:
+            p = p_lo
+            sgn = 1.0
+        elif p_hi > 0.0:
+            p = p_hi
+            sgn = -1.0
+        else:
+            continue
+        x = p / ((rho - rho1) * w)
+        a = 1.0 if x >= 1.0 else x * x * (3.0 - 2.0 * x)
+        out[j] += sgn * k * a * p
+        if a > wmax:
+            wmax = a
+    return wmax
+
+
 # ----------------------------------------------------------------------------- controller
 @_jit_inline
 def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, is_free, ws,
-                    qdd, diag):
+                    qdd, diag, q, jl, q_lo, q_hi):
     """The controller of [P] Sec. III-C on ``(s, chi_hat, q_dot)`` given ``J_C``, ``J_C_dot``.
 
     Phase transition (three-phase strategy only), then law (9) in phase 3, or law (10) with
@@ -1305,10 +1371,15 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
     from the tick where ``h = 1`` (a departure from the paper, which only switches at
     ``nu_T`` / ``delta_T``; ``h = 0``, the paper's law exactly, wherever ``mu <= mu_guard``).
 
+    In phases 1-2, ``r`` also receives the joint-limit avoidance of
+    :func:`joint_limit_term_into` (configuration ``q``, ``jl = (k_jl, rho, rho1)``, limits
+    ``q_lo``, ``q_hi``; ``k_jl = 0``: none).
+
     Writes ``q_ddot`` into ``qdd`` and ``(nu, nu_dot, delta^T delta, sigma^2, lambda, phase,
     rho, mu, h)`` into ``diag`` (``rho = mu = h = 0`` where the guard is not evaluated:
-    phase 3, the classical strategy, the guard disabled); returns the phase. ``ws`` is
-    :func:`carve_controller`'s tuple.
+    phase 3, the classical strategy, the guard disabled), and the avoidance's largest
+    weight into ``diag[D_JLW]``; returns the phase. ``ws`` is :func:`carve_controller`'s
+    tuple.
     """
     n = qd.shape[0]
     L, Ld, J, Jd, QA, Vm, chid, u, Vn, P, Rinv, V, _T66 = ws
@@ -1336,6 +1407,7 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
     rho = 0.0
     mu = 0.0
     h = 0.0
+    jlw = 0.0
     if ph == PHASE_CLASSICAL:
         classical_command_into(J, Jd, e, ed, qd, g, QA, rhs, qb, qv, Rinv, V, r, tmp, qdd)
         sig2 = sigma2_of(s, u)
@@ -1350,6 +1422,7 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
             r_align_into(J, delta, g[G_KD2], tmp)
             for j in range(n):
                 r[j] = lam * r[j] + (1.0 - lam) * tmp[j]  # r of (16)
+        jlw = joint_limit_term_into(q, jl, q_lo, q_hi, r)  # + joint-limit avoidance
         nu_dot_n = norm_jacobian_into(e, ed, J, Jd, qd, nu, g, Jnu, Jnud, eJ)
         norm_law_into(Jnu, Jnud, qd, nu, nu_dot_n, r, g, P, qdd)
         lam = lam_eff
@@ -1374,11 +1447,13 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
     diag[D_RHO] = rho
     diag[D_MU] = mu
     diag[D_HANDOVER] = h
+    diag[D_JLW] = jlw
     return ph
 
 
 @_jit
-def controller_eval(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, is_free):
+def controller_eval(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, is_free, q, jl,
+                    q_lo, q_hi):
     """Allocating form of :func:`controller_core`: ``(q_ddot, phase, diag)``."""
     n = qd.shape[0]
     wk = np.empty(controller_workspace_size(s.shape[0], n))
@@ -1386,8 +1461,9 @@ def controller_eval(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
     qdd = np.empty(n)
     diag = np.empty(D_SIZE)
     ph = controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, is_free,
-                         ws, qdd, diag)
+                         ws, qdd, diag, q, jl, q_lo, q_hi)
     diag[D_VSCALE] = 1.0  # the controller alone does not integrate a command
+    diag[D_ASCALE] = 1.0  # nor limit its acceleration
     return qdd, ph, diag
 
 
@@ -1463,10 +1539,27 @@ def carve_loop(wk, n_points, n_dof):
 
 
 @_jit
+def cst_n_dof(cst, n_points):
+    """The number of joint velocities ``n`` of the loop constants ``cst``."""
+    return (cst.shape[0] - C_VAR - 4 * n_points) // 4
+
+
+@_jit
+def limit_views(cst, n_points):
+    """``(amax, q_lo, q_hi, jl)`` of the loop constants: the joint acceleration limits, the
+    joint position limits (n each) and ``jl = (k_jl, rho, rho1)`` of the avoidance."""
+    n = cst_n_dof(cst, n_points)
+    o = C_VAR + 4 * n_points + n
+    return (cst[o:o + n], cst[o + n:o + 2 * n], cst[o + 2 * n:o + 3 * n],
+            cst[C_JLK:C_JLRHO1 + 1])
+
+
+@_jit
 def cst_views(cst, n_points):
     """``(g, op, rp, s_star (N, 2), chi_star (N,), chi_hat0 (N,), vmax)`` of the loop
-    constants (``vmax``: the joint velocity limits, the rest of ``cst``)."""
+    constants (``vmax``: the joint velocity limits; the other limits: :func:`limit_views`)."""
     N = n_points
+    n = cst_n_dof(cst, N)
     g = cst[C_G:C_G + G_SIZE]
     op = cst[C_O:C_O + O_SIZE]
     rp = cst[C_R:C_R + R_SIZE]
@@ -1477,7 +1570,7 @@ def cst_views(cst, n_points):
     o += N
     chi_hat0 = cst[o:o + N]
     o += N
-    vmax = cst[o:]
+    vmax = cst[o:o + n]
     return g, op, rp, s_star, chi_star, chi_hat0, vmax
 
 
@@ -1587,7 +1680,9 @@ def loop_tick_core(t, have, sm, delay, q, qd_meas, chi_true, given, cst, cv, st,
     2. a measurement ``sm`` (``have``) resets the predictor; one captured ``delay`` s ago is
        first moved forward over its age with ``L_s(s, chi_hat) u`` (latency compensation);
     3. the controller on ``(s_bar, chi, q_dot_law)``: ``chi`` from the observer, the true
-       ``chi_true`` or ``chi*`` (``cst[C_DEPTH]``).
+       ``chi_true`` or ``chi*`` (``cst[C_DEPTH]``), with the joint-limit avoidance on ``q``;
+    4. the joint acceleration limits (``cst[C_ALIM]``): ``q_ddot`` scaled uniformly into
+       them (:func:`velocity_scale`), the scale in ``diag[D_ASCALE]``.
 
     ``J_C(q)`` and ``J_C_dot(q, q_dot_law)`` are computed from the packed robot, or, with
     ``given``, read from the loop workspace where the caller wrote them (kinematics from
@@ -1651,13 +1746,23 @@ def loop_tick_core(t, have, sm, delay, q, qd_meas, chi_true, given, cst, cv, st,
             return LS_NONFINITE_QDOT
     if not given:
         camera_jacobian_dot_into(q, qd_law, rp, cws[12], JCd)
+    amax, q_lo, q_hi, jl = limit_views(cst, N)
     ph = controller_core(s_bar1, chi_ctrl, qd_law, s_star, int(sc[1]), int(cst[C_STRATEGY]),
                          cst[C_SKIP2] != 0.0, g, JC, JCd, rp[R_KIND] == ROBOT_FREE, cws, qdd,
-                         diag)
+                         diag, q, jl, q_lo, q_hi)
     for j in range(n):
         if not math.isfinite(qdd[j]):
             return LS_NONFINITE_QDD
     diag[D_VSCALE] = vscale
+    # the joint acceleration limits: the same uniform scaling as the velocity's (the
+    # direction of q_ddot kept), on the acceleration that the next tick integrates
+    ascale = 1.0
+    if cst[C_ALIM] != 0.0:
+        ascale = velocity_scale(qdd, amax)
+        if ascale < 1.0:
+            for j in range(n):
+                qdd[j] = qdd[j] * ascale
+    diag[D_ASCALE] = ascale
     # commit
     for i in range(N):
         s_hat[i, 0] = s_hat1[i, 0]
@@ -1808,6 +1913,8 @@ def trace_row_into(row, t, s, s_star, chi, chi_hat, diag, wMc, q, qd, last_meas)
     row[i_g + 1] = diag[D_MU]
     row[i_g + 2] = diag[D_HANDOVER]
     row[i_g + 3] = diag[D_VSCALE]
+    row[i_g + 4] = diag[D_ASCALE]
+    row[i_g + 5] = diag[D_JLW]
     return nu
 
 
@@ -2018,12 +2125,15 @@ def bench_controller(n_iter, S, Chi, Q, Qd, s_star, phase, strategy, skip2, g, r
     ws = carve_controller(wk, S.shape[1], n)
     JC = np.empty((6, n))
     JCd = np.empty((6, n))
+    jl = np.zeros(3)  # no joint-limit avoidance
+    q_lo = np.full(n, -np.inf)
+    q_hi = np.full(n, np.inf)
     acc = 0.0
     for it in range(n_iter):
         j = it % K
         camera_jacobian_into(Q[j], rp, ws[12], JC)
         camera_jacobian_dot_into(Q[j], Qd[j], rp, ws[12], JCd)
         controller_core(S[j], Chi[j], Qd[j], s_star, phase, strategy, skip2, g, JC, JCd,
-                        rp[R_KIND] == ROBOT_FREE, ws, qdd, diag)
+                        rp[R_KIND] == ROBOT_FREE, ws, qdd, diag, Q[j], jl, q_lo, q_hi)
         acc += qdd[0]
     return acc

@@ -98,13 +98,42 @@ def velocity_limits(robot: Any) -> np.ndarray | None:
     return v
 
 
+def acceleration_limits(robot: Any) -> np.ndarray | None:
+    """The robot's joint acceleration limits (n,) from its optional ``acceleration_limits()``
+    method, ``None`` when it has none (the free camera, a user's robot without the method)."""
+    fn = getattr(robot, "acceleration_limits", None)
+    a = fn() if callable(fn) else None
+    if a is None:
+        return None
+    a = np.asarray(a, dtype=np.float64)
+    if a.shape != (robot.n_dof,) or not np.all(a > 0.0):
+        raise ValueError(f"robot.acceleration_limits(): expected ({robot.n_dof},) values > 0 "
+                         f"(inf for none), got {a!r}")
+    return a
+
+
+def position_limits(robot: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``(q_min, q_max)`` (n,) of a joint-space robot (``nq == n_dof``), ``-inf, inf`` for a
+    robot without limits or whose configuration is not its joint vector (the free camera)."""
+    n = int(robot.n_dof)
+    lim = robot.joint_limits() if int(robot.nq) == n else None
+    if lim is None:
+        return np.full(n, -np.inf), np.full(n, np.inf)
+    return (np.asarray(lim[0], dtype=np.float64).reshape(n),
+            np.asarray(lim[1], dtype=np.float64).reshape(n))
+
+
 def pack_loop(controller: Any, observer: Any, robot: Any, depth_source: str,
               velocity_feedback: str, s_star: np.ndarray, chi_star: np.ndarray | None,
-              chi_hat0: np.ndarray, velocity_limits_on: bool = True) -> np.ndarray:
-    """Loop constants ``cst`` of :func:`kernels.loop_tick` (offsets ``C_*``)."""
+              chi_hat0: np.ndarray, velocity_limits_on: bool = True,
+              acceleration_limits_on: bool = True, avoidance: Any = None) -> np.ndarray:
+    """Loop constants ``cst`` of :func:`kernels.loop_tick` (offsets ``C_*``).
+
+    ``avoidance``: ``None`` (no joint-limit avoidance) or an object with ``k_jl``, ``rho``,
+    ``rho1`` (:class:`vsasfm.control.limits.JointLimitAvoidance`)."""
     N = s_star.shape[0]
     n = int(robot.n_dof)
-    cst = np.zeros(K.C_VAR + 4 * N + n)
+    cst = np.zeros(K.C_VAR + 4 * N + 4 * n)
     cst[K.C_G:K.C_G + K.G_SIZE] = pack_gains(controller.gains)
     op, h_mode, integ = pack_observer(observer)
     cst[K.C_O:K.C_O + K.O_SIZE] = op
@@ -126,8 +155,20 @@ def pack_loop(controller: Any, observer: Any, robot: Any, depth_source: str,
     vmax = velocity_limits(robot) if velocity_limits_on else None
     cst[K.C_VLIM] = 0.0 if vmax is None or not np.any(np.isfinite(vmax)) else 1.0
     cst[o:o + n] = np.inf if vmax is None else vmax
+    o += n
+    amax = acceleration_limits(robot) if acceleration_limits_on else None
+    cst[K.C_ALIM] = 0.0 if amax is None or not np.any(np.isfinite(amax)) else 1.0
+    cst[o:o + n] = np.inf if amax is None else amax
+    o += n
+    lo, hi = position_limits(robot)
+    cst[o:o + n] = lo
+    cst[o + n:o + 2 * n] = hi
+    if avoidance is not None and np.any(np.isfinite(lo) & np.isfinite(hi)):
+        cst[K.C_JLK] = float(avoidance.k_jl)
+        cst[K.C_JLRHO] = float(avoidance.rho)
+        cst[K.C_JLRHO1] = float(avoidance.rho1)
     return cst
 
 
-__all__ = ["pack_gains", "pack_loop", "pack_observer", "pack_robot", "robot_kind",
-           "strategy_code"]
+__all__ = ["acceleration_limits", "pack_gains", "pack_loop", "pack_observer", "pack_robot",
+           "position_limits", "robot_kind", "strategy_code"]

@@ -37,8 +37,10 @@ from vsasfm.geometry import FloatArray, as_array, pose_inv, so3_log, velocity_tw
 __all__ = [
     "AFMA6_COUPL_56",
     "AFMA6_LONG_56",
+    "AFMA6_A_MAX",
     "AFMA6_Q_MAX",
     "AFMA6_Q_MIN",
+    "AFMA6_V_MAX",
     "TOOL_CCMOP_EMC",
     "Afma6",
 ]
@@ -50,6 +52,16 @@ AFMA6_LONG_56 = -0.06924
 #: Software joint limits (ViSP ``vpAfma6::_joint_min`` / ``_joint_max``), m and rad.
 AFMA6_Q_MIN = (-0.6501, -0.6001, -0.5001, -2.7301, -0.1001, -1.5901)
 AFMA6_Q_MAX = (0.7001, 0.5201, 0.4601, 2.7301, 2.4801, 1.5901)
+#: Joint velocity limits (m/s for the 3 prismatic joints, rad/s for the 3 revolute ones).
+#: Rotations: ViSP's ``vpRobot::maxRotationVelocityDefault`` (0.7 rad/s), the saturation
+#: ``vpRobotAfma6`` applies by default. Translations: 0.5 m/s, above ViSP's 0.2 m/s default
+#: software saturation, which the paper's own case 1 exceeds (0.30 m/s on the vertical axis
+#: from the default start) on this very robot: the hardware allows at least that much.
+AFMA6_V_MAX = (0.5, 0.5, 0.5, 0.7, 0.7, 0.7)
+#: Joint acceleration limits (m/s^2, rad/s^2): ViSP publishes none for the Afma6; 1 m/s^2
+#: and 2 rad/s^2 are plausible for a gantry of its size, and more than twice what the
+#: paper's scenarios ask (README, "Joint limits").
+AFMA6_A_MAX = (1.0, 1.0, 1.0, 2.0, 2.0, 2.0)
 
 #: Camera mounting ``eMc`` of ViSP's ``vpAfma6::TOOL_CCMOP`` (projection without
 #: distortion): ``t = (0.0117, 0.0033, 0.2272)`` m, ``vpRxyzVector`` rotation
@@ -99,9 +111,13 @@ class Afma6:
         Offset between axes 5 and 6, m (default ViSP value).
     q_min, q_max : array_like, shape (6,), optional
         Joint limits (m, rad); default ViSP's software limits.
-    v_max : array_like, shape (6,), optional
+    v_max : array_like, shape (6,) or None, optional
         Joint velocity limits (m/s, rad/s) that the simulator enforces on the command
-        (``robot.velocity_limits``); default ``None``: none (the paper's setup).
+        (``robot.velocity_limits``); default :data:`AFMA6_V_MAX`; ``None``: none.
+    a_max : array_like, shape (6,) or None, optional
+        Joint acceleration limits (m/s^2, rad/s^2) enforced on ``q_ddot``
+        (``robot.acceleration_limits``); default :data:`AFMA6_A_MAX`; ``None``: none.
+        Neither default is reached by the paper's scenarios (README, "Joint limits").
 
     Notes
     -----
@@ -135,7 +151,8 @@ class Afma6:
     long_56: float = AFMA6_LONG_56
     q_min: FloatArray = field(default_factory=_default_qmin)
     q_max: FloatArray = field(default_factory=_default_qmax)
-    v_max: FloatArray | None = None
+    v_max: FloatArray | None = field(default_factory=lambda: np.array(AFMA6_V_MAX))
+    a_max: FloatArray | None = field(default_factory=lambda: np.array(AFMA6_A_MAX))
     name: str = field(default="afma6", init=False)
     n_dof: int = field(default=6, init=False)
     nq: int = field(default=6, init=False)
@@ -172,6 +189,11 @@ class Afma6:
             if not np.all(v > 0.0):
                 raise ValueError("v_max must be > 0 for every joint")
             set_(self, "v_max", _readonly(v))
+        if self.a_max is not None:
+            a = np.array(as_array(self.a_max, (6,), "a_max"), dtype=np.float64)
+            if not np.all(a > 0.0):
+                raise ValueError("a_max must be > 0 for every joint")
+            set_(self, "a_max", _readonly(a))
         set_(self, "_rp", pack_robot(self))
 
     # ------------------------------------------------------------------ constants
@@ -276,6 +298,10 @@ class Afma6:
     def velocity_limits(self) -> FloatArray | None:
         """Joint velocity limits ``v_max`` (m/s, rad/s) or ``None`` (no limits)."""
         return self.v_max
+
+    def acceleration_limits(self) -> FloatArray | None:
+        """Joint acceleration limits ``a_max`` (m/s^2, rad/s^2) or ``None`` (no limits)."""
+        return self.a_max
 
     def joint_limits(self) -> tuple[FloatArray, FloatArray]:
         """``(q_min, q_max)`` (read-only arrays, m and rad)."""

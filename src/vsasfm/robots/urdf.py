@@ -133,6 +133,17 @@ def _check_xml(path: Path) -> None:
                                          "remove the <mimic> or make the joint fixed)")
 
 
+#: Joint acceleration limits of the shipped URDFs that have published ones (rad/s^2), by
+#: file name: Franka Emika's datasheet for the Panda.
+_SHIPPED_AMAX = {"panda.urdf": (15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0)}
+#: Generic joint acceleration limits (revolute rad/s^2, prismatic m/s^2), by "is prismatic".
+_GENERIC_AMAX = {False: 10.0, True: 2.0}
+
+
+def _is_prismatic(shortname: str) -> bool:
+    return shortname.startswith("JointModelP")
+
+
 class UrdfRobot:
     """A camera-carrying arm from a URDF file (Pinocchio kinematics; see the module notes).
 
@@ -220,6 +231,9 @@ class UrdfRobot:
                                                  f"has limits [{a}, {b}] (need lower < "
                                                  "upper)")
                 lo[iv], hi[iv] = a, b
+        amax = np.array([_GENERIC_AMAX[_is_prismatic(model.joints[j].shortname())]
+                         for j in range(1, model.njoints)], dtype=np.float64)
+        amax = np.array(_SHIPPED_AMAX.get(path.name, amax), dtype=np.float64)
         vmax = np.array(model.velocityLimit, dtype=np.float64)
         vmax[~(vmax > 0.0)] = np.inf  # 0 or absent: no limit given
         self.name = name if name is not None else f"urdf:{model.name}"
@@ -241,6 +255,8 @@ class UrdfRobot:
         self._q_max = hi
         for a in (self._q_min, self._q_max):
             a.setflags(write=False)
+        self._amax = amax
+        self._amax.setflags(write=False)
         self._vmax = None if np.all(np.isinf(vmax)) else vmax
         if self._vmax is not None:
             self._vmax.setflags(write=False)
@@ -343,6 +359,13 @@ class UrdfRobot:
         """Max ``|q_dot|`` per joint from the URDF ``<limit velocity>`` (m/s, rad/s;
         read-only, ``inf`` for a joint without one), or ``None`` when no joint has one."""
         return self._vmax
+
+    def acceleration_limits(self) -> FloatArray:
+        """Max ``|q_ddot|`` per joint (rad/s^2, m/s^2; read-only). URDF has no acceleration
+        limit: the shipped Panda has Franka's published ones (15, 7.5, 10, 12.5, 15, 20,
+        20 rad/s^2); any other URDF (the shipped UR5e and Afma6 included) gets generic
+        values, 10 rad/s^2 per revolute and 2 m/s^2 per prismatic joint."""
+        return self._amax
 
     def limits_violated(self, q: ArrayLike) -> list[int]:
         """Indices ``i`` with ``q[i] < q_min[i]`` or ``q[i] > q_max[i]`` (ascending)."""

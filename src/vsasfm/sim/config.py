@@ -101,6 +101,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                "uniformly and counted in the summary; strict = the run ends "
                                "with velocity_limit; off = limits ignored",
                                *_choice("saturate", "strict", "off")),
+        "acceleration_limits": Key(str, "saturate", "a joint acceleration beyond a joint's "
+                                   "acceleration limit (the gantry's, an arm's, see "
+                                   "README 'Joint limits'): saturate = q_ddot scaled "
+                                   "uniformly and counted in the summary; off = ignored",
+                                   *_choice("saturate", "off")),
     },
     "scene": {
         "target": Key(str, "square", "target geometry: square (scene.side_m, [P] Sec. IV), "
@@ -164,6 +169,28 @@ SCHEMA: dict[str, dict[str, Key]] = {
                         _nonneg, ">= 0"),
         "mu_guard_width": Key(float, 2.0, "singularity guard of (10): hand-over complete "
                               "(then phase 3) at mu = mu_guard + mu_guard_width", _pos, "> 0"),
+    },
+    "control": {
+        "joint_limits": Key(str, "avoid", "joint-limit avoidance in the null space of (10) "
+                            "(phases 1-2 of the three-phase strategy, robots with joint "
+                            "limits): avoid = on, off = none (the paper's controller)",
+                            *_choice("off", "avoid")),
+        "jl_rho": Key(float, 0.05, "joint-limit avoidance: switches on at jl_rho x the joint "
+                      "range from a limit (fraction; ViSP's rho)", lambda x: 0.0 < x < 0.5,
+                      "0 < x < 0.5"),
+        "jl_rho1": Key(float, 0.025, "joint-limit avoidance: full strength from jl_rho1 x the "
+                       "joint range from a limit on (fraction, < jl_rho)",
+                       lambda x: 0.0 <= x < 0.5, "0 <= x < control.jl_rho"),
+        "k_jl": Key(float, 100.0, "joint-limit avoidance: stiffness (1/s^2, acceleration per "
+                    "m or rad of penetration)", _pos, "> 0"),
+        "limits": Key(str, "none", "law (9) (phase 3, cases 0/2/3): none = as printed (the "
+                      "velocity/acceleration limits by uniform scaling); qp = a QP per tick "
+                      "keeping joint positions, velocities and accelerations inside limits "
+                      "while following (9) as closely as possible (needs the 'qp' extra)",
+                      *_choice("none", "qp")),
+        "qp_margin": Key(float, 0.01, "control.limits = 'qp': the position bounds are the "
+                         "joint limits moved inwards by this fraction of each range",
+                         lambda x: 0.0 <= x < 0.5, "0 <= x < 0.5"),
     },
     "observer": {
         "alpha": Key(float, 1500.0, "gain alpha of (2)", _pos, "> 0"),
@@ -264,6 +291,11 @@ def check_consistency(cfg: Mapping[str, Mapping[str, Any]]) -> None:
     if cfg["robot"]["plant"] == "mujoco" and cfg["robot"]["name"] not in ("gantry", "urdf"):
         raise ConfigError("robot.plant: 'mujoco' is available for robot.name = 'gantry' or "
                           "'urdf'")
+    c = cfg["control"]
+    if c["jl_rho1"] >= c["jl_rho"]:
+        raise ConfigError(f"control.jl_rho1: must be < control.jl_rho (full strength nearer "
+                          f"the limit than the activation; got jl_rho1={c['jl_rho1']}, "
+                          f"jl_rho={c['jl_rho']})")
     check_urdf_keys(cfg["robot"])
     check_target(cfg["scene"])
 
@@ -441,6 +473,7 @@ class RobotSection:
     camera_frame: str
     eMc: tuple[float, ...]
     velocity_limits: str
+    acceleration_limits: str
 
 
 @dataclass(frozen=True)
@@ -488,6 +521,16 @@ class GainsSection:
 
 
 @dataclass(frozen=True)
+class ControlSection:
+    joint_limits: str
+    jl_rho: float
+    jl_rho1: float
+    k_jl: float
+    limits: str
+    qp_margin: float
+
+
+@dataclass(frozen=True)
 class ObserverSection:
     alpha: float
     h_mode: str
@@ -510,7 +553,7 @@ def _thawed(v: Any) -> Any:
 
 _SECTIONS: dict[str, type] = {"run": RunSection, "robot": RobotSection, "scene": SceneSection,
                               "sensing": SensingSection, "gains": GainsSection,
-                              "observer": ObserverSection}
+                              "control": ControlSection, "observer": ObserverSection}
 
 
 @dataclass(frozen=True)
@@ -522,6 +565,7 @@ class Config:
     scene: SceneSection
     sensing: SensingSection
     gains: GainsSection
+    control: ControlSection
     observer: ObserverSection
 
     def to_dict(self) -> dict[str, dict[str, Any]]:

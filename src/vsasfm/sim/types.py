@@ -77,7 +77,9 @@ def trace_columns(n_points: int, n_dof: int) -> list[str]:
     the singularity guard of (10) (:func:`vsasfm.core.kernels.norm_singularity`, 0 where (10)
     is not evaluated): ``sing_rho`` = |J^T e| / (|J|_F nu), ``sing_mu`` = |J_nu^+ b| /
     |q_ddot_(9)| and ``handover``, the weight of (9) in the command; ``vel_scale``, the
-    uniform scaling of the command to the joint velocity limits (1: none).
+    uniform scaling of the command to the joint velocity limits (1: none); ``acc_scale``,
+    that of ``q_ddot`` to the joint acceleration limits (1: none); ``jl_weight``, the largest
+    weight of the joint-limit avoidance (0: no joint in its zone).
     """
     cols = ["t", "nu", "nu_meas", "nu_dot", "z_norm", "phase", "lambda", "delta_sq", "sigma2",
             "px", "py", "pz", "ax", "ay", "az"]
@@ -90,7 +92,7 @@ def trace_columns(n_points: int, n_dof: int) -> list[str]:
     cols += [f"chi{i}" for i in range(n_points)]
     cols += [f"chi_hat{i}" for i in range(n_points)]
     cols += SINGULAR_COLUMNS
-    cols += ["vel_scale"]
+    cols += ["vel_scale", "acc_scale", "jl_weight"]
     return cols
 
 
@@ -129,12 +131,23 @@ def singular_summary(trace: dict[str, FloatArray]) -> dict[str, Any]:
 def velocity_summary(trace: dict[str, FloatArray]) -> dict[str, Any]:
     """The command's scaling to the joint velocity limits (``vel_scale`` < 1, ViSP's
     ``saturateVelocities``): ``velocity_saturations`` (ticks scaled) and
-    ``velocity_scale_min``."""
+    ``velocity_scale_min``; the same for the acceleration limits
+    (``acceleration_saturations``, ``acceleration_scale_min``); ``joint_limit_avoidance_s``,
+    the time some joint was inside its avoidance zone."""
     v = trace.get("vel_scale")
     if v is None or len(v) == 0:
-        return {"velocity_saturations": 0, "velocity_scale_min": 1.0}
-    return {"velocity_saturations": int(np.count_nonzero(v < 1.0)),
-            "velocity_scale_min": float(np.min(v))}
+        return {"velocity_saturations": 0, "velocity_scale_min": 1.0,
+                "acceleration_saturations": 0, "acceleration_scale_min": 1.0,
+                "joint_limit_avoidance_s": 0.0}
+    out = {"velocity_saturations": int(np.count_nonzero(v < 1.0)),
+           "velocity_scale_min": float(np.min(v))}
+    a = trace.get("acc_scale")
+    w = trace.get("jl_weight")
+    dt = float(trace["t"][1] - trace["t"][0]) if len(trace["t"]) > 1 else 0.0
+    out["acceleration_saturations"] = 0 if a is None else int(np.count_nonzero(a < 1.0))
+    out["acceleration_scale_min"] = 1.0 if a is None else float(np.min(a))
+    out["joint_limit_avoidance_s"] = 0.0 if w is None else float(np.count_nonzero(w > 0.0) * dt)
+    return out
 
 
 def summary_of(name: str, case: str, z_hat0_m: float, trace: dict[str, FloatArray],

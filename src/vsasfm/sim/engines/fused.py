@@ -36,7 +36,14 @@ from ...core.pack import pack_loop, robot_kind
 from ..config import CfgLike, typed
 from ..scene import Scene, build_scene
 from ..types import Z_MIN, RunResult, summary_of, trace_columns
-from .setup import FeatureChecks, intrinsics_of, make_loop, make_sensor, velocity_limit_detail
+from .setup import (
+    FeatureChecks,
+    avoidance_of,
+    intrinsics_of,
+    make_loop,
+    make_sensor,
+    velocity_limit_detail,
+)
 
 _END_REASON = {
     K.END_COMPLETED: "completed",
@@ -130,7 +137,8 @@ class FastRun:
         chi_star = loop.chi_star if loop.chi_star is not None else scene.chi_star
         self.cst = pack_loop(loop.controller, loop.observer, robot, loop.depth_source,
                              loop.velocity_feedback, scene.s_star, chi_star, loop.chi_hat0,
-                             cfg.robot.velocity_limits != "off")
+                             cfg.robot.velocity_limits != "off",
+                             cfg.robot.acceleration_limits != "off", avoidance_of(cfg))
         ic = np.zeros(K.IC_SIZE, dtype=np.int64)
         ic[K.IC_CMD_EVERY] = hz // int(run.command_hz)
         ic[K.IC_HZ] = hz

@@ -10,6 +10,7 @@ import numpy as np
 
 from ...control.controller import SecondOrderController
 from ...control.gains import Gains
+from ...control.limits import JointLimitAvoidance
 from ...core import kernels as K
 from ...estimation.observer import ActiveSfMObserver
 from ...features.points import FloatArray
@@ -41,7 +42,19 @@ def make_loop(cfg: CfgLike, scene: Scene) -> ServoLoop:
                      z_hat0=cfg.scene.z_hat0_m, depth_source=spec.depth_source,  # type: ignore[arg-type]
                      chi_star=scene.chi_star,
                      velocity_feedback=cfg.run.velocity_feedback,  # type: ignore[arg-type]
-                     velocity_limits=cfg.robot.velocity_limits != "off")
+                     velocity_limits=cfg.robot.velocity_limits != "off",
+                     acceleration_limits=cfg.robot.acceleration_limits != "off",
+                     joint_limit_avoidance=avoidance_of(cfg))
+
+
+def avoidance_of(cfg: CfgLike) -> JointLimitAvoidance | None:
+    """The joint-limit avoidance of ``control.*`` (``None``: ``control.joint_limits = 'off'``
+    or a case without the norm law (10), which alone has a null space to put it in)."""
+    cfg = typed(cfg)
+    c = cfg.control
+    if c.joint_limits == "off" or CASE_SPECS[cfg.run.case].strategy == "classical":
+        return None
+    return JointLimitAvoidance(c.k_jl, c.jl_rho, c.jl_rho1)
 
 
 def latency_ticks(cfg: CfgLike) -> int:
