@@ -1,4 +1,5 @@
-"""Joint-limit avoidance parameters (the term: :func:`vsasfm.core.kernels.joint_limit_term_into`)."""
+"""Joint-limit avoidance parameters (the term is
+:func:`vsasfm.core.kernels.joint_limit_term_into`)."""
 
 from __future__ import annotations
 

@@ -180,6 +180,18 @@ class FastRun:
         self.q_lo = np.full(robot.nq, -np.inf) if lim is None else _f64(lim[0])
         self.q_hi = np.full(robot.nq, np.inf) if lim is None else _f64(lim[1])
         self.given = robot_kind(robot) == K.ROBOT_GIVEN
+        #: ``control.limits = "qp"``: law (9) under the joint limits (vsasfm.control.qp),
+        #: solved between the law of a tick and the integration of the next
+        self.qp = None
+        if cfg.control.limits == "qp":
+            from ...control.qp import LimitQP
+            from ...core.pack import acceleration_limits, position_limits, velocity_limits
+
+            lo, hi = position_limits(robot)
+            vm = velocity_limits(robot) if cfg.robot.velocity_limits != "off" else None
+            am = acceleration_limits(robot) if cfg.robot.acceleration_limits != "off" else None
+            self.qp = LimitQP(lo, hi, vm, am, 1.0 / hz, 1.0 / int(run.command_hz),
+                              cfg.control.qp_margin)
         if self.given:
             self._wMc, self._JC, self._JCd = K.fused_given_views(self.wk, N, n)
             self._qd_law = np.zeros(n)
@@ -201,7 +213,7 @@ class FastRun:
         if self.done:
             return self.k
         k1 = min(self.k + int(n_ticks), self.n_ticks + 1)
-        if self.given:
+        if self.given or self.qp is not None:
             return self._advance_given(k1)
         k_end, code = K.run_ticks(self.k, k1, self.ic, self.fc, self.cst, self.points_w,
                                   self.capture_ticks, self.meas_offsets, self.fb, self.q,
@@ -212,30 +224,50 @@ class FastRun:
         return self.k
 
     def _advance_given(self, k1: int) -> int:
-        """One compiled tick per call, the robot's own kinematics evaluated before each: the
-        camera pose at ``q``, ``J_C(q)`` and ``J_C_dot(q, q_dot_law)`` (the velocity the law
-        will use, :func:`vsasfm.core.kernels.law_velocity_into`)."""
+        """One compiled tick per call. For a robot without compiled kinematics, its own
+        kinematics are evaluated before each: the camera pose at ``q``, ``J_C(q)`` and
+        ``J_C_dot(q, q_dot_law)`` (the velocity the law will use,
+        :func:`vsasfm.core.kernels.law_velocity_into`). With the QP (``control.limits =
+        "qp"``), after each: the acceleration the tick committed (``q_ddot_prev`` of the
+        loop state, which the next tick integrates) is replaced by the QP's."""
         robot = self.scene.robot
+        given = self.given
         run, law_velocity = K.run_ticks, K.law_velocity_into
         args = (self.ic, self.fc, self.cst, self.points_w, self.capture_ticks,
                 self.meas_offsets, self.fb, self.q, self.qd_app, self.xs, self.last_meas,
-                self.st_i, self.wk, self.buf, True, self.q_lo, self.q_hi)
-        q, qd_app, xs, cst, qd_law = self.q, self.qd_app, self.xs, self.cst, self._qd_law
-        wMc, JC, JCd, kin_into = self._wMc, self._JC, self._JCd, self._kin_into
+                self.st_i, self.wk, self.buf, given, self.q_lo, self.q_hi)
+        q, qd_app, xs, cst = self.q, self.qd_app, self.xs, self.cst
+        if given:
+            qd_law = self._qd_law
+            wMc, JC, JCd, kin_into = self._wMc, self._JC, self._JCd, self._kin_into
+        qp = self.qp
+        if qp is not None:
+            N = self.points_w.shape[0]
+            n = qd_app.shape[0]
+            lw = K.carve_loop(self.wk[:K.loop_workspace_size(N, n)], N, n)
+            J_task, diag = lw[0][2], lw[11]
+            st = K.carve_state(xs, N, n)
+            qd_cmd, qdd_prev = st[3], st[4]
+            a_law = np.empty(n)
         hz = float(self.hz)
         k, code = self.k, K.END_NONE
         while k < k1:
-            wMc[...] = robot.camera_pose(q)
-            law_velocity(k / hz, qd_app, cst, xs, qd_law)
-            if kin_into is not None:
-                kin_into(q, qd_law, JC, JCd)
-            else:
-                JC[...] = robot.camera_jacobian(q)
-                JCd[...] = robot.camera_jacobian_dot(q, qd_law)
+            if given:
+                wMc[...] = robot.camera_pose(q)
+                law_velocity(k / hz, qd_app, cst, xs, qd_law)
+                if kin_into is not None:
+                    kin_into(q, qd_law, JC, JCd)
+                else:
+                    JC[...] = robot.camera_jacobian(q)
+                    JCd[...] = robot.camera_jacobian_dot(q, qd_law)
             k_end, code = run(k, k + 1, *args)
             k = int(k_end)
             if code != K.END_NONE:
                 break
+            if qp is not None:
+                a_law[:] = qdd_prev
+                qp.solve(a_law, J_task if diag[K.D_PHASE] == K.PHASE_CLASSICAL else None,
+                         q, qd_cmd, qdd_prev)
         self.k = k
         self.code = int(code)
         return self.k
@@ -267,8 +299,10 @@ class FastRun:
         summary = summary_of(name or run.case, run.case, self.cfg.scene.z_hat0_m, trace,
                              _END_REASON.get(self.code, "completed"), self.end_detail(),
                              self.loop.chi_hat0)
-        return RunResult(name or run.case, trace, summary, self.cfg.to_dict(),
-                         extras={"engine": "fast+kinematics" if self.given else "fast"})
+        extras: dict[str, Any] = {"engine": "fast+kinematics" if self.given else "fast"}
+        if self.qp is not None:
+            extras["qp_active_ticks"] = self.qp.active
+        return RunResult(name or run.case, trace, summary, self.cfg.to_dict(), extras=extras)
 
 
 def simulate_fast(

@@ -1,0 +1,158 @@
+"""Law (9) under joint limits: a small QP per tick (``control.limits = "qp"``).
+
+Law (9) on a 6-dof robot with ``2N >= 6`` features has no null space, so nothing can be
+added to it to keep the joints inside their limits. :class:`LimitQP` instead replaces its
+acceleration ``a_9 = J^+ b`` (``b = -k_v e_dot - k_p e - J_dot q_dot``) by the closest
+acceleration, in the task metric, that keeps every joint inside its position, velocity and
+acceleration limits::
+
+    min_a  |J (a - a_9)|^2 + eps |a - a_9|^2       s.t.   l <= a <= u        (one box)
+
+For ``J`` of full column rank ``|J a - b|^2 = |J (a - a_9)|^2 + const``: this is "follow
+(9) as closely as possible"; where no bound is active the minimizer is ``a_9`` itself
+(``eps > 0`` only makes the problem strictly convex for a redundant or rank-deficient
+``J``, without moving that minimizer). In phases 1-2 of the three-phase strategy (law (10),
+whose null-space terms are not measured by ``J``) the metric is the identity: the closest
+joint acceleration.
+
+The bounds, per joint ``j``, with the velocity command ``v`` (the integrator state), the
+tick ``dt``, ``d_hi = q_max' - q``, ``d_lo = q - q_min'`` (the limits moved inwards by
+``control.qp_margin`` x the range), ``a_max`` and ``v_max`` the robot's limits:
+
+- acceleration: ``|a| <= a_max``;
+- velocity: ``|v + dt a| <= v_max``;
+- position, a braking (viability) bound: the next velocity must still allow a stop before
+  the limit with half the acceleration budget, ``v + dt a <= sqrt(a_max d_hi)`` and
+  ``v + dt a >= -sqrt(a_max d_lo)`` (``2 (a_max / 2) d`` under the root); a joint without
+  an acceleration limit brakes within one command period instead (``d / T_cmd``).
+
+All the constraints are bounds on ``a`` (one box), so the QP always has a solution;
+when the state is already past a braking curve (the box is empty) the acceleration
+bounds win and the joint decelerates at ``a_max``.
+
+Solver: ProxSuite's dense ProxQP with native box constraints (``pip install
+'vsasfm[qp]'``). Measured on 2000 random 6-variable problems of this form (8 x 6 ``J``),
+one process, same run: ProxQP (dense, box, no warm start, ``eps_abs = 1e-10``) 60 us per
+solve, 11 iterations; with warm start 216 us (random successive problems); OSQP 1.1
+(sparse, polished, ``eps = 1e-10``) 269 us, plus the sparse-matrix conversion of ``H`` each
+tick. ProxQP is the faster and needs no sparse structures for a 6 x 6 dense problem;
+``vsasfm bench`` reports ``qp_step_us`` (the whole :meth:`LimitQP.solve`). The QP cannot
+run inside numba: the fused engine runs one compiled tick per call and solves the QP
+between the law and the integration of the next tick
+(:mod:`vsasfm.sim.engines.fused`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..features.points import FloatArray
+
+#: bounds standing for "no bound" (ProxQP takes finite box bounds)
+_BIG = 1e9
+
+
+class LimitQP:
+    """The QP of the module docstring for one robot.
+
+    Parameters
+    ----------
+    q_lo, q_hi : (n,) joint limits (``-inf``/``inf``: none).
+    v_max, a_max : (n,) or None, velocity and acceleration limits (``inf``/None: none).
+    dt : the control period (s); ``t_cmd`` the command period (s, the zero-order hold).
+    margin : fraction of each range by which the position bounds are moved inwards.
+    """
+
+    def __init__(self, q_lo: FloatArray, q_hi: FloatArray, v_max: FloatArray | None,
+                 a_max: FloatArray | None, dt: float, t_cmd: float,
+                 margin: float = 0.01) -> None:
+        try:
+            import proxsuite
+        except ImportError as exc:  # pragma: no cover - the extra is installed in CI
+            raise ImportError("control.limits = 'qp' needs ProxSuite: pip install "
+                              "'vsasfm[qp]' (PyPI package proxsuite)") from exc
+        lo = np.asarray(q_lo, dtype=np.float64)
+        hi = np.asarray(q_hi, dtype=np.float64)
+        n = lo.shape[0]
+        self.n = n
+        w = np.where(np.isfinite(hi - lo), hi - lo, 0.0)
+        self.q_lo = lo + margin * w
+        self.q_hi = hi - margin * w
+        self.v_max = np.full(n, np.inf) if v_max is None else np.asarray(v_max, np.float64)
+        self.a_max = np.full(n, np.inf) if a_max is None else np.asarray(a_max, np.float64)
+        self.dt = float(dt)
+        self.t_cmd = float(t_cmd)
+        qp = proxsuite.proxqp.dense.QP(n, 0, 0, True)
+        qp.settings.eps_abs = 1e-10
+        qp.settings.eps_rel = 0.0
+        qp.settings.verbose = False
+        qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
+        self._qp = qp
+        self._init = False
+        self.l = np.empty(n)
+        self.u = np.empty(n)
+        self.active = 0  # ticks where a bound moved the solution
+
+    def bounds(self, q: FloatArray, v: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The box ``(l, u)`` on the joint acceleration at ``(q, v)`` (module docstring)."""
+        dt = self.dt
+        am = self.a_max
+        la = np.where(np.isfinite(am), -am, -_BIG)
+        ua = -la
+        vm = self.v_max
+        lv = np.where(np.isfinite(vm), (-vm - v) / dt, -_BIG)
+        uv = np.where(np.isfinite(vm), (vm - v) / dt, _BIG)
+        d_hi = np.maximum(self.q_hi - q, 0.0)
+        d_lo = np.maximum(q - self.q_lo, 0.0)
+        with np.errstate(invalid="ignore"):
+            cap_hi = np.where(np.isfinite(am), np.sqrt(am * d_hi), d_hi / self.t_cmd)
+            cap_lo = np.where(np.isfinite(am), np.sqrt(am * d_lo), d_lo / self.t_cmd)
+        up = np.where(np.isfinite(d_hi), (cap_hi - v) / dt, _BIG)
+        lp = np.where(np.isfinite(d_lo), (-cap_lo - v) / dt, -_BIG)
+        u = np.minimum(np.minimum(uv, up), ua)
+        lo = np.maximum(np.maximum(lv, lp), la)
+        bad = lo > u
+        if bad.any():  # past a braking curve: decelerate at the acceleration limit
+            over = np.minimum(uv, up) < la  # must go down faster than a_max allows
+            lo = np.where(bad & over, la, lo)
+            u = np.where(bad & over, la, u)
+            lo = np.where(bad & ~over, ua, lo)
+            u = np.where(bad & ~over, ua, u)
+        self.l[:] = lo
+        self.u[:] = u
+        return self.l, self.u
+
+    def solve(self, a_law: FloatArray, J: FloatArray | None, q: FloatArray, v: FloatArray,
+              out: FloatArray) -> bool:
+        """The constrained acceleration into ``out`` (n); ``J``: the task Jacobian of (9)
+        (metric ``J^T J + eps I``) or ``None`` (identity metric). Returns whether a bound
+        moved it away from ``a_law``."""
+        lo, u = self.bounds(q, v)
+        if np.all(a_law >= lo) and np.all(a_law <= u):
+            out[:] = a_law  # no bound active: (9) itself
+            return False
+        if J is None:
+            np.clip(a_law, lo, u, out=out)  # the identity metric: the box projection
+            self.active += 1
+            return True
+        H = J.T @ J
+        eps = 1e-9 * max(float(np.trace(H)) / self.n, 1e-12)
+        H[np.diag_indices(self.n)] += eps
+        g = -(H @ a_law)
+        qp = self._qp
+        if not self._init:
+            qp.init(H, g, None, None, None, None, None, lo, u)
+            self._init = True
+        else:
+            qp.update(H=H, g=g, l_box=lo, u_box=u)
+        qp.solve()
+        x = qp.results.x
+        if not np.all(np.isfinite(x)):
+            np.clip(a_law, lo, u, out=out)
+        else:
+            np.clip(x, lo, u, out=out)  # the solver's tolerance: exactly inside the box
+        self.active += 1
+        return True
+
+
+__all__ = ["LimitQP"]
