@@ -128,8 +128,7 @@ class SecondOrderController:
         qdd, ph_out, diag = K.controller_eval(p, c, qd, ps, int(ph), strat, skip2,
                                               self.gains.packed, JC, JCd,
                                               robot_kind(robot) == K.ROBOT_FREE, qd,
-                                              _NO_AVOIDANCE, np.full(n, -np.inf),
-                                              np.full(n, np.inf))
+                                              _NO_AVOIDANCE, np.full((3, n), np.inf))
         if not np.all(np.isfinite(qdd)):
             raise NumericalFault("controller produced a non-finite q_ddot")
         d = Diagnostics.from_vector(diag)

@@ -46,10 +46,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..core import kernels as K
 from ..features.points import FloatArray
-
-#: bounds standing for "no bound" (ProxQP takes finite box bounds)
-_BIG = 1e9
 
 
 class LimitQP:
@@ -71,13 +69,11 @@ class LimitQP:
         except ImportError as exc:  # pragma: no cover - the extra is installed in CI
             raise ImportError("control.limits = 'qp' needs ProxSuite: pip install "
                               "'vsasfm[qp]' (PyPI package proxsuite)") from exc
-        lo = np.asarray(q_lo, dtype=np.float64)
-        hi = np.asarray(q_hi, dtype=np.float64)
-        n = lo.shape[0]
+        self.q_lo = np.array(q_lo, dtype=np.float64)
+        self.q_hi = np.array(q_hi, dtype=np.float64)
+        n = self.q_lo.shape[0]
         self.n = n
-        w = np.where(np.isfinite(hi - lo), hi - lo, 0.0)
-        self.q_lo = lo + margin * w
-        self.q_hi = hi - margin * w
+        self.margin = float(margin)
         self.v_max = np.full(n, np.inf) if v_max is None else np.asarray(v_max, np.float64)
         self.a_max = np.full(n, np.inf) if a_max is None else np.asarray(a_max, np.float64)
         self.dt = float(dt)
@@ -94,32 +90,11 @@ class LimitQP:
         self.active = 0  # ticks where a bound moved the solution
 
     def bounds(self, q: FloatArray, v: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """The box ``(l, u)`` on the joint acceleration at ``(q, v)`` (module docstring)."""
-        dt = self.dt
-        am = self.a_max
-        la = np.where(np.isfinite(am), -am, -_BIG)
-        ua = -la
-        vm = self.v_max
-        lv = np.where(np.isfinite(vm), (-vm - v) / dt, -_BIG)
-        uv = np.where(np.isfinite(vm), (vm - v) / dt, _BIG)
-        d_hi = np.maximum(self.q_hi - q, 0.0)
-        d_lo = np.maximum(q - self.q_lo, 0.0)
-        with np.errstate(invalid="ignore"):
-            cap_hi = np.where(np.isfinite(am), np.sqrt(am * d_hi), d_hi / self.t_cmd)
-            cap_lo = np.where(np.isfinite(am), np.sqrt(am * d_lo), d_lo / self.t_cmd)
-        up = np.where(np.isfinite(d_hi), (cap_hi - v) / dt, _BIG)
-        lp = np.where(np.isfinite(d_lo), (-cap_lo - v) / dt, -_BIG)
-        u = np.minimum(np.minimum(uv, up), ua)
-        lo = np.maximum(np.maximum(lv, lp), la)
-        bad = lo > u
-        if bad.any():  # past a braking curve: decelerate at the acceleration limit
-            over = np.minimum(uv, up) < la  # must go down faster than a_max allows
-            lo = np.where(bad & over, la, lo)
-            u = np.where(bad & over, la, u)
-            lo = np.where(bad & ~over, ua, lo)
-            u = np.where(bad & ~over, ua, u)
-        self.l[:] = lo
-        self.u[:] = u
+        """The box ``(l, u)`` on the joint acceleration at ``(q, v)`` (module docstring;
+        computed by :func:`vsasfm.core.kernels.qp_bounds_into`, the fused engine's check)."""
+        K.qp_bounds(np.ascontiguousarray(q, dtype=np.float64),
+                    np.ascontiguousarray(v, dtype=np.float64), self.q_lo, self.q_hi,
+                    self.v_max, self.a_max, self.margin, self.dt, self.t_cmd, self.l, self.u)
         return self.l, self.u
 
     def solve(self, a_law: FloatArray, J: FloatArray | None, q: FloatArray, v: FloatArray,

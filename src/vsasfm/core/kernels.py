@@ -104,12 +104,13 @@ C_VAR = C_R + R_SIZE
  LS_NONPOSITIVE_CHI, LS_NONFINITE_Q, LS_BAD_TIME) = range(8)
 
 # fused simulation: integer configuration ``ic``
-(IC_CMD_EVERY, IC_HZ, IC_NTICKS, IC_LAT, IC_MODE, IC_NOISE, IC_VSTRICT, IC_SIZE) = range(8)
+(IC_CMD_EVERY, IC_HZ, IC_NTICKS, IC_LAT, IC_MODE, IC_NOISE, IC_VSTRICT, IC_QP,
+ IC_SIZE) = range(9)
 # fused simulation: float configuration ``fc``
 (FC_ZMIN, FC_MARGIN, FC_WLIM, FC_HLIM, FC_U0, FC_V0, FC_PX, FC_PY, FC_STOPNU, FC_DT,
- FC_SIZE) = range(11)
-# fused simulation: evolving integer state ``st_i``
-SI_NEXT_FRAME, SI_NEXT_DELIVER, SI_SIZE = range(3)
+ FC_QPMARGIN, FC_TCMD, FC_SIZE) = range(13)
+# fused simulation: evolving integer state ``st_i`` (``SI_QP``: the run paused for the QP)
+SI_NEXT_FRAME, SI_NEXT_DELIVER, SI_QP, SI_SIZE = range(4)
 
 MODE_IDEAL, MODE_CAMERA = 0, 1
 
@@ -1293,36 +1294,42 @@ def r_align_into(J, delta, k_d2, out):
 
 
 @_jit_inline
-def joint_limit_term_into(q, jl, q_lo, q_hi, out):
+def joint_limit_term_into(q, qd, jl, lims, out):
     """Joint-limit avoidance at the acceleration level, added into ``out`` (n): the ``r`` of
     (10), so it acts in the null space of the error norm only; returns the largest
     activation weight (0: no joint in its zone, ``out`` untouched).
 
-    ``jl = (k_jl, rho, rho1)`` (``cst[C_JLK:C_JLRHO1 + 1]``); joint ``j`` with the range
-    ``w_j = q_max_j - q_min_j`` (finite limits only; ``k_jl = 0``: off) has two zones, as
-    ViSP's ``vpServo::secondaryTaskJointLimitAvoidance`` (Marey & Chaumette 2010): the term
-    switches on at ``rho w_j`` from a limit and is at full strength from ``rho1 w_j``
-    (``0 <= rho1 < rho < 1/2``). With ``p_j >= 0`` the penetration into the zone (``q_min +
-    rho w - q`` below, ``q - (q_max - rho w)`` above) and ``x_j = p_j / ((rho - rho1) w_j)``::
+    ``jl = (k_jl, rho, rho1)`` (``cst[C_JLK:C_JLRHO1 + 1]``; ``k_jl = 0``: off); ``lims``
+    (3 x n): the joint acceleration limits ``a_max``, ``q_min``, ``q_max`` (joints with
+    finite position limits only). As in ViSP's ``vpServo::secondaryTaskJointLimitAvoidance``
+    (Marey & Chaumette 2010) joint ``j``, of range ``w = q_max - q_min``, has an activation
+    threshold ``rho w`` from each limit and a full-strength threshold ``rho1 w`` (``0 <=
+    rho1 < rho < 1/2``). At the acceleration level a joint must start braking before it is
+    near: with ``d`` the distance to the limit the joint moves towards, ``v_t >= 0`` its
+    speed towards it, ``a_b = a_max / 2`` (half the acceleration budget; no braking term
+    without an acceleration limit) the penetration into the zone is::
 
-        r_jl_j = +- k_jl S(x_j) p_j,      S(x) = 3x^2 - 2x^3 on [0, 1], 1 above,
+        p = rho w - d + v_t^2 / (2 a_b)            (the zone widened by the braking distance)
 
-    ``+`` in the lower zone (pushes ``q_j`` up), ``-`` in the upper one: a spring towards the
-    zone's border whose stiffness is switched on smoothly. ``S(x) p`` is ``C^1`` in ``q``
-    (value and slope 0 at the border), and exactly 0 outside the zones, so away from the
-    limits the controller is the paper's bit for bit. At the acceleration level the spring
-    needs damping: it is the ``-k_d1 q_dot`` of (11), already in ``r``, so ``k_jl`` near
-    ``k_d1^2 / 4`` is close to critical damping in the null space.
+        r_jl = +- S(x) a_b tanh(k_jl p / a_b),     x = p / ((rho - rho1) w),
+
+    ``S(x) = 3x^2 - 2x^3`` on ``[0, 1]`` (1 above), ``+`` near the lower limit (pushes
+    ``q_j`` up), ``-`` near the upper one: a spring of stiffness ``k_jl`` (1/s^2) towards
+    the border of the zone, saturated smoothly at ``a_b`` (a start already deep in a zone
+    is not kicked), switched on smoothly. ``r_jl`` is ``C^1`` in ``(q, q_dot)`` (value and
+    slope 0 at the border: ``S(x) p`` there) and exactly 0 outside the zones, so away from
+    the limits the controller is the paper's bit for bit. The spring's damping is the
+    ``-k_d1 q_dot`` of (11), already in ``r``.
 
     How it is combined with the active term and the alignment term of (16): summed, with
     weight 1, after ``r = lambda (q_ddot_sigma - k_d1 q_dot) + (1 - lambda) r_align``.
     It is not weighted by ``lambda`` because a joint limit matters in phase 2 as much as in
-    phase 1; it needs no explicit priority because its magnitude grows with the
-    penetration while the others stay bounded, so deep in the zone it dominates ``r``. The
-    sum is then projected by ``P_nu`` in (10): ``J_nu P_nu = 0``, so the error norm still
-    follows (12) whatever ``r_jl`` is (tested); the avoidance only uses the n - 1 directions
-    that (12) leaves free. Law (9) on a 6-dof robot with 2N >= 6 has no null space: there
-    the limits are kept by the QP (``control.limits = "qp"``, :mod:`vsasfm.control.qp`).
+    phase 1; it needs no explicit priority because it grows with the penetration while the
+    active term is bounded, so deep in the zone it dominates ``r``. The sum is then
+    projected by ``P_nu`` in (10): ``J_nu P_nu = 0``, so the error norm still follows (12)
+    whatever ``r_jl`` is (tested); the avoidance only uses the n - 1 directions that (12)
+    leaves free. Law (9) on a 6-dof robot with 2N >= 6 has no null space: there the limits
+    are kept by the QP (``control.limits = "qp"``, :mod:`vsasfm.control.qp`).
     """
     k = jl[0]
     if not k > 0.0:
@@ -1331,24 +1338,31 @@ def joint_limit_term_into(q, jl, q_lo, q_hi, out):
     rho1 = jl[2]
     wmax = 0.0
     for j in range(out.shape[0]):
-        lo = q_lo[j]
-        hi = q_hi[j]
+        lo = lims[1, j]
+        hi = lims[2, j]
         if not (math.isfinite(lo) and math.isfinite(hi)):
             continue
         w = hi - lo
-        p_lo = lo + rho * w - q[j]
-        p_hi = q[j] - (hi - rho * w)
-        if p_lo > 0.0:
-            p = p_lo
+        a_b = 0.5 * lims[0, j]
+        brake = math.isfinite(a_b)
+        d_lo = q[j] - lo
+        d_hi = hi - q[j]
+        if d_lo <= d_hi:
+            v_t = -qd[j] if qd[j] < 0.0 else 0.0
+            p = rho * w - d_lo
             sgn = 1.0
-        elif p_hi > 0.0:
-            p = p_hi
-            sgn = -1.0
         else:
+            v_t = qd[j] if qd[j] > 0.0 else 0.0
+            p = rho * w - d_hi
+            sgn = -1.0
+        if brake:
+            p += v_t * v_t / (2.0 * a_b)
+        if not p > 0.0:
             continue
         x = p / ((rho - rho1) * w)
         a = 1.0 if x >= 1.0 else x * x * (3.0 - 2.0 * x)
-        out[j] += sgn * k * a * p
+        f = a_b * math.tanh(k * p / a_b) if brake else k * p
+        out[j] += sgn * a * f
         if a > wmax:
             wmax = a
     return wmax
@@ -1357,7 +1371,7 @@ def joint_limit_term_into(q, jl, q_lo, q_hi, out):
 # ----------------------------------------------------------------------------- controller
 @_jit_inline
 def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, is_free, ws,
-                    qdd, diag, q, jl, q_lo, q_hi):
+                    qdd, diag, q, jl, lims):
     """The controller of [P] Sec. III-C on ``(s, chi_hat, q_dot)`` given ``J_C``, ``J_C_dot``.
 
     Phase transition (three-phase strategy only), then law (9) in phase 3, or law (10) with
@@ -1373,7 +1387,7 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
 
     In phases 1-2, ``r`` also receives the joint-limit avoidance of
     :func:`joint_limit_term_into` (configuration ``q``, ``jl = (k_jl, rho, rho1)``, limits
-    ``q_lo``, ``q_hi``; ``k_jl = 0``: none).
+    ``lims = (a_max, q_min, q_max)``, 3 x n; ``k_jl = 0``: none).
 
     Writes ``q_ddot`` into ``qdd`` and ``(nu, nu_dot, delta^T delta, sigma^2, lambda, phase,
     rho, mu, h)`` into ``diag`` (``rho = mu = h = 0`` where the guard is not evaluated:
@@ -1422,7 +1436,7 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
             r_align_into(J, delta, g[G_KD2], tmp)
             for j in range(n):
                 r[j] = lam * r[j] + (1.0 - lam) * tmp[j]  # r of (16)
-        jlw = joint_limit_term_into(q, jl, q_lo, q_hi, r)  # + joint-limit avoidance
+        jlw = joint_limit_term_into(q, qd, jl, lims, r)  # + joint-limit avoidance
         nu_dot_n = norm_jacobian_into(e, ed, J, Jd, qd, nu, g, Jnu, Jnud, eJ)
         norm_law_into(Jnu, Jnud, qd, nu, nu_dot_n, r, g, P, qdd)
         lam = lam_eff
@@ -1453,7 +1467,7 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
 
 @_jit
 def controller_eval(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, is_free, q, jl,
-                    q_lo, q_hi):
+                    lims):
     """Allocating form of :func:`controller_core`: ``(q_ddot, phase, diag)``."""
     n = qd.shape[0]
     wk = np.empty(controller_workspace_size(s.shape[0], n))
@@ -1461,7 +1475,7 @@ def controller_eval(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
     qdd = np.empty(n)
     diag = np.empty(D_SIZE)
     ph = controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, is_free,
-                         ws, qdd, diag, q, jl, q_lo, q_hi)
+                         ws, qdd, diag, q, jl, lims)
     diag[D_VSCALE] = 1.0  # the controller alone does not integrate a command
     diag[D_ASCALE] = 1.0  # nor limit its acceleration
     return qdd, ph, diag
@@ -1546,12 +1560,13 @@ def cst_n_dof(cst, n_points):
 
 @_jit
 def limit_views(cst, n_points):
-    """``(amax, q_lo, q_hi, jl)`` of the loop constants: the joint acceleration limits, the
-    joint position limits (n each) and ``jl = (k_jl, rho, rho1)`` of the avoidance."""
+    """``(amax, q_lo, q_hi, jl, lims)`` of the loop constants: the joint acceleration
+    limits, the joint position limits (n each), ``jl = (k_jl, rho, rho1)`` of the avoidance
+    and ``lims``, the three limit vectors as one 3 x n view."""
     n = cst_n_dof(cst, n_points)
     o = C_VAR + 4 * n_points + n
     return (cst[o:o + n], cst[o + n:o + 2 * n], cst[o + 2 * n:o + 3 * n],
-            cst[C_JLK:C_JLRHO1 + 1])
+            cst[C_JLK:C_JLRHO1 + 1], cst[o:o + 3 * n].reshape((3, n)))
 
 
 @_jit
@@ -1585,6 +1600,75 @@ def velocity_scale(qd, vmax):
         if a > r:
             r = a
     return 1.0 / r if r > 1.0 else 1.0
+
+
+@_jit_inline
+def qp_bounds_into(q, v, q_lo, q_hi, vmax, amax, margin, dt, t_cmd, lo, up):
+    """The box ``lo <= q_ddot <= up`` of the QP of ``control.limits = "qp"``
+    (:mod:`vsasfm.control.qp`, where the bounds are derived) at the configuration ``q`` and
+    the velocity command ``v``: acceleration ``|a| <= amax``, velocity ``|v + dt a| <=
+    vmax``, braking ``v + dt a <= sqrt(amax d_hi)``, ``>= -sqrt(amax d_lo)`` (``d``: the
+    distance to the limits moved inwards by ``margin`` x the range; without an acceleration
+    limit, ``d / t_cmd``). Infinite limits give ``-+QP_BIG``. An empty box (the state past
+    a braking curve) becomes the acceleration limit that brakes."""
+    for j in range(v.shape[0]):
+        am = amax[j]
+        la = -am if math.isfinite(am) else -QP_BIG
+        ua = -la
+        vm = vmax[j]
+        lv = (-vm - v[j]) / dt if math.isfinite(vm) else -QP_BIG
+        uv = (vm - v[j]) / dt if math.isfinite(vm) else QP_BIG
+        a0 = q_lo[j]
+        b0 = q_hi[j]
+        if math.isfinite(a0) and math.isfinite(b0):
+            w = b0 - a0
+            d_hi = b0 - margin * w - q[j]
+            d_lo = q[j] - (a0 + margin * w)
+            d_hi = d_hi if d_hi > 0.0 else 0.0
+            d_lo = d_lo if d_lo > 0.0 else 0.0
+            if math.isfinite(am):
+                cap_hi = math.sqrt(am * d_hi)
+                cap_lo = math.sqrt(am * d_lo)
+            else:
+                cap_hi = d_hi / t_cmd
+                cap_lo = d_lo / t_cmd
+            upp = (cap_hi - v[j]) / dt
+            lpp = (-cap_lo - v[j]) / dt
+        else:
+            upp = QP_BIG
+            lpp = -QP_BIG
+        uu = uv if uv < upp else upp
+        ll = lv if lv > lpp else lpp
+        hi_ = uu if uu < ua else ua
+        lo_ = ll if ll > la else la
+        if lo_ > hi_:  # past a braking curve: brake at the acceleration limit
+            if uu < la:
+                lo_ = la
+                hi_ = la
+            else:
+                lo_ = ua
+                hi_ = ua
+        lo[j] = lo_
+        up[j] = hi_
+
+
+#: the bound standing for "none" in :func:`qp_bounds_into` (ProxQP takes finite bounds)
+QP_BIG = 1e9
+
+
+@_jit
+def qp_bounds(q, v, q_lo, q_hi, vmax, amax, margin, dt, t_cmd, lo, up):
+    """:func:`qp_bounds_into` for Python callers (:class:`vsasfm.control.qp.LimitQP`)."""
+    qp_bounds_into(q, v, q_lo, q_hi, vmax, amax, margin, dt, t_cmd, lo, up)
+
+
+@_jit_inline
+def inside_box(a, lo, up):
+    """Whether ``lo <= a <= up`` for every component."""
+    for j in range(a.shape[0]):
+        if not (a[j] >= lo[j] and a[j] <= up[j]):
+            return False
+    return True
 
 
 @_jit
@@ -1746,10 +1830,10 @@ def loop_tick_core(t, have, sm, delay, q, qd_meas, chi_true, given, cst, cv, st,
             return LS_NONFINITE_QDOT
     if not given:
         camera_jacobian_dot_into(q, qd_law, rp, cws[12], JCd)
-    amax, q_lo, q_hi, jl = limit_views(cst, N)
+    amax, _ql, _qh, jl, lims = limit_views(cst, N)
     ph = controller_core(s_bar1, chi_ctrl, qd_law, s_star, int(sc[1]), int(cst[C_STRATEGY]),
                          cst[C_SKIP2] != 0.0, g, JC, JCd, rp[R_KIND] == ROBOT_FREE, cws, qdd,
-                         diag, q, jl, q_lo, q_hi)
+                         diag, q, jl, lims)
     for j in range(n):
         if not math.isfinite(qdd[j]):
             return LS_NONFINITE_QDD
@@ -1936,7 +2020,8 @@ def fused_given_views(wk, n_points, n_dof):
 @_jit
 def sim_workspace_size(n_points, n_dof, nq):
     N = n_points
-    return loop_workspace_size(N, n_dof) + 16 + 3 * N + N + 2 * N + 2 * N + n_dof + nq
+    return loop_workspace_size(N, n_dof) + 16 + 3 * N + N + 2 * N + 2 * N + n_dof + nq + \
+        2 * n_dof
 
 
 @_jit
@@ -2003,10 +2088,15 @@ def run_ticks(k0, k1, ic, fc, cst, points_w, cap_ticks, noise, fb, q, qd_app, xs
     zeros_n = wk[o:o + n]
     o += n
     q_new = wk[o:o + nq]
+    o += nq
+    qp_lo = wk[o:o + n]
+    qp_up = wk[o + n:o + 2 * n]
+    qp_on = ic[IC_QP] != 0
+    amax, lim_lo, lim_hi, _jl, _lims = limit_views(cst, N)
     for j in range(n):
         zeros_n[j] = 0.0
     st = carve_state(xs, N, n)
-    _sh, chi_hat, _sb, qd_cmd, _qp, _up, sc = st
+    _sh, chi_hat, _sb, qd_cmd, qdd_prev, _up, sc = st
     for k in range(k0, k1):
         t = k / hz
         # ---- true features (Scene.features) and the image checks
@@ -2098,6 +2188,14 @@ def run_ticks(k0, k1, ic, fc, cst, points_w, cap_ticks, noise, fb, q, qd_app, xs
                 return k + 1, END_NONFINITE_Q
         if not is_free and outside_limits(q, q_lo, q_hi):
             return k + 1, END_JOINT_LIMIT
+        if qp_on:
+            # control.limits = "qp": pause when the acceleration the next tick integrates
+            # leaves the QP's box; the caller solves the QP and replaces it
+            qp_bounds_into(q, qd_cmd, lim_lo, lim_hi, _vmax, amax, fc[FC_QPMARGIN], dt,
+                           fc[FC_TCMD], qp_lo, qp_up)
+            if not inside_box(qdd_prev, qp_lo, qp_up):
+                st_i[SI_QP] = 1
+                return k + 1, END_NONE
     return k1, END_NONE
 
 
@@ -2126,14 +2224,13 @@ def bench_controller(n_iter, S, Chi, Q, Qd, s_star, phase, strategy, skip2, g, r
     JC = np.empty((6, n))
     JCd = np.empty((6, n))
     jl = np.zeros(3)  # no joint-limit avoidance
-    q_lo = np.full(n, -np.inf)
-    q_hi = np.full(n, np.inf)
+    lims = np.full((3, n), np.inf)
     acc = 0.0
     for it in range(n_iter):
         j = it % K
         camera_jacobian_into(Q[j], rp, ws[12], JC)
         camera_jacobian_dot_into(Q[j], Qd[j], rp, ws[12], JCd)
         controller_core(S[j], Chi[j], Qd[j], s_star, phase, strategy, skip2, g, JC, JCd,
-                        rp[R_KIND] == ROBOT_FREE, ws, qdd, diag, Q[j], jl, q_lo, q_hi)
+                        rp[R_KIND] == ROBOT_FREE, ws, qdd, diag, Q[j], jl, lims)
         acc += qdd[0]
     return acc

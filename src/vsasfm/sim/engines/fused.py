@@ -147,6 +147,7 @@ class FastRun:
         ic[K.IC_MODE] = K.MODE_CAMERA if mode == "camera" else K.MODE_IDEAL
         ic[K.IC_NOISE] = int(has_noise)
         ic[K.IC_VSTRICT] = int(cfg.robot.velocity_limits == "strict")
+        ic[K.IC_QP] = int(cfg.control.limits == "qp")
         fc = np.zeros(K.FC_SIZE)
         fc[K.FC_ZMIN] = Z_MIN
         fc[K.FC_MARGIN] = margin
@@ -158,6 +159,8 @@ class FastRun:
         fc[K.FC_PY] = K_int.py
         fc[K.FC_STOPNU] = float(run.stop_nu)
         fc[K.FC_DT] = 1.0 / hz
+        fc[K.FC_QPMARGIN] = float(cfg.control.qp_margin)
+        fc[K.FC_TCMD] = 1.0 / int(run.command_hz)
         self.ic, self.fc = ic, fc
         self.points_w = _f64(scene.points_w)
         #: frame capture ticks (F,) and per-frame measurement offsets (F, N, 2): the kernel
@@ -192,6 +195,10 @@ class FastRun:
             am = acceleration_limits(robot) if cfg.robot.acceleration_limits != "off" else None
             self.qp = LimitQP(lo, hi, vm, am, 1.0 / hz, 1.0 / int(run.command_hz),
                               cfg.control.qp_margin)
+            lw = K.carve_loop(self.wk[:K.loop_workspace_size(N, n)], N, n)
+            st = K.carve_state(self.xs, N, n)
+            self._qpv = {"J": lw[0][2], "diag": lw[11], "qd_cmd": st[3], "qdd_prev": st[4],
+                         "a": np.zeros(n)}
         if self.given:
             self._wMc, self._JC, self._JCd = K.fused_given_views(self.wk, N, n)
             self._qd_law = np.zeros(n)
@@ -213,61 +220,62 @@ class FastRun:
         if self.done:
             return self.k
         k1 = min(self.k + int(n_ticks), self.n_ticks + 1)
-        if self.given or self.qp is not None:
+        if self.given:
             return self._advance_given(k1)
-        k_end, code = K.run_ticks(self.k, k1, self.ic, self.fc, self.cst, self.points_w,
-                                  self.capture_ticks, self.meas_offsets, self.fb, self.q,
-                                  self.qd_app, self.xs, self.last_meas, self.st_i, self.wk,
-                                  self.buf, False, self.q_lo, self.q_hi)
-        self.k = int(k_end)
+        k, code = self.k, K.END_NONE
+        while k < k1:
+            k_end, code = K.run_ticks(k, k1, self.ic, self.fc, self.cst, self.points_w,
+                                      self.capture_ticks, self.meas_offsets, self.fb, self.q,
+                                      self.qd_app, self.xs, self.last_meas, self.st_i,
+                                      self.wk, self.buf, False, self.q_lo, self.q_hi)
+            k = int(k_end)
+            if code != K.END_NONE:
+                break
+            self._qp_step()
+        self.k = k
         self.code = int(code)
         return self.k
 
+    def _qp_step(self) -> None:
+        """After a tick that paused the run for the QP (``st_i[SI_QP]``, ``control.limits =
+        "qp"``): the acceleration it committed (``q_ddot_prev`` of the loop state, which the
+        next tick integrates) replaced by the QP's, :class:`vsasfm.control.qp.LimitQP`
+        (metric ``J^T J`` of law (9) in phase 3, the identity in phases 1-2)."""
+        if self.qp is None or self.st_i[K.SI_QP] == 0:
+            return
+        self.st_i[K.SI_QP] = 0
+        v = self._qpv
+        v["a"][:] = v["qdd_prev"]
+        J = v["J"] if v["diag"][K.D_PHASE] == K.PHASE_CLASSICAL else None
+        self.qp.solve(v["a"], J, self.q, v["qd_cmd"], v["qdd_prev"])
+
     def _advance_given(self, k1: int) -> int:
-        """One compiled tick per call. For a robot without compiled kinematics, its own
-        kinematics are evaluated before each: the camera pose at ``q``, ``J_C(q)`` and
-        ``J_C_dot(q, q_dot_law)`` (the velocity the law will use,
-        :func:`vsasfm.core.kernels.law_velocity_into`). With the QP (``control.limits =
-        "qp"``), after each: the acceleration the tick committed (``q_ddot_prev`` of the
-        loop state, which the next tick integrates) is replaced by the QP's."""
+        """One compiled tick per call, the robot's own kinematics evaluated before each: the
+        camera pose at ``q``, ``J_C(q)`` and ``J_C_dot(q, q_dot_law)`` (the velocity the law
+        will use, :func:`vsasfm.core.kernels.law_velocity_into`); the QP after a tick that
+        paused for it (:meth:`_qp_step`)."""
         robot = self.scene.robot
-        given = self.given
         run, law_velocity = K.run_ticks, K.law_velocity_into
         args = (self.ic, self.fc, self.cst, self.points_w, self.capture_ticks,
                 self.meas_offsets, self.fb, self.q, self.qd_app, self.xs, self.last_meas,
-                self.st_i, self.wk, self.buf, given, self.q_lo, self.q_hi)
-        q, qd_app, xs, cst = self.q, self.qd_app, self.xs, self.cst
-        if given:
-            qd_law = self._qd_law
-            wMc, JC, JCd, kin_into = self._wMc, self._JC, self._JCd, self._kin_into
-        qp = self.qp
-        if qp is not None:
-            N = self.points_w.shape[0]
-            n = qd_app.shape[0]
-            lw = K.carve_loop(self.wk[:K.loop_workspace_size(N, n)], N, n)
-            J_task, diag = lw[0][2], lw[11]
-            st = K.carve_state(xs, N, n)
-            qd_cmd, qdd_prev = st[3], st[4]
-            a_law = np.empty(n)
+                self.st_i, self.wk, self.buf, True, self.q_lo, self.q_hi)
+        q, qd_app, xs, cst, qd_law = self.q, self.qd_app, self.xs, self.cst, self._qd_law
+        wMc, JC, JCd, kin_into = self._wMc, self._JC, self._JCd, self._kin_into
         hz = float(self.hz)
         k, code = self.k, K.END_NONE
         while k < k1:
-            if given:
-                wMc[...] = robot.camera_pose(q)
-                law_velocity(k / hz, qd_app, cst, xs, qd_law)
-                if kin_into is not None:
-                    kin_into(q, qd_law, JC, JCd)
-                else:
-                    JC[...] = robot.camera_jacobian(q)
-                    JCd[...] = robot.camera_jacobian_dot(q, qd_law)
+            wMc[...] = robot.camera_pose(q)
+            law_velocity(k / hz, qd_app, cst, xs, qd_law)
+            if kin_into is not None:
+                kin_into(q, qd_law, JC, JCd)
+            else:
+                JC[...] = robot.camera_jacobian(q)
+                JCd[...] = robot.camera_jacobian_dot(q, qd_law)
             k_end, code = run(k, k + 1, *args)
             k = int(k_end)
             if code != K.END_NONE:
                 break
-            if qp is not None:
-                a_law[:] = qdd_prev
-                qp.solve(a_law, J_task if diag[K.D_PHASE] == K.PHASE_CLASSICAL else None,
-                         q, qd_cmd, qdd_prev)
+            self._qp_step()
         self.k = k
         self.code = int(code)
         return self.k
