@@ -198,7 +198,7 @@ def test_qp_matches_law_9_when_no_bound_is_active_and_is_optimal_otherwise():
         else:
             active += 1
             assert moved
-            eps = 1e-9 * np.trace(J.T @ J) / n
+            eps = LimitQP.EPS_REL * np.trace(J.T @ J) / n
             A = np.vstack([J, np.sqrt(eps) * np.eye(n)])
             b = np.concatenate([J @ a_law, np.sqrt(eps) * a_law])
             ref = lsq_linear(A, b, bounds=(lo, up), method="bvls", tol=1e-14).x

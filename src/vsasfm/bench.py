@@ -9,6 +9,10 @@ loads or compiles the numba kernels):
 - ``controller_step_us`` per phase 1/2/3: one controller evaluation for 4 points on the
   Afma6 gantry *including* ``L_s``, ``L_s_dot``, ``J_C``, ``J_C_dot`` (phases 1, 2: norm
   law (10) with ``r`` of (16); phase 3: law (9) with the pseudo-inverse), same method;
+- ``qp_step_us``: one solve of the QP of ``control.limits = "qp"``
+  (:class:`vsasfm.control.qp.LimitQP`, a bound active) on 200 random gantry states, per
+  Python call; ``qp_check_us``, the same call with no bound active (the baseline: what a
+  tick pays when nothing is limited); ``qp_osqp_us``, the same problems with OSQP;
 - ``loop_tick_us``: one full closed-loop tick of the fused simulator (camera pose,
   projection, checks, sensing, observer, predictor, controller, command integration and
   hold, plant integration, trace row), as *total fused-run time / ticks* of the paper's
@@ -161,6 +165,95 @@ def _bench_kernels(repeat: int, n_iter: int = 20000) -> dict[str, float]:
 
 
 # ----------------------------------------------------------------------------- loop
+def _qp_states(K: int, seed: int = 0) -> list[tuple[Any, ...]]:
+    """K random states of the QP of ``control.limits = "qp"`` on the gantry: ``(a_law, J,
+    q, v)`` with ``a_law`` outside the box (a bound active: the QP is solved)."""
+    import numpy as np
+
+    from .robots import Afma6
+
+    rng = np.random.default_rng(seed)
+    r = Afma6()
+    lo, hi = r.joint_limits()
+    out = []
+    while len(out) < K:
+        q = rng.uniform(lo + 0.02 * (hi - lo), hi - 0.02 * (hi - lo))
+        v = rng.uniform(-0.9, 0.9, 6) * r.v_max
+        J = rng.standard_normal((8, 6))
+        a = rng.standard_normal(6) * 3.0
+        out.append((a, J, q, v))
+    return out
+
+
+def _bench_qp(repeat: int, n_states: int = 200) -> dict[str, Any]:
+    """``qp_step_us``: one :meth:`vsasfm.control.qp.LimitQP.solve` with a bound active
+    (bounds, ProxQP solve, clip), median over ``repeat`` passes of ``n_states`` random
+    gantry states / calls; baseline in the same run: ``qp_check_us``, the same call where
+    no bound is active (the bounds and the check only, what an unconstrained tick costs);
+    ``qp_osqp_us``: the same problems with OSQP (when installed), for the choice of
+    solver (:mod:`vsasfm.control.qp`)."""
+    try:
+        from .control.qp import LimitQP
+    except ImportError as exc:  # pragma: no cover
+        return {"qp_skipped": str(exc)}
+    import numpy as np
+
+    from .robots import Afma6
+
+    r = Afma6()
+    lo, hi = r.joint_limits()
+    try:
+        qp = LimitQP(lo, hi, r.v_max, r.a_max, 1e-3, 1e-2)
+    except ImportError as exc:
+        return {"qp_skipped": str(exc)}
+    states = _qp_states(n_states)
+    x = np.empty(6)
+
+    def solve() -> None:
+        for a, J, q, v in states:
+            qp.solve(a, J, q, v, x)
+
+    def check() -> None:
+        for _a, J, q, v in states:
+            qp.solve(np.zeros(6), J, q, v, x)  # 0 is inside every box of these states
+
+    solve()
+    check()
+    out: dict[str, Any] = {"qp_step_us": _median_time(solve, repeat) / n_states * 1e6,
+                           "qp_check_us": _median_time(check, repeat) / n_states * 1e6}
+    try:
+        import osqp
+        import scipy.sparse as sp
+    except ImportError:
+        return out
+    A = sp.identity(6, format="csc")
+    # the upper triangle in OSQP's (CSC, column-major) order
+    iu = (np.array([i for j in range(6) for i in range(j + 1)]),
+          np.array([j for j in range(6) for i in range(j + 1)]))
+    probs = []
+    for a, J, q, v in states:
+        lo_b, up_b = (b.copy() for b in qp.bounds(q, v))
+        H = J.T @ J
+        H[np.diag_indices(6)] += qp.EPS_REL * np.trace(H) / 6
+        probs.append((H, -(H @ a), lo_b, up_b))
+    o = osqp.OSQP()
+    H0, g0, l0, u0 = probs[0]
+    o.setup(P=sp.csc_matrix(np.triu(H0)), q=g0, A=A, l=l0, u=u0, eps_abs=1e-9,
+            eps_rel=0.0, verbose=False, polishing=True, max_iter=4000)
+
+    def solve_osqp() -> None:
+        for H, g, lo_b, up_b in probs:
+            o.update(Px=H[iu], q=g, l=lo_b, u=up_b)
+            o.solve()
+
+    try:
+        solve_osqp()
+        out["qp_osqp_us"] = _median_time(solve_osqp, repeat) / n_states * 1e6
+    except Exception as exc:  # pragma: no cover - another OSQP API
+        out["qp_osqp_skipped"] = str(exc)
+    return out
+
+
 def _bench_loop(repeat: int, baseline_s: float) -> dict[str, float]:
     from .sim.engines.fused import FastRun
     from .sim.scene import build_scene
@@ -521,6 +614,7 @@ def run_bench(json_out: bool = False, repeat: int = 5, baseline_s: float = 2.0,
     repeat = max(1, int(repeat))
     res: dict[str, Any] = {}
     res.update(_bench_kernels(repeat))
+    res.update(_bench_qp(repeat))
     res.update(_bench_loop(repeat, baseline_s))
     res.update(_bench_servo_loop())
     res.update(_bench_urdf(repeat))
@@ -553,6 +647,9 @@ def format_table(res: dict[str, Any]) -> str:
         ("controller_step_phase2_us", "controller phase 2 (10)+(16)", "us"),
         ("controller_step_phase3_us", "controller phase 3 (9) with J^+", "us"),
         ("observer_plus_controller_us", "observer + controller (worst phase)", "us"),
+        ("qp_step_us", "QP of control.limits='qp', a bound active (ProxQP)", "us"),
+        ("qp_check_us", "the same call, no bound active (bounds + check)", "us"),
+        ("qp_osqp_us", "the same QPs with OSQP", "us"),
         ("loop_tick_us", "fused loop tick (case 1, ideal, 30 s run / ticks)", "us"),
         ("loop_tick_single_us", "fused loop tick, single-tick calls - empty call", "us"),
         ("loop_tick_camera_us", "fused loop tick (case 1, camera sensing)", "us"),

@@ -31,12 +31,18 @@ when the state is already past a braking curve (the box is empty) the accelerati
 bounds win and the joint decelerates at ``a_max``.
 
 Solver: ProxSuite's dense ProxQP with native box constraints (``pip install
-'vsasfm[qp]'``). Measured on 2000 random 6-variable problems of this form (8 x 6 ``J``),
-one process, same run: ProxQP (dense, box, no warm start, ``eps_abs = 1e-10``) 60 us per
-solve, 11 iterations; with warm start 216 us (random successive problems); OSQP 1.1
-(sparse, polished, ``eps = 1e-10``) 269 us, plus the sparse-matrix conversion of ``H`` each
-tick. ProxQP is the faster and needs no sparse structures for a 6 x 6 dense problem;
-``vsasfm bench`` reports ``qp_step_us`` (the whole :meth:`LimitQP.solve`). The QP cannot
+'vsasfm[qp]'``), chosen for taking the 6 x 6 dense problem and its box as they are (no
+sparse structure to rebuild each tick, no constraint matrix). Measured, one process each
+time: on 2000 random 6-variable problems of this form (8 x 6 ``J``) on an idle moment of
+the shared machine, ProxQP (no warm start, ``eps_abs = 1e-10``) 60 us and 11 iterations
+per solve, with warm start 216 us (random successive problems), OSQP 1.1 (polished,
+``eps = 1e-10``) 269 us; ``vsasfm bench`` under load (7 sessions on 2 cores): the whole
+:meth:`LimitQP.solve` with a bound active (``qp_step_us``) 494 us against 123 us for the
+same call with no bound active (``qp_check_us``, the baseline), OSQP on the same problems
+266 us for the solve alone (``qp_osqp_us``). Neither is far from the other; the QP is
+solved only on the ticks where a bound is active (the check is compiled into the fused
+loop, :func:`vsasfm.core.kernels.qp_bounds_into`), and the runs use ``eps_abs = 1e-9`` with
+at most :attr:`LimitQP.MAX_ITER` iterations. The QP cannot
 run inside numba: the fused engine runs one compiled tick per call and solves the QP
 between the law and the integration of the next tick
 (:mod:`vsasfm.sim.engines.fused`).
@@ -61,6 +67,12 @@ class LimitQP:
     margin : fraction of each range by which the position bounds are moved inwards.
     """
 
+    #: the regularization ``eps`` relative to ``trace(J^T J) / n``
+    EPS_REL = 1e-6
+    #: ProxQP's iteration cap (a badly conditioned tick otherwise ran 3e5 iterations); the
+    #: result is clipped into the box whatever the solver's status
+    MAX_ITER = 200
+
     def __init__(self, q_lo: FloatArray, q_hi: FloatArray, v_max: FloatArray | None,
                  a_max: FloatArray | None, dt: float, t_cmd: float,
                  margin: float = 0.01) -> None:
@@ -79,8 +91,9 @@ class LimitQP:
         self.dt = float(dt)
         self.t_cmd = float(t_cmd)
         qp = proxsuite.proxqp.dense.QP(n, 0, 0, True)
-        qp.settings.eps_abs = 1e-10
+        qp.settings.eps_abs = 1e-9
         qp.settings.eps_rel = 0.0
+        qp.settings.max_iter = self.MAX_ITER
         qp.settings.verbose = False
         qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
         self._qp = qp
@@ -111,7 +124,7 @@ class LimitQP:
             self.active += 1
             return True
         H = J.T @ J
-        eps = 1e-9 * max(float(np.trace(H)) / self.n, 1e-12)
+        eps = self.EPS_REL * max(float(np.trace(H)) / self.n, 1e-12)
         H[np.diag_indices(self.n)] += eps
         g = -(H @ a_law)
         qp = self._qp
