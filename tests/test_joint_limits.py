@@ -143,6 +143,7 @@ def test_norm_dynamics_12_hold_with_the_avoidance():
 
 # ----------------------------------------------------------------------------- the QP
 def _qp(n=6, seed=0):
+    pytest.importorskip("proxsuite")
     rng = np.random.default_rng(seed)
     lo = -rng.uniform(0.3, 1.0, n)
     hi = rng.uniform(0.3, 1.0, n)
@@ -229,6 +230,7 @@ WIDE_POSE_2 = ["scene.init_translation_m=[-0.13609111330184603, -0.1705934499192
 
 
 def test_a_start_that_hit_a_joint_limit_converges_under_the_qp():
+    pytest.importorskip("proxsuite")
     before = simulate(load(None, WIDE_POSE_2))
     assert before.summary["end_reason"] == "joint_limit"
     assert "joint(s) [2]" in before.summary["end_detail"]
