@@ -32,17 +32,19 @@ bounds win and the joint decelerates at ``a_max``.
 
 Solver: ProxSuite's dense ProxQP with native box constraints (``pip install
 'vsasfm[qp]'``), chosen for taking the 6 x 6 dense problem and its box as they are (no
-sparse structure to rebuild each tick, no constraint matrix). Measured, one process each
-time: on 2000 random 6-variable problems of this form (8 x 6 ``J``) on an idle moment of
-the shared machine, ProxQP (no warm start, ``eps_abs = 1e-10``) 60 us and 11 iterations
-per solve, with warm start 216 us (random successive problems), OSQP 1.1 (polished,
-``eps = 1e-10``) 269 us; ``vsasfm bench`` under load (7 sessions on 2 cores): the whole
-:meth:`LimitQP.solve` with a bound active (``qp_step_us``) 494 us against 123 us for the
-same call with no bound active (``qp_check_us``, the baseline), OSQP on the same problems
-266 us for the solve alone (``qp_osqp_us``). Neither is far from the other; the QP is
-solved only on the ticks where a bound is active (the check is compiled into the fused
-loop, :func:`vsasfm.core.kernels.qp_bounds_into`), and the runs use ``eps_abs = 1e-9`` with
-at most :attr:`LimitQP.MAX_ITER` iterations. The QP cannot
+sparse structure to rebuild each tick, no constraint matrix) and for its accuracy with few
+iterations (11 per solve on these problems, ``eps_abs = 1e-9``). Measured (medians, one
+process, same run): ``vsasfm bench`` on 200 random gantry states with a bound active, a
+quiet moment of the shared 2-core machine: the whole :meth:`LimitQP.solve` 120 us
+(``qp_step_us``) against 30 us for the same call with no bound active (``qp_check_us``, the
+baseline: bounds and check only), i.e. about 90 us for ProxQP's solve; OSQP 1.1 (polished,
+``eps_abs = 1e-9``) on the same problems 64 us for the solve alone (``qp_osqp_us``); under
+load (7 sessions on 2 cores) 494 / 123 / 266 us. OSQP's solve is thus ~1.4x faster here;
+both fit the 1 ms tick with a wide margin, and the QP is solved only on the ticks where a
+bound is active (the check is compiled into the fused loop,
+:func:`vsasfm.core.kernels.qp_bounds_into`), so the choice was kept (a switch to OSQP
+would be local to this class). The runs cap ProxQP at :attr:`LimitQP.MAX_ITER`
+iterations. The QP cannot
 run inside numba: the fused engine runs one compiled tick per call and solves the QP
 between the law and the integration of the next tick
 (:mod:`vsasfm.sim.engines.fused`).
