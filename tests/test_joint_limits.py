@@ -308,3 +308,11 @@ def test_qp_needs_the_fused_engine():
     with pytest.raises(ConfigError, match="control.limits"):
         simulate(load(None, ['control.limits="qp"', 'run.engine="reference"',
                              "run.duration_s=0.1"]))
+
+
+def test_bench_reports_the_qp_step_with_its_baseline():
+    pytest.importorskip("proxsuite")
+    from vsasfm.bench import _bench_qp
+
+    r = _bench_qp(1, n_states=5)
+    assert r["qp_step_us"] > 0.0 and r["qp_check_us"] > 0.0
