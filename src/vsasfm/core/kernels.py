@@ -26,6 +26,7 @@ kernel                                 formula
 :func:`norm_singularity`               the guard of (10) near its singularity (``mu``, ``h``)
 :func:`active_term_into`               [P] Eq. (8) summed over the points (Sec. IV)
 :func:`alignment_into`, :func:`r_align_into`  ``delta = P_e e_dot``, [P] Eq. (15)
+:func:`joint_limit_term_into`          joint-limit avoidance in ``r`` of (10)
 :func:`controller_core`                the controller of Sec. III-C (phase, law, r of (16))
 :func:`loop_tick_core`                 one tick of :class:`vsasfm.loop.ServoLoop`
 :func:`run_ticks`                      the fused multi-rate simulation (kinematic plant)
@@ -85,15 +86,18 @@ VELFB_COMMANDED, VELFB_MEASURED = 0, 1
 #: diagnostics vector written by the controller (the singularity guard of (10) last:
 #: ``rho``, ``mu`` and the hand-over weight ``h`` of :func:`norm_singularity`)
 (D_NU, D_NU_DOT, D_DELTA_SQ, D_SIGMA2, D_LAM, D_PHASE, D_RHO, D_MU, D_HANDOVER,
- D_VSCALE, D_SIZE) = range(11)
+ D_VSCALE, D_ASCALE, D_JLW, D_SIZE) = range(13)
 
 #: loop constants ``cst``: gains, observer, codes, robot, then s* (2N), chi* (N), chi_hat0 (N),
-#: the joint velocity limits (n; used when ``cst[C_VLIM] != 0``)
+#: the joint velocity limits (n; used when ``cst[C_VLIM] != 0``), the joint acceleration
+#: limits (n; used when ``cst[C_ALIM] != 0``), the joint position limits ``q_min``, ``q_max``
+#: (n each; read by the joint-limit avoidance, :func:`joint_limit_term_into`, whose gain
+#: and thresholds are ``C_JLK, C_JLRHO, C_JLRHO1``; ``C_JLK = 0``: no avoidance)
 C_G = 0
 C_O = C_G + G_SIZE
-(C_STRATEGY, C_SKIP2, C_HMODE, C_INTEG, C_DEPTH, C_VELFB, C_VLIM) = range(C_O + O_SIZE,
-                                                                       C_O + O_SIZE + 7)
-C_R = C_VLIM + 1
+(C_STRATEGY, C_SKIP2, C_HMODE, C_INTEG, C_DEPTH, C_VELFB, C_VLIM, C_ALIM, C_JLK, C_JLRHO,
+ C_JLRHO1) = range(C_O + O_SIZE, C_O + O_SIZE + 11)
+C_R = C_JLRHO1 + 1
 C_VAR = C_R + R_SIZE
 
 #: loop status codes (0: tick accepted)
@@ -102,15 +106,16 @@ C_VAR = C_R + R_SIZE
 
 # fused simulation: integer configuration ``ic``
 #: (``IC_LENS``: the camera's lens distorts, the image check is on the distorted pixels;
-#: ``IC_LENS_MEAS``: the measurements go through the lens, ``LENS_MEAS_*``)
+#: ``IC_LENS_MEAS``: the measurements go through the lens, ``LENS_MEAS_*``; ``IC_QP``: law (9)
+#: under joint limits by a QP, control.limits = "qp")
 (IC_CMD_EVERY, IC_HZ, IC_NTICKS, IC_LAT, IC_MODE, IC_NOISE, IC_VSTRICT, IC_LENS, IC_LENS_MEAS,
- IC_SIZE) = range(10)
+ IC_QP, IC_SIZE) = range(11)
 # fused simulation: float configuration ``fc``
 #: (``FC_K1`` ...: the lens's Brown-Conrady coefficients ``k1, k2, p1, p2, k3``, ``LENS_*``)
 (FC_ZMIN, FC_MARGIN, FC_WLIM, FC_HLIM, FC_U0, FC_V0, FC_PX, FC_PY, FC_STOPNU, FC_DT,
- FC_K1, FC_K2, FC_P1, FC_P2, FC_K3, FC_SIZE) = range(16)
-# fused simulation: evolving integer state ``st_i``
-SI_NEXT_FRAME, SI_NEXT_DELIVER, SI_SIZE = range(3)
+ FC_K1, FC_K2, FC_P1, FC_P2, FC_K3, FC_QPMARGIN, FC_TCMD, FC_SIZE) = range(18)
+# fused simulation: evolving integer state ``st_i`` (``SI_QP``: the run paused for the QP)
+SI_NEXT_FRAME, SI_NEXT_DELIVER, SI_QP, SI_SIZE = range(4)
 
 MODE_IDEAL, MODE_CAMERA = 0, 1
 #: what a distorting lens does to the measurements: nothing (no lens, or the image engine,
@@ -1436,10 +1441,85 @@ def r_align_into(J, delta, k_d2, out):
         out[j] = -k_d2 * acc
 
 
+@_jit_inline
+def joint_limit_term_into(q, qd, jl, lims, out):
+    """Joint-limit avoidance at the acceleration level, added into ``out`` (n): the ``r`` of
+    (10), so it acts in the null space of the error norm only; returns the largest
+    activation weight (0: no joint in its zone, ``out`` untouched).
+
+    ``jl = (k_jl, rho, rho1)`` (``cst[C_JLK:C_JLRHO1 + 1]``; ``k_jl = 0``: off); ``lims``
+    (3 x n): the joint acceleration limits ``a_max``, ``q_min``, ``q_max`` (joints with
+    finite position limits only). As in ViSP's ``vpServo::secondaryTaskJointLimitAvoidance``
+    (Marey & Chaumette 2010) joint ``j``, of range ``w = q_max - q_min``, has an activation
+    threshold ``rho w`` from each limit and a full-strength threshold ``rho1 w`` (``0 <=
+    rho1 < rho < 1/2``). At the acceleration level a joint must start braking before it is
+    near: with ``d`` the distance to the limit the joint moves towards, ``v_t >= 0`` its
+    speed towards it, ``a_b = a_max / 2`` (half the acceleration budget; no braking term
+    without an acceleration limit) the penetration into the zone is::
+
+        p = rho w - d + v_t^2 / (2 a_b)            (the zone widened by the braking distance)
+
+        r_jl = +- S(x) a_b tanh(k_jl p / a_b),     x = p / ((rho - rho1) w),
+
+    ``S(x) = 3x^2 - 2x^3`` on ``[0, 1]`` (1 above), ``+`` near the lower limit (pushes
+    ``q_j`` up), ``-`` near the upper one: a spring of stiffness ``k_jl`` (1/s^2) towards
+    the border of the zone, saturated smoothly at ``a_b`` (a start already deep in a zone
+    is not kicked), switched on smoothly. ``r_jl`` is ``C^1`` in ``(q, q_dot)`` (value and
+    slope 0 at the border: ``S(x) p`` there) and exactly 0 outside the zones, so away from
+    the limits the controller is the paper's bit for bit. The spring's damping is the
+    ``-k_d1 q_dot`` of (11), already in ``r``.
+
+    How it is combined with the active term and the alignment term of (16): summed, with
+    weight 1, after ``r = lambda (q_ddot_sigma - k_d1 q_dot) + (1 - lambda) r_align``.
+    It is not weighted by ``lambda`` because a joint limit matters in phase 2 as much as in
+    phase 1; it needs no explicit priority because it grows with the penetration while the
+    active term is bounded, so deep in the zone it dominates ``r``. The sum is then
+    projected by ``P_nu`` in (10): ``J_nu P_nu = 0``, so the error norm still follows (12)
+    whatever ``r_jl`` is (tested); the avoidance only uses the n - 1 directions that (12)
+    leaves free. Law (9) on a 6-dof robot with 2N >= 6 has no null space: there the limits
+    are kept by the QP (``control.limits = "qp"``, :mod:`vsasfm.control.qp`).
+    """
+    k = jl[0]
+    if not k > 0.0:
+        return 0.0
+    rho = jl[1]
+    rho1 = jl[2]
+    wmax = 0.0
+    for j in range(out.shape[0]):
+        lo = lims[1, j]
+        hi = lims[2, j]
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            continue
+        w = hi - lo
+        a_b = 0.5 * lims[0, j]
+        brake = math.isfinite(a_b)
+        d_lo = q[j] - lo
+        d_hi = hi - q[j]
+        if d_lo <= d_hi:
+            v_t = -qd[j] if qd[j] < 0.0 else 0.0
+            p = rho * w - d_lo
+            sgn = 1.0
+        else:
+            v_t = qd[j] if qd[j] > 0.0 else 0.0
+            p = rho * w - d_hi
+            sgn = -1.0
+        if brake:
+            p += v_t * v_t / (2.0 * a_b)
+        if not p > 0.0:
+            continue
+        x = p / ((rho - rho1) * w)
+        a = 1.0 if x >= 1.0 else x * x * (3.0 - 2.0 * x)
+        f = a_b * math.tanh(k * p / a_b) if brake else k * p
+        out[j] += sgn * a * f
+        if a > wmax:
+            wmax = a
+    return wmax
+
+
 # ----------------------------------------------------------------------------- controller
 @_jit_inline
 def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, is_free, ws,
-                    qdd, diag):
+                    qdd, diag, q, jl, lims):
     """The controller of [P] Sec. III-C on ``(s, chi_hat, q_dot)`` given ``J_C``, ``J_C_dot``.
 
     Phase transition (three-phase strategy only), then law (9) in phase 3, or law (10) with
@@ -1453,10 +1533,15 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
     from the tick where ``h = 1`` (a departure from the paper, which only switches at
     ``nu_T`` / ``delta_T``; ``h = 0``, the paper's law exactly, wherever ``mu <= mu_guard``).
 
+    In phases 1-2, ``r`` also receives the joint-limit avoidance of
+    :func:`joint_limit_term_into` (configuration ``q``, ``jl = (k_jl, rho, rho1)``, limits
+    ``lims = (a_max, q_min, q_max)``, 3 x n; ``k_jl = 0``: none).
+
     Writes ``q_ddot`` into ``qdd`` and ``(nu, nu_dot, delta^T delta, sigma^2, lambda, phase,
     rho, mu, h)`` into ``diag`` (``rho = mu = h = 0`` where the guard is not evaluated:
-    phase 3, the classical strategy, the guard disabled); returns the phase. ``ws`` is
-    :func:`carve_controller`'s tuple.
+    phase 3, the classical strategy, the guard disabled), and the avoidance's largest
+    weight into ``diag[D_JLW]``; returns the phase. ``ws`` is :func:`carve_controller`'s
+    tuple.
     """
     n = qd.shape[0]
     L, Ld, J, Jd, QA, Vm, chid, u, Vn, P, Rinv, V, _T66 = ws
@@ -1484,6 +1569,7 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
     rho = 0.0
     mu = 0.0
     h = 0.0
+    jlw = 0.0
     if ph == PHASE_CLASSICAL:
         classical_command_into(J, Jd, e, ed, qd, g, QA, rhs, qb, qv, Rinv, V, r, tmp, qdd)
         sig2 = sigma2_of(s, u)
@@ -1498,6 +1584,7 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
             r_align_into(J, delta, g[G_KD2], tmp)
             for j in range(n):
                 r[j] = lam * r[j] + (1.0 - lam) * tmp[j]  # r of (16)
+        jlw = joint_limit_term_into(q, qd, jl, lims, r)  # + joint-limit avoidance
         nu_dot_n = norm_jacobian_into(e, ed, J, Jd, qd, nu, g, Jnu, Jnud, eJ)
         norm_law_into(Jnu, Jnud, qd, nu, nu_dot_n, r, g, P, qdd)
         lam = lam_eff
@@ -1522,11 +1609,13 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
     diag[D_RHO] = rho
     diag[D_MU] = mu
     diag[D_HANDOVER] = h
+    diag[D_JLW] = jlw
     return ph
 
 
 @_jit
-def controller_eval(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, is_free):
+def controller_eval(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, is_free, q, jl,
+                    lims):
     """Allocating form of :func:`controller_core`: ``(q_ddot, phase, diag)``."""
     n = qd.shape[0]
     wk = np.empty(controller_workspace_size(s.shape[0], n))
@@ -1534,8 +1623,9 @@ def controller_eval(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
     qdd = np.empty(n)
     diag = np.empty(D_SIZE)
     ph = controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, is_free,
-                         ws, qdd, diag)
+                         ws, qdd, diag, q, jl, lims)
     diag[D_VSCALE] = 1.0  # the controller alone does not integrate a command
+    diag[D_ASCALE] = 1.0  # nor limit its acceleration
     return qdd, ph, diag
 
 
@@ -1611,10 +1701,28 @@ def carve_loop(wk, n_points, n_dof):
 
 
 @_jit
+def cst_n_dof(cst, n_points):
+    """The number of joint velocities ``n`` of the loop constants ``cst``."""
+    return (cst.shape[0] - C_VAR - 4 * n_points) // 4
+
+
+@_jit
+def limit_views(cst, n_points):
+    """``(amax, q_lo, q_hi, jl, lims)`` of the loop constants: the joint acceleration
+    limits, the joint position limits (n each), ``jl = (k_jl, rho, rho1)`` of the avoidance
+    and ``lims``, the three limit vectors as one 3 x n view."""
+    n = cst_n_dof(cst, n_points)
+    o = C_VAR + 4 * n_points + n
+    return (cst[o:o + n], cst[o + n:o + 2 * n], cst[o + 2 * n:o + 3 * n],
+            cst[C_JLK:C_JLRHO1 + 1], cst[o:o + 3 * n].reshape((3, n)))
+
+
+@_jit
 def cst_views(cst, n_points):
     """``(g, op, rp, s_star (N, 2), chi_star (N,), chi_hat0 (N,), vmax)`` of the loop
-    constants (``vmax``: the joint velocity limits, the rest of ``cst``)."""
+    constants (``vmax``: the joint velocity limits; the other limits: :func:`limit_views`)."""
     N = n_points
+    n = cst_n_dof(cst, N)
     g = cst[C_G:C_G + G_SIZE]
     op = cst[C_O:C_O + O_SIZE]
     rp = cst[C_R:C_R + R_SIZE]
@@ -1625,7 +1733,7 @@ def cst_views(cst, n_points):
     o += N
     chi_hat0 = cst[o:o + N]
     o += N
-    vmax = cst[o:]
+    vmax = cst[o:o + n]
     return g, op, rp, s_star, chi_star, chi_hat0, vmax
 
 
@@ -1640,6 +1748,75 @@ def velocity_scale(qd, vmax):
         if a > r:
             r = a
     return 1.0 / r if r > 1.0 else 1.0
+
+
+@_jit_inline
+def qp_bounds_into(q, v, q_lo, q_hi, vmax, amax, margin, dt, t_cmd, lo, up):
+    """The box ``lo <= q_ddot <= up`` of the QP of ``control.limits = "qp"``
+    (:mod:`vsasfm.control.qp`, where the bounds are derived) at the configuration ``q`` and
+    the velocity command ``v``: acceleration ``|a| <= amax``, velocity ``|v + dt a| <=
+    vmax``, braking ``v + dt a <= sqrt(amax d_hi)``, ``>= -sqrt(amax d_lo)`` (``d``: the
+    distance to the limits moved inwards by ``margin`` x the range; without an acceleration
+    limit, ``d / t_cmd``). Infinite limits give ``-+QP_BIG``. An empty box (the state past
+    a braking curve) becomes the acceleration limit that brakes."""
+    for j in range(v.shape[0]):
+        am = amax[j]
+        la = -am if math.isfinite(am) else -QP_BIG
+        ua = -la
+        vm = vmax[j]
+        lv = (-vm - v[j]) / dt if math.isfinite(vm) else -QP_BIG
+        uv = (vm - v[j]) / dt if math.isfinite(vm) else QP_BIG
+        a0 = q_lo[j]
+        b0 = q_hi[j]
+        if math.isfinite(a0) and math.isfinite(b0):
+            w = b0 - a0
+            d_hi = b0 - margin * w - q[j]
+            d_lo = q[j] - (a0 + margin * w)
+            d_hi = d_hi if d_hi > 0.0 else 0.0
+            d_lo = d_lo if d_lo > 0.0 else 0.0
+            if math.isfinite(am):
+                cap_hi = math.sqrt(am * d_hi)
+                cap_lo = math.sqrt(am * d_lo)
+            else:
+                cap_hi = d_hi / t_cmd
+                cap_lo = d_lo / t_cmd
+            upp = (cap_hi - v[j]) / dt
+            lpp = (-cap_lo - v[j]) / dt
+        else:
+            upp = QP_BIG
+            lpp = -QP_BIG
+        uu = uv if uv < upp else upp
+        ll = lv if lv > lpp else lpp
+        hi_ = uu if uu < ua else ua
+        lo_ = ll if ll > la else la
+        if lo_ > hi_:  # past a braking curve: brake at the acceleration limit
+            if uu < la:
+                lo_ = la
+                hi_ = la
+            else:
+                lo_ = ua
+                hi_ = ua
+        lo[j] = lo_
+        up[j] = hi_
+
+
+#: the bound standing for "none" in :func:`qp_bounds_into` (ProxQP takes finite bounds)
+QP_BIG = 1e9
+
+
+@_jit
+def qp_bounds(q, v, q_lo, q_hi, vmax, amax, margin, dt, t_cmd, lo, up):
+    """:func:`qp_bounds_into` for Python callers (:class:`vsasfm.control.qp.LimitQP`)."""
+    qp_bounds_into(q, v, q_lo, q_hi, vmax, amax, margin, dt, t_cmd, lo, up)
+
+
+@_jit_inline
+def inside_box(a, lo, up):
+    """Whether ``lo <= a <= up`` for every component."""
+    for j in range(a.shape[0]):
+        if not (a[j] >= lo[j] and a[j] <= up[j]):
+            return False
+    return True
 
 
 @_jit
@@ -1735,7 +1912,9 @@ def loop_tick_core(t, have, sm, delay, q, qd_meas, chi_true, given, cst, cv, st,
     2. a measurement ``sm`` (``have``) resets the predictor; one captured ``delay`` s ago is
        first moved forward over its age with ``L_s(s, chi_hat) u`` (latency compensation);
     3. the controller on ``(s_bar, chi, q_dot_law)``: ``chi`` from the observer, the true
-       ``chi_true`` or ``chi*`` (``cst[C_DEPTH]``).
+       ``chi_true`` or ``chi*`` (``cst[C_DEPTH]``), with the joint-limit avoidance on ``q``;
+    4. the joint acceleration limits (``cst[C_ALIM]``): ``q_ddot`` scaled uniformly into
+       them (:func:`velocity_scale`), the scale in ``diag[D_ASCALE]``.
 
     ``J_C(q)`` and ``J_C_dot(q, q_dot_law)`` are computed from the packed robot, or, with
     ``given``, read from the loop workspace where the caller wrote them (kinematics from
@@ -1799,13 +1978,23 @@ def loop_tick_core(t, have, sm, delay, q, qd_meas, chi_true, given, cst, cv, st,
             return LS_NONFINITE_QDOT
     if not given:
         camera_jacobian_dot_into(q, qd_law, rp, cws[12], JCd)
+    amax, _ql, _qh, jl, lims = limit_views(cst, N)
     ph = controller_core(s_bar1, chi_ctrl, qd_law, s_star, int(sc[1]), int(cst[C_STRATEGY]),
                          cst[C_SKIP2] != 0.0, g, JC, JCd, rp[R_KIND] == ROBOT_FREE, cws, qdd,
-                         diag)
+                         diag, q, jl, lims)
     for j in range(n):
         if not math.isfinite(qdd[j]):
             return LS_NONFINITE_QDD
     diag[D_VSCALE] = vscale
+    # the joint acceleration limits: the same uniform scaling as the velocity's (the
+    # direction of q_ddot kept), on the acceleration that the next tick integrates
+    ascale = 1.0
+    if cst[C_ALIM] != 0.0:
+        ascale = velocity_scale(qdd, amax)
+        if ascale < 1.0:
+            for j in range(n):
+                qdd[j] = qdd[j] * ascale
+    diag[D_ASCALE] = ascale
     # commit
     for i in range(N):
         s_hat[i, 0] = s_hat1[i, 0]
@@ -1956,6 +2145,8 @@ def trace_row_into(row, t, s, s_star, chi, chi_hat, diag, wMc, q, qd, last_meas)
     row[i_g + 1] = diag[D_MU]
     row[i_g + 2] = diag[D_HANDOVER]
     row[i_g + 3] = diag[D_VSCALE]
+    row[i_g + 4] = diag[D_ASCALE]
+    row[i_g + 5] = diag[D_JLW]
     return nu
 
 
@@ -1977,7 +2168,8 @@ def fused_given_views(wk, n_points, n_dof):
 @_jit
 def sim_workspace_size(n_points, n_dof, nq):
     N = n_points
-    return loop_workspace_size(N, n_dof) + 16 + 3 * N + N + 2 * N + 2 * N + n_dof + nq
+    return loop_workspace_size(N, n_dof) + 16 + 3 * N + N + 2 * N + 2 * N + n_dof + nq + \
+        2 * n_dof
 
 
 @_jit
@@ -2048,10 +2240,15 @@ def run_ticks(k0, k1, ic, fc, cst, points_w, cap_ticks, noise, fb, q, qd_app, xs
     zeros_n = wk[o:o + n]
     o += n
     q_new = wk[o:o + nq]
+    o += nq
+    qp_lo = wk[o:o + n]
+    qp_up = wk[o + n:o + 2 * n]
+    qp_on = ic[IC_QP] != 0
+    amax, lim_lo, lim_hi, _jl, _lims = limit_views(cst, N)
     for j in range(n):
         zeros_n[j] = 0.0
     st = carve_state(xs, N, n)
-    _sh, chi_hat, _sb, qd_cmd, _qp, _up, sc = st
+    _sh, chi_hat, _sb, qd_cmd, qdd_prev, _up, sc = st
     for k in range(k0, k1):
         t = k / hz
         # ---- true features (Scene.features) and the image checks
@@ -2157,6 +2354,14 @@ def run_ticks(k0, k1, ic, fc, cst, points_w, cap_ticks, noise, fb, q, qd_app, xs
                 return k + 1, END_NONFINITE_Q
         if not is_free and outside_limits(q, q_lo, q_hi):
             return k + 1, END_JOINT_LIMIT
+        if qp_on:
+            # control.limits = "qp": pause when the acceleration the next tick integrates
+            # leaves the QP's box; the caller solves the QP and replaces it
+            qp_bounds_into(q, qd_cmd, lim_lo, lim_hi, _vmax, amax, fc[FC_QPMARGIN], dt,
+                           fc[FC_TCMD], qp_lo, qp_up)
+            if not inside_box(qdd_prev, qp_lo, qp_up):
+                st_i[SI_QP] = 1
+                return k + 1, END_NONE
     return k1, END_NONE
 
 
@@ -2184,12 +2389,14 @@ def bench_controller(n_iter, S, Chi, Q, Qd, s_star, phase, strategy, skip2, g, r
     ws = carve_controller(wk, S.shape[1], n)
     JC = np.empty((6, n))
     JCd = np.empty((6, n))
+    jl = np.zeros(3)  # no joint-limit avoidance
+    lims = np.full((3, n), np.inf)
     acc = 0.0
     for it in range(n_iter):
         j = it % K
         camera_jacobian_into(Q[j], rp, ws[12], JC)
         camera_jacobian_dot_into(Q[j], Qd[j], rp, ws[12], JCd)
         controller_core(S[j], Chi[j], Qd[j], s_star, phase, strategy, skip2, g, JC, JCd,
-                        rp[R_KIND] == ROBOT_FREE, ws, qdd, diag)
+                        rp[R_KIND] == ROBOT_FREE, ws, qdd, diag, Q[j], jl, lims)
         acc += qdd[0]
     return acc

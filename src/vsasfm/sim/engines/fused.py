@@ -36,7 +36,14 @@ from ...core.pack import pack_loop, robot_kind
 from ..config import CfgLike, typed
 from ..scene import Scene, build_scene, lens_of
 from ..types import Z_MIN, RunResult, summary_of, trace_columns
-from .setup import FeatureChecks, intrinsics_of, make_loop, make_sensor, velocity_limit_detail
+from .setup import (
+    FeatureChecks,
+    avoidance_of,
+    intrinsics_of,
+    make_loop,
+    make_sensor,
+    velocity_limit_detail,
+)
 
 _END_REASON = {
     K.END_COMPLETED: "completed",
@@ -130,7 +137,8 @@ class FastRun:
         chi_star = loop.chi_star if loop.chi_star is not None else scene.chi_star
         self.cst = pack_loop(loop.controller, loop.observer, robot, loop.depth_source,
                              loop.velocity_feedback, scene.s_star, chi_star, loop.chi_hat0,
-                             cfg.robot.velocity_limits != "off")
+                             cfg.robot.velocity_limits != "off",
+                             cfg.robot.acceleration_limits != "off", avoidance_of(cfg))
         ic = np.zeros(K.IC_SIZE, dtype=np.int64)
         ic[K.IC_CMD_EVERY] = hz // int(run.command_hz)
         ic[K.IC_HZ] = hz
@@ -139,6 +147,7 @@ class FastRun:
         ic[K.IC_MODE] = K.MODE_CAMERA if mode == "camera" else K.MODE_IDEAL
         ic[K.IC_NOISE] = int(has_noise)
         ic[K.IC_VSTRICT] = int(cfg.robot.velocity_limits == "strict")
+        ic[K.IC_QP] = int(cfg.control.limits == "qp")
         fc = np.zeros(K.FC_SIZE)
         fc[K.FC_ZMIN] = Z_MIN
         fc[K.FC_MARGIN] = margin
@@ -156,6 +165,8 @@ class FastRun:
             ic[K.IC_LENS_MEAS] = (K.LENS_MEAS_UNDISTORTED if lens[1]
                                   else K.LENS_MEAS_DISTORTED)
             fc[K.FC_K1:K.FC_K1 + K.LENS_SIZE] = lens[0]
+        fc[K.FC_QPMARGIN] = float(cfg.control.qp_margin)
+        fc[K.FC_TCMD] = 1.0 / int(run.command_hz)
         self.ic, self.fc = ic, fc
         self.points_w = _f64(scene.points_w)
         #: frame capture ticks (F,) and per-frame measurement offsets (F, N, 2): the kernel
@@ -178,6 +189,22 @@ class FastRun:
         self.q_lo = np.full(robot.nq, -np.inf) if lim is None else _f64(lim[0])
         self.q_hi = np.full(robot.nq, np.inf) if lim is None else _f64(lim[1])
         self.given = robot_kind(robot) == K.ROBOT_GIVEN
+        #: ``control.limits = "qp"``: law (9) under the joint limits (vsasfm.control.qp),
+        #: solved between the law of a tick and the integration of the next
+        self.qp = None
+        if cfg.control.limits == "qp":
+            from ...control.qp import LimitQP
+            from ...core.pack import acceleration_limits, position_limits, velocity_limits
+
+            lo, hi = position_limits(robot)
+            vm = velocity_limits(robot) if cfg.robot.velocity_limits != "off" else None
+            am = acceleration_limits(robot) if cfg.robot.acceleration_limits != "off" else None
+            self.qp = LimitQP(lo, hi, vm, am, 1.0 / hz, 1.0 / int(run.command_hz),
+                              cfg.control.qp_margin)
+            lw = K.carve_loop(self.wk[:K.loop_workspace_size(N, n)], N, n)
+            st = K.carve_state(self.xs, N, n)
+            self._qpv = {"J": lw[0][2], "diag": lw[11], "qd_cmd": st[3], "qdd_prev": st[4],
+                         "a": np.zeros(n)}
         if self.given:
             self._wMc, self._JC, self._JCd = K.fused_given_views(self.wk, N, n)
             self._qd_law = np.zeros(n)
@@ -201,18 +228,38 @@ class FastRun:
         k1 = min(self.k + int(n_ticks), self.n_ticks + 1)
         if self.given:
             return self._advance_given(k1)
-        k_end, code = K.run_ticks(self.k, k1, self.ic, self.fc, self.cst, self.points_w,
-                                  self.capture_ticks, self.meas_offsets, self.fb, self.q,
-                                  self.qd_app, self.xs, self.last_meas, self.st_i, self.wk,
-                                  self.buf, False, self.q_lo, self.q_hi)
-        self.k = int(k_end)
+        k, code = self.k, K.END_NONE
+        while k < k1:
+            k_end, code = K.run_ticks(k, k1, self.ic, self.fc, self.cst, self.points_w,
+                                      self.capture_ticks, self.meas_offsets, self.fb, self.q,
+                                      self.qd_app, self.xs, self.last_meas, self.st_i,
+                                      self.wk, self.buf, False, self.q_lo, self.q_hi)
+            k = int(k_end)
+            if code != K.END_NONE:
+                break
+            self._qp_step()
+        self.k = k
         self.code = int(code)
         return self.k
+
+    def _qp_step(self) -> None:
+        """After a tick that paused the run for the QP (``st_i[SI_QP]``, ``control.limits =
+        "qp"``): the acceleration it committed (``q_ddot_prev`` of the loop state, which the
+        next tick integrates) replaced by the QP's, :class:`vsasfm.control.qp.LimitQP`
+        (metric ``J^T J`` of law (9) in phase 3, the identity in phases 1-2)."""
+        if self.qp is None or self.st_i[K.SI_QP] == 0:
+            return
+        self.st_i[K.SI_QP] = 0
+        v = self._qpv
+        v["a"][:] = v["qdd_prev"]
+        J = v["J"] if v["diag"][K.D_PHASE] == K.PHASE_CLASSICAL else None
+        self.qp.solve(v["a"], J, self.q, v["qd_cmd"], v["qdd_prev"])
 
     def _advance_given(self, k1: int) -> int:
         """One compiled tick per call, the robot's own kinematics evaluated before each: the
         camera pose at ``q``, ``J_C(q)`` and ``J_C_dot(q, q_dot_law)`` (the velocity the law
-        will use, :func:`vsasfm.core.kernels.law_velocity_into`)."""
+        will use, :func:`vsasfm.core.kernels.law_velocity_into`); the QP after a tick that
+        paused for it (:meth:`_qp_step`)."""
         robot = self.scene.robot
         run, law_velocity = K.run_ticks, K.law_velocity_into
         args = (self.ic, self.fc, self.cst, self.points_w, self.capture_ticks,
@@ -234,6 +281,7 @@ class FastRun:
             k = int(k_end)
             if code != K.END_NONE:
                 break
+            self._qp_step()
         self.k = k
         self.code = int(code)
         return self.k
@@ -265,8 +313,10 @@ class FastRun:
         summary = summary_of(name or run.case, run.case, self.cfg.scene.z_hat0_m, trace,
                              _END_REASON.get(self.code, "completed"), self.end_detail(),
                              self.loop.chi_hat0)
-        return RunResult(name or run.case, trace, summary, self.cfg.to_dict(),
-                         extras={"engine": "fast+kinematics" if self.given else "fast"})
+        extras: dict[str, Any] = {"engine": "fast+kinematics" if self.given else "fast"}
+        if self.qp is not None:
+            extras["qp_active_ticks"] = self.qp.active
+        return RunResult(name or run.case, trace, summary, self.cfg.to_dict(), extras=extras)
 
 
 def simulate_fast(
