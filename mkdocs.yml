@@ -61,6 +61,8 @@ nav:
       - Your own target: howto/own-target.md
       - Your own robot (URDF): howto/own-robot.md
       - The estimator alone: howto/estimator.md
+      - Lens distortion and calibration files: lens.md
+      - Recorded sequences: sequences.md
       - Sweeps on a Dask cluster: howto/dask.md
   - Reference:
       - Configuration: reference/configuration.md
@@ -77,8 +79,11 @@ nav:
       - Simulator: api/sim.md
       - Experiments: api/experiments.md
       - Campaigns: api/campaign.md
+  - Findings (where it departs from the paper): findings.md
+  - Joint limits: joint_limits.md
   - Reports:
       - Overview: reports.md
+      - Default scenario (AprilTag): report_default_apriltag.md
       - Default scenario (camera): report_default_camera.md
       - Default scenario (image): report_default_image.md
       - Default scenario (MuJoCo): report_default_mujoco.md
