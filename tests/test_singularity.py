@@ -178,14 +178,19 @@ def test_issue_start_completes_without_blowing_up(robot_name, mode):
     assert tr["nu"][-1] < 0.05 * tr["nu"][0]
 
 
-@pytest.mark.xfail(strict=True, reason="after the hand-over, (9) runs on depths still ~40 % "
-                   "wrong (the estimate stalls once the active motion stops): nu_final is "
-                   "1-5 % of nu(0) at 30 s; the estimation-aware switch is the findings issue")
 @pytest.mark.parametrize("robot_name", ["gantry", "free"])
-def test_issue_start_converges_within_30_s(robot_name):
-    cfg = load(None, [f'robot.name="{robot_name}"', 'sensing.mode="camera"', *ISSUE_START])
+@pytest.mark.parametrize("mode", ["ideal", "camera"])
+def test_issue_start_converges_within_30_s(robot_name, mode):
+    """Issue 15's criterion, nu_final < 1 % of nu(0) in 30 s, with the estimation-aware
+    switch (issue 14). The paper's switch with the guard cannot: after the hand-over (9)
+    runs on depths still ~40 % wrong and ends at 2.7-4.6 % of nu(0)."""
+    cfg = load(None, [f'robot.name="{robot_name}"', f'sensing.mode="{mode}"', *ISSUE_START,
+                      "switching.estimation_aware=true", "active.speed_mps=0.05"])
     tr = simulate(cfg).trace
     assert tr["nu"][-1] < 0.01 * tr["nu"][0]
+    paper = simulate(load(None, [f'robot.name="{robot_name}"', f'sensing.mode="{mode}"',
+                                 *ISSUE_START])).trace
+    assert paper["nu"][-1] > 0.02 * paper["nu"][0]
 
 
 def test_engines_agree_on_the_hand_over():

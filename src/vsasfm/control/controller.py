@@ -108,10 +108,13 @@ class SecondOrderController:
         robot: Robot,
         s_star: ArrayLike,
         phase: Phase | int | None = None,
+        excitation: float = float("inf"),
     ) -> ControlOutput:
         """Phase transition then ``q_ddot`` for ``(s, chi_hat, q, q_dot)``.
 
-        ``phase`` is the phase of the previous tick (``None``: :meth:`initial_phase`).
+        ``phase`` is the phase of the previous tick (``None``: :meth:`initial_phase`);
+        ``excitation``: the accumulated excitation (e-folds) seen by the estimation-aware
+        switch (``gains.estimation_aware``; by default enough, the paper's switching).
         """
         try:
             ph = self.initial_phase() if phase is None else Phase(int(phase))
@@ -121,7 +124,8 @@ class SecondOrderController:
         strat, skip2 = strategy_code(self)
         qdd, ph_out, diag = K.controller_eval(p, c, qd, ps, int(ph), strat, skip2,
                                               self.gains.packed, JC, JCd,
-                                              robot_kind(robot) == K.ROBOT_FREE)
+                                              robot_kind(robot) == K.ROBOT_FREE,
+                                              float(excitation))
         if not np.all(np.isfinite(qdd)):
             raise NumericalFault("controller produced a non-finite q_ddot")
         d = Diagnostics.from_vector(diag)

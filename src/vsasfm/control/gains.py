@@ -6,7 +6,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from ..core.pack import pack_gains
+from ..core.pack import ACTIVE_STRATEGIES, pack_gains
 
 
 @dataclass(frozen=True)
@@ -49,6 +49,28 @@ class Gains:
         printed. The guard is opt-in until it passes its own criteria (``docs/near_goal.md``:
         with ``mu_guard = 2`` no near-goal run ends in a numerical fault, but one 6-point
         non-coplanar start that converges without it leaves the image with it).
+    mu_guard_latch : float
+        Where the hand-over latches phase 3: at ``mu >= mu_guard_latch`` with the command
+        already (9) (``h = 1``); ``0`` (the default): at the end of the band, ``mu_guard +
+        mu_guard_width``. A larger value keeps the hand-over reversible in between: the
+        command is (9) while ``h = 1`` and returns to the blend, then to (10), as ``mu``
+        falls (a value above ``1e12`` never latches).
+    active_strategy : {"paper", "normalized", "constant_speed"}
+        The active term in ``r`` of (11) (``active.strategy``): (8) as printed; the
+        normalized gradient (``k_sigma`` an acceleration magnitude); the constant speed of
+        CDC 2013 (``|v|`` held at ``speed_mps``, ``k_sigma`` the turn rate of its direction,
+        1/s). See :func:`vsasfm.core.kernels.active_r_into`.
+    speed_mps, speed_gain : float
+        ``constant_speed``: the set translational speed (m/s) and the gain (1/s) of its
+        first-order regulation ``d|v|/dt = -speed_gain (|v| - speed_mps)``.
+    estimation_aware : bool
+        The estimation-aware switch (``switching.estimation_aware``, not in the paper; off
+        by default): phase 1 and the active term are held until the observer has received
+        ``excitation_efolds`` e-folds of excitation (``alpha int sigma^2 dt / N``), faded out
+        over a further ``excitation_fade`` fraction of it
+        (:func:`vsasfm.core.kernels.gather_weight`).
+    excitation_efolds, excitation_fade : float
+        The thresholds of the estimation-aware switch.
     """
 
     k_p: float = 0.16
@@ -65,9 +87,26 @@ class Gains:
     pinv_rcond: float = 1e-6
     mu_guard: float = 0.0
     mu_guard_width: float = 2.0
+    mu_guard_latch: float = 0.0
+    active_strategy: str = "paper"
+    speed_mps: float = 0.05
+    speed_gain: float = 2.0
+    estimation_aware: bool = False
+    excitation_efolds: float = 8.0
+    excitation_fade: float = 0.5
 
     def __post_init__(self) -> None:
+        if self.active_strategy not in ACTIVE_STRATEGIES:
+            raise ValueError(f"active_strategy: must be one of "
+                             f"{', '.join(map(repr, ACTIVE_STRATEGIES))}, got "
+                             f"{self.active_strategy!r}")
+        if not isinstance(self.estimation_aware, (bool, np.bool_)):
+            raise ValueError(f"estimation_aware: must be true or false, got "
+                             f"{self.estimation_aware!r}")
+        object.__setattr__(self, "estimation_aware", bool(self.estimation_aware))
         for f in fields(self):
+            if f.name in ("active_strategy", "estimation_aware"):
+                continue
             val = getattr(self, f.name)
             if isinstance(val, bool) or not isinstance(val, (int, float, np.integer, np.floating)):
                 raise ValueError(f"{f.name}: must be a finite number, got {val!r}")
@@ -75,7 +114,7 @@ class Gains:
                 raise ValueError(f"{f.name}: must be a finite number, got {val!r}")
             object.__setattr__(self, f.name, float(val))  # numpy scalars -> Python floats
             val = float(val)
-            if f.name in ("k_sigma", "mu_guard"):
+            if f.name in ("k_sigma", "mu_guard", "mu_guard_latch"):
                 if val < 0.0:
                     raise ValueError(f"{f.name}: must be >= 0, got {val!r}")
             elif val <= 0.0:

@@ -70,7 +70,11 @@ ROBOT_AFMA6, ROBOT_FREE, ROBOT_GIVEN = 0, 1, 2
 R_KIND, R_COUPL, R_LONG, R_CVE, R_EMC, R_QMIN, R_QMAX, R_SIZE = 0, 1, 2, 3, 39, 55, 61, 67
 
 (G_KP, G_KV, G_KD1, G_KD2, G_KSIGMA, G_NUT, G_NUBART, G_DELTAT, G_STEEP, G_EPSNORM,
- G_EPSNU, G_RCOND, G_MUG, G_MUGW, G_SIZE) = range(15)
+ G_EPSNU, G_RCOND, G_MUG, G_MUGW, G_ASTRAT, G_SPEED, G_SPEEDK, G_EAW, G_EAMIN, G_EAFADE,
+ G_MULATCH, G_SIZE) = range(22)
+#: active strategies (``active.strategy``, ``g[G_ASTRAT]``): [P] (8); the normalized
+#: gradient; the constant translational speed of Spica & Robuffo Giordano (CDC 2013)
+ACTIVE_PAPER, ACTIVE_NORMALIZED, ACTIVE_CONSTANT_SPEED = 0, 1, 2
 
 O_ALPHA, O_HMIN, O_HCONST, O_CHIMIN, O_CHIMAX, O_SIZE = range(6)
 
@@ -84,7 +88,7 @@ VELFB_COMMANDED, VELFB_MEASURED = 0, 1
 #: diagnostics vector written by the controller (the singularity guard of (10) last:
 #: ``rho``, ``mu`` and the hand-over weight ``h`` of :func:`norm_singularity`)
 (D_NU, D_NU_DOT, D_DELTA_SQ, D_SIGMA2, D_LAM, D_PHASE, D_RHO, D_MU, D_HANDOVER,
- D_VSCALE, D_SIZE) = range(11)
+ D_VSCALE, D_EXCITE, D_GATHER, D_SIZE) = range(13)
 
 #: loop constants ``cst``: gains, observer, codes, robot, then s* (2N), chi* (N), chi_hat0 (N),
 #: the joint velocity limits (n; used when ``cst[C_VLIM] != 0``)
@@ -1215,21 +1219,9 @@ def norm_singularity(Jnu, J, b, qe, g):
 
 
 @_jit_inline
-def active_term_into(s, u, ed, JC, JCd, qd, g, A, out):
-    """[P] Eq. (8) summed over the points (Sec. IV) into ``out`` (n); returns ``sigma^2``.
-
-    With ``A = (sum_i J_v,i) J_C,v`` (1 x n, ``J_C,v`` the linear-velocity rows of ``J_C``)
-    and ``b = sum_i (J_v,i J_C_dot,v q_dot + J_s,i s_dot_i)``::
-
-        q_ddot_sigma = k_sigma A^T - A^+ b,      A^+ = A^T / |A|^2
-
-    so that ``d/dt sigma^2 = A q_ddot + b = k_sigma |A|^2 >= 0`` ([P] Eq. (7)).
-
-    Singularity: ``A = 0`` whenever the camera does not translate (``v = 0``: how every run
-    starts) since ``J_v`` is linear in ``v``; ``b`` vanishes with it. ``|A|^2`` is floored
-    at ``eps_norm`` so that ``A^+ b`` goes continuously to 0, never NaN.
-    """
-    n = qd.shape[0]
+def sigma2_terms(s, u, ed):
+    """``(sigma^2, J_v (3 values), sum_i J_s,i s_dot_i)`` of the twist ``u`` summed over the
+    points ([P] Eq. (4), Sec. IV), ``J_v = d sigma^2 / d v``, with ``s_dot = ed``."""
     vx = u[0]
     vy = u[1]
     vz = u[2]
@@ -1248,6 +1240,16 @@ def active_term_into(s, u, ed, JC, JCd, qd, g, A, out):
         jv1 += a1
         jv2 += a2
         bs += js0 * ed[2 * i] + js1 * ed[2 * i + 1]
+    return sig2, jv0, jv1, jv2, bs
+
+
+@_jit_inline
+def sigma2_gradient_into(s, u, ed, JC, JCd, qd, A):
+    """The joint-space gradient of (7): ``A = (sum_i J_v,i) J_C,v`` into ``A`` (n; ``J_C,v``
+    the linear-velocity rows of ``J_C``), ``b = sum_i (J_v,i J_C_dot,v q_dot + J_s,i s_dot_i)``,
+    so that ``d/dt sigma^2 = A q_ddot + b``; returns ``(sigma^2, b, |A|^2)``."""
+    n = qd.shape[0]
+    sig2, jv0, jv1, jv2, bs = sigma2_terms(s, u, ed)
     t0 = 0.0
     t1 = 0.0
     t2 = 0.0
@@ -1260,11 +1262,226 @@ def active_term_into(s, u, ed, JC, JCd, qd, g, A, out):
     for j in range(n):
         A[j] = jv0 * JC[0, j] + jv1 * JC[1, j] + jv2 * JC[2, j]
         AA += A[j] * A[j]
+    return sig2, bb, AA
+
+
+@_jit_inline
+def active_term_into(s, u, ed, JC, JCd, qd, g, A, out):
+    """[P] Eq. (8) summed over the points (Sec. IV) into ``out`` (n); returns ``sigma^2``
+    (``active.strategy = "paper"``).
+
+    With ``A``, ``b`` of :func:`sigma2_gradient_into`::
+
+        q_ddot_sigma = k_sigma A^T - A^+ b,      A^+ = A^T / |A|^2
+
+    so that ``d/dt sigma^2 = A q_ddot + b = k_sigma |A|^2 >= 0`` ([P] Eq. (7)).
+
+    Singularity: ``A = 0`` whenever the camera does not translate (``v = 0``: how every run
+    starts) since ``J_v`` is linear in ``v``; ``b`` vanishes with it. ``|A|^2`` is floored
+    at ``eps_norm`` so that ``A^+ b`` goes continuously to 0, never NaN.
+    """
+    n = qd.shape[0]
+    sig2, bb, AA = sigma2_gradient_into(s, u, ed, JC, JCd, qd, A)
     den = AA if not (g[G_EPSNORM] > AA) else g[G_EPSNORM]
     fb = bb / den
     for j in range(n):
         out[j] = g[G_KSIGMA] * A[j] - A[j] * fb
     return sig2
+
+
+@_jit_inline
+def active_normalized_into(s, u, ed, JC, JCd, qd, g, A, out):
+    """The normalized gradient (``active.strategy = "normalized"``) into ``out`` (n); returns
+    ``sigma^2``::
+
+        q_ddot_sigma = k_sigma A^T / |A| - A^+ b,      so   d/dt sigma^2 = k_sigma |A| >= 0
+
+    (``A``, ``b`` of :func:`sigma2_gradient_into`). The climbing part has the magnitude
+    ``k_sigma`` (a joint acceleration: m/s^2 for the free camera and the gantry's
+    translation joints) whatever the units of the features and whatever ``sigma^2``:
+    (8)'s ``k_sigma A^T`` grows linearly with ``|v|`` (``J_v`` is linear in ``v``), so the
+    paper's term feeds back on the speed it creates and ``k_d1`` must hold it; here the
+    null-space damping ``-k_d1 q_dot`` of (11) balances a constant push, a terminal speed of
+    about ``k_sigma / k_d1``. Same compensation ``- A^+ b`` as (8) (the paper's idea of
+    inverting (7), [P] Sec. II). Assumes ``v != 0``: at ``|A| < sqrt(eps_norm)`` the
+    direction of ``A`` is undefined and the climbing part is damped to ``k_sigma A^T /
+    sqrt(eps_norm)`` (continuous, 0 at ``v = 0``)."""
+    n = qd.shape[0]
+    sig2, bb, AA = sigma2_gradient_into(s, u, ed, JC, JCd, qd, A)
+    den = AA if not (g[G_EPSNORM] > AA) else g[G_EPSNORM]
+    fb = bb / den
+    an = math.sqrt(den)
+    for j in range(n):
+        out[j] = g[G_KSIGMA] * A[j] / an - A[j] * fb
+    return sig2
+
+
+@_jit_inline
+def top_direction(s):
+    """The unit ``d`` maximizing ``sigma^2(v) = v^T M v`` over ``|v| = 1``, ``M = sum_i
+    P_i^T P_i``, ``P_i = [[-1, 0, x_i], [0, -1, y_i]]`` ([P] Eq. (4)): the top eigenvector of
+    the 3 x 3 ``M`` by power iteration from ``(1, 1, 1)`` (deterministic; only used from
+    rest, where ``v`` gives no direction)."""
+    N = s.shape[0]
+    sx = 0.0
+    sy = 0.0
+    sr = 0.0
+    for i in range(N):
+        sx += s[i, 0]
+        sy += s[i, 1]
+        sr += s[i, 0] * s[i, 0] + s[i, 1] * s[i, 1]
+    d0 = 1.0
+    d1 = 1.0
+    d2 = 1.0
+    for _it in range(60):
+        e0 = N * d0 - sx * d2
+        e1 = N * d1 - sy * d2
+        e2 = -sx * d0 - sy * d1 + sr * d2
+        nn = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        if not nn > 0.0:
+            break
+        d0 = e0 / nn
+        d1 = e1 / nn
+        d2 = e2 / nn
+    nn = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    return d0 / nn, d1 / nn, d2 / nn
+
+
+@_jit_inline
+def active_constant_speed_into(s, u, ed, JC, JCd, qd, g, QA, rhs, qb, qv, Rinv, V, rn, tmp,
+                               out):
+    """The constant-speed strategy (``active.strategy = "constant_speed"``) into ``out``
+    (n); returns ``sigma^2``.
+
+    Spica & Robuffo Giordano (CDC 2013, Sec. IV) and Spica, Robuffo Giordano, Chaumette
+    (T-RO 2014, Sec. III): the convergence rate of the estimation error is set by
+    ``sigma^2 = v^T M(s) v``, quadratic in the translational velocity ``v``, so with ``|v|``
+    bounded the best one can do is to steer its direction. The camera acceleration
+    (linear ``a_v``, angular ``a_w``)::
+
+        a_v = -k_s (|v| - V) v_hat + k_sigma |v| (J_v - (J_v . v_hat) v_hat) / |J_v|
+        a_w = -k_d1 w,        q_ddot = J_C^+ ((a_v, a_w) - J_C_dot q_dot)
+                                       [+ (I - J_C^+ J_C)(-k_d1 q_dot) for n > 6]
+
+    with ``V = active.speed_mps``, ``k_s = active.speed_gain`` (1/s), ``J_v = d sigma^2 /
+    d v`` (:func:`sigma2_terms`). Where ``J_C`` has full row rank (the gantry, the free
+    camera, an arm away from its singularities) ``v_dot = a_v`` exactly, so:
+
+    - ``d|v|/dt = -k_s (|v| - V)``: the speed converges to ``V`` and stays there;
+    - ``d v_hat/dt = k_sigma (J_v)_perp / |J_v|``: the direction turns towards the gradient
+      of ``sigma^2`` on the sphere ``|v| = const`` at the rate ``k_sigma sin(theta)``
+      (1/s), ``theta`` the angle between ``v`` and ``J_v = 2 M v``; it stops at the top
+      eigenvector of ``M`` (the most informative direction);
+    - at ``|v| = V``, ``J_v . v_dot = k_sigma V |J_v_perp|^2 / |J_v| >= 0``: ``sigma^2`` does
+      not decrease through ``v`` (the features' own motion, ``J_s s_dot``, is not
+      compensated: with ``|v|`` held there is no freedom left for it).
+
+    No ``-k_d1 q_dot`` on the translation (it would fight the set speed); the rotation is
+    damped. From rest (``|v| < sqrt(eps_norm)``), ``v_hat`` is undefined: the push
+    ``k_s V d`` along the top eigenvector ``d`` of ``M`` (:func:`top_direction`).
+    ``QA``, ``rhs``, ``qb``, ``qv`` (at least 6 rows), ``Rinv``, ``V`` (n x n), ``rn`` and
+    ``tmp`` (n) are scratch.
+    """
+    n = qd.shape[0]
+    sig2, jv0, jv1, jv2, _bs = sigma2_terms(s, u, ed)
+    vx = u[0]
+    vy = u[1]
+    vz = u[2]
+    sv = math.sqrt(vx * vx + vy * vy + vz * vz)
+    vset = g[G_SPEED]
+    ks = g[G_SPEEDK]
+    if sv > math.sqrt(g[G_EPSNORM]):
+        d0 = vx / sv
+        d1 = vy / sv
+        d2 = vz / sv
+        rad = -ks * (sv - vset)
+        gd = jv0 * d0 + jv1 * d1 + jv2 * d2
+        p0 = jv0 - gd * d0
+        p1 = jv1 - gd * d1
+        p2 = jv2 - gd * d2
+        gn = math.sqrt(jv0 * jv0 + jv1 * jv1 + jv2 * jv2)
+        f = g[G_KSIGMA] * sv / gn if gn > 0.0 else 0.0
+        a0 = rad * d0 + f * p0
+        a1 = rad * d1 + f * p1
+        a2 = rad * d2 + f * p2
+    else:
+        d0, d1, d2 = top_direction(s)
+        a0 = ks * vset * d0
+        a1 = ks * vset * d1
+        a2 = ks * vset * d2
+    JC6 = QA[:6]
+    r6 = rhs[:6]
+    for i in range(6):
+        acc = 0.0
+        for j in range(n):
+            acc += JCd[i, j] * qd[j]
+        r6[i] = -acc
+    r6[0] += a0
+    r6[1] += a1
+    r6[2] += a2
+    for i in range(3):
+        r6[3 + i] += -g[G_KD1] * u[3 + i]
+    pinv_solve_ws(JC, r6, g[G_RCOND], JC6, qb[:6], qv[:6], Rinv, V, out)
+    if n > 6:
+        for j in range(n):
+            rn[j] = -g[G_KD1] * qd[j]
+        add_null_space_into(JC, rn, g[G_RCOND], JC6, r6, qb[:6], qv[:6], Rinv, V, tmp, out)
+    return sig2
+
+
+@_jit_inline
+def active_r_into(s, u, ed, JC, JCd, qd, g, ws, out):
+    """``r`` of (11) for the chosen ``active.strategy`` (``g[G_ASTRAT]``) into ``out`` (n):
+    ``q_ddot_sigma - k_d1 q_dot`` with (8) (paper, :func:`active_term_into`) or the
+    normalized gradient (:func:`active_normalized_into`); the constant-speed strategy's own
+    command (:func:`active_constant_speed_into`, which damps the rotation only). Returns
+    ``sigma^2``. Every strategy enters (10) through ``P_nu``: the null space of the norm task,
+    so (12) holds whichever is chosen. ``ws`` is :func:`carve_controller`'s tuple."""
+    n = qd.shape[0]
+    _L, _Ld, _J, _Jd, QA, Vm, _chid, _u, Vn, _P, Rinv, V, _T66 = ws
+    A = Vn[3]
+    strat = g[G_ASTRAT]
+    if strat == ACTIVE_CONSTANT_SPEED:
+        return active_constant_speed_into(s, u, ed, JC, JCd, qd, g, QA, Vm[3], Vm[4], Vm[5],
+                                          Rinv, V, A, Vn[5], out)
+    if strat == ACTIVE_NORMALIZED:
+        sig2 = active_normalized_into(s, u, ed, JC, JCd, qd, g, A, out)
+    else:
+        sig2 = active_term_into(s, u, ed, JC, JCd, qd, g, A, out)
+    for j in range(n):
+        out[j] = out[j] - g[G_KD1] * qd[j]  # r of (11)
+    return sig2
+
+
+# ----------------------------------------------------------------------------- excitation
+@_jit_inline
+def excitation_rate(s, u, alpha):
+    """The rate of the estimation-aware switch's excitation measure, ``alpha sigma^2 / N``
+    (1/s): for one point the observer error obeys ``z_dot = -alpha sigma_i^2 z + ...``
+    ([P] Sec. II, CDC 2013 Sec. III), so ``alpha int sigma_i^2 dt`` counts the e-folds by
+    which the estimation error has been reduced; the sum over the points divided by ``N``
+    is their mean."""
+    return alpha * sigma2_of(s, u) / s.shape[0]
+
+
+@_jit_inline
+def gather_weight(excite, g):
+    """The estimation-aware switch (``switching.estimation_aware``, not in the paper): the
+    weight ``w`` of the information-gathering phase, from the accumulated excitation
+    ``excite`` (e-folds, :func:`excitation_rate`). ``w = 1`` while ``excite <
+    switching.excitation_efolds`` (``n_min``), then a smoothstep down to ``w = 0`` at
+    ``n_min (1 + switching.excitation_fade)``; always 0 when the switch is off. The
+    controller uses ``lambda = max(lambda(nu), w)`` and does not leave phase 1 while ``w >
+    0``: the active term stays on until the estimate has been excited enough, whatever
+    ``nu``."""
+    if g[G_EAW] == 0.0:
+        return 0.0
+    x = (excite - g[G_EAMIN]) / (g[G_EAMIN] * g[G_EAFADE])
+    if not x > 0.0:
+        return 1.0
+    if x >= 1.0:
+        return 0.0
+    return 1.0 - x * x * (3.0 - 2.0 * x)
 
 
 @_jit_inline
@@ -1291,7 +1508,7 @@ def r_align_into(J, delta, k_d2, out):
 # ----------------------------------------------------------------------------- controller
 @_jit_inline
 def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, is_free, ws,
-                    qdd, diag):
+                    qdd, diag, excite):
     """The controller of [P] Sec. III-C on ``(s, chi_hat, q_dot)`` given ``J_C``, ``J_C_dot``.
 
     Phase transition (three-phase strategy only), then law (9) in phase 3, or law (10) with
@@ -1305,9 +1522,18 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
     from the tick where ``h = 1`` (a departure from the paper, which only switches at
     ``nu_T`` / ``delta_T``; ``h = 0``, the paper's law exactly, wherever ``mu <= mu_guard``).
 
+    ``r`` of (11) comes from the chosen active strategy (``g[G_ASTRAT]``,
+    :func:`active_r_into`). With the estimation-aware switch (``g[G_EAW]``, not in the
+    paper), ``excite`` (the accumulated excitation, :func:`excitation_rate`) holds phase 1
+    and, while the gathering weight ``w`` of :func:`gather_weight` is positive, blends the
+    constant-speed exploration (:func:`active_constant_speed_into`, ``active.speed_mps``)
+    into ``r``: ``r = (1 - w) r_(16) + w r_cs`` (``lambda`` reported as ``max(lambda, w)``);
+    switch off, ``w = 0`` and ``excite`` is not used.
+
     Writes ``q_ddot`` into ``qdd`` and ``(nu, nu_dot, delta^T delta, sigma^2, lambda, phase,
-    rho, mu, h)`` into ``diag`` (``rho = mu = h = 0`` where the guard is not evaluated:
-    phase 3, the classical strategy, the guard disabled); returns the phase. ``ws`` is
+    rho, mu, h)`` (then ``excite``, ``w`` at ``D_EXCITE``, ``D_GATHER``) into ``diag``
+    (``rho = mu = h = 0`` where the guard is not evaluated: phase 3, the classical
+    strategy, the guard disabled); returns the phase. ``ws`` is
     :func:`carve_controller`'s tuple.
     """
     n = qd.shape[0]
@@ -1330,7 +1556,8 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
     nu_dot = eed / nu if nu > g[G_EPSNU] else 0.0
     dsq = alignment_into(e, ed, ee, eed, delta)
     ph = phase_in
-    if strategy == STRAT_THREE_PHASE:
+    w = gather_weight(excite, g) if strategy == STRAT_THREE_PHASE else 0.0
+    if strategy == STRAT_THREE_PHASE and not (w > 0.0 and ph == PHASE_NORM_ACTIVE):
         ph = next_phase(ph, nu, dsq, g, skip2)
     lam = switching_lambda(nu, g)
     rho = 0.0
@@ -1340,9 +1567,7 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
         classical_command_into(J, Jd, e, ed, qd, g, QA, rhs, qb, qv, Rinv, V, r, tmp, qdd)
         sig2 = sigma2_of(s, u)
     else:
-        sig2 = active_term_into(s, u, ed, JC, JCd, qd, g, A, r)
-        for j in range(n):
-            r[j] = r[j] - g[G_KD1] * qd[j]  # r of (11)
+        sig2 = active_r_into(s, u, ed, JC, JCd, qd, g, ws, r)  # r of (11)
         if skip2:
             lam_eff = 1.0
         else:
@@ -1350,6 +1575,15 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
             r_align_into(J, delta, g[G_KD2], tmp)
             for j in range(n):
                 r[j] = lam * r[j] + (1.0 - lam) * tmp[j]  # r of (16)
+            if w > 0.0:
+                # the estimation-aware switch while the estimate gathers: the constant-speed
+                # exploration (bounded speed, active.speed_mps) with the weight w
+                active_constant_speed_into(s, u, ed, JC, JCd, qd, g, QA, rhs, qb, qv, Rinv,
+                                           V, A, eJ, Jnu)
+                for j in range(n):
+                    r[j] = (1.0 - w) * r[j] + w * Jnu[j]
+                if w > lam_eff:
+                    lam_eff = w
         nu_dot_n = norm_jacobian_into(e, ed, J, Jd, qd, nu, g, Jnu, Jnud, eJ)
         norm_law_into(Jnu, Jnud, qd, nu, nu_dot_n, r, g, P, qdd)
         lam = lam_eff
@@ -1361,7 +1595,9 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
             if h >= 1.0:
                 for j in range(n):
                     qdd[j] = A[j]
-                ph = PHASE_CLASSICAL  # the hand-over is complete: (9) until completion
+                latch = g[G_MULATCH] if g[G_MULATCH] > 0.0 else g[G_MUG] + g[G_MUGW]
+                if mu >= latch:
+                    ph = PHASE_CLASSICAL  # the hand-over is complete: (9) until completion
             elif h > 0.0:
                 for j in range(n):
                     qdd[j] = (1.0 - h) * qdd[j] + h * A[j]
@@ -1374,19 +1610,23 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
     diag[D_RHO] = rho
     diag[D_MU] = mu
     diag[D_HANDOVER] = h
+    diag[D_EXCITE] = excite
+    diag[D_GATHER] = w
     return ph
 
 
 @_jit
-def controller_eval(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, is_free):
-    """Allocating form of :func:`controller_core`: ``(q_ddot, phase, diag)``."""
+def controller_eval(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, is_free,
+                    excite=math.inf):
+    """Allocating form of :func:`controller_core`: ``(q_ddot, phase, diag)`` (``excite``:
+    the accumulated excitation of the estimation-aware switch, by default enough)."""
     n = qd.shape[0]
     wk = np.empty(controller_workspace_size(s.shape[0], n))
     ws = carve_controller(wk, s.shape[0], n)
     qdd = np.empty(n)
     diag = np.empty(D_SIZE)
     ph = controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, is_free,
-                         ws, qdd, diag)
+                         ws, qdd, diag, excite)
     diag[D_VSCALE] = 1.0  # the controller alone does not integrate a command
     return qdd, ph, diag
 
@@ -1395,7 +1635,7 @@ def controller_eval(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
 @_jit
 def loop_state_size(n_points, n_dof):
     """Floats of the loop state ``xs`` (see :func:`carve_state`)."""
-    return 5 * n_points + 2 * n_dof + 6 + 3
+    return 5 * n_points + 2 * n_dof + 6 + 4
 
 
 @_jit
@@ -1403,7 +1643,8 @@ def carve_state(xs, n_points, n_dof):
     """Evolving state of :class:`vsasfm.loop.ServoLoop`, views of ``xs``: ``s_hat`` (N, 2),
     ``chi_hat`` (N,), ``s_bar`` (N, 2) the feature predictor, ``q_dot_cmd`` (n,),
     ``q_ddot_prev`` (n,), ``u_prev`` (6,) the camera twist of the previous tick, and
-    ``sc = (t_prev, phase, started)``."""
+    ``sc = (t_prev, phase, started, excitation)`` (``excitation``: the accumulated
+    e-folds of the observer error, :func:`excitation_rate`)."""
     N = n_points
     n = n_dof
     o = 0
@@ -1419,7 +1660,7 @@ def carve_state(xs, n_points, n_dof):
     o += n
     u_prev = xs[o:o + 6]
     o += 6
-    sc = xs[o:o + 3]
+    sc = xs[o:o + 4]
     return s_hat, chi_hat, s_bar, qd_cmd, qdd_prev, u_prev, sc
 
 
@@ -1520,6 +1761,7 @@ def loop_reset_core(t, sm, q, qd0, JC, cst, xs):
     sc[0] = t
     sc[1] = PHASE_CLASSICAL if cst[C_STRATEGY] == STRAT_CLASSICAL else PHASE_NORM_ACTIVE
     sc[2] = 1.0
+    sc[3] = 0.0
 
 
 @_jit_inline
@@ -1546,7 +1788,7 @@ def law_velocity_into(t, qd_meas, cst, xs, out):
     (:func:`integrate_command_into`, ``velocity_feedback = "commanded"``) or the measured
     ``q_dot``. ``J_C_dot`` is evaluated along it."""
     n = qd_meas.shape[0]
-    N = (xs.shape[0] - 2 * n - 9) // 5
+    N = (xs.shape[0] - 2 * n - 10) // 5
     _sh, _ch, _sb, qd_cmd, qdd_prev, _up, sc = carve_state(xs, N, n)
     if cst[C_VELFB] == VELFB_MEASURED:
         for j in range(n):
@@ -1651,9 +1893,12 @@ def loop_tick_core(t, have, sm, delay, q, qd_meas, chi_true, given, cst, cv, st,
             return LS_NONFINITE_QDOT
     if not given:
         camera_jacobian_dot_into(q, qd_law, rp, cws[12], JCd)
+    excite = sc[3]
+    if dt > 0.0:  # the excitation the observer received since the previous tick
+        excite += dt * excitation_rate(s_bar, u_prev, op[O_ALPHA])
     ph = controller_core(s_bar1, chi_ctrl, qd_law, s_star, int(sc[1]), int(cst[C_STRATEGY]),
                          cst[C_SKIP2] != 0.0, g, JC, JCd, rp[R_KIND] == ROBOT_FREE, cws, qdd,
-                         diag)
+                         diag, excite)
     for j in range(n):
         if not math.isfinite(qdd[j]):
             return LS_NONFINITE_QDD
@@ -1672,6 +1917,7 @@ def loop_tick_core(t, have, sm, delay, q, qd_meas, chi_true, given, cst, cv, st,
         u_prev[i] = u_now[i]
     sc[0] = t
     sc[1] = ph
+    sc[3] = excite
     return LS_OK
 
 
@@ -1808,6 +2054,8 @@ def trace_row_into(row, t, s, s_star, chi, chi_hat, diag, wMc, q, qd, last_meas)
     row[i_g + 1] = diag[D_MU]
     row[i_g + 2] = diag[D_HANDOVER]
     row[i_g + 3] = diag[D_VSCALE]
+    row[i_g + 4] = diag[D_EXCITE]
+    row[i_g + 5] = diag[D_GATHER]
     return nu
 
 
@@ -2024,6 +2272,6 @@ def bench_controller(n_iter, S, Chi, Q, Qd, s_star, phase, strategy, skip2, g, r
         camera_jacobian_into(Q[j], rp, ws[12], JC)
         camera_jacobian_dot_into(Q[j], Qd[j], rp, ws[12], JCd)
         controller_core(S[j], Chi[j], Qd[j], s_star, phase, strategy, skip2, g, JC, JCd,
-                        rp[R_KIND] == ROBOT_FREE, ws, qdd, diag)
+                        rp[R_KIND] == ROBOT_FREE, ws, qdd, diag, math.inf)
         acc += qdd[0]
     return acc

@@ -42,6 +42,11 @@ def pack_robot(robot: Any) -> np.ndarray:
     return rp
 
 
+#: ``active.strategy`` names -> kernel codes (:func:`vsasfm.core.kernels.active_r_into`)
+ACTIVE_STRATEGIES = {"paper": K.ACTIVE_PAPER, "normalized": K.ACTIVE_NORMALIZED,
+                     "constant_speed": K.ACTIVE_CONSTANT_SPEED}
+
+
 def pack_gains(gains: Any) -> np.ndarray:
     """Packed gains ``g`` (:data:`kernels.G_SIZE`)."""
     g = np.empty(K.G_SIZE)
@@ -59,6 +64,13 @@ def pack_gains(gains: Any) -> np.ndarray:
     g[K.G_RCOND] = gains.pinv_rcond
     g[K.G_MUG] = gains.mu_guard
     g[K.G_MUGW] = gains.mu_guard_width
+    g[K.G_ASTRAT] = ACTIVE_STRATEGIES[getattr(gains, "active_strategy", "paper")]
+    g[K.G_SPEED] = getattr(gains, "speed_mps", 0.05)
+    g[K.G_SPEEDK] = getattr(gains, "speed_gain", 2.0)
+    g[K.G_EAW] = 1.0 if getattr(gains, "estimation_aware", False) else 0.0
+    g[K.G_EAMIN] = getattr(gains, "excitation_efolds", 8.0)
+    g[K.G_EAFADE] = getattr(gains, "excitation_fade", 0.5)
+    g[K.G_MULATCH] = getattr(gains, "mu_guard_latch", 0.0)
     return g
 
 
@@ -129,5 +141,5 @@ def pack_loop(controller: Any, observer: Any, robot: Any, depth_source: str,
     return cst
 
 
-__all__ = ["pack_gains", "pack_loop", "pack_observer", "pack_robot", "robot_kind",
-           "strategy_code"]
+__all__ = ["ACTIVE_STRATEGIES", "pack_gains", "pack_loop", "pack_observer", "pack_robot",
+           "robot_kind", "strategy_code"]

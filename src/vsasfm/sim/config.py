@@ -164,6 +164,35 @@ SCHEMA: dict[str, dict[str, Key]] = {
                         _nonneg, ">= 0"),
         "mu_guard_width": Key(float, 2.0, "singularity guard of (10): hand-over complete "
                               "(then phase 3) at mu = mu_guard + mu_guard_width", _pos, "> 0"),
+        "mu_guard_latch": Key(float, 0.0, "singularity guard of (10): phase 3 is latched once "
+                              "mu reaches this (with the command already (9)); 0: at "
+                              "mu_guard + mu_guard_width; larger: the hand-over stays "
+                              "reversible below it (> 1e12: never latched)", _nonneg, ">= 0"),
+    },
+    "active": {
+        "strategy": Key(str, "paper", "the active term of r in (11): paper = [P] Eq. (8); "
+                        "normalized = the gradient of sigma^2 normalized (gains.k_sigma an "
+                        "acceleration magnitude, m/s^2); constant_speed = |v| held at "
+                        "active.speed_mps while its direction climbs sigma^2 (Spica & "
+                        "Robuffo Giordano, CDC 2013; gains.k_sigma its turn rate, 1/s)",
+                        *_choice("paper", "normalized", "constant_speed")),
+        "speed_mps": Key(float, 0.05, "constant_speed: the set translational speed of the "
+                         "camera (m/s)", _pos, "> 0"),
+        "speed_gain": Key(float, 2.0, "constant_speed: gain of the speed regulation "
+                          "d|v|/dt = -speed_gain (|v| - speed_mps) (1/s)", _pos, "> 0"),
+    },
+    "switching": {
+        "estimation_aware": Key(bool, False, "estimation-aware switch (not in the paper): "
+                                "phase 1 and the active term are held until the observer "
+                                "has had switching.excitation_efolds e-folds of excitation "
+                                "(alpha int sigma^2 dt / N), whatever nu",
+                                allowed="true or false"),
+        "excitation_efolds": Key(float, 8.0, "estimation-aware switch: the excitation "
+                                 "(e-folds of the estimation error) gathered before the "
+                                 "paper's switching resumes", _pos, "> 0"),
+        "excitation_fade": Key(float, 0.5, "estimation-aware switch: the gathering weight "
+                               "fades from 1 to 0 over this fraction of excitation_efolds "
+                               "beyond it", _pos, "> 0"),
     },
     "observer": {
         "alpha": Key(float, 1500.0, "gain alpha of (2)", _pos, "> 0"),
@@ -195,6 +224,9 @@ def _coerce(sec: str, name: str, key: Key, value: Any) -> Any:
                 value = int(value)
             else:
                 raise ConfigError(f"{full}: expected an integer, got {value!r}")
+    elif key.type is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{full}: expected true or false, got {value!r}")
     elif key.type is str:
         if not isinstance(value, str):
             raise ConfigError(f"{full}: expected a string ({key.allowed}), got {value!r}")
@@ -485,6 +517,21 @@ class GainsSection:
     delta_T: float
     mu_guard: float
     mu_guard_width: float
+    mu_guard_latch: float
+
+
+@dataclass(frozen=True)
+class ActiveSection:
+    strategy: str
+    speed_mps: float
+    speed_gain: float
+
+
+@dataclass(frozen=True)
+class SwitchingSection:
+    estimation_aware: bool
+    excitation_efolds: float
+    excitation_fade: float
 
 
 @dataclass(frozen=True)
@@ -510,6 +557,7 @@ def _thawed(v: Any) -> Any:
 
 _SECTIONS: dict[str, type] = {"run": RunSection, "robot": RobotSection, "scene": SceneSection,
                               "sensing": SensingSection, "gains": GainsSection,
+                              "active": ActiveSection, "switching": SwitchingSection,
                               "observer": ObserverSection}
 
 
@@ -522,6 +570,8 @@ class Config:
     scene: SceneSection
     sensing: SensingSection
     gains: GainsSection
+    active: ActiveSection
+    switching: SwitchingSection
     observer: ObserverSection
 
     def to_dict(self) -> dict[str, dict[str, Any]]:

@@ -77,7 +77,9 @@ def trace_columns(n_points: int, n_dof: int) -> list[str]:
     the singularity guard of (10) (:func:`vsasfm.core.kernels.norm_singularity`, 0 where (10)
     is not evaluated): ``sing_rho`` = |J^T e| / (|J|_F nu), ``sing_mu`` = |J_nu^+ b| /
     |q_ddot_(9)| and ``handover``, the weight of (9) in the command; ``vel_scale``, the
-    uniform scaling of the command to the joint velocity limits (1: none).
+    uniform scaling of the command to the joint velocity limits (1: none); ``excitation``,
+    the accumulated e-folds ``alpha int sigma^2 dt / N`` of the estimation-aware switch, and
+    ``gather``, its gathering weight (:func:`vsasfm.core.kernels.gather_weight`; 0 when off).
     """
     cols = ["t", "nu", "nu_meas", "nu_dot", "z_norm", "phase", "lambda", "delta_sq", "sigma2",
             "px", "py", "pz", "ax", "ay", "az"]
@@ -90,7 +92,7 @@ def trace_columns(n_points: int, n_dof: int) -> list[str]:
     cols += [f"chi{i}" for i in range(n_points)]
     cols += [f"chi_hat{i}" for i in range(n_points)]
     cols += SINGULAR_COLUMNS
-    cols += ["vel_scale"]
+    cols += ["vel_scale", "excitation", "gather"]
     return cols
 
 

@@ -26,7 +26,10 @@ def make_gains(cfg: CfgLike, spec: CaseSpec) -> Gains:
     g = dataclasses.asdict(cfg.gains)
     if spec.k_sigma_zero:
         g["k_sigma"] = 0.0
-    return Gains(**g)
+    a, sw = cfg.active, cfg.switching
+    return Gains(**g, active_strategy=a.strategy, speed_mps=a.speed_mps,
+                 speed_gain=a.speed_gain, estimation_aware=sw.estimation_aware,
+                 excitation_efolds=sw.excitation_efolds, excitation_fade=sw.excitation_fade)
 
 
 def make_loop(cfg: CfgLike, scene: Scene) -> ServoLoop:

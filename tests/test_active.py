@@ -1,0 +1,250 @@
+"""Active strategies (``active.strategy``) and the estimation-aware switch (issue 14):
+:func:`vsasfm.core.kernels.active_r_into` and its three strategies, and
+:func:`vsasfm.core.kernels.gather_weight`.
+
+Each strategy promises a sign and a magnitude of ``d/dt sigma^2`` under its own
+acceleration (``A q_ddot + b``, [P] Eq. (7)); the constant-speed strategy promises
+``d|v|/dt = -k_s (|v| - V)``; every strategy enters (10) through ``P_nu`` so that the
+error norm obeys (12) exactly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from vsasfm.control.controller import SecondOrderController
+from vsasfm.control.gains import Gains
+from vsasfm.control.laws import task_inputs, task_kinematics
+from vsasfm.core import kernels as K
+from vsasfm.sim.config import ConfigError, load
+from vsasfm.sim.scene import build_scene
+from vsasfm.sim.simulator import simulate
+
+STRATEGIES = ["paper", "normalized", "constant_speed"]
+
+
+def _scene(robot_name: str):
+    return build_scene(load(None, [f'robot.name="{robot_name}"', 'sensing.mode="ideal"']))
+
+
+def _state(scene, rng):
+    """A random moving state near the desired pose: ``(s, chi, q, q_dot)``."""
+    robot = scene.robot
+    q = scene.q0.copy()
+    if robot.nq == 6:
+        q = q + rng.normal(0.0, 0.03, 6)
+    s = scene.s_star + rng.normal(0.0, 0.05, scene.s_star.shape)
+    chi = scene.chi_star * rng.uniform(0.5, 2.0, scene.chi_star.shape)
+    qd = rng.normal(0.0, 0.05, robot.n_dof)
+    return s, chi, q, qd
+
+
+def _terms(scene, s, chi, q, qd):
+    p, ps, c, qdv, JC, JCd = task_inputs(s, chi, q, qd, scene.robot, scene.s_star)
+    tk = task_kinematics(s, chi, q, qd, scene.robot, scene.s_star)
+    return p, c, qdv, JC, JCd, tk
+
+
+def _gradient(p, u, ed, JC, JCd, qd):
+    A = np.zeros(qd.shape[0])
+    sig2, b, AA = K.sigma2_gradient_into(p, u, ed, JC, JCd, qd, A)
+    return sig2, A, b
+
+
+@pytest.mark.parametrize("robot_name", ["gantry", "free"])
+def test_paper_and_normalized_climb_sigma2_as_promised(robot_name):
+    """(8): ``d sigma^2/dt = k_sigma |A|^2``; normalized: ``k_sigma |A|`` (the climbing part
+    of magnitude ``k_sigma`` exactly) -- both > 0 whenever the camera translates."""
+    scene = _scene(robot_name)
+    rng = np.random.default_rng(14)
+    g = Gains(k_sigma=0.7).packed
+    for _ in range(20):
+        s, chi, q, qd = _state(scene, rng)
+        p, c, qdv, JC, JCd, tk = _terms(scene, s, chi, q, qd)
+        _, A, b = _gradient(p, tk.u, tk.e_dot, JC, JCd, qdv)
+        na = np.linalg.norm(A)
+        out = np.zeros_like(qdv)
+        K.active_term_into(p, tk.u, tk.e_dot, JC, JCd, qdv, g, np.zeros_like(qdv), out)
+        assert A @ out + b == pytest.approx(0.7 * na**2, rel=1e-9)
+        K.active_normalized_into(p, tk.u, tk.e_dot, JC, JCd, qdv, g, np.zeros_like(qdv), out)
+        assert A @ out + b == pytest.approx(0.7 * na, rel=1e-9)
+        assert 0.7 * na > 0.0
+        climb = out + A * (b / na**2)  # the part along A^T
+        assert np.linalg.norm(climb) == pytest.approx(0.7, rel=1e-9)
+
+
+@pytest.mark.parametrize("robot_name", ["gantry", "free"])
+def test_constant_speed_regulates_the_speed_and_turns_towards_sigma2(robot_name):
+    """``v_dot = J_C,v q_ddot + J_C_dot,v q_dot``: ``v_hat . v_dot = -k_s (|v| - V)`` and
+    ``J_v . v_dot = -k_s (|v| - V) J_v . v_hat + k_sigma |v| |J_v,perp|^2 / |J_v|`` (>= 0
+    at ``|v| = V``: sigma^2 does not decrease through ``v``); the rotation is damped."""
+    scene = _scene(robot_name)
+    rng = np.random.default_rng(15)
+    gains = Gains(k_sigma=0.9, active_strategy="constant_speed", speed_mps=0.04, speed_gain=3.0)
+    g = gains.packed
+    n = scene.robot.n_dof
+    for _ in range(20):
+        s, chi, q, qd = _state(scene, rng)
+        p, c, qdv, JC, JCd, tk = _terms(scene, s, chi, q, qd)
+        out = np.zeros(n)
+        m = 2 * p.shape[0]
+        K.active_constant_speed_into(p, tk.u, tk.e_dot, JC, JCd, qdv, g, np.zeros((m, n)),
+                                     np.zeros(m), np.zeros(m), np.zeros(m), np.zeros((n, n)),
+                                     np.zeros((n, n)), np.zeros(n), np.zeros(n), out)
+        udot = JC @ out + JCd @ qdv
+        v, w = tk.u[:3], tk.u[3:]
+        sv = np.linalg.norm(v)
+        vh = v / sv
+        assert vh @ udot[:3] == pytest.approx(-3.0 * (sv - 0.04), rel=1e-9, abs=1e-12)
+        _, jv0, jv1, jv2, _ = K.sigma2_terms(p, tk.u, tk.e_dot)
+        jv = np.array([jv0, jv1, jv2])
+        jp = jv - (jv @ vh) * vh
+        expect = -3.0 * (sv - 0.04) * (jv @ vh) + 0.9 * sv * (jp @ jp) / np.linalg.norm(jv)
+        assert jv @ udot[:3] == pytest.approx(expect, rel=1e-8, abs=1e-12)
+        np.testing.assert_allclose(udot[3:], -gains.k_d1 * w, rtol=1e-9, atol=1e-12)
+
+
+def test_constant_speed_holds_the_speed_while_active():
+    """The strategy alone on the free camera (``q_ddot = r``, features moving with the
+    camera, fixed depths), integrated to 1e-11: from ``|v(0)| = V`` the speed stays at
+    ``V`` to 1e-6 for 5 s while the direction turns, and ``sigma^2`` rises."""
+    scene = _scene("free")
+    V = 0.03
+    g = Gains(k_sigma=1.5, active_strategy="constant_speed", speed_mps=V).packed
+    N = scene.s_star.shape[0]
+    chi = scene.chi_star.copy()
+    m, n = 2 * N, 6
+    JC = np.eye(6)
+    JCd = np.zeros((6, 6))
+    ws = (np.zeros((m, n)), np.zeros(m), np.zeros(m), np.zeros(m), np.zeros((n, n)),
+          np.zeros((n, n)), np.zeros(n), np.zeros(n))
+
+    def rhs(_t, y):
+        s = np.ascontiguousarray(y[:m].reshape(N, 2))
+        u = np.ascontiguousarray(y[m:])
+        ed = np.empty(m)
+        cd = np.empty(N)
+        K.feature_rates_into(s, chi, u, ed.reshape(N, 2), cd)
+        out = np.zeros(6)
+        K.active_constant_speed_into(s, u, ed, JC, JCd, u, g, *ws, out)
+        return np.concatenate([ed, out])
+
+    v0 = np.array([V, 0.0, 0.0])  # along x: not the most informative direction
+    y0 = np.concatenate([scene.s_star.ravel(), v0, np.zeros(3)])
+    sol = solve_ivp(rhs, (0.0, 5.0), y0, rtol=1e-11, atol=1e-13, dense_output=False,
+                    t_eval=np.linspace(0.0, 5.0, 201))
+    assert sol.success
+    speed = np.linalg.norm(sol.y[m:m + 3], axis=0)
+    assert np.max(np.abs(speed - V)) < 1e-6
+    direction = sol.y[m:m + 3, -1] / V
+    assert abs(direction[0]) < 0.999  # it turned
+    sig = [K.sigma2_of(np.ascontiguousarray(sol.y[:m, k].reshape(N, 2)), sol.y[m:, k])
+           for k in (0, -1)]
+    assert sig[1] > sig[0]
+
+
+@pytest.mark.parametrize("robot_name", ["gantry", "free"])
+@pytest.mark.parametrize("strategy", STRATEGIES)
+@pytest.mark.parametrize("ea", [False, True])
+def test_every_strategy_keeps_12_exact(robot_name, strategy, ea):
+    """Phase 1 with any strategy (and with the estimation-aware exploration on): the
+    command satisfies ``J_nu q_ddot = -k_v nu_dot - k_p nu - J_nu_dot q_dot`` ([P] (12))."""
+    scene = _scene(robot_name)
+    rng = np.random.default_rng(12)
+    gains = Gains(active_strategy=strategy, estimation_aware=ea)
+    ctrl = SecondOrderController(gains)
+    checked = 0
+    for _ in range(10):
+        s, chi, q, qd = _state(scene, rng)
+        tk = task_kinematics(s, chi, q, qd, scene.robot, scene.s_star)
+        nu = tk.nu
+        Jnu = tk.e @ tk.J / nu
+        nu_dot = Jnu @ qd
+        Jnud = (tk.e_dot @ tk.J + tk.e @ tk.J_dot) / nu - nu_dot * Jnu / nu
+        b = -gains.k_v * nu_dot - gains.k_p * nu - Jnud @ qd
+        out = ctrl.compute(s, chi, q, qd, scene.robot, scene.s_star, 1, excitation=0.0)
+        if ea:
+            assert int(out.phase) == 1  # gathering holds phase 1
+        elif int(out.phase) == 3:
+            continue  # (9): no norm task
+        checked += 1
+        assert Jnu @ out.q_ddot == pytest.approx(b, rel=1e-9, abs=1e-12)
+        if ea:
+            assert out.diagnostics.lam == 1.0  # gathering: the exploration fully on
+    assert checked >= 5
+
+
+def test_strategies_change_the_null_space_motion_only():
+    """Different strategies give different commands (the option is live) with the same
+    norm-task component."""
+    scene = _scene("gantry")
+    rng = np.random.default_rng(3)
+    s, chi, q, qd = _state(scene, rng)
+    outs = [SecondOrderController(Gains(active_strategy=st)).compute(
+        s, chi, q, qd, scene.robot, scene.s_star, 1).q_ddot for st in STRATEGIES]
+    assert np.linalg.norm(outs[0] - outs[1]) > 1e-6
+    assert np.linalg.norm(outs[0] - outs[2]) > 1e-6
+
+
+def test_gather_weight():
+    g = Gains(estimation_aware=True, excitation_efolds=4.0, excitation_fade=0.5).packed
+    assert K.gather_weight(0.0, g) == 1.0
+    assert K.gather_weight(4.0, g) == 1.0
+    assert K.gather_weight(6.0, g) == 0.0
+    ws = [K.gather_weight(x, g) for x in np.linspace(4.0, 6.0, 201)]
+    assert np.all(np.diff(ws) <= 0.0) and np.max(np.abs(np.diff(ws))) < 0.02
+    assert K.gather_weight(0.0, Gains().packed) == 0.0  # off by default
+
+
+def test_config_keys_and_errors():
+    cfg = load(None, ['active.strategy="constant_speed"', "active.speed_mps=0.02",
+                      "switching.estimation_aware=true"])
+    assert cfg["active"]["strategy"] == "constant_speed"
+    assert cfg["switching"]["estimation_aware"] is True
+    with pytest.raises(ConfigError, match="active.strategy.*'paper', 'normalized'"):
+        load(None, ['active.strategy="fastest"'])
+    with pytest.raises(ConfigError, match="switching.estimation_aware: expected true or false"):
+        load(None, ["switching.estimation_aware=1"])
+    with pytest.raises(ConfigError, match="active.speed_mps"):
+        load(None, ["active.speed_mps=0.0"])
+
+
+def test_defaults_are_the_paper():
+    cfg = load(None, [])
+    assert cfg["active"]["strategy"] == "paper"
+    assert cfg["switching"]["estimation_aware"] is False
+
+
+# ----------------------------------------------------------------------------- whole runs
+#: the start of issue 15 (nu(0) = 0.35, Z_hat(0) = 0.2 m, true depths about 0.65 m)
+NEAR = ["scene.init_translation_m=[0.02, -0.01, -0.15]",
+        "scene.init_rotation_deg=[3.0, -3.0, 25.0]", 'run.case="case1"', "gains.mu_guard=2.0"]
+EA = ["switching.estimation_aware=true", "active.speed_mps=0.05"]
+
+
+def test_estimation_aware_switch_converges_near_the_goal():
+    """Camera sensing, gantry: the paper's switch (with the singularity guard) ends at
+    2.7-4.6 % of nu(0) with ||z|| stalled near 2.7 (the active term is blended out on a wrong
+    estimate); with the estimation-aware switch it gathers about 8 e-folds of excitation,
+    then converges: nu_final < 1 % of nu(0), ||z|| below 1."""
+    paper = simulate(load(None, ['sensing.mode="camera"', *NEAR])).trace
+    aware = simulate(load(None, ['sensing.mode="camera"', *NEAR, *EA])).trace
+    assert paper["nu"][-1] > 0.02 * paper["nu"][0]
+    assert paper["z_norm"][-1] > 2.0
+    assert aware["nu"][-1] < 0.01 * aware["nu"][0]
+    assert aware["z_norm"][-1] < 1.0
+    assert aware["excitation"][-1] > 2.0 * paper["excitation"][-1]
+    assert np.max(aware["nu"]) <= aware["nu"][0] * (1.0 + 1e-9)  # no excursion of nu
+
+
+def test_constant_speed_is_live_on_the_default_scenario():
+    """The default scenario with constant_speed (|v| = 5 cm/s): finite, and a different
+    sigma^2 from the paper's (the strategy is live)."""
+    a = simulate(load(None, ['sensing.mode="ideal"', "run.duration_s=3.0"])).trace
+    b = simulate(load(None, ['sensing.mode="ideal"', "run.duration_s=3.0",
+                             'active.strategy="constant_speed"'])).trace
+    assert np.all(np.isfinite(b["nu"]))
+    k = min(len(a["t"]), len(b["t"]))
+    assert np.max(np.abs(a["sigma2"][:k] - b["sigma2"][:k])) > 1e-6
