@@ -248,3 +248,31 @@ def test_constant_speed_is_live_on_the_default_scenario():
     assert np.all(np.isfinite(b["nu"]))
     k = min(len(a["t"]), len(b["t"]))
     assert np.max(np.abs(a["sigma2"][:k] - b["sigma2"][:k])) > 1e-6
+
+
+def test_estimation_aware_switch_leaves_the_default_scenario_unchanged():
+    """Far from the goal the task's own motion gathers the excitation (12 e-folds by 3.1 s,
+    while nu > 0.75 = 1.25 explore_nu): the exploration never acts and the trace is the
+    paper's bit for bit (camera sensing, 5 s)."""
+    base = ['sensing.mode="camera"', "run.duration_s=5.0"]
+    a = simulate(load(None, base)).trace
+    b = simulate(load(None, [*base, "switching.estimation_aware=true"])).trace
+    assert np.all(b["gather"][b["t"] > 3.2] == 0.0) and b["gather"][0] == 1.0
+    for c in a:
+        if c not in ("excitation", "gather"):
+            np.testing.assert_array_equal(a[c], b[c], err_msg=c)
+    np.testing.assert_array_equal(a["excitation"], b["excitation"])
+
+
+def test_explore_weight_near_the_goal_and_the_margin():
+    g = Gains(estimation_aware=True, explore_nu=0.4, visibility_margin=0.05,
+              image_bounds=(-0.5, 0.5, -0.4, 0.4)).packed
+    s = np.array([[0.1, 0.1], [-0.1, 0.1], [-0.1, -0.1], [0.1, -0.1]])
+    assert K.explore_weight(s, 0.3, g) == 1.0
+    assert K.explore_weight(s, 0.5, g) == 0.0
+    assert 0.0 < K.explore_weight(s, 0.45, g) < 1.0
+    s2 = s.copy()
+    s2[0, 0] = 0.46  # 0.04 from the border: within the margin
+    assert K.explore_weight(s2, 0.3, g) == 0.0
+    s2[0, 0] = 0.425  # 0.075: inside the fade band (0.05 .. 0.1)
+    assert 0.0 < K.explore_weight(s2, 0.3, g) < 1.0

@@ -71,6 +71,11 @@ class Gains:
         (:func:`vsasfm.core.kernels.gather_weight`).
     excitation_efolds, excitation_fade : float
         The thresholds of the estimation-aware switch.
+    explore_nu, visibility_margin : float
+        Where its constant-speed exploration acts (:func:`vsasfm.core.kernels.explore_weight`):
+        ``nu <= explore_nu`` (faded out by ``1.25 explore_nu``), and every point farther than
+        ``visibility_margin`` (normalized image units; 0: no margin) from the border
+        ``image_bounds = (x_lo, x_hi, y_lo, y_hi)`` (normalized coordinates).
     """
 
     k_p: float = 0.16
@@ -94,6 +99,9 @@ class Gains:
     estimation_aware: bool = False
     excitation_efolds: float = 8.0
     excitation_fade: float = 0.5
+    explore_nu: float = 0.6
+    visibility_margin: float = 0.0
+    image_bounds: tuple[float, float, float, float] = (-1e6, 1e6, -1e6, 1e6)
 
     def __post_init__(self) -> None:
         if self.active_strategy not in ACTIVE_STRATEGIES:
@@ -105,7 +113,7 @@ class Gains:
                              f"{self.estimation_aware!r}")
         object.__setattr__(self, "estimation_aware", bool(self.estimation_aware))
         for f in fields(self):
-            if f.name in ("active_strategy", "estimation_aware"):
+            if f.name in ("active_strategy", "estimation_aware", "image_bounds"):
                 continue
             val = getattr(self, f.name)
             if isinstance(val, bool) or not isinstance(val, (int, float, np.integer, np.floating)):
@@ -114,7 +122,7 @@ class Gains:
                 raise ValueError(f"{f.name}: must be a finite number, got {val!r}")
             object.__setattr__(self, f.name, float(val))  # numpy scalars -> Python floats
             val = float(val)
-            if f.name in ("k_sigma", "mu_guard", "mu_guard_latch"):
+            if f.name in ("k_sigma", "mu_guard", "mu_guard_latch", "visibility_margin"):
                 if val < 0.0:
                     raise ValueError(f"{f.name}: must be >= 0, got {val!r}")
             elif val <= 0.0:

@@ -71,7 +71,7 @@ R_KIND, R_COUPL, R_LONG, R_CVE, R_EMC, R_QMIN, R_QMAX, R_SIZE = 0, 1, 2, 3, 39, 
 
 (G_KP, G_KV, G_KD1, G_KD2, G_KSIGMA, G_NUT, G_NUBART, G_DELTAT, G_STEEP, G_EPSNORM,
  G_EPSNU, G_RCOND, G_MUG, G_MUGW, G_ASTRAT, G_SPEED, G_SPEEDK, G_EAW, G_EAMIN, G_EAFADE,
- G_MULATCH, G_SIZE) = range(22)
+ G_MULATCH, G_EANU, G_XLO, G_XHI, G_YLO, G_YHI, G_VISM, G_SIZE) = range(28)
 #: active strategies (``active.strategy``, ``g[G_ASTRAT]``): [P] (8); the normalized
 #: gradient; the constant translational speed of Spica & Robuffo Giordano (CDC 2013)
 ACTIVE_PAPER, ACTIVE_NORMALIZED, ACTIVE_CONSTANT_SPEED = 0, 1, 2
@@ -1485,6 +1485,42 @@ def gather_weight(excite, g):
 
 
 @_jit_inline
+def explore_weight(s, nu, g):
+    """The estimation-aware switch's exploration weight (times the gathering weight ``w``),
+    in ``[0, 1]``, the product of two smoothsteps:
+
+    - near the goal only: 1 for ``nu <= switching.explore_nu``, 0 from ``1.25 explore_nu``
+      on. Far from the goal the task's own motion excites the observer (the paper's regime:
+      the default scenario gathers 12 e-folds by t = 3 s, nu = 0.8), and the paper's
+      strategy is left as it is;
+    - a visibility margin: 1 while every point is at least ``2 m`` from the image border,
+      0 within ``m = switching.visibility_margin_px`` of it (normalized: ``g[G_VISM]``;
+      the border ``[x_lo, x_hi] x [y_lo, y_hi]`` in normalized coordinates). While ``chi_hat``
+      is wrong the exploration leaks into the true task (the null space of the estimated
+      ``J_nu`` is not the true one): the features drift, and the margin stops the drift
+      before a point is lost, so the excursion is bounded by the image."""
+    xn = g[G_EANU]
+    x = (1.25 * xn - nu) / (0.25 * xn)
+    if not x > 0.0:
+        return 0.0
+    a = 1.0 if x >= 1.0 else x * x * (3.0 - 2.0 * x)
+    m = g[G_VISM]
+    if m > 0.0:
+        d = math.inf
+        for i in range(s.shape[0]):
+            di = min(s[i, 0] - g[G_XLO], g[G_XHI] - s[i, 0], s[i, 1] - g[G_YLO],
+                     g[G_YHI] - s[i, 1])
+            if di < d:
+                d = di
+        y = (d - m) / m
+        if not y > 0.0:
+            return 0.0
+        if y < 1.0:
+            a *= y * y * (3.0 - 2.0 * y)
+    return a
+
+
+@_jit_inline
 def sigma2_of(s, u):
     """``sigma^2 = sum_i Omega_i Omega_i^T`` ([P] Sec. IV) for the twist ``u``."""
     sig2 = 0.0
@@ -1575,15 +1611,16 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
             r_align_into(J, delta, g[G_KD2], tmp)
             for j in range(n):
                 r[j] = lam * r[j] + (1.0 - lam) * tmp[j]  # r of (16)
-            if w > 0.0:
+            wx = w * explore_weight(s, nu, g) if w > 0.0 else 0.0
+            if wx > 0.0:
                 # the estimation-aware switch while the estimate gathers: the constant-speed
-                # exploration (bounded speed, active.speed_mps) with the weight w
+                # exploration (bounded speed, active.speed_mps) with the weight wx
                 active_constant_speed_into(s, u, ed, JC, JCd, qd, g, QA, rhs, qb, qv, Rinv,
                                            V, A, eJ, Jnu)
                 for j in range(n):
-                    r[j] = (1.0 - w) * r[j] + w * Jnu[j]
-                if w > lam_eff:
-                    lam_eff = w
+                    r[j] = (1.0 - wx) * r[j] + wx * Jnu[j]
+                if wx > lam_eff:
+                    lam_eff = wx
         nu_dot_n = norm_jacobian_into(e, ed, J, Jd, qd, nu, g, Jnu, Jnud, eJ)
         norm_law_into(Jnu, Jnud, qd, nu, nu_dot_n, r, g, P, qdd)
         lam = lam_eff

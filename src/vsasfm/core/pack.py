@@ -71,6 +71,10 @@ def pack_gains(gains: Any) -> np.ndarray:
     g[K.G_EAMIN] = getattr(gains, "excitation_efolds", 8.0)
     g[K.G_EAFADE] = getattr(gains, "excitation_fade", 0.5)
     g[K.G_MULATCH] = getattr(gains, "mu_guard_latch", 0.0)
+    g[K.G_EANU] = getattr(gains, "explore_nu", 0.6)
+    bounds = getattr(gains, "image_bounds", (-1e6, 1e6, -1e6, 1e6))
+    g[K.G_XLO], g[K.G_XHI], g[K.G_YLO], g[K.G_YHI] = bounds
+    g[K.G_VISM] = getattr(gains, "visibility_margin", 0.0)
     return g
 
 

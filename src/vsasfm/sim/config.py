@@ -193,6 +193,14 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "excitation_fade": Key(float, 0.5, "estimation-aware switch: the gathering weight "
                                "fades from 1 to 0 over this fraction of excitation_efolds "
                                "beyond it", _pos, "> 0"),
+        "explore_nu": Key(float, 0.6, "estimation-aware switch: its constant-speed "
+                          "exploration (active.speed_mps) acts while gathering and nu <= "
+                          "this (faded out by 1.25 x); farther, the task's own motion excites "
+                          "the observer", _pos, "> 0"),
+        "visibility_margin_px": Key(float, 0.0, "estimation-aware switch: the exploration "
+                                    "fades out as a point comes within 2x this of the image "
+                                    "border, and stops within 1x (0: no margin)",
+                                    _nonneg, ">= 0"),
     },
     "observer": {
         "alpha": Key(float, 1500.0, "gain alpha of (2)", _pos, "> 0"),
@@ -532,6 +540,8 @@ class SwitchingSection:
     estimation_aware: bool
     excitation_efolds: float
     excitation_fade: float
+    explore_nu: float
+    visibility_margin_px: float
 
 
 @dataclass(frozen=True)

@@ -26,10 +26,15 @@ def make_gains(cfg: CfgLike, spec: CaseSpec) -> Gains:
     g = dataclasses.asdict(cfg.gains)
     if spec.k_sigma_zero:
         g["k_sigma"] = 0.0
-    a, sw = cfg.active, cfg.switching
+    a, sw, se = cfg.active, cfg.switching, cfg.sensing
+    bounds = ((0.0 - se.u0) / se.px, (se.width - 1.0 - se.u0) / se.px,
+              (0.0 - se.v0) / se.py, (se.height - 1.0 - se.v0) / se.py)
     return Gains(**g, active_strategy=a.strategy, speed_mps=a.speed_mps,
                  speed_gain=a.speed_gain, estimation_aware=sw.estimation_aware,
-                 excitation_efolds=sw.excitation_efolds, excitation_fade=sw.excitation_fade)
+                 excitation_efolds=sw.excitation_efolds, excitation_fade=sw.excitation_fade,
+                 explore_nu=sw.explore_nu,
+                 visibility_margin=sw.visibility_margin_px / min(se.px, se.py),
+                 image_bounds=bounds)
 
 
 def make_loop(cfg: CfgLike, scene: Scene) -> ServoLoop:
