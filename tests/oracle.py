@@ -757,6 +757,7 @@ class LoopOracle:
         self.t = float(t)
         self._u_prev = self.robot.camera_jacobian(np.asarray(q, float)) @ qd
         self._q_ddot_prev = np.zeros(self.robot.n_dof)
+        self._excite = 0.0
         self._started = True
 
     def tick(
@@ -796,8 +797,12 @@ class LoopOracle:
         # The new state is built in locals and committed only once every input has been
         # accepted, so a tick rejected with ValueError leaves the loop unchanged.
         state, s_bar, q_dot_cmd = self.state, self.s_bar, self.q_dot_cmd
+        excite = self._excite
         if dt > 0.0:
             u = self._u_prev
+            # the excitation of the estimation-aware switch: alpha sigma^2 / N over dt
+            om = s_bar * u[2] - u[:2]
+            excite += dt * self.observer.alpha * float(np.sum(om * om)) / self.n_points
             state = self.observer.step(state, s_bar, u, dt)
             s_bar = s_bar + dt * _s_dot(s_bar, state.chi_hat, u)
             # explicit Euler of the velocity command: q_dot_cmd(t) = q_dot_cmd(t-) + dt q_ddot(t-)
@@ -823,6 +828,7 @@ class LoopOracle:
             s_bar, chi_ctrl, qv, qd_law, self.robot, self.s_star, self.phase
         )
         self.state, self.s_bar, self.q_dot_cmd = state, s_bar, q_dot_cmd
+        self._excite = excite
         self.phase = out.phase
         self._q_ddot_prev = out.q_ddot
         self.t = float(t)
@@ -830,7 +836,7 @@ class LoopOracle:
         return LoopOutput(
             out.q_ddot,
             self.q_dot_cmd.copy(),
-            out.diagnostics,
+            out.diagnostics._replace(excitation=excite),  # the oracle covers the switch off
             out.phase,
             self.state.chi_hat.copy(),
             self.s_bar.copy(),

@@ -48,6 +48,9 @@ class Diagnostics(NamedTuple):
     mu: float
     handover: float
     vel_scale: float = 1.0  # the loop's uniform scaling of the command to the velocity limits
+    #: the estimation-aware switch: accumulated excitation (e-folds) and gathering weight
+    excitation: float = 0.0
+    gather: float = 0.0
 
     @classmethod
     def from_vector(cls, d: FloatArray) -> Diagnostics:
@@ -55,7 +58,7 @@ class Diagnostics(NamedTuple):
         return cls(float(d[K.D_NU]), float(d[K.D_NU_DOT]), float(d[K.D_DELTA_SQ]),
                    float(d[K.D_SIGMA2]), float(d[K.D_LAM]), int(d[K.D_PHASE]),
                    float(d[K.D_RHO]), float(d[K.D_MU]), float(d[K.D_HANDOVER]),
-                   float(d[K.D_VSCALE]))
+                   float(d[K.D_VSCALE]), float(d[K.D_EXCITE]), float(d[K.D_GATHER]))
 
 
 class ControlOutput(NamedTuple):
@@ -108,13 +111,13 @@ class SecondOrderController:
         robot: Robot,
         s_star: ArrayLike,
         phase: Phase | int | None = None,
-        excitation: float = float("inf"),
+        excitation: float = 0.0,
     ) -> ControlOutput:
         """Phase transition then ``q_ddot`` for ``(s, chi_hat, q, q_dot)``.
 
         ``phase`` is the phase of the previous tick (``None``: :meth:`initial_phase`);
         ``excitation``: the accumulated excitation (e-folds) seen by the estimation-aware
-        switch (``gains.estimation_aware``; by default enough, the paper's switching).
+        switch (``gains.estimation_aware``; unused when it is off, the default).
         """
         try:
             ph = self.initial_phase() if phase is None else Phase(int(phase))

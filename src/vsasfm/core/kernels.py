@@ -1654,9 +1654,9 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
 
 @_jit
 def controller_eval(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, is_free,
-                    excite=math.inf):
+                    excite=0.0):
     """Allocating form of :func:`controller_core`: ``(q_ddot, phase, diag)`` (``excite``:
-    the accumulated excitation of the estimation-aware switch, by default enough)."""
+    the accumulated excitation of the estimation-aware switch; unused when it is off)."""
     n = qd.shape[0]
     wk = np.empty(controller_workspace_size(s.shape[0], n))
     ws = carve_controller(wk, s.shape[0], n)
