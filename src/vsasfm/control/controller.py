@@ -53,6 +53,9 @@ class Diagnostics(NamedTuple):
     vel_scale: float = 1.0  # the loop's uniform scaling of the command to the velocity limits
     acc_scale: float = 1.0  # the loop's uniform scaling of q_ddot to the acceleration limits
     jl_weight: float = 0.0  # largest weight of the joint-limit avoidance (0: no joint near)
+    #: the estimation-aware switch: accumulated excitation (e-folds) and gathering weight
+    excitation: float = 0.0
+    gather: float = 0.0
 
     @classmethod
     def from_vector(cls, d: FloatArray) -> Diagnostics:
@@ -60,7 +63,8 @@ class Diagnostics(NamedTuple):
         return cls(float(d[K.D_NU]), float(d[K.D_NU_DOT]), float(d[K.D_DELTA_SQ]),
                    float(d[K.D_SIGMA2]), float(d[K.D_LAM]), int(d[K.D_PHASE]),
                    float(d[K.D_RHO]), float(d[K.D_MU]), float(d[K.D_HANDOVER]),
-                   float(d[K.D_VSCALE]), float(d[K.D_ASCALE]), float(d[K.D_JLW]))
+                   float(d[K.D_VSCALE]), float(d[K.D_ASCALE]), float(d[K.D_JLW]),
+                   float(d[K.D_EXCITE]), float(d[K.D_GATHER]))
 
 
 class ControlOutput(NamedTuple):
@@ -115,10 +119,13 @@ class SecondOrderController:
         robot: Robot,
         s_star: ArrayLike,
         phase: Phase | int | None = None,
+        excitation: float = 0.0,
     ) -> ControlOutput:
         """Phase transition then ``q_ddot`` for ``(s, chi_hat, q, q_dot)``.
 
-        ``phase`` is the phase of the previous tick (``None``: :meth:`initial_phase`).
+        ``phase`` is the phase of the previous tick (``None``: :meth:`initial_phase`);
+        ``excitation``: the accumulated excitation (e-folds) seen by the estimation-aware
+        switch (``gains.estimation_aware``; unused when it is off, the default).
         """
         try:
             ph = self.initial_phase() if phase is None else Phase(int(phase))
@@ -130,7 +137,8 @@ class SecondOrderController:
         qdd, ph_out, diag = K.controller_eval(p, c, qd, ps, int(ph), strat, skip2,
                                               self.gains.packed, JC, JCd,
                                               robot_kind(robot) == K.ROBOT_FREE, qd,
-                                              _NO_AVOIDANCE, np.full((3, n), np.inf))
+                                              _NO_AVOIDANCE, np.full((3, n), np.inf),
+                                              float(excitation))
         if not np.all(np.isfinite(qdd)):
             raise NumericalFault("controller produced a non-finite q_ddot")
         d = Diagnostics.from_vector(diag)

@@ -79,7 +79,9 @@ def trace_columns(n_points: int, n_dof: int) -> list[str]:
     |q_ddot_(9)| and ``handover``, the weight of (9) in the command; ``vel_scale``, the
     uniform scaling of the command to the joint velocity limits (1: none); ``acc_scale``,
     that of ``q_ddot`` to the joint acceleration limits (1: none); ``jl_weight``, the largest
-    weight of the joint-limit avoidance (0: no joint in its zone).
+    weight of the joint-limit avoidance (0: no joint in its zone); ``excitation``, the
+    accumulated e-folds ``alpha int sigma^2 dt / N`` of the estimation-aware switch, and
+    ``gather``, its gathering weight (:func:`vsasfm.core.kernels.gather_weight`; 0 when off).
     """
     cols = ["t", "nu", "nu_meas", "nu_dot", "z_norm", "phase", "lambda", "delta_sq", "sigma2",
             "px", "py", "pz", "ax", "ay", "az"]
@@ -92,7 +94,7 @@ def trace_columns(n_points: int, n_dof: int) -> list[str]:
     cols += [f"chi{i}" for i in range(n_points)]
     cols += [f"chi_hat{i}" for i in range(n_points)]
     cols += SINGULAR_COLUMNS
-    cols += ["vel_scale", "acc_scale", "jl_weight"]
+    cols += ["vel_scale", "acc_scale", "jl_weight", "excitation", "gather"]
     return cols
 
 
