@@ -95,6 +95,23 @@ def test_image_round_trip(image_seq, tmp_path) -> None:
     assert s["rel_err_vs_live_max"] < 1e-2
 
 
+def test_apriltag_image_round_trip(tmp_path) -> None:
+    """An AprilTag sequence: the corners identified by tag id and corner index (target.toml
+    carries the tag keys, no first-frame pixels needed), estimates as the live run's."""
+    if not _vision_ok():
+        pytest.skip("no vision extra / GL backend")
+    d = tmp_path / "tag"
+    record(load(DEFAULT, ["sensing.mode=image", "run.duration_s=1", 'scene.target="apriltag"',
+                          "scene.tag_ids=[5]"]), d)
+    tt = (d / "target.toml").read_text()
+    assert 'target = "apriltag"' in tt and "tag_ids = [5]" in tt
+    tt = tt.split("[first_frame]")[0]  # not needed by the tag tracker
+    (d / "target.toml").write_text(tt)
+    s = estimate(d, tmp_path / "e", warn=_quiet([]))
+    assert s["features"] == "images" and s["frames_used"] == 30
+    assert s["rel_err_vs_live_max"] < 1e-2
+
+
 def test_missing_image_is_an_error_or_a_documented_skip(image_seq, tmp_path) -> None:
     seq = tmp_path / "s"
     shutil.copytree(image_seq, seq)

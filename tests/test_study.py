@@ -83,19 +83,19 @@ def test_bad_study_is_a_clear_error(part, needle):
 
 
 def test_requires_skips_a_part_with_unknown_keys_only():
-    st = load_study(_mini(requires=["active.nope"], dims={"active.nope": [1, 2]}))
-    assert st.parts[0].skipped and "active.nope" in st.parts[0].skipped
+    st = load_study(_mini(requires=["nosuch.nope"], dims={"nosuch.nope": [1, 2]}))
+    assert st.parts[0].skipped and "nosuch.nope" in st.parts[0].skipped
     assert st.running_parts() == []
-    with pytest.raises(ConfigError, match="unknown section 'active'"):
-        load_study(_mini(dims={"active.nope": [1, 2]}))  # without `requires`: an error
+    with pytest.raises(ConfigError, match="unknown section 'nosuch'"):
+        load_study(_mini(dims={"nosuch.nope": [1, 2]}))  # without `requires`: an error
     # in a skipped part, the keys this build has are still checked
     with pytest.raises(ConfigError, match='part.p.dims."gains.k_foo": unknown key'):
-        load_study(_mini(requires=["active.nope"], dims={"active.nope": [1, 2],
+        load_study(_mini(requires=["nosuch.nope"], dims={"nosuch.nope": [1, 2],
                                                          "gains.k_foo": [1.0]}))
     with pytest.raises(ConfigError, match="gains.k_sigma: -1.0 is not allowed"):
-        load_study(_mini(requires=["active.nope"], dims={"gains.k_sigma": [-1.0]}))
+        load_study(_mini(requires=["nosuch.nope"], dims={"gains.k_sigma": [-1.0]}))
     with pytest.raises(ConfigError, match="part.p.base.run.duration_s"):
-        load_study(_mini(requires=["active.nope"], base={"run": {"duration_s": -1.0}}))
+        load_study(_mini(requires=["nosuch.nope"], base={"run": {"duration_s": -1.0}}))
 
 
 def test_list_dimensions_set_a_component_or_scale():

@@ -226,7 +226,8 @@ class RunLogger:
         z_hat0 = float(np.mean(1.0 / loop.chi_hat0))
         s = summary_of(self.name, self.case, z_hat0, tr, end_reason, end_detail,
                        loop.chi_hat0)
-        gains = {k: float(v) for k, v in asdict(loop.controller.gains).items()}
+        gains = {k: float(v) for k, v in asdict(loop.controller.gains).items()
+                 if isinstance(v, (int, float)) and not isinstance(v, bool)}
         s.update(run_metrics(tr, gains))
         s["s_star"] = self._s_star.tolist()
         s["writer"] = "RunLogger"

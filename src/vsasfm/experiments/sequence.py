@@ -306,13 +306,22 @@ def _measure_frames(sq: dict[str, Any]) -> FloatArray:
         from ..vision.tracker import DotTracker, FeatureLostError
 
         uv_all = np.empty((len(sq["files"]), N, 2))
-        tr = DotTracker(N)
+        tags = sq["scene"].get("target") == "apriltag"
+        tr: Any
+        if tags:  # AprilTag corners: identified by tag id and corner index, no first_uv
+            from ..vision.apriltag import TagTracker
+
+            tr = TagTracker(list(sq["scene"].get("tag_ids", [0])))
+        else:
+            tr = DotTracker(N)
         for f, path in enumerate(sq["files"]):
             img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
             if img is None:
                 raise SequenceError(f"{path}: not a readable image")
             try:
-                if f == 0:
+                if f == 0 and tags:
+                    uv_all[f] = tr.initialize(img)
+                elif f == 0:
                     if sq["first_uv"] is None:
                         raise SequenceError("target.toml: first_frame.uv_px: required with "
                                             "images (where the target's points are in the "
@@ -321,7 +330,8 @@ def _measure_frames(sq: dict[str, Any]) -> FloatArray:
                 else:
                     uv_all[f] = tr.track(img)
             except FeatureLostError as exc:
-                raise SequenceError(f"{path}: frame {f}: a dot is lost ({exc})") from None
+                what = "a tag" if tags else "a dot"
+                raise SequenceError(f"{path}: frame {f}: {what} is lost ({exc})") from None
             except ValueError as exc:
                 raise SequenceError(f"{path}: frame {f}: cannot identify the {N} dots "
                                     f"({exc})") from None
@@ -579,6 +589,10 @@ def record(cfg: CfgLike, out: str | Path, progress: Callable[[int, int], None] |
     from ..sim.config import TARGET_KEYS
 
     keys[TARGET_KEYS.get(sc["target"], "side_m")] = sc[TARGET_KEYS.get(sc["target"], "side_m")]
+    if sc["target"] == "apriltag":
+        from ..sim.config import TAG_KEYS
+
+        keys.update({k: sc[k] for k in TAG_KEYS})
     s0, _, _ = scene.features(robot.camera_pose(scene.q0))
     sd0 = np.empty_like(s0)
     K.distort_points_into(np.ascontiguousarray(s0), cal.dist_array, sd0)
