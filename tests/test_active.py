@@ -276,3 +276,24 @@ def test_explore_weight_near_the_goal_and_the_margin():
     assert K.explore_weight(s2, 0.3, g) == 0.0
     s2[0, 0] = 0.425  # 0.075: inside the fade band (0.05 .. 0.1)
     assert 0.0 < K.explore_weight(s2, 0.3, g) < 1.0
+
+
+def test_no_active_term_is_the_same_norm_law_for_every_strategy() -> None:
+    """``case1_no_active`` (k_sigma = 0) is the norm law alone whichever ``active.strategy``:
+    the baseline every strategy is compared with is one run (constant_speed would otherwise
+    still hold |v| at active.speed_mps)."""
+    from vsasfm.cli import SCENARIO_DIR
+
+    traces = {}
+    for strat in ("paper", "normalized", "constant_speed"):
+        cfg = load(SCENARIO_DIR / "default.toml", ['run.case="case1_no_active"',
+                                                   "run.duration_s=1.5", "sensing.mode=ideal",
+                                                   f'active.strategy="{strat}"'])
+        traces[strat] = simulate(cfg).trace
+    for strat in ("normalized", "constant_speed"):
+        for c in ("nu", "z_norm", "px", "py", "pz"):
+            np.testing.assert_array_equal(traces[strat][c], traces["paper"][c], err_msg=c)
+    # and with k_sigma > 0 the strategies differ (the test can fail)
+    cfg = load(SCENARIO_DIR / "default.toml", ["run.duration_s=1.5", "sensing.mode=ideal",
+                                               'active.strategy="constant_speed"'])
+    assert not np.array_equal(simulate(cfg).trace["pz"], traces["paper"]["pz"])

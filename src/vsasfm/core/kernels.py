@@ -1589,15 +1589,19 @@ def active_r_into(s, u, ed, JC, JCd, qd, g, ws, out):
     normalized gradient (:func:`active_normalized_into`); the constant-speed strategy's own
     command (:func:`active_constant_speed_into`, which damps the rotation only). Returns
     ``sigma^2``. Every strategy enters (10) through ``P_nu``: the null space of the norm task,
-    so (12) holds whichever is chosen. ``ws`` is :func:`carve_controller`'s tuple."""
+    so (12) holds whichever is chosen. ``k_sigma = 0`` (``case1_no_active``) means no active
+    term whichever the strategy: the norm law alone, ``r = -k_d1 q_dot`` ((8) with
+    ``k_sigma = 0``), so that the norm-law baseline is the same run for every strategy (the
+    constant-speed command would otherwise still hold ``|v|``). ``ws`` is
+    :func:`carve_controller`'s tuple."""
     n = qd.shape[0]
     _L, _Ld, _J, _Jd, QA, Vm, _chid, _u, Vn, _P, Rinv, V, _T66 = ws
     A = Vn[3]
     strat = g[G_ASTRAT]
-    if strat == ACTIVE_CONSTANT_SPEED:
+    if strat == ACTIVE_CONSTANT_SPEED and g[G_KSIGMA] != 0.0:
         return active_constant_speed_into(s, u, ed, JC, JCd, qd, g, QA, Vm[3], Vm[4], Vm[5],
                                           Rinv, V, A, Vn[5], out)
-    if strat == ACTIVE_NORMALIZED:
+    if strat == ACTIVE_NORMALIZED and g[G_KSIGMA] != 0.0:
         sig2 = active_normalized_into(s, u, ed, JC, JCd, qd, g, A, out)
     else:
         sig2 = active_term_into(s, u, ed, JC, JCd, qd, g, A, out)
