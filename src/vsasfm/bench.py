@@ -244,7 +244,7 @@ def _bench_qp(repeat: int, n_states: int = 200) -> dict[str, Any]:
     def solve_osqp() -> None:
         for H, g, lo_b, up_b in probs:
             o.update(Px=H[iu], q=g, l=lo_b, u=up_b)
-            o.solve()
+            o.solve(raise_error=False)  # a max_iter stop is measured, not raised
 
     try:
         solve_osqp()
