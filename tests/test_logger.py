@@ -236,3 +236,21 @@ def test_own_loop_example_logs_a_plottable_run(tmp_path: Path) -> None:
     tr, summ, _ = load_run(tmp_path / "log")
     assert len(tr["t"]) == 101 and tr["t"][-1] == 1.0 and summ["writer"] == "RunLogger"
     assert main(["plot", str(tmp_path / "log")]) == 0
+
+
+def test_logger_config_is_a_valid_partial_configuration() -> None:
+    """The sections the logger writes are the schema's (keys, types, allowed values): merged
+    into the defaults they validate, and they carry the loop's strategy and switch."""
+    from vsasfm.cli import SCENARIO_DIR
+    from vsasfm.experiments.logger import RunLogger
+    from vsasfm.sim.config import defaults, load, merge
+    from vsasfm.sim.engines.setup import make_loop
+    from vsasfm.sim.scene import build_scene
+
+    cfg = load(SCENARIO_DIR / "default.toml", ['active.strategy="normalized"'])
+    loop = make_loop(cfg, build_scene(cfg))
+    part = RunLogger(loop).config()
+    merged = merge(defaults(), part)
+    assert merged["active"]["strategy"] == "normalized"
+    assert merged["switching"]["estimation_aware"] is False
+    assert merged["gains"]["k_d1"] == cfg["gains"]["k_d1"]

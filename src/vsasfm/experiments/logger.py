@@ -241,6 +241,13 @@ class RunLogger:
         cfg: dict[str, dict[str, Any]] = {
             "run": {"case": self.case} if self.case else {},
             "gains": {k: g[k] for k in SCHEMA["gains"] if k in g},
+            # the active strategy and the switch, which the Gains object carries
+            "active": {"strategy": g["active_strategy"], "speed_mps": g["speed_mps"],
+                       "speed_gain": g["speed_gain"]},
+            "switching": {"estimation_aware": g["estimation_aware"],
+                          "excitation_efolds": g["excitation_efolds"],
+                          "excitation_fade": g["excitation_fade"],
+                          "explore_nu": g["explore_nu"]},
             "observer": {k: ob[k] for k in SCHEMA["observer"] if k in ob},
         }
         if self.intrinsics:
