@@ -82,7 +82,7 @@ def _compile_note() -> None:
     from .core import NUMBA_CACHE_DIR
 
     if NUMBA_CACHE_DIR is None or not any(Path(NUMBA_CACHE_DIR).rglob("*.nbi")):
-        print("vsasfm: compiling kernels (once, ~15 s; cached for the next runs)",
+        print("vsasfm: compiling kernels (once, 1-3 min on 2 cores; cached for the next runs)",
               file=sys.stderr, flush=True)
 
 
