@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from ..experiments.io import table_cell
 from .store import load_results
 
 #: Metrics summarized per case (when present).
@@ -38,18 +39,7 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
 
 
 def _fmt(v: Any, nd: int = 4) -> str:
-    if v is None:
-        return ""
-    if isinstance(v, (bool, np.bool_)):
-        return "yes" if v else "no"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        f = float(v)
-        if not math.isfinite(f):
-            return ""
-        return f"{f:.{nd}g}"
-    return str(v).replace("|", "\\|").replace("\n", " ")
+    return table_cell(v, nd)
 
 
 def md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:

@@ -2031,6 +2031,18 @@ def velocity_scale(qd, vmax):
 
 
 @_jit_inline
+def scale_into_limits(x, lim):
+    """Scale ``x`` in place uniformly into ``|x_j| <= lim_j`` (:func:`velocity_scale`: the
+    direction kept); returns the factor (1: inside). The velocity command and the
+    acceleration of the loop both go through it."""
+    k = velocity_scale(x, lim)
+    if k < 1.0:
+        for j in range(x.shape[0]):
+            x[j] = x[j] * k
+    return k
+
+
+@_jit_inline
 def qp_bounds_into(q, v, q_lo, q_hi, vmax, amax, margin, dt, t_cmd, lo, up):
     """The box ``lo <= q_ddot <= up`` of the QP of ``control.limits = "qp"``
     (:mod:`vsasfm.control.qp`, where the bounds are derived) at the configuration ``q`` and
@@ -2137,13 +2149,7 @@ def integrate_command_into(dt, qd_cmd, qdd_prev, cst, vmax, out):
     n = qd_cmd.shape[0]
     for j in range(n):
         out[j] = qd_cmd[j] + dt * qdd_prev[j] if dt > 0.0 else qd_cmd[j]
-    vscale = 1.0
-    if cst[C_VLIM] != 0.0:
-        vscale = velocity_scale(out, vmax)
-        if vscale < 1.0:
-            for j in range(n):
-                out[j] = out[j] * vscale
-    return vscale
+    return scale_into_limits(out, vmax) if cst[C_VLIM] != 0.0 else 1.0
 
 
 @_jit
@@ -2272,12 +2278,7 @@ def loop_tick_core(t, have, sm, delay, q, qd_meas, chi_true, given, cst, cv, st,
     diag[D_VSCALE] = vscale
     # the joint acceleration limits: the same uniform scaling as the velocity's (the
     # direction of q_ddot kept), on the acceleration that the next tick integrates
-    ascale = 1.0
-    if cst[C_ALIM] != 0.0:
-        ascale = velocity_scale(qdd, amax)
-        if ascale < 1.0:
-            for j in range(n):
-                qdd[j] = qdd[j] * ascale
+    ascale = scale_into_limits(qdd, amax) if cst[C_ALIM] != 0.0 else 1.0
     diag[D_ASCALE] = ascale
     # commit
     for i in range(N):

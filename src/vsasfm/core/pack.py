@@ -100,32 +100,30 @@ def strategy_code(controller: Any) -> tuple[int, bool]:
 _DEPTH = {"observer": K.DEPTH_OBSERVER, "true": K.DEPTH_TRUE, "desired": K.DEPTH_DESIRED}
 
 
-def velocity_limits(robot: Any) -> np.ndarray | None:
-    """The robot's joint velocity limits (n,) from its optional ``velocity_limits()`` method,
-    ``None`` when it has none (the Afma6 model and the free camera: no limits)."""
-    fn = getattr(robot, "velocity_limits", None)
+def _joint_limit_vector(robot: Any, method: str) -> np.ndarray | None:
+    """The robot's limits (n,) from its optional ``method()``, ``None`` when it has none;
+    checked: shape (n,), values > 0 (inf for none)."""
+    fn = getattr(robot, method, None)
     v = fn() if callable(fn) else None
     if v is None:
         return None
     v = np.asarray(v, dtype=np.float64)
     if v.shape != (robot.n_dof,) or not np.all(v > 0.0):
-        raise ValueError(f"robot.velocity_limits(): expected ({robot.n_dof},) values > 0 "
+        raise ValueError(f"robot.{method}(): expected ({robot.n_dof},) values > 0 "
                          f"(inf for none), got {v!r}")
     return v
+
+
+def velocity_limits(robot: Any) -> np.ndarray | None:
+    """The robot's joint velocity limits (n,) from its optional ``velocity_limits()`` method,
+    ``None`` when it has none (the free camera, a user's robot without the method)."""
+    return _joint_limit_vector(robot, "velocity_limits")
 
 
 def acceleration_limits(robot: Any) -> np.ndarray | None:
     """The robot's joint acceleration limits (n,) from its optional ``acceleration_limits()``
     method, ``None`` when it has none (the free camera, a user's robot without the method)."""
-    fn = getattr(robot, "acceleration_limits", None)
-    a = fn() if callable(fn) else None
-    if a is None:
-        return None
-    a = np.asarray(a, dtype=np.float64)
-    if a.shape != (robot.n_dof,) or not np.all(a > 0.0):
-        raise ValueError(f"robot.acceleration_limits(): expected ({robot.n_dof},) values > 0 "
-                         f"(inf for none), got {a!r}")
-    return a
+    return _joint_limit_vector(robot, "acceleration_limits")
 
 
 def position_limits(robot: Any) -> tuple[np.ndarray, np.ndarray]:

@@ -156,3 +156,22 @@ def check_results_folder(d: Path) -> str:
             raise _bad(d, f"summary.json names a bad run {name!r}")
         _check_run_folder(d / name)
     return kind
+
+
+def table_cell(v: Any, nd: int = 4, empty: str = "") -> str:
+    """A Markdown table cell of a result: ``empty`` for ``None`` or a non-finite number,
+    ``yes``/``no`` for booleans, integers as they are, floats with ``nd`` significant digits,
+    anything else as text with ``|`` escaped and newlines flattened (the reports of the
+    campaigns and the studies)."""
+    if v is None:
+        return empty
+    if isinstance(v, (bool, np.bool_)):
+        return "yes" if v else "no"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        f = float(v)
+        if not math.isfinite(f):
+            return empty
+        return f"{f:.{nd}g}"
+    return str(v).replace("|", "\\|").replace("\n", " ")

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from ..experiments.io import table_cell
 from .spec import Part
 
 #: Metrics of the decomposition (issue 14 item 2a), in table order.
@@ -74,18 +75,7 @@ def one(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 def fmt(v: Any, nd: int = 3) -> str:
     """A table cell: ``None`` -> "—", numbers with ``nd`` significant digits."""
-    if v is None:
-        return "—"
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        f = float(v)
-        if not math.isfinite(f):
-            return "—"
-        return f"{f:.{nd}g}"
-    return str(v).replace("|", "\\|")
+    return table_cell(v, nd, empty="—")
 
 
 def pct(v: float | None) -> str:
