@@ -175,12 +175,14 @@ class Sweep:
         return sorted(self.cases, key=lambda c: (c != "case0", self.cases.index(c)))
 
 
-def _flatten_grid(tab: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+def flatten_keys(tab: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """A nested TOML table as dotted keys: ``{"gains": {"k_p": 1}}`` -> ``{"gains.k_p": 1}``
+    (the grid of a sweep file, the base and dimensions of a study file)."""
     out: dict[str, Any] = {}
     for k, v in tab.items():
         key = f"{prefix}{k}"
         if isinstance(v, Mapping):
-            out.update(_flatten_grid(v, key + "."))
+            out.update(flatten_keys(v, key + "."))
         else:
             out[key] = v
     return out
@@ -280,7 +282,7 @@ def load_sweep(path_or_dict: str | Path | Mapping[str, Any]) -> Sweep:
         domain[k] = axes
 
     # [grid]
-    grid_flat = _flatten_grid(raw.get("grid", {}))
+    grid_flat = flatten_keys(raw.get("grid", {}))
     grid: list[tuple[str, tuple[Any, ...]]] = []
     for key, vals in grid_flat.items():
         gkey = f"grid.{key}"
@@ -356,7 +358,7 @@ def with_overrides(path_or_dict: str | Path | Mapping[str, Any],
         if not isinstance(tab, dict):
             raise _err(table, f"expected a table, got {tab!r}")
         if table == "grid":  # grid keys are run-config keys "section.key"
-            flat = _flatten_grid(tab)
+            flat = flatten_keys(tab)
             flat[rest] = value
             raw["grid"] = flat
             continue

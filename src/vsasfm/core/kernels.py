@@ -2460,6 +2460,19 @@ def sim_workspace_size(n_points, n_dof, nq):
         2 * n_dof
 
 
+@_jit_inline
+def exact_measurement_into(s, lens_meas, dc, undist, meas):
+    """The measurement of the exact features ``s`` (ideal sensing, and the first tick of a
+    run with latency): ``s`` itself, or ``s`` through the lens (:func:`lens_measure_into`,
+    no noise) when the measurements go through one."""
+    if lens_meas != LENS_MEAS_NONE:
+        lens_measure_into(s, s, False, dc, undist, meas)
+    else:
+        for i in range(s.shape[0]):
+            meas[i, 0] = s[i, 0]
+            meas[i, 1] = s[i, 1]
+
+
 @_jit
 def run_ticks(k0, k1, ic, fc, cst, points_w, cap_ticks, noise, fb, q, qd_app, xs, last_meas,
               st_i, wk, buf, given, q_lo, q_hi):
@@ -2556,12 +2569,7 @@ def run_ticks(k0, k1, ic, fc, cst, points_w, cap_ticks, noise, fb, q, qd_app, xs
         delay = 0.0
         got = -1
         if mode == MODE_IDEAL:
-            if lens_meas != LENS_MEAS_NONE:
-                lens_measure_into(s, s, False, dc, undist, meas)
-            else:
-                for i in range(N):
-                    meas[i, 0] = s[i, 0]
-                    meas[i, 1] = s[i, 1]
+            exact_measurement_into(s, lens_meas, dc, undist, meas)
             have = True
         else:
             nf = st_i[SI_NEXT_FRAME]
@@ -2593,12 +2601,7 @@ def run_ticks(k0, k1, ic, fc, cst, points_w, cap_ticks, noise, fb, q, qd_app, xs
         if k == 0 and not have:
             # the run starts once the first frame is available: with latency, the loop is
             # initialized on the exact features of the first capture
-            if lens_meas != LENS_MEAS_NONE:
-                lens_measure_into(s, s, False, dc, undist, meas)
-            else:
-                for i in range(N):
-                    meas[i, 0] = s[i, 0]
-                    meas[i, 1] = s[i, 1]
+            exact_measurement_into(s, lens_meas, dc, undist, meas)
             have = True
             delay = 0.0
         # ---- ServoLoop.tick

@@ -61,7 +61,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..campaign.schema import AXES, DOMAIN_KEYS, PER_RUN_KEYS
+from ..campaign.schema import AXES, DOMAIN_KEYS, PER_RUN_KEYS, flatten_keys
 from ..sim.config import SCHEMA, ConfigError, defaults, merge
 from ..sim.types import CASE_SPECS
 
@@ -194,17 +194,6 @@ def find_study(name: str) -> Path:
                f"; looked in {', '.join(str(d) for d in study_dirs())})")
 
 
-def _flatten(tab: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in tab.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, Mapping):
-            out.update(_flatten(v, key + "."))
-        else:
-            out[key] = v
-    return out
-
-
 def schema_has(key: str) -> bool:
     """Whether ``sec.name`` is a key of this build's run-configuration schema."""
     sec, _, name = key.partition(".")
@@ -332,7 +321,7 @@ def _parse_part(i: int, raw: Any, names: set[str], reduced: dict[str, Any] | Non
     if missing:
         # what can be checked is: a key this build lacks must be listed in `requires`, a key
         # it has must take valid values (the points cannot be merged without the others)
-        for tab, flat_tab in (("base", _flatten(base_raw)), ("dims", _flatten(dims_raw))):
+        for tab, flat_tab in (("base", flatten_keys(base_raw)), ("dims", flatten_keys(dims_raw))):
             for key, vals in flat_tab.items():
                 m = _DIM_RE.match(key)
                 plain = f"{m.group(1)}.{m.group(2)}" if m else key
@@ -351,7 +340,7 @@ def _parse_part(i: int, raw: Any, names: set[str], reduced: dict[str, Any] | Non
                 "not have")
         return Part(name, kind, tuple(cases), tuple(requires), traces, defaults(), (),
                     starts, desc, skipped=note)
-    flat = _flatten(base_raw)
+    flat = flatten_keys(base_raw)
     for key in flat:
         if key in PER_RUN_KEYS:
             raise _err(f"{where}.base.{key}", f"not allowed ({PER_RUN_KEYS[key]})")
@@ -367,7 +356,7 @@ def _parse_part(i: int, raw: Any, names: set[str], reduced: dict[str, Any] | Non
     except ConfigError as exc:
         raise ConfigError(f"{where}.base.{exc}") from None
     dims = [_parse_dim(f'{where}.dims."{key}"', key, vals, base)
-            for key, vals in _flatten(dims_raw).items()]
+            for key, vals in flatten_keys(dims_raw).items()]
     if reduced is not None:
         m = reduced["max_values"]
         dims = [Dim(d.key, d.section, d.name, d.index, d.scale,
