@@ -149,11 +149,12 @@ def test_constant_speed_holds_the_speed_while_active():
 @pytest.mark.parametrize("strategy", STRATEGIES)
 @pytest.mark.parametrize("ea", [False, True])
 def test_every_strategy_keeps_12_exact(robot_name, strategy, ea):
-    """Phase 1 with any strategy (and with the estimation-aware exploration on): the
-    command satisfies ``J_nu q_ddot = -k_v nu_dot - k_p nu - J_nu_dot q_dot`` ([P] (12))."""
+    """Phase 1 with any strategy (and with the estimation-aware switch holding phase 1, its
+    gathering phase not entered): the command satisfies ``J_nu q_ddot = -k_v nu_dot - k_p nu
+    - J_nu_dot q_dot`` ([P] (12))."""
     scene = _scene(robot_name)
     rng = np.random.default_rng(12)
-    gains = Gains(active_strategy=strategy, estimation_aware=ea)
+    gains = Gains(active_strategy=strategy, estimation_aware=ea, explore_nu=1e-3)
     ctrl = SecondOrderController(gains)
     checked = 0
     for _ in range(10):
@@ -171,9 +172,60 @@ def test_every_strategy_keeps_12_exact(robot_name, strategy, ea):
             continue  # (9): no norm task
         checked += 1
         assert Jnu @ out.q_ddot == pytest.approx(b, rel=1e-9, abs=1e-12)
-        if ea:
-            assert out.diagnostics.lam == 1.0  # gathering: the exploration fully on
     assert checked >= 5
+
+
+def _circle_accel(u, g):
+    """The gathering law's translational acceleration (a readable form of its docstring)."""
+    vx, vy, vz = u[:3]
+    sv = np.hypot(vx, vy)
+    rad = -g.speed_gain * (sv - g.explore_speed_mps) / sv
+    return np.array([rad * vx - g.explore_turn_rate * vy, rad * vy + g.explore_turn_rate * vx,
+                     -g.speed_gain * vz])
+
+
+@pytest.mark.parametrize("robot_name", ["gantry", "free"])
+def test_gathering_law_meets_its_two_tasks(robot_name):
+    """Phase 0 (the estimation-aware switch near the goal, not yet excited): the command
+    gives the image centroid the critically damped acceleration ``-2 w_c g_dot - w_c^2 (g -
+    g*)`` and the camera the circle's translational acceleration, exactly (both predicted
+    with the controller's own J, J_dot, J_C, J_C_dot); the secondary command (9) only moves
+    the rest."""
+    scene = _scene(robot_name)
+    rng = np.random.default_rng(5)
+    gains = Gains(estimation_aware=True)
+    ctrl = SecondOrderController(gains)
+    N = scene.s_star.shape[0]
+    for _ in range(8):
+        s, chi, q, qd = _state(scene, rng)
+        p, c, qdv, JC, JCd, tk = _terms(scene, s, chi, q, qd)
+        out = ctrl.compute(s, chi, q, qd, scene.robot, scene.s_star, 1, excitation=0.0)
+        assert int(out.phase) == 0 and out.diagnostics.lam == 1.0
+        acc = tk.J @ out.q_ddot + tk.J_dot @ qd  # predicted e_ddot
+        g_dd = acc.reshape(N, 2).mean(axis=0)
+        g_e = tk.e.reshape(N, 2).mean(axis=0)
+        g_d = tk.e_dot.reshape(N, 2).mean(axis=0)
+        wc = gains.centroid_bandwidth
+        np.testing.assert_allclose(g_dd, -2.0 * wc * g_d - wc * wc * g_e, rtol=1e-8,
+                                   atol=1e-10)
+        a = JC @ out.q_ddot + JCd @ qd
+        np.testing.assert_allclose(a[:3], _circle_accel(JC @ qd, gains), rtol=1e-8,
+                                   atol=1e-10)
+        # the same two tasks without the secondary command: the command differs (it is live)
+        qmin = np.linalg.pinv(np.vstack([tk.J.reshape(N, 2, -1).mean(axis=0), JC[:3]]))
+        assert np.linalg.norm(out.q_ddot - qmin @ np.concatenate(
+            [-2.0 * wc * g_d - wc * wc * g_e - (tk.J_dot @ qd).reshape(N, 2).mean(axis=0),
+             _circle_accel(JC @ qd, gains) - (JCd @ qd)[:3]])) > 1e-6
+
+
+def test_excitation_clock_ends_the_fade_in_time():
+    g = Gains(estimation_aware=True, excitation_efolds=4.0, excitation_fade=0.5,
+              fade_time_s=2.0).packed
+    assert K.excitation_clock(0.3, 3.9, g) == 0.3  # before the target: the observer's rate
+    assert K.excitation_clock(0.3, 4.0, g) == 1.0  # the fade: at least 4 x 0.5 / 2 per s
+    assert K.excitation_clock(5.0, 5.0, g) == 5.0  # faster excitation: kept
+    assert K.excitation_clock(0.3, 6.0, g) == 0.3  # after the fade: the observer's rate
+    assert K.excitation_clock(0.3, 5.0, Gains().packed) == 0.3  # switch off
 
 
 def test_strategies_change_the_null_space_motion_only():
@@ -221,7 +273,7 @@ def test_defaults_are_the_paper():
 #: the start of issue 15 (nu(0) = 0.35, Z_hat(0) = 0.2 m, true depths about 0.65 m)
 NEAR = ["scene.init_translation_m=[0.02, -0.01, -0.15]",
         "scene.init_rotation_deg=[3.0, -3.0, 25.0]", 'run.case="case1"', "gains.mu_guard=2.0"]
-EA = ["switching.estimation_aware=true", "active.speed_mps=0.05"]
+EA = ["switching.estimation_aware=true"]
 
 
 def test_estimation_aware_switch_converges_near_the_goal():
@@ -264,18 +316,17 @@ def test_estimation_aware_switch_leaves_the_default_scenario_unchanged():
     np.testing.assert_array_equal(a["excitation"], b["excitation"])
 
 
-def test_explore_weight_near_the_goal_and_the_margin():
-    g = Gains(estimation_aware=True, explore_nu=0.4, visibility_margin=0.05,
+def test_visibility_weight_of_the_margin():
+    g = Gains(estimation_aware=True, visibility_margin=0.05,
               image_bounds=(-0.5, 0.5, -0.4, 0.4)).packed
     s = np.array([[0.1, 0.1], [-0.1, 0.1], [-0.1, -0.1], [0.1, -0.1]])
-    assert K.explore_weight(s, 0.3, g) == 1.0
-    assert K.explore_weight(s, 0.5, g) == 0.0
-    assert 0.0 < K.explore_weight(s, 0.45, g) < 1.0
+    assert K.visibility_weight(s, g) == 1.0
     s2 = s.copy()
     s2[0, 0] = 0.46  # 0.04 from the border: within the margin
-    assert K.explore_weight(s2, 0.3, g) == 0.0
+    assert K.visibility_weight(s2, g) == 0.0
     s2[0, 0] = 0.425  # 0.075: inside the fade band (0.05 .. 0.1)
-    assert 0.0 < K.explore_weight(s2, 0.3, g) < 1.0
+    assert 0.0 < K.visibility_weight(s2, g) < 1.0
+    assert K.visibility_weight(s2, Gains().packed) == 1.0  # no margin by default
 
 
 def test_no_active_term_is_the_same_norm_law_for_every_strategy() -> None:

@@ -185,7 +185,7 @@ def test_issue_start_converges_within_30_s(robot_name, mode):
     switch (issue 14). The paper's switch with the guard cannot: after the hand-over (9)
     runs on depths still ~40 % wrong and ends at 2.7-4.6 % of nu(0)."""
     cfg = load(None, [f'robot.name="{robot_name}"', f'sensing.mode="{mode}"', *ISSUE_START,
-                      "switching.estimation_aware=true", "active.speed_mps=0.05"])
+                      "switching.estimation_aware=true"])
     tr = simulate(cfg).trace
     assert tr["nu"][-1] < 0.01 * tr["nu"][0]
     paper = simulate(load(None, [f'robot.name="{robot_name}"', f'sensing.mode="{mode}"',

@@ -71,11 +71,19 @@ class Gains:
         (:func:`vsasfm.core.kernels.gather_weight`).
     excitation_efolds, excitation_fade : float
         The thresholds of the estimation-aware switch.
-    explore_nu, visibility_margin : float
-        Where its constant-speed exploration acts (:func:`vsasfm.core.kernels.explore_weight`):
-        ``nu <= explore_nu`` (faded out by ``1.25 explore_nu``), and every point farther than
-        ``visibility_margin`` (normalized image units; 0: no margin) from the border
-        ``image_bounds = (x_lo, x_hi, y_lo, y_hi)`` (normalized coordinates).
+    explore_nu, visibility_margin, explore_turn_rate : float
+        Where its gathering phase starts (:func:`vsasfm.core.kernels.gather_law_into`):
+        ``nu <= explore_nu`` with the excitation still below ``excitation_efolds``; its
+        exploration circles at ``explore_speed_mps``, turning at
+        ``explore_turn_rate`` (rad/s), slowed as a point comes within ``2 visibility_margin``
+        (normalized image units; 0: no margin) of the border ``image_bounds = (x_lo, x_hi,
+        y_lo, y_hi)`` (normalized coordinates, :func:`vsasfm.core.kernels.visibility_weight`).
+    centroid_bandwidth, explore_speed_mps : float
+        The gathering law's centroid regulation, critically damped at this bandwidth (rad/s),
+        and the speed of its circle (m/s).
+    fade_time_s : float
+        The fade of the gathering weight ends within this time once ``excitation_efolds``
+        is reached (:func:`vsasfm.core.kernels.excitation_clock`).
     """
 
     k_p: float = 0.16
@@ -99,8 +107,12 @@ class Gains:
     estimation_aware: bool = False
     excitation_efolds: float = 8.0
     excitation_fade: float = 0.5
-    explore_nu: float = 0.6
+    explore_nu: float = 0.8
     visibility_margin: float = 0.0
+    explore_turn_rate: float = 1.0
+    centroid_bandwidth: float = 6.0
+    explore_speed_mps: float = 0.04
+    fade_time_s: float = 2.0
     image_bounds: tuple[float, float, float, float] = (-1e6, 1e6, -1e6, 1e6)
 
     def __post_init__(self) -> None:

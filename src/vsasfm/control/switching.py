@@ -11,15 +11,16 @@ from .gains import Gains
 
 
 class Phase(IntEnum):
-    """Phases of [P] Sec. III-C."""
+    """Phases of [P] Sec. III-C (and the estimation-aware switch's gathering phase 0)."""
 
+    GATHER = 0  # not in the paper: the estimation-aware switch gathers information first
     NORM_ACTIVE = 1  # (10) with r of (16) ~ (11): active SfM in the null space of nu
     ALIGN = 2  # (10) with r of (16) ~ (15): align e_dot with e
     CLASSICAL = 3  # (9) until completion
 
 
-#: ``PHASES[k]`` is ``Phase(k)`` (index 0 unused): no enum construction per tick.
-PHASES: tuple[Phase, ...] = (Phase.NORM_ACTIVE, Phase.NORM_ACTIVE, Phase.ALIGN, Phase.CLASSICAL)
+#: ``PHASES[k]`` is ``Phase(k)``: no enum construction per tick.
+PHASES: tuple[Phase, ...] = (Phase.GATHER, Phase.NORM_ACTIVE, Phase.ALIGN, Phase.CLASSICAL)
 
 
 def switching_lambda(nu: float, gains: Gains) -> float:

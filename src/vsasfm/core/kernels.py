@@ -73,7 +73,8 @@ R_KIND, R_COUPL, R_LONG, R_CVE, R_EMC, R_QMIN, R_QMAX, R_SIZE = 0, 1, 2, 3, 39, 
 
 (G_KP, G_KV, G_KD1, G_KD2, G_KSIGMA, G_NUT, G_NUBART, G_DELTAT, G_STEEP, G_EPSNORM,
  G_EPSNU, G_RCOND, G_MUG, G_MUGW, G_ASTRAT, G_SPEED, G_SPEEDK, G_EAW, G_EAMIN, G_EAFADE,
- G_MULATCH, G_EANU, G_XLO, G_XHI, G_YLO, G_YHI, G_VISM, G_SIZE) = range(28)
+ G_MULATCH, G_EANU, G_XLO, G_XHI, G_YLO, G_YHI, G_VISM, G_TURN, G_CBW, G_FADET, G_ESPEED,
+ G_SIZE) = range(32)
 #: active strategies (``active.strategy``, ``g[G_ASTRAT]``): [P] (8); the normalized
 #: gradient; the constant translational speed of Spica & Robuffo Giordano (CDC 2013)
 ACTIVE_PAPER, ACTIVE_NORMALIZED, ACTIVE_CONSTANT_SPEED = 0, 1, 2
@@ -84,6 +85,8 @@ H_CRITICAL, H_CONSTANT = 0, 1
 INT_EULER, INT_RK4 = 0, 1
 STRAT_CLASSICAL, STRAT_THREE_PHASE = 0, 1
 PHASE_NORM_ACTIVE, PHASE_ALIGN, PHASE_CLASSICAL = 1, 2, 3
+#: the estimation-aware switch's information-gathering phase (not in the paper), before 1
+PHASE_GATHER = 0
 DEPTH_OBSERVER, DEPTH_TRUE, DEPTH_DESIRED = 0, 1, 2
 VELFB_COMMANDED, VELFB_MEASURED = 0, 1
 
@@ -1622,15 +1625,32 @@ def excitation_rate(s, u, alpha):
 
 
 @_jit_inline
+def excitation_clock(rate, excite, g):
+    """The rate at which the estimation-aware switch's excitation measure advances: the
+    observer's :func:`excitation_rate` until it reaches ``switching.excitation_efolds``
+    (``n_min``), then, during the fade (up to ``n_min (1 + excitation_fade)``), at least
+    ``n_min excitation_fade / switching.fade_time_s``, so that the fade of
+    :func:`gather_weight` ends within ``fade_time_s`` seconds: the fade itself slows the
+    exploration, and a measure driven only by the excitation could then stall half-way
+    (the two laws blended for good). Switch off: the rate unchanged."""
+    if g[G_EAW] != 0.0 and g[G_EAMIN] <= excite < g[G_EAMIN] * (1.0 + g[G_EAFADE]):
+        rmin = g[G_EAMIN] * g[G_EAFADE] / g[G_FADET]
+        if rate < rmin:
+            return rmin
+    return rate
+
+
+@_jit_inline
 def gather_weight(excite, g):
     """The estimation-aware switch (``switching.estimation_aware``, not in the paper): the
     weight ``w`` of the information-gathering phase, from the accumulated excitation
     ``excite`` (e-folds, :func:`excitation_rate`). ``w = 1`` while ``excite <
     switching.excitation_efolds`` (``n_min``), then a smoothstep down to ``w = 0`` at
-    ``n_min (1 + switching.excitation_fade)``; always 0 when the switch is off. The
-    controller uses ``lambda = max(lambda(nu), w)`` and does not leave phase 1 while ``w >
-    0``: the active term stays on until the estimate has been excited enough, whatever
-    ``nu``."""
+    ``n_min (1 + switching.excitation_fade)`` (within ``switching.fade_time_s``,
+    :func:`excitation_clock`); always 0 when the switch is off. While ``w > 0`` the
+    controller does not leave phase 1 (far from the goal: the paper's law, the active term
+    on) and, once ``nu <= switching.explore_nu``, enters the gathering phase 0
+    (:func:`gather_law_into`), which it leaves, faded out by ``w``, when ``w = 0``."""
     if g[G_EAW] == 0.0:
         return 0.0
     x = (excite - g[G_EAMIN]) / (g[G_EAMIN] * g[G_EAFADE])
@@ -1642,39 +1662,130 @@ def gather_weight(excite, g):
 
 
 @_jit_inline
-def explore_weight(s, nu, g):
-    """The estimation-aware switch's exploration weight (times the gathering weight ``w``),
-    in ``[0, 1]``, the product of two smoothsteps:
-
-    - near the goal only: 1 for ``nu <= switching.explore_nu``, 0 from ``1.25 explore_nu``
-      on. Far from the goal the task's own motion excites the observer (the paper's regime:
-      the default scenario gathers 12 e-folds by t = 3 s, nu = 0.8), and the paper's
-      strategy is left as it is;
-    - a visibility margin: 1 while every point is at least ``2 m`` from the image border,
-      0 within ``m = switching.visibility_margin_px`` of it (normalized: ``g[G_VISM]``;
-      the border ``[x_lo, x_hi] x [y_lo, y_hi]`` in normalized coordinates). While ``chi_hat``
-      is wrong the exploration leaks into the true task (the null space of the estimated
-      ``J_nu`` is not the true one): the features drift, and the margin stops the drift
-      before a point is lost, so the excursion is bounded by the image."""
-    xn = g[G_EANU]
-    x = (1.25 * xn - nu) / (0.25 * xn)
-    if not x > 0.0:
-        return 0.0
-    a = 1.0 if x >= 1.0 else x * x * (3.0 - 2.0 * x)
+def visibility_weight(s, g):
+    """The visibility weight of the gathering law's exploration speed in ``[0, 1]``: 1 while
+    every point is at least ``2 m`` from the image border, a smoothstep to 0 within ``m =
+    switching.visibility_margin_px`` of it (normalized: ``g[G_VISM]``; the border ``[x_lo,
+    x_hi] x [y_lo, y_hi]`` in normalized coordinates); 1 when ``m = 0``. The gathering law
+    holds the centroid, but the pattern still deforms as the camera circles (perspective):
+    the margin slows the circle before a point is lost."""
     m = g[G_VISM]
-    if m > 0.0:
-        d = math.inf
-        for i in range(s.shape[0]):
-            di = min(s[i, 0] - g[G_XLO], g[G_XHI] - s[i, 0], s[i, 1] - g[G_YLO],
-                     g[G_YHI] - s[i, 1])
-            if di < d:
-                d = di
-        y = (d - m) / m
-        if not y > 0.0:
-            return 0.0
-        if y < 1.0:
-            a *= y * y * (3.0 - 2.0 * y)
-    return a
+    if not m > 0.0:
+        return 1.0
+    d = math.inf
+    for i in range(s.shape[0]):
+        di = min(s[i, 0] - g[G_XLO], g[G_XHI] - s[i, 0], s[i, 1] - g[G_YLO],
+                 g[G_YHI] - s[i, 1])
+        if di < d:
+            d = di
+    y = (d - m) / m
+    if not y > 0.0:
+        return 0.0
+    return 1.0 if y >= 1.0 else y * y * (3.0 - 2.0 * y)
+
+
+@_jit_inline
+def gather_law_into(s, e, ed, qd, J, Jd, JC, JCd, u, g, vis, T, b, QA, qb, qv, Rinv, V, rn,
+                    tmp, out):
+    """The estimation-aware switch's information-gathering law into ``out`` (n); not in the
+    paper (``switching.estimation_aware``, near the goal while the observer gathers).
+
+    Why not (10) with an exploration in its null space: while ``chi_hat`` is wrong, the null
+    space of the estimated ``J_nu`` is not the true one, the exploration leaks into the true
+    task, and (10) itself is driven towards its singularity ``Ker J_hat^T`` (issue 15); both
+    end runs near the goal before the estimate has converged. This law instead regulates a
+    small task whose Jacobian stays well conditioned whatever ``chi_hat``, and spends the
+    rest of the freedom on a bounded, informative translation:
+
+    - the image centroid ``g = (1/N) sum_i s_i`` towards ``g* = (1/N) sum_i s*_i`` at the
+      second order, ``J_g q_ddot = -2 w_c g_dot - w_c^2 (g - g*) - J_g_dot q_dot`` (critically
+      damped at ``w_c = switching.centroid_bandwidth``, rad/s; faster than (9)'s gains,
+      because the feedback must absorb the leak of the exploration through wrong depths), with
+      ``J_g`` the mean of the rows of ``J = L_s J_C`` (its rotational block,
+      ``[[xy, -(1+x^2), y], [1+y^2, -xy, -x]]`` averaged, does not depend on the depths
+      and has rank 2: the points stay around ``g*`` however wrong ``chi_hat`` is, their
+      drift corrected by feedback instead of leaking);
+    - the translational acceleration of the camera ``J_C,v q_ddot = a_v - J_C_dot,v
+      q_dot``, a circle in the camera's image plane at the speed ``V``
+      (``switching.explore_speed_mps`` times the visibility weight ``vis`` of
+      :func:`visibility_weight`) turning at
+      ``omega_e = switching.explore_turn_rate`` (rad/s)::
+
+          a_xy = -k_s (|v_xy| - V) v_xy / |v_xy| + omega_e (-v_y, v_x),   a_z = -k_s v_z
+
+      (``k_s = active.speed_gain``): ``d|v_xy|/dt = -k_s (|v_xy| - V)``, the direction turns
+      at ``omega_e``, the camera keeps its distance, and the excursion is bounded by the
+      circle's radius ``V / omega_e``. ``sigma^2 = sum_i |x_i v_z - v_x|^2 + |y_i v_z -
+      v_y|^2 = N V^2`` on it ([P] Sec. IV, ``v_z = 0``): the observer error contracts at
+      ``alpha V^2`` e-folds per second (:func:`excitation_rate`), independently of the
+      direction; from rest (``|v_xy| <= sqrt(eps_norm)``) the push ``k_s V`` along ``x``;
+    - the remaining freedom (for n = 6 one rotation, about the optical axis mostly) given to
+      the caller's secondary command ``rn``, ``(I - T^+ T) rn`` (the controller passes the
+      classical law (9) with the joint-limit avoidance). ``T``'s null space is also the
+      null space of the true task: its translational rows are exact kinematics and its
+      centroid rows' rotational block does not depend on the depths, so ``rn`` never moves
+      the true centroid.
+
+    The two tasks stack into the 5 x n ``T = [J_g; J_C,v]`` (rank 5 wherever ``J_C`` has
+    full rank), solved with the pseudo-inverse of :func:`pinv_solve_ws`. ``T`` (5 x n),
+    ``b`` (5), ``QA`` (at least 5 x n), ``qb``, ``qv`` (at least 5), ``Rinv``, ``V`` (n x n),
+    ``tmp`` (n) are scratch; ``e``, ``ed``, ``J``, ``Jd`` as in
+    :func:`controller_core`.
+    """
+    m, n = J.shape
+    N = m // 2
+    gx = 0.0
+    gy = 0.0
+    gdx = 0.0
+    gdy = 0.0
+    hx = 0.0
+    hy = 0.0
+    for i in range(N):
+        gx += e[2 * i]
+        gy += e[2 * i + 1]
+        gdx += ed[2 * i]
+        gdy += ed[2 * i + 1]
+        for j in range(n):
+            hx += Jd[2 * i, j] * qd[j]
+            hy += Jd[2 * i + 1, j] * qd[j]
+    kp = g[G_CBW] * g[G_CBW]
+    kv = 2.0 * g[G_CBW]
+    b[0] = (-kv * gdx - kp * gx - hx) / N
+    b[1] = (-kv * gdy - kp * gy - hy) / N
+    # T after b: T may share memory with Jd (the caller's scratch)
+    for j in range(n):
+        a0 = 0.0
+        a1 = 0.0
+        for i in range(N):
+            a0 += J[2 * i, j]
+            a1 += J[2 * i + 1, j]
+        T[0, j] = a0 / N
+        T[1, j] = a1 / N
+        T[2, j] = JC[0, j]
+        T[3, j] = JC[1, j]
+        T[4, j] = JC[2, j]
+    vx = u[0]
+    vy = u[1]
+    vset = g[G_ESPEED] * vis
+    ks = g[G_SPEEDK]
+    sv = math.sqrt(vx * vx + vy * vy)
+    if sv > math.sqrt(g[G_EPSNORM]):
+        rad = -ks * (sv - vset) / sv
+        ax = rad * vx - g[G_TURN] * vy
+        ay = rad * vy + g[G_TURN] * vx
+    else:
+        ax = ks * vset
+        ay = 0.0
+    b[2] = ax
+    b[3] = ay
+    b[4] = -ks * u[2]
+    for i in range(3):
+        acc = 0.0
+        for j in range(n):
+            acc += JCd[i, j] * qd[j]
+        b[2 + i] -= acc
+    pinv_solve_ws(T, b, g[G_RCOND], QA, qb, qv, Rinv, V, out)
+    add_null_space_into(T, rn, g[G_RCOND], QA, b, qb, qv, Rinv, V, tmp, out)
 
 
 @_jit_inline
@@ -1793,10 +1904,13 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
     ``r`` of (11) comes from the chosen active strategy (``g[G_ASTRAT]``,
     :func:`active_r_into`). With the estimation-aware switch (``g[G_EAW]``, not in the
     paper), ``excite`` (the accumulated excitation, :func:`excitation_rate`) holds phase 1
-    and, while the gathering weight ``w`` of :func:`gather_weight` is positive, blends the
-    constant-speed exploration (:func:`active_constant_speed_into`, ``active.speed_mps``)
-    into ``r``: ``r = (1 - w) r_(16) + w r_cs`` (``lambda`` reported as ``max(lambda, w)``);
-    switch off, ``w = 0`` and ``excite`` is not used.
+    while the gathering weight ``w`` of :func:`gather_weight` is positive; from phase 1 with
+    ``w = 1`` and ``nu <= switching.explore_nu`` the controller enters the gathering phase
+    ``PHASE_GATHER = 0``: the command is the gathering law's (:func:`gather_law_into`, its
+    secondary command (9) with the joint-limit avoidance), blended with (10) as ``q_ddot =
+    w q_gather + (1 - w) q_ddot_(10)`` while ``w`` fades, and phase 1 again (the paper's
+    switching) once ``w = 0``; the guard of (10) does not latch phase 3 in phase 0
+    (``lambda`` reported as ``max(lambda, w)``). Switch off: ``w = 0``, ``excite`` unused.
 
     In phases 1-2, ``r`` also receives the joint-limit avoidance of
     :func:`joint_limit_term_into` (configuration ``q``, ``jl = (k_jl, rho, rho1)``, limits
@@ -1829,53 +1943,71 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
     dsq = alignment_into(e, ed, ee, eed, delta)
     ph = phase_in
     w = gather_weight(excite, g) if strategy == STRAT_THREE_PHASE else 0.0
-    if strategy == STRAT_THREE_PHASE and not (w > 0.0 and ph == PHASE_NORM_ACTIVE):
-        ph = next_phase(ph, nu, dsq, g, skip2)
+    if strategy == STRAT_THREE_PHASE:
+        if ph == PHASE_GATHER:
+            if not w > 0.0:
+                ph = PHASE_NORM_ACTIVE  # the fade is over: the paper's strategy resumes
+        elif ph == PHASE_NORM_ACTIVE and w >= 1.0 and nu <= g[G_EANU]:
+            ph = PHASE_GATHER  # near the goal, not yet excited: gather first
+        if not (w > 0.0 and ph <= PHASE_NORM_ACTIVE):
+            ph = next_phase(ph, nu, dsq, g, skip2)
     lam = switching_lambda(nu, g)
     rho = 0.0
     mu = 0.0
     h = 0.0
     jlw = 0.0
+    wx = 0.0
     if ph == PHASE_CLASSICAL:
         classical_command_into(J, Jd, e, ed, qd, g, QA, rhs, qb, qv, Rinv, V, r, tmp, qdd)
         sig2 = sigma2_of(s, u)
     else:
-        sig2 = active_r_into(s, u, ed, JC, JCd, qd, g, ws, r)  # r of (11)
-        if skip2:
-            lam_eff = 1.0
-        else:
-            lam_eff = lam
-            r_align_into(J, delta, g[G_KD2], tmp)
-            for j in range(n):
-                r[j] = lam * r[j] + (1.0 - lam) * tmp[j]  # r of (16)
-            wx = w * explore_weight(s, nu, g) if w > 0.0 else 0.0
-            if wx > 0.0:
-                # the estimation-aware switch while the estimate gathers: the constant-speed
-                # exploration (bounded speed, active.speed_mps) with the weight wx
-                active_constant_speed_into(s, u, ed, JC, JCd, qd, g, QA, rhs, qb, qv, Rinv,
-                                           V, A, eJ, Jnu)
+        wx = w if ph == PHASE_GATHER else 0.0
+        sig2 = 0.0
+        if wx < 1.0:
+            sig2 = active_r_into(s, u, ed, JC, JCd, qd, g, ws, r)  # r of (11)
+            if skip2:
+                lam_eff = 1.0
+            else:
+                lam_eff = lam
+                r_align_into(J, delta, g[G_KD2], tmp)
                 for j in range(n):
-                    r[j] = (1.0 - wx) * r[j] + wx * Jnu[j]
-                if wx > lam_eff:
-                    lam_eff = wx
-        jlw = joint_limit_term_into(q, qd, jl, lims, r)  # + joint-limit avoidance
-        nu_dot_n = norm_jacobian_into(e, ed, J, Jd, qd, nu, g, Jnu, Jnud, eJ)
-        norm_law_into(Jnu, Jnud, qd, nu, nu_dot_n, r, g, P, qdd)
-        lam = lam_eff
-        if g[G_MUG] > 0.0:
-            # the guard of (10) near its singularity (norm_singularity): qe = (9) into A
-            classical_command_into(J, Jd, e, ed, qd, g, QA, rhs, qb, qv, Rinv, V, r, tmp, A)
-            rho, mu, h = norm_singularity(Jnu, J, norm_task_rhs(Jnud, qd, nu, nu_dot_n, g),
-                                          A, g)
-            if h >= 1.0:
+                    r[j] = lam * r[j] + (1.0 - lam) * tmp[j]  # r of (16)
+            jlw = joint_limit_term_into(q, qd, jl, lims, r)  # + joint-limit avoidance
+            nu_dot_n = norm_jacobian_into(e, ed, J, Jd, qd, nu, g, Jnu, Jnud, eJ)
+            norm_law_into(Jnu, Jnud, qd, nu, nu_dot_n, r, g, P, qdd)
+            lam = lam_eff
+            if g[G_MUG] > 0.0:
+                # the guard of (10) near its singularity (norm_singularity): qe = (9) into A
+                classical_command_into(J, Jd, e, ed, qd, g, QA, rhs, qb, qv, Rinv, V, r, tmp,
+                                       A)
+                rho, mu, h = norm_singularity(Jnu, J,
+                                              norm_task_rhs(Jnud, qd, nu, nu_dot_n, g), A, g)
+                if h >= 1.0:
+                    for j in range(n):
+                        qdd[j] = A[j]
+                    latch = g[G_MULATCH] if g[G_MULATCH] > 0.0 else g[G_MUG] + g[G_MUGW]
+                    if mu >= latch and ph != PHASE_GATHER:
+                        ph = PHASE_CLASSICAL  # the hand-over is complete: (9) until the end
+                elif h > 0.0:
+                    for j in range(n):
+                        qdd[j] = (1.0 - h) * qdd[j] + h * A[j]
+        if wx > 0.0:
+            # the estimation-aware switch's gathering phase (gather_law_into), faded out by
+            # the weight wx = w; its secondary command: (9) (+ joint-limit avoidance)
+            if wx >= 1.0:
+                sig2 = sigma2_of(s, u)
+            classical_command_into(J, Jd, e, ed, qd, g, QA, rhs, qb, qv, Rinv, V, r, tmp, Jnu)
+            jlw = joint_limit_term_into(q, qd, jl, lims, Jnu)
+            gather_law_into(s, e, ed, qd, J, Jd, JC, JCd, u, g, visibility_weight(s, g),
+                            Jd[:5], rhs[:5], QA[:5], qb[:5], qv[:5], Rinv, V, Jnu, tmp, A)
+            if wx >= 1.0:
                 for j in range(n):
                     qdd[j] = A[j]
-                latch = g[G_MULATCH] if g[G_MULATCH] > 0.0 else g[G_MUG] + g[G_MUGW]
-                if mu >= latch:
-                    ph = PHASE_CLASSICAL  # the hand-over is complete: (9) until completion
-            elif h > 0.0:
+            else:
                 for j in range(n):
-                    qdd[j] = (1.0 - h) * qdd[j] + h * A[j]
+                    qdd[j] = (1.0 - wx) * qdd[j] + wx * A[j]
+            if wx > lam:
+                lam = wx
     diag[D_NU] = nu
     diag[D_NU_DOT] = nu_dot
     diag[D_DELTA_SQ] = dsq
@@ -2268,7 +2400,7 @@ def loop_tick_core(t, have, sm, delay, q, qd_meas, chi_true, given, cst, cv, st,
     amax, _ql, _qh, jl, lims = limit_views(cst, N)
     excite = sc[3]
     if dt > 0.0:  # the excitation the observer received since the previous tick
-        excite += dt * excitation_rate(s_bar, u_prev, op[O_ALPHA])
+        excite += dt * excitation_clock(excitation_rate(s_bar, u_prev, op[O_ALPHA]), excite, g)
     ph = controller_core(s_bar1, chi_ctrl, qd_law, s_star, int(sc[1]), int(cst[C_STRATEGY]),
                          cst[C_SKIP2] != 0.0, g, JC, JCd, rp[R_KIND] == ROBOT_FREE, cws, qdd,
                          diag, q, jl, lims, excite)

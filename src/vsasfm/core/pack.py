@@ -71,10 +71,14 @@ def pack_gains(gains: Any) -> np.ndarray:
     g[K.G_EAMIN] = getattr(gains, "excitation_efolds", 8.0)
     g[K.G_EAFADE] = getattr(gains, "excitation_fade", 0.5)
     g[K.G_MULATCH] = getattr(gains, "mu_guard_latch", 0.0)
-    g[K.G_EANU] = getattr(gains, "explore_nu", 0.6)
+    g[K.G_EANU] = getattr(gains, "explore_nu", 0.8)
     bounds = getattr(gains, "image_bounds", (-1e6, 1e6, -1e6, 1e6))
     g[K.G_XLO], g[K.G_XHI], g[K.G_YLO], g[K.G_YHI] = bounds
     g[K.G_VISM] = getattr(gains, "visibility_margin", 0.0)
+    g[K.G_TURN] = getattr(gains, "explore_turn_rate", 1.0)
+    g[K.G_CBW] = getattr(gains, "centroid_bandwidth", 6.0)
+    g[K.G_FADET] = getattr(gains, "fade_time_s", 2.0)
+    g[K.G_ESPEED] = getattr(gains, "explore_speed_mps", 0.04)
     return g
 
 

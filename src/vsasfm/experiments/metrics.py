@@ -98,7 +98,7 @@ def run_metrics(trace: dict[str, FloatArray], gains: dict[str, float]) -> dict[s
     m["nu_settle_1pct_s"] = settle_time(t, nu, 0.01 * nu[0])
     m["sigma2_max"] = float(np.nanmax(trace["sigma2"]))
     m["sigma2_mean_0_5s"] = float(np.nanmean(trace["sigma2"][t <= 5.0]))
-    three_phase = bool(ph[0] == 1)
+    three_phase = bool(ph[0] <= 1)  # phase 0: the estimation-aware switch gathering
     i2 = np.nonzero(ph >= 2)[0]
     i3 = np.nonzero(ph >= 3)[0]
     m["t_phase2_s"] = float(t[i2[0]]) if three_phase and len(i2) else None

@@ -260,13 +260,28 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "excitation_fade": Key(float, 0.5, "estimation-aware switch: the gathering weight "
                                "fades from 1 to 0 over this fraction of excitation_efolds "
                                "beyond it", _pos, "> 0"),
-        "explore_nu": Key(float, 0.6, "estimation-aware switch: its constant-speed "
-                          "exploration (active.speed_mps) acts while gathering and nu <= "
-                          "this (faded out by 1.25 x); farther, the task's own motion excites "
-                          "the observer", _pos, "> 0"),
-        "visibility_margin_px": Key(float, 0.0, "estimation-aware switch: the exploration "
-                                    "fades out as a point comes within 2x this of the image "
-                                    "border, and stops within 1x (0: no margin)",
+        "fade_time_s": Key(float, 2.0, "estimation-aware switch: once excitation_efolds "
+                           "is reached, the gathering weight fades out within this time "
+                           "(the excitation measure then advances at least at "
+                           "excitation_efolds x excitation_fade / this)", _pos, "> 0",
+                           unit="s"),
+        "explore_nu": Key(float, 0.8, "estimation-aware switch: its gathering phase (phase "
+                          "0: the image centroid held at the desired one, the camera circling "
+                          "at switching.explore_speed_mps) starts when nu <= this before the "
+                          "excitation target; farther from the goal the task's own motion "
+                          "excites the observer (phase 1 is only held)", _pos, "> 0"),
+        "explore_speed_mps": Key(float, 0.04, "estimation-aware switch: the speed of the "
+                                 "gathering phase's circle (m/s)", _pos, "> 0", unit="m/s"),
+        "explore_turn_rate": Key(float, 1.0, "estimation-aware switch: the turn rate of the "
+                                 "gathering law's circle (rad/s; its radius is "
+                                 "active.speed_mps / this)", _pos, "> 0", unit="rad/s"),
+        "centroid_bandwidth": Key(float, 6.0, "estimation-aware switch: the gathering law "
+                                  "holds the image centroid at the desired one, critically "
+                                  "damped at this bandwidth (rad/s)", _pos, "> 0",
+                                  unit="rad/s"),
+        "visibility_margin_px": Key(float, 0.0, "estimation-aware switch: the gathering "
+                                    "law's circle slows as a point comes within 2x this of "
+                                    "the image border, and stops within 1x (0: no margin)",
                                     _nonneg, ">= 0"),
     },
     "control": {
@@ -741,6 +756,10 @@ class SwitchingSection:
     excitation_fade: float
     explore_nu: float
     visibility_margin_px: float
+    explore_turn_rate: float
+    centroid_bandwidth: float
+    explore_speed_mps: float
+    fade_time_s: float
 
 
 @dataclass(frozen=True)

@@ -35,6 +35,9 @@ def make_gains(cfg: CfgLike, spec: CaseSpec) -> Gains:
                  excitation_efolds=sw.excitation_efolds, excitation_fade=sw.excitation_fade,
                  explore_nu=sw.explore_nu,
                  visibility_margin=sw.visibility_margin_px / min(se.px, se.py),
+                 explore_turn_rate=sw.explore_turn_rate,
+                 centroid_bandwidth=sw.centroid_bandwidth, fade_time_s=sw.fade_time_s,
+                 explore_speed_mps=sw.explore_speed_mps,
                  image_bounds=bounds)
 
 
