@@ -754,12 +754,12 @@ class SwitchingSection:
     estimation_aware: bool
     excitation_efolds: float
     excitation_fade: float
+    fade_time_s: float
     explore_nu: float
-    visibility_margin_px: float
+    explore_speed_mps: float
     explore_turn_rate: float
     centroid_bandwidth: float
-    explore_speed_mps: float
-    fade_time_s: float
+    visibility_margin_px: float
 
 
 @dataclass(frozen=True)
