@@ -698,7 +698,7 @@ class ControllerOracle:
                 r = lam * r_act + (1.0 - lam) * r_align(tk, g, delta)
             q_ddot = norm_law(tk, g, r)
             lam = lam_eff
-            if g.mu_guard > 0.0:  # the guard is opt-in
+            if g.mu_guard > 0.0:  # the guard (0: off)
                 q_e = classical_command(tk, g)
                 nu_n, nud_n, J_nu, J_nu_dot = norm_jacobian(tk, g)
                 b = -g.k_v * nud_n - g.k_p * nu_n - float(J_nu_dot @ tk.q_dot)

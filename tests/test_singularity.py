@@ -23,8 +23,8 @@ hypothesis = pytest.importorskip("hypothesis")
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-#: The start of issue 15: ideal sensing, Z_hat(0) = 0.2 m, nu(0) = 0.35; the guard is
-#: opt-in (``gains.mu_guard = 0`` by default): its tested setting, 2.
+#: The start of issue 15: ideal sensing, Z_hat(0) = 0.2 m, nu(0) = 0.35; the guard at its
+#: default setting, 2 (explicit here).
 ISSUE_START = ["scene.init_translation_m=[0.02, -0.01, -0.15]",
                "scene.init_rotation_deg=[3.0, -3.0, 25.0]", 'run.case="case1"',
                "gains.mu_guard=2.0"]
@@ -216,9 +216,11 @@ def test_paper_run_never_hands_over():
     assert sm["singular_mu_max"] < cfg["gains"]["mu_guard"]
 
 
-def test_the_guard_is_off_by_default():
-    """``mu_guard = 0``: (10) as printed in the paper, no hand-over, no guard columns."""
-    cfg = load(None, ['sensing.mode="ideal"', "run.duration_s=3.0", *ISSUE_START[:3]])
-    assert cfg["gains"]["mu_guard"] == 0.0
+def test_the_guard_is_on_by_default_and_can_be_switched_off():
+    """The guard is on by default (``mu_guard = 2``); ``mu_guard = 0``: (10) as printed in the
+    paper, no hand-over, no guard columns."""
+    assert load()["gains"]["mu_guard"] == 2.0 and Gains().mu_guard == 2.0
+    cfg = load(None, ['sensing.mode="ideal"', "run.duration_s=3.0", *ISSUE_START[:3],
+                      "gains.mu_guard=0.0"])
     tr = simulate(cfg).trace
     assert np.all(tr["handover"] == 0.0) and np.all(tr["sing_mu"] == 0.0)

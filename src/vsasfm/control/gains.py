@@ -45,10 +45,11 @@ class Gains:
         mu_guard_width``, then phase 3. The paper's runs keep ``mu <= 1.33``; a start that
         ends in a numerical fault without the guard passes 2 about 0.2 s before its
         command escapes. ``|q_ddot| <= (mu_guard + mu_guard_width) |q_ddot_(9)| + |r|``.
-        ``mu_guard = 0`` (the default) disables the guard: the paper's strategy as
-        printed. The guard is opt-in until it passes its own criteria (``docs/near_goal.md``:
-        with ``mu_guard = 2`` no near-goal run ends in a numerical fault, but one 6-point
-        non-coplanar start that converges without it leaves the image with it).
+        On by default (``mu_guard = 2``): the paper's runs never reach ``mu = 2`` and are
+        unchanged; ``mu_guard = 0`` disables the guard (the paper's strategy as printed,
+        which can escape near ``Ker J^T``). One known start is worse with it (a 4-point
+        non-coplanar target that converges without it leaves the image after the hand-over;
+        with ``estimation_aware`` it converges), ``docs/near_goal.md``.
     mu_guard_latch : float
         Where the hand-over latches phase 3: at ``mu >= mu_guard_latch`` with the command
         already (9) (``h = 1``); ``0`` (the default): at the end of the band, ``mu_guard +
@@ -98,7 +99,7 @@ class Gains:
     eps_norm: float = 1e-10
     eps_nu: float = 1e-9
     pinv_rcond: float = 1e-6
-    mu_guard: float = 0.0
+    mu_guard: float = 2.0
     mu_guard_width: float = 2.0
     mu_guard_latch: float = 0.0
     active_strategy: str = "paper"

@@ -1895,7 +1895,7 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
     With ``n > m`` (a redundant robot) (9) also damps the self-motion through its null
     space, ``(I - J^+ J)(-k_d1 q_dot)`` (the paper's n <= m makes this term vanish).
 
-    With ``gains.mu_guard > 0`` (opt-in; 0 by default, the paper's strategy), in phases 1-2
+    With ``gains.mu_guard > 0`` (2 by default; 0: the paper's strategy as printed), in phases 1-2
     the guard of :func:`norm_singularity` hands (10) over to (9) as (10)
     approaches ``Ker J^T``: ``q_ddot = (1 - h) q_ddot_(10) + h q_ddot_(9)``, and phase 3
     from the tick where ``h = 1`` (a departure from the paper, which only switches at

@@ -225,9 +225,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "nu_T": Key(float, 0.12, "phase 1 -> 2 threshold", _pos, "> 0"),
         "nu_bar_T": Key(float, 0.14, "upper switching value of lambda", _pos, "> 0"),
         "delta_T": Key(float, 0.02, "phase 2 -> 3 threshold on delta^T delta", _pos, "> 0"),
-        "mu_guard": Key(float, 0.0, "singularity guard of (10): hand-over to (9) starts when "
-                        "mu = |J_nu^+ b| / |q_ddot_(9)| exceeds this; 0 disables it (the "
-                        "paper's strategy; 2 is the tested setting, docs/near_goal.md)",
+        "mu_guard": Key(float, 2.0, "singularity guard of (10) (not in the paper): "
+                        "hand-over to (9) starts when mu = |J_nu^+ b| / |q_ddot_(9)| exceeds "
+                        "this (the paper's runs stay below 1.33, so they are unchanged); 0 "
+                        "disables it (the paper's strategy as printed, docs/near_goal.md)",
                         _nonneg, ">= 0"),
         "mu_guard_width": Key(float, 2.0, "singularity guard of (10): hand-over complete "
                               "(then phase 3) at mu = mu_guard + mu_guard_width", _pos, "> 0"),
