@@ -151,10 +151,13 @@ def test_constant_speed_holds_the_speed_while_active():
 def test_every_strategy_keeps_12_exact(robot_name, strategy, ea):
     """Phase 1 with any strategy (and with the estimation-aware switch holding phase 1, its
     gathering phase not entered): the command satisfies ``J_nu q_ddot = -k_v nu_dot - k_p nu
-    - J_nu_dot q_dot`` ([P] (12))."""
+    - J_nu_dot q_dot`` ([P] (12)). The guard of (10) off (``mu_guard = 0``: some of these
+    random states are near ``Ker J^T``, where it would blend (9) in; tested on its own in
+    ``tests/test_singularity.py``)."""
     scene = _scene(robot_name)
     rng = np.random.default_rng(12)
-    gains = Gains(active_strategy=strategy, estimation_aware=ea, explore_nu=1e-3)
+    gains = Gains(active_strategy=strategy, estimation_aware=ea, explore_nu=1e-3,
+                  mu_guard=0.0)
     ctrl = SecondOrderController(gains)
     checked = 0
     for _ in range(10):

@@ -286,6 +286,7 @@ def test_n_point_run_matches_oracle(robot_name):
 @pytest.mark.parametrize("overrides,reason", [
     (["sensing.margin_px=150.0"], "feature_out_of_image"),
     (["gains.k_sigma=40.0", "run.duration_s=6.0", 'control.joint_limits="off"',
+      "gains.mu_guard=0.0",
       'robot.velocity_limits="off"', 'robot.acceleration_limits="off"'], "joint_limit"),
     (['robot.name="free"', "scene.init_translation_m=[0.0, 0.0, 0.4995]",
       "scene.init_rotation_deg=[0.0, 0.0, 0.0]", "scene.z_hat0_m=0.0005"],

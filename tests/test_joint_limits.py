@@ -246,11 +246,16 @@ def test_a_start_that_hit_a_joint_limit_converges_under_the_qp():
 
 
 def test_a_poor_depth_prior_completes_within_the_limits():
-    """``scene.z_hat0_m = 0.05``: without limits the command reaches 8 m/s and the run ends
-    in a numerical fault at 3.8 s; with the gantry's limits it is slower and converges."""
-    free = simulate(load(None, ["scene.z_hat0_m=0.05", 'robot.velocity_limits="off"',
-                                'robot.acceleration_limits="off"']))
+    """``scene.z_hat0_m = 0.05``: without limits and without the guard of (10) the command
+    reaches 8 m/s and the run ends in a numerical fault at 3.8 s (with the guard, on by
+    default, it hands over to (9) and ends at a joint limit at 4.2 s instead); with the
+    gantry's limits it is slower and converges."""
+    nolim = ["scene.z_hat0_m=0.05", 'robot.velocity_limits="off"',
+             'robot.acceleration_limits="off"']
+    free = simulate(load(None, [*nolim, "gains.mu_guard=0.0"]))
     assert free.summary["end_reason"] == "numerical_fault"
+    guarded = simulate(load(None, nolim)).summary
+    assert guarded["end_reason"] == "joint_limit" and guarded["singular_switches"] == 1
     r = simulate(load(None, ["scene.z_hat0_m=0.05"]))
     s = r.summary
     assert s["end_reason"] == "completed"
