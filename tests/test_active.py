@@ -351,3 +351,22 @@ def test_no_active_term_is_the_same_norm_law_for_every_strategy() -> None:
     cfg = load(SCENARIO_DIR / "default.toml", ["run.duration_s=1.5", "sensing.mode=ideal",
                                                'active.strategy="constant_speed"'])
     assert not np.array_equal(simulate(cfg).trace["pz"], traces["paper"]["pz"])
+
+
+def test_estimation_aware_switch_on_a_redundant_urdf_arm():
+    """The gathering phase on the Panda (7 dof, URDF, Pinocchio per tick: the 5-row task
+    leaves a 2-D null space): from the start of issue 15 the paper's switch leaves the
+    image; with the estimation-aware switch the run gathers in phase 0, hands over without
+    the guard, and converges (nu_final < 1 % of nu(0))."""
+    pytest.importorskip("pinocchio")
+    from vsasfm.cli import SCENARIO_DIR
+
+    start = ["scene.init_translation_m=[0.02, -0.01, -0.15]",
+             "scene.init_rotation_deg=[3.0, -3.0, 25.0]"]
+    path = SCENARIO_DIR / "panda.toml"
+    paper = simulate(load(path, start)).summary
+    assert paper["end_reason"] == "feature_out_of_image"
+    r = simulate(load(path, [*start, "switching.estimation_aware=true"]))
+    assert r.summary["end_reason"] == "completed" and r.summary["singular_switches"] == 0
+    assert np.any(r.trace["phase"] == 0.0)
+    assert r.trace["nu"][-1] < 0.01 * r.trace["nu"][0]
