@@ -1686,7 +1686,7 @@ def visibility_weight(s, g):
 
 @_jit_inline
 def gather_law_into(s, e, ed, qd, J, Jd, JC, JCd, u, g, vis, T, b, QA, qb, qv, Rinv, V, rn,
-                    tmp, out):
+                    tmp, out, M):
     """The estimation-aware switch's information-gathering law into ``out`` (n); not in the
     paper (``switching.estimation_aware``, near the goal while the observer gathers).
 
@@ -1727,7 +1727,9 @@ def gather_law_into(s, e, ed, qd, J, Jd, JC, JCd, u, g, vis, T, b, QA, qb, qv, R
       the true centroid.
 
     The two tasks stack into the 5 x n ``T = [J_g; J_C,v]`` (rank 5 wherever ``J_C`` has
-    full rank), solved with the pseudo-inverse of :func:`pinv_solve_ws`. ``T`` (5 x n),
+    full rank), solved at minimum norm through the Cholesky factor of ``T T^T``
+    (:func:`_min_norm_chol_into`; the pseudo-inverse of :func:`pinv_solve_ws` where ``T``
+    loses rank). ``M`` (6 x 6) is scratch for the factor; ``T`` (5 x n),
     ``b`` (5), ``QA`` (at least 5 x n), ``qb``, ``qv`` (at least 5), ``Rinv``, ``V`` (n x n),
     ``tmp`` (n) are scratch; ``e``, ``ed``, ``J``, ``Jd`` as in
     :func:`controller_core`.
@@ -1784,8 +1786,75 @@ def gather_law_into(s, e, ed, qd, J, Jd, JC, JCd, u, g, vis, T, b, QA, qb, qv, R
         for j in range(n):
             acc += JCd[i, j] * qd[j]
         b[2 + i] -= acc
-    pinv_solve_ws(T, b, g[G_RCOND], QA, qb, qv, Rinv, V, out)
-    add_null_space_into(T, rn, g[G_RCOND], QA, b, qb, qv, Rinv, V, tmp, out)
+    # T^+ = T^T (T T^T)^-1 by a Cholesky factor of the 5 x 5 T T^T (T has full row rank
+    # wherever J_C has: then this is the pseudo-inverse exactly, 20x cheaper than the SVD);
+    # the pseudo-inverse of pinv_solve_ws where the factor is not certified
+    if _min_norm_chol_into(T, b, g[G_RCOND], M, out):
+        for i in range(5):
+            acc = 0.0
+            for j in range(n):
+                acc += T[i, j] * rn[j]
+            b[i] = acc
+        _min_norm_chol_into(T, b, -1.0, M, tmp)  # M already factored
+        for j in range(n):
+            out[j] += rn[j] - tmp[j]
+    else:
+        pinv_solve_ws(T, b, g[G_RCOND], QA, qb, qv, Rinv, V, out)
+        add_null_space_into(T, rn, g[G_RCOND], QA, b, qb, qv, Rinv, V, tmp, out)
+
+
+@_jit_inline
+def _min_norm_chol_into(T, b, rcond, M, x):
+    """``x = T^T (T T^T)^-1 b`` (the minimum-norm solution of ``T x = b``, T m x n with
+    m <= 5) through the Cholesky factor of ``T T^T`` kept in ``M`` (at least (m + 1) x m:
+    the factor, then the intermediate vector in row m). ``rcond < 0``: ``M`` already holds
+    the factor. Returns False (``x`` untouched) when a pivot falls below ``rcond^2`` times
+    the largest diagonal entry: ``T`` is then (nearly) rank deficient and the caller uses
+    the pseudo-inverse instead."""
+    m, n = T.shape
+    if rcond >= 0.0:
+        dmax = 0.0
+        for i in range(m):
+            for k in range(i + 1):
+                acc = 0.0
+                for j in range(n):
+                    acc += T[i, j] * T[k, j]
+                M[i, k] = acc
+            if M[i, i] > dmax:
+                dmax = M[i, i]
+        tol = rcond * rcond * dmax
+        if not dmax > 0.0:
+            return False
+        for k in range(m):
+            d = M[k, k]
+            for p in range(k):
+                d -= M[k, p] * M[k, p]
+            if not d > tol:
+                return False
+            d = math.sqrt(d)
+            M[k, k] = d
+            for i in range(k + 1, m):
+                acc = M[i, k]
+                for p in range(k):
+                    acc -= M[i, p] * M[k, p]
+                M[i, k] = acc / d
+    y = M[m]
+    for i in range(m):  # L y = b
+        acc = b[i]
+        for p in range(i):
+            acc -= M[i, p] * y[p]
+        y[i] = acc / M[i, i]
+    for i in range(m - 1, -1, -1):  # L^T y = y
+        acc = y[i]
+        for p in range(i + 1, m):
+            acc -= M[p, i] * y[p]
+        y[i] = acc / M[i, i]
+    for j in range(n):
+        acc = 0.0
+        for i in range(m):
+            acc += T[i, j] * y[i]
+        x[j] = acc
+    return True
 
 
 @_jit_inline
@@ -1999,7 +2068,7 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
             classical_command_into(J, Jd, e, ed, qd, g, QA, rhs, qb, qv, Rinv, V, r, tmp, Jnu)
             jlw = joint_limit_term_into(q, qd, jl, lims, Jnu)
             gather_law_into(s, e, ed, qd, J, Jd, JC, JCd, u, g, visibility_weight(s, g),
-                            Jd[:5], rhs[:5], QA[:5], qb[:5], qv[:5], Rinv, V, Jnu, tmp, A)
+                            Jd[:5], rhs[:5], QA[:5], qb[:5], qv[:5], Rinv, V, Jnu, tmp, A, _T66)
             if wx >= 1.0:
                 for j in range(n):
                     qdd[j] = A[j]
