@@ -370,3 +370,25 @@ def test_estimation_aware_switch_on_a_redundant_urdf_arm():
     assert r.summary["end_reason"] == "completed" and r.summary["singular_switches"] == 0
     assert np.any(r.trace["phase"] == 0.0)
     assert r.trace["nu"][-1] < 0.01 * r.trace["nu"][0]
+
+
+def test_min_norm_cholesky_is_the_pseudo_inverse():
+    """The gathering law's solve: ``T^T (T T^T)^-1 b`` equals ``pinv(T) b`` where T has full
+    row rank (and reuses its factor); refused (False) where T loses rank."""
+    rng = np.random.default_rng(9)
+    for n in (5, 6, 7):
+        T = rng.normal(size=(5, n))
+        b = rng.normal(size=5)
+        M = np.zeros((6, 6))
+        x = np.zeros(n)
+        assert K._min_norm_chol_into(T, b, 1e-6, M, x)
+        np.testing.assert_allclose(x, np.linalg.pinv(T) @ b, rtol=1e-10, atol=1e-12)
+        b2 = rng.normal(size=5)
+        x2 = np.zeros(n)
+        assert K._min_norm_chol_into(T, b2, -1.0, M, x2)  # the factor kept in M
+        np.testing.assert_allclose(x2, np.linalg.pinv(T) @ b2, rtol=1e-10, atol=1e-12)
+    T = rng.normal(size=(5, 6))
+    T[4] = T[0] + 1e-9 * T[1]  # (nearly) rank deficient
+    x = np.full(6, 7.0)
+    assert not K._min_norm_chol_into(T, rng.normal(size=5), 1e-6, np.zeros((6, 6)), x)
+    assert np.all(x == 7.0)
