@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -416,3 +417,18 @@ def test_force_replaces_a_sweep_and_a_failed_start_leaves_no_folder(small_sweep,
     with pytest.raises(ConfigError, match="unreachable"):
         run_sweep(small_spec(), fresh, workers=1, progress=False)
     assert not fresh.exists()
+
+
+@pytest.mark.parametrize("path", sorted(
+    (Path(__file__).resolve().parents[1] / "configs" / "sweeps").glob("*.toml")),
+    ids=lambda p: p.stem)
+def test_shipped_sweeps_validate_and_plan(path) -> None:
+    """Every shipped sweep file loads (its keys against the schema) and plans its first
+    poses (reachable, points in the image), every grid point and case for each."""
+    import dataclasses
+
+    spec = load_sweep(path)
+    assert spec.n_runs >= 8
+    small = dataclasses.replace(spec, n_runs=3)
+    runs = plan(small).runs()
+    assert len(runs) == 3 * len(small.grid_points()) * len(small.cases)
