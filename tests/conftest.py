@@ -161,6 +161,27 @@ def critically_damped(x0, x0_dot, t, rate: float = 0.4):
 
 
 # ----------------------------------------------------------------------------- ViSP data
+def ideal_sim_scene(robot_name: str):
+    """The simulator's default scene on ``robot_name`` with ideal sensing."""
+    from vsasfm.sim.config import load
+    from vsasfm.sim.scene import build_scene
+
+    return build_scene(load(None, [f'robot.name="{robot_name}"', 'sensing.mode="ideal"']))
+
+
+def moving_state(scene, rng, chi_scale: tuple[float, float]):
+    """A random moving state ``(s, chi_hat, q, q_dot)`` near the desired pose of a simulator
+    scene, ``chi_hat = chi* x U(chi_scale)``."""
+    robot = scene.robot
+    q = scene.q0.copy()
+    if robot.nq == 6:
+        q = q + rng.normal(0.0, 0.03, 6)
+    s = scene.s_star + rng.normal(0.0, 0.05, scene.s_star.shape)
+    chi = scene.chi_star * rng.uniform(chi_scale[0], chi_scale[1], scene.chi_star.shape)
+    qd = rng.normal(0.0, 0.05, robot.n_dof)
+    return s, chi, q, qd
+
+
 def visp_reference_dir() -> Path:
     env = os.environ.get("VSASFM_VISP_REF")
     if env:

@@ -14,31 +14,23 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from conftest import ideal_sim_scene, moving_state
 from vsasfm.control.controller import SecondOrderController
 from vsasfm.control.gains import Gains
 from vsasfm.control.laws import task_inputs, task_kinematics
 from vsasfm.core import kernels as K
 from vsasfm.sim.config import ConfigError, load
-from vsasfm.sim.scene import build_scene
 from vsasfm.sim.simulator import simulate
 
 STRATEGIES = ["paper", "normalized", "constant_speed"]
 
 
-def _scene(robot_name: str):
-    return build_scene(load(None, [f'robot.name="{robot_name}"', 'sensing.mode="ideal"']))
+_scene = ideal_sim_scene
 
 
 def _state(scene, rng):
     """A random moving state near the desired pose: ``(s, chi, q, q_dot)``."""
-    robot = scene.robot
-    q = scene.q0.copy()
-    if robot.nq == 6:
-        q = q + rng.normal(0.0, 0.03, 6)
-    s = scene.s_star + rng.normal(0.0, 0.05, scene.s_star.shape)
-    chi = scene.chi_star * rng.uniform(0.5, 2.0, scene.chi_star.shape)
-    qd = rng.normal(0.0, 0.05, robot.n_dof)
-    return s, chi, q, qd
+    return moving_state(scene, rng, (0.5, 2.0))
 
 
 def _terms(scene, s, chi, q, qd):

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import oracle as O
+from conftest import ideal_sim_scene, moving_state
 from vsasfm.control import laws
 from vsasfm.control.controller import SecondOrderController
 from vsasfm.control.gains import Gains
@@ -31,20 +32,12 @@ ISSUE_START = ["scene.init_translation_m=[0.02, -0.01, -0.15]",
 GUARD = Gains(mu_guard=2.0)
 
 
-def _scene(robot_name: str):
-    return build_scene(load(None, [f'robot.name="{robot_name}"', 'sensing.mode="ideal"']))
+_scene = ideal_sim_scene
 
 
 def _state(scene, rng):
     """A random state ``(s, chi_hat, q, q_dot)`` near the desired pose, depths 3x wrong."""
-    robot = scene.robot
-    q = scene.q0.copy()
-    if robot.nq == 6:
-        q = q + rng.normal(0.0, 0.03, 6)
-    s = scene.s_star + rng.normal(0.0, 0.05, scene.s_star.shape)
-    chi = scene.chi_star * rng.uniform(2.0, 4.0, scene.chi_star.shape)
-    qd = rng.normal(0.0, 0.05, robot.n_dof)
-    return s, chi, q, qd
+    return moving_state(scene, rng, (2.0, 4.0))
 
 
 def _kernel_target(scene, s, chi, q, qd, eps, rng):

@@ -77,6 +77,14 @@ def test_rectangle_points_order_matches_the_square() -> None:
                                       [-0.15, 0.1, 0]])
 
 
+def _run_to_stop(cfg: dict):
+    """Simulate, stopping at 0.9 % of nu0: ``(result, scene, nu0)``."""
+    sc = build_scene(cfg)
+    nu0 = float(np.linalg.norm(sc.features(sc.wMc0)[0] - sc.s_star))
+    cfg["run"]["stop_nu"] = 0.009 * nu0
+    return simulate(cfg, scene=sc), sc, nu0
+
+
 @pytest.mark.parametrize("target", list(TARGETS))
 @pytest.mark.parametrize("robot", ["free", "gantry"])
 @pytest.mark.parametrize("case", ["case0", "case1"])
@@ -85,11 +93,8 @@ def test_cases_0_and_1_converge(target: str, robot: str, case: str) -> None:
         _known_guard_regression()
         return
     cfg = _cfg(target, f'robot.name="{robot}"', f'run.case="{case}"', "run.duration_s=30")
-    sc = build_scene(cfg)
+    r, sc, nu0 = _run_to_stop(cfg)
     assert sc.points_o.shape[0] == {"n3": 3, "n6": 6, "n8": 8}.get(target, 4)
-    nu0 = float(np.linalg.norm(sc.features(sc.wMc0)[0] - sc.s_star))
-    cfg["run"]["stop_nu"] = 0.009 * nu0
-    r = simulate(cfg, scene=sc)
     nu = r.trace["nu"]
     assert nu[0] == pytest.approx(nu0, rel=1e-9)
     assert r.summary["end_reason"] == "converged", r.summary
@@ -107,11 +112,7 @@ def _known_guard_regression() -> None:
     base = ['robot.name="gantry"', 'run.case="case1"', "run.duration_s=30"]
     ends = {}
     for extra in ([], ["gains.mu_guard=0.0"], ["switching.estimation_aware=true"]):
-        cfg = _cfg("non_coplanar", *base, *extra)
-        sc = build_scene(cfg)
-        nu0 = float(np.linalg.norm(sc.features(sc.wMc0)[0] - sc.s_star))
-        cfg["run"]["stop_nu"] = 0.009 * nu0
-        r = simulate(cfg, scene=sc)
+        r = _run_to_stop(_cfg("non_coplanar", *base, *extra))[0]
         ends[" ".join(extra) or "default"] = (r.summary["end_reason"],
                                               r.summary["singular_switches"])
     assert ends["default"] == ("feature_out_of_image", 1), ends

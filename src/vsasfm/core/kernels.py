@@ -2032,6 +2032,7 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
     else:
         wx = w if ph == PHASE_GATHER else 0.0
         sig2 = 0.0
+        have_qe = False  # (9)'s command already in A (the guard's), reused by phase 0
         if wx < 1.0:
             sig2 = active_r_into(s, u, ed, JC, JCd, qd, g, ws, r)  # r of (11)
             if skip2:
@@ -2049,6 +2050,7 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
                 # the guard of (10) near its singularity (norm_singularity): qe = (9) into A
                 classical_command_into(J, Jd, e, ed, qd, g, QA, rhs, qb, qv, Rinv, V, r, tmp,
                                        A)
+                have_qe = True
                 rho, mu, h = norm_singularity(Jnu, J,
                                               norm_task_rhs(Jnud, qd, nu, nu_dot_n, g), A, g)
                 if h >= 1.0:
@@ -2065,7 +2067,12 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
             # the weight wx = w; its secondary command: (9) (+ joint-limit avoidance)
             if wx >= 1.0:
                 sig2 = sigma2_of(s, u)
-            classical_command_into(J, Jd, e, ed, qd, g, QA, rhs, qb, qv, Rinv, V, r, tmp, Jnu)
+            if have_qe:
+                for j in range(n):
+                    Jnu[j] = A[j]
+            else:
+                classical_command_into(J, Jd, e, ed, qd, g, QA, rhs, qb, qv, Rinv, V, r, tmp,
+                                       Jnu)
             jlw = joint_limit_term_into(q, qd, jl, lims, Jnu)
             gather_law_into(s, e, ed, qd, J, Jd, JC, JCd, u, g, visibility_weight(s, g),
                             Jd[:5], rhs[:5], QA[:5], qb[:5], qv[:5], Rinv, V, Jnu, tmp, A, _T66)

@@ -48,7 +48,8 @@ ACTIVE_STRATEGIES = {"paper": K.ACTIVE_PAPER, "normalized": K.ACTIVE_NORMALIZED,
 
 
 def pack_gains(gains: Any) -> np.ndarray:
-    """Packed gains ``g`` (:data:`kernels.G_SIZE`)."""
+    """Packed gains ``g`` (:data:`kernels.G_SIZE`) of a :class:`vsasfm.control.gains.Gains`
+    (its defaults are the only ones: none are repeated here)."""
     g = np.empty(K.G_SIZE)
     g[K.G_KP] = gains.k_p
     g[K.G_KV] = gains.k_v
@@ -64,21 +65,20 @@ def pack_gains(gains: Any) -> np.ndarray:
     g[K.G_RCOND] = gains.pinv_rcond
     g[K.G_MUG] = gains.mu_guard
     g[K.G_MUGW] = gains.mu_guard_width
-    g[K.G_ASTRAT] = ACTIVE_STRATEGIES[getattr(gains, "active_strategy", "paper")]
-    g[K.G_SPEED] = getattr(gains, "speed_mps", 0.05)
-    g[K.G_SPEEDK] = getattr(gains, "speed_gain", 2.0)
-    g[K.G_EAW] = 1.0 if getattr(gains, "estimation_aware", False) else 0.0
-    g[K.G_EAMIN] = getattr(gains, "excitation_efolds", 8.0)
-    g[K.G_EAFADE] = getattr(gains, "excitation_fade", 0.5)
-    g[K.G_MULATCH] = getattr(gains, "mu_guard_latch", 0.0)
-    g[K.G_EANU] = getattr(gains, "explore_nu", 0.8)
-    bounds = getattr(gains, "image_bounds", (-1e6, 1e6, -1e6, 1e6))
-    g[K.G_XLO], g[K.G_XHI], g[K.G_YLO], g[K.G_YHI] = bounds
-    g[K.G_VISM] = getattr(gains, "visibility_margin", 0.0)
-    g[K.G_TURN] = getattr(gains, "explore_turn_rate", 1.0)
-    g[K.G_CBW] = getattr(gains, "centroid_bandwidth", 6.0)
-    g[K.G_FADET] = getattr(gains, "fade_time_s", 2.0)
-    g[K.G_ESPEED] = getattr(gains, "explore_speed_mps", 0.04)
+    g[K.G_ASTRAT] = ACTIVE_STRATEGIES[gains.active_strategy]
+    g[K.G_SPEED] = gains.speed_mps
+    g[K.G_SPEEDK] = gains.speed_gain
+    g[K.G_EAW] = 1.0 if gains.estimation_aware else 0.0
+    g[K.G_EAMIN] = gains.excitation_efolds
+    g[K.G_EAFADE] = gains.excitation_fade
+    g[K.G_MULATCH] = gains.mu_guard_latch
+    g[K.G_EANU] = gains.explore_nu
+    g[K.G_XLO], g[K.G_XHI], g[K.G_YLO], g[K.G_YHI] = gains.image_bounds
+    g[K.G_VISM] = gains.visibility_margin
+    g[K.G_TURN] = gains.explore_turn_rate
+    g[K.G_CBW] = gains.centroid_bandwidth
+    g[K.G_FADET] = gains.fade_time_s
+    g[K.G_ESPEED] = gains.explore_speed_mps
     return g
 
 
