@@ -315,7 +315,8 @@ def _measure_frames(sq: dict[str, Any]) -> FloatArray:
         else:
             tr = DotTracker(N)
         for f, path in enumerate(sq["files"]):
-            img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+            img = (path.image if hasattr(path, "image")  # a frame held in memory (a bag)
+                   else cv2.imread(str(path), cv2.IMREAD_GRAYSCALE))
             if img is None:
                 raise SequenceError(f"{path}: not a readable image")
             try:
@@ -346,15 +347,17 @@ def _measure_frames(sq: dict[str, Any]) -> FloatArray:
     return s
 
 
-def estimate(seq: str | Path, out: str | Path, every: int = 10, skip_missing: bool = False,
-             figure: bool = True, warn: Callable[[str], None] | None = None) -> dict[str, Any]:
+def estimate(seq: str | Path | dict[str, Any], out: str | Path, every: int = 10,
+             skip_missing: bool = False, figure: bool = True,
+             warn: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Run the tracker and the standalone estimator on a sequence; write ``estimates.csv``
     (``t``, ``Z_hat_i``, ``chi_hat_i`` at every ``every``-th motion sample and the last),
     ``summary.json`` and ``figures/depths.png`` into ``out``. Returns the summary."""
     warn = warn if warn is not None else (lambda msg: print(f"vsasfm: warning: {msg}",
                                                              file=sys.stderr))
     _check_estimate_out(Path(out))
-    sq = read_sequence(seq, skip_missing)
+    # a dict: a sequence already read (vsasfm.bags.read_bag builds one from a bag)
+    sq = seq if isinstance(seq, dict) else read_sequence(seq, skip_missing)
     N = sq["n_points"]
     tm, U = sq["t_motion"], sq["twists"]
     tf = sq["t_frames"]
