@@ -67,6 +67,9 @@ CONTRACT: list[tuple[str, tuple[str, ...]]] = [
     ("L9.8 study.runner", ("vsasfm.study.runner",)),
     ("L9.9 study.report", ("vsasfm.study.report",)),
     ("L9.10 study.driver", ("vsasfm.study", "vsasfm.study.driver")),
+    # bags (ROS bags in and out) and viewer (a run as MCAP for Foxglove): over experiments.
+    ("L9.11 bags", ("vsasfm.bags",)),
+    ("L9.12 viewer", ("vsasfm.viewer",)),
     # Entry points.
     ("L10 entry points", ("vsasfm.bench", "vsasfm.cli")),
 ]

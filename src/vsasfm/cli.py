@@ -12,7 +12,10 @@
     vsasfm config --list [--markdown]
     vsasfm config (CONFIG.toml | --scenario NAME) [--set key=value ...]
     vsasfm record [CONFIG.toml | --scenario NAME] [--sensing image|camera] [--set ...] --out DIR
-    vsasfm estimate SEQUENCE [--out DIR] [--every N] [--skip-missing]
+                  [--format sequence|rosbag2 [--storage mcap|sqlite3]]
+    vsasfm estimate (SEQUENCE | BAG [--image-topic T ...]) [--out DIR] [--every N] [--skip-missing]
+    vsasfm convert SRC DST [--storage mcap|sqlite3]   (a sequence folder <-> a ROS bag)
+    vsasfm export RUN_DIR --mcap FILE                 (a run for Foxglove)
     vsasfm study NAME [--out DIR] [--reduced] [--workers N] [--no-publish] [--report-only]
 
 Output folders: :mod:`vsasfm.outdir` (a foreign non-empty folder is refused, exit 2;
@@ -180,6 +183,10 @@ def cmd_run(args: argparse.Namespace) -> int:
                 raise
             prog.close()
             summary = _write_run(stage, res, cfg)
+            if args.mcap:  # the run as one MCAP file for Foxglove (docs/viewing.md)
+                from .viewer.mcap import export_mcap
+
+                export_mcap(stage, stage / "run.mcap")
     out = Path(args.out)
     end = ("" if summary["end_reason"] in ("completed", "converged")
            else f" (ended early: {_end_text(summary)})")
@@ -307,8 +314,14 @@ def cmd_record(args: argparse.Namespace) -> int:
     cfg = _base_config(args)
     prog = _Progress(1)
     try:
-        summ = record(cfg, Path(args.out),
-                      progress=lambda k, n: prog(cfg["run"]["case"], k, n))
+        if args.format == "rosbag2":  # the same run as a ROS 2 bag (docs/bags.md)
+            from .bags.convert import record_bag
+
+            summ = record_bag(cfg, Path(args.out), args.storage,
+                              progress=lambda k, n: prog(cfg["run"]["case"], k, n))
+        else:
+            summ = record(cfg, Path(args.out),
+                          progress=lambda k, n: prog(cfg["run"]["case"], k, n))
     finally:
         prog.close()
     print(f"{summ['run']}: end_reason={summ['end_reason']}  sequence -> {args.out}/")
@@ -322,8 +335,14 @@ def cmd_estimate(args: argparse.Namespace) -> int:
         from .sim.config import ConfigError
 
         raise ConfigError(f"--every: {args.every} (allowed: an integer >= 1)")
-    s = estimate(Path(args.sequence), Path(args.out), every=args.every,
-                 skip_missing=args.skip_missing)
+    from .bags.cli import check_no_bag_options, estimate_bag, is_bag
+
+    if is_bag(args.sequence):  # a ROS bag (docs/bags.md)
+        s = estimate_bag(args)
+    else:
+        check_no_bag_options(args, "SEQUENCE")
+        s = estimate(Path(args.sequence), Path(args.out), every=args.every,
+                     skip_missing=args.skip_missing)
     z = ", ".join(f"{v:.4f}" for v in s["Z_hat_end"])
     extra = ""
     if "rel_err_end_vs_truth_max" in s:
@@ -416,6 +435,8 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--run", default=None, help="run_id to replay (with --from-sweep)")
     pr.add_argument("--out", default="out/run", help="output directory (default: out/run)")
     pr.add_argument("--force", action="store_true", help=_FORCE_HELP)
+    pr.add_argument("--mcap", action="store_true", help="also write run.mcap, the run for "
+                    "Foxglove (needs the viewer extra; docs/viewing.md)")
     pr.set_defaults(func=cmd_run)
 
     pl = sub.add_parser("plot", help="draw figures from saved results (no re-simulation)")
@@ -471,19 +492,31 @@ def build_parser() -> argparse.ArgumentParser:
                      help="image: rendered PNG images; camera: a points CSV")
     prc.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a key")
     prc.add_argument("--out", required=True, help="the sequence folder (new or empty)")
+    prc.add_argument("--format", choices=["sequence", "rosbag2"], default="sequence",
+                     help="sequence (default): the folder of docs/sequences.md; rosbag2: a "
+                          "ROS 2 bag (--out a new path; needs --sensing image)")
+    prc.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap",
+                     help="the bag's storage with --format rosbag2 (default mcap)")
     prc.set_defaults(func=cmd_record)
 
     pe = sub.add_parser("estimate", help="run the tracker and the depth estimator on a "
                         "recorded sequence", description="Writes estimates.csv, summary.json "
                         "and figures/depths.png (docs/sequences.md).")
-    pe.add_argument("sequence", help="a sequence folder (sequence.toml)")
+    pe.add_argument("sequence", help="a sequence folder (sequence.toml) or a ROS bag")
     pe.add_argument("--out", default="out/estimate", help="output directory (default: "
                     "out/estimate)")
     pe.add_argument("--every", type=int, default=10, help="write every N-th motion sample "
                     "(default 10)")
     pe.add_argument("--skip-missing", action="store_true", help="skip frames whose image "
                     "file is missing instead of failing")
+    from .bags.cli import add_bag_options, add_convert_parser
+
+    add_bag_options(pe)
     pe.set_defaults(func=cmd_estimate)
+    add_convert_parser(sub)
+    from .viewer.cli import add_export_parser
+
+    add_export_parser(sub)
 
     pst = sub.add_parser("study", help="run a study and generate its page (docs/findings.md)",
                          description="Runs the study file configs/studies/NAME.toml (or a "
