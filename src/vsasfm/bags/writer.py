@@ -31,6 +31,7 @@ written into a temporary sibling folder and renamed when complete: nothing half-
 from __future__ import annotations
 
 import shutil
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -134,9 +135,6 @@ def write_sequence_bag(seq: str | Path, out: str | Path, storage: str = "mcap") 
         return Header(stamp=Time(sec=n // 1_000_000_000, nanosec=n % 1_000_000_000),
                       frame_id=frame)
 
-    tmp = out.with_name(f".{out.name}.partial")
-    if tmp.exists():
-        shutil.rmtree(tmp)  # vsasfm's own leftover of an interrupted write
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     counts: dict[str, int] = {}
     msgs: list[tuple[int, int, str, Any]] = []  # (time, order, topic, message) then sorted
@@ -221,6 +219,9 @@ def write_sequence_bag(seq: str | Path, out: str | Path, storage: str = "mcap") 
                 put(t, VSASFM_TOPICS[key], F64(layout=Layout(dim=[], data_offset=0),
                                                data=np.asarray(z, dtype=np.float64)))
     msgs.sort(key=lambda m: (m[0], m[1]))
+    # rosbags names the storage file after the folder: write OUT's name in a hidden sibling
+    tmp_parent = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    tmp = tmp_parent / out.name
     try:
         w = Writer(tmp, version=9, storage_plugin=plugin)
         w.open()
@@ -232,9 +233,8 @@ def write_sequence_bag(seq: str | Path, out: str | Path, storage: str = "mcap") 
             counts[topic] = counts.get(topic, 0) + 1
         w.close()
         tmp.rename(out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    finally:
+        shutil.rmtree(tmp_parent, ignore_errors=True)
     return {"bag": str(out), "topics": counts, "storage": storage}
 
 

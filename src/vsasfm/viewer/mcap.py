@@ -172,8 +172,14 @@ def export_mcap(run_dir: str | Path, out: str | Path, timings: dict[str, float] 
         ch_cal = CameraCalibrationChannel("/camera/calibration", context=ctx)
         ch_ann = ImageAnnotationsChannel("/camera/features", context=ctx)
         ch_tf = FrameTransformsChannel("/tf", context=ctx)
-        ch_ser = foxglove.Channel("/vsasfm/series", schema=_SERIES_SCHEMA, context=ctx)
-        ch_sum = foxglove.Channel("/vsasfm/summary", schema={"type": "object"}, context=ctx)
+        ch_ser = foxglove.Channel("/vsasfm/series", message_encoding="json", context=ctx,
+                                  schema=foxglove.Schema(
+                                      name="vsasfm.Series", encoding="jsonschema",
+                                      data=json.dumps(_SERIES_SCHEMA).encode()))
+        ch_sum = foxglove.Channel("/vsasfm/summary", message_encoding="json", context=ctx,
+                                  schema=foxglove.Schema(
+                                      name="vsasfm.Summary", encoding="jsonschema",
+                                      data=b'{"type": "object"}'))
 
         def log(ch: Any, topic: str, msg: Any, ts: float) -> None:
             ch.log(msg, log_time=_ns(ts))
