@@ -330,3 +330,77 @@ def test_camera_info_models():
                             "d": [0.1, 0, 0, 0]})
     with pytest.raises(BagError, match="'equidistant'"):
         calibration_from_camera_info(eq, "t")
+
+
+# ----------------------------------------------------------------------------- record
+@pytest.mark.slow
+def test_record_rosbag2_estimates_as_the_recorded_folder(tmp_path):
+    """``record --format rosbag2``: the bag of a simulated run, estimated again, gives the
+    estimates of the folder of the same run (and of the live run)."""
+    pytest.importorskip("mujoco")
+    sets = ['sensing.mode="image"', "run.duration_s=1.0", "sensing.width=320",
+            "sensing.height=240", "sensing.px=300", "sensing.py=300", "sensing.u0=159.5",
+            "sensing.v0=119.5"]
+    argv = [x for s in sets for x in ("--set", s)]
+    bag, seq = tmp_path / "run_bag", tmp_path / "run_seq"
+    assert main(["record", "--scenario", "default", *argv, "--format", "rosbag2",
+                 "--out", str(bag)]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run_bag"]  # no leftovers
+    assert main(["record", "--scenario", "default", *argv, "--out", str(seq)]) == 0
+    res = {}
+    for name, src in (("bag", bag), ("seq", seq)):
+        assert main(["estimate", str(src), "--out", str(tmp_path / f"est_{name}")]) == 0
+        res[name] = json.loads((tmp_path / f"est_{name}" / "summary.json").read_text())
+    zb, zs = np.array(res["bag"]["Z_hat_end"]), np.array(res["seq"]["Z_hat_end"])
+    assert np.max(np.abs(zb / zs - 1)) < 0.002
+    assert res["bag"]["rel_err_vs_live_max"] < 1e-2
+    meta = (bag / "metadata.yaml").read_text()
+    for topic in ("/camera/image_raw", "/camera/camera_info", "/joint_states", "/tf",
+                  "/vsasfm/ground_truth", "/camera/twist"):
+        assert f"name: {topic}\n" in meta
+
+
+# ----------------------------------------------------------------------------- ROS 1
+def test_ros1_bag(work, exp):
+    """A ROS 1 ``.bag`` (rosbags' ROS 1 writer, Noetic types: CameraInfo's D, K)."""
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    T = ts.types
+    bag = work["dir"] / "ros1.bag"
+    Header, Time = T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"]
+    names, cols = B.joint_order(True)
+    msgs = []
+    for k, t in enumerate(exp["tf"]):
+        n = int(round(t * 1e9)) + 10**9
+        h = Header(seq=k, stamp=Time(sec=n // 10**9, nanosec=n % 10**9), frame_id="cam")
+        msgs.append((n, "/camera/image_raw", "sensor_msgs/msg/Image", T["sensor_msgs/msg/Image"](
+            header=h, height=B.H, width=B.W, encoding="mono8", is_bigendian=0, step=B.W,
+            data=B.render(exp["uv"][k]).ravel())))
+        c = (B.W - 1) / 2, (B.H - 1) / 2
+        msgs.append((n, "/camera/camera_info", "sensor_msgs/msg/CameraInfo",
+                     T["sensor_msgs/msg/CameraInfo"](
+                         header=h, height=B.H, width=B.W, distortion_model="plumb_bob",
+                         D=np.zeros(5), K=np.array([B.F, 0, c[0], 0, B.F, c[1], 0, 0, 1.0]),
+                         R=np.eye(3).ravel(), P=np.zeros(12), binning_x=0, binning_y=0,
+                         roi=T["sensor_msgs/msg/RegionOfInterest"](
+                             x_offset=0, y_offset=0, height=0, width=0, do_rectify=False))))
+    for k, t in enumerate(exp["tm"]):
+        n = int(round(t * 1e9)) + 10**9
+        h = Header(seq=k, stamp=Time(sec=n // 10**9, nanosec=n % 10**9), frame_id="")
+        msgs.append((n, "/joint_states", "sensor_msgs/msg/JointState",
+                     T["sensor_msgs/msg/JointState"](
+                         header=h, name=names, position=np.array(
+                             [exp["Q"][k][c] if c >= 0 else 0.0 for c in cols]),
+                         velocity=np.array([exp["QD"][k][c] if c >= 0 else 0.0 for c in cols]),
+                         effort=np.zeros(0))))
+    msgs.sort(key=lambda m: m[0])
+    with Writer(bag) as w:
+        conns = {}
+        for n, topic, mt, m in msgs:
+            if topic not in conns:
+                conns[topic] = w.add_connection(topic, mt, typestore=ts)
+            w.write(conns[topic], n, ts.serialize_ros1(m, mt))
+    s = _estimate(work, bag, "--robot", "gantry", "--target", str(_target_file(work, exp)))
+    _check(work, {**s, "Z_true_end": work["ref"]["Z_true_end"]})

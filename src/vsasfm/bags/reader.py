@@ -197,13 +197,15 @@ def calibration_from_camera_info(msg: Any, where: str) -> Any:
     from ..vision.calibration import Calibration
     from ..vision.intrinsics import CameraIntrinsics
 
-    K = np.asarray(msg.k, dtype=np.float64).reshape(3, 3)
+    # ROS 1 spells the matrices D, K (ROS 2: d, k)
+    K = np.asarray(msg.k if hasattr(msg, "k") else msg.K,
+                   dtype=np.float64).reshape(3, 3)
     if not (K[0, 0] > 0 and K[1, 1] > 0) or K[0, 1] != 0.0:
         raise BagError(f"{where}: k = {K.ravel().tolist()} (allowed: fx, fy > 0, zero skew)")
     if not (int(msg.width) > 0 and int(msg.height) > 0):
         raise BagError(f"{where}: width x height = {msg.width} x {msg.height} (allowed: > 0)")
     model = str(msg.distortion_model)
-    D = [float(x) for x in msg.d]
+    D = [float(x) for x in (msg.d if hasattr(msg, "d") else msg.D)]
     if model in ("plumb_bob", "radtan", "") and len(D) <= 5:
         D = D + [0.0] * (5 - len(D))
     elif model == "rational_polynomial" and len(D) in (5, 8, 12, 14):
