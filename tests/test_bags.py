@@ -404,3 +404,37 @@ def test_ros1_bag(work, exp):
             w.write(conns[topic], n, ts.serialize_ros1(m, mt))
     s = _estimate(work, bag, "--robot", "gantry", "--target", str(_target_file(work, exp)))
     _check(work, {**s, "Z_true_end": work["ref"]["Z_true_end"]})
+
+
+def test_cdr_decoders_match_rosbags():
+    from rosbags.typesys import Stores, get_typestore
+
+    from vsasfm.bags.cdr import JointStateDecoder, twist_stamped_le
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    T = ts.types
+    dec = JointStateDecoder()
+    rng = np.random.default_rng(3)
+    for k, (frame, names, with_vel) in enumerate([
+            ("", ["a"], True), ("base", ["X", "Y", "Z", "A", "B", "C"], True),
+            ("base", ["X", "Y", "Z", "A", "B", "C"], True), ("bas", ["j1", "j22", "j333"], False),
+            ("base_link_x", ["j1", "j22", "j333"], True), ("b", [], False)]):
+        hdr = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](
+            sec=1_700_000_000 + k, nanosec=123_456_789), frame_id=frame)
+        pos = rng.normal(size=len(names))
+        vel = rng.normal(size=len(names)) if with_vel else np.zeros(0)
+        raw = ts.serialize_cdr(T["sensor_msgs/msg/JointState"](
+            header=hdr, name=names, position=pos, velocity=vel, effort=np.zeros(0)),
+            "sensor_msgs/msg/JointState")
+        stamp, n2, p2, v2 = dec.decode(raw)
+        assert stamp == (1_700_000_000 + k) * 10**9 + 123_456_789
+        assert n2 == names and np.array_equal(p2, pos) and np.array_equal(v2, vel)
+        u = rng.normal(size=6)
+        V3 = T["geometry_msgs/msg/Vector3"]
+        raw = ts.serialize_cdr(T["geometry_msgs/msg/TwistStamped"](
+            header=hdr, twist=T["geometry_msgs/msg/Twist"](
+                linear=V3(x=u[0], y=u[1], z=u[2]), angular=V3(x=u[3], y=u[4], z=u[5]))),
+            "geometry_msgs/msg/TwistStamped")
+        st, tw = twist_stamped_le(raw)
+        assert st == stamp and np.array_equal(tw, u)
+    assert dec.decode(b"\x00\x00" + bytes(30)) is None  # big-endian: the caller falls back

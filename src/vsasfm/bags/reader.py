@@ -48,6 +48,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..experiments.sequence import SequenceError
+from .cdr import JointStateDecoder, twist_stamped_le
 from .joints import match_joints, robot_joint_names
 
 __all__ = ["BAG_SUFFIXES", "BagError", "BagImage", "BagTopics", "MAX_MOTION_GAP_S",
@@ -368,24 +369,33 @@ def _read(bag: Path, rd: Any, topics: BagTopics, target: str | Path | None,
     if motion[0] == "joints":
         jt_names = robot_joint_names(robot)
     deser = rd.deserialize
+    js_decoder = JointStateDecoder()
     for c, t_log, raw in rd.messages(connections=sel):
         topic = c.topic
         if topic == topics.image:
             msg = deser(raw, c.msgtype)
             frames.append((t_log if stamps == "receive" else _stamp_ns(msg), msg, c.msgtype))
         elif topic == motion[1]:
-            msg = deser(raw, c.msgtype)
-            mot_t.append(t_log if stamps == "receive" else _stamp_ns(msg))
             if motion[0] == "twists":
-                lin, ang = msg.twist.linear, msg.twist.angular
-                mot.append((lin.x, lin.y, lin.z, ang.x, ang.y, ang.z))
+                fast_t = twist_stamped_le(raw) if rd.is2 else None
+                if fast_t is None:
+                    msg = deser(raw, c.msgtype)
+                    lin, ang = msg.twist.linear, msg.twist.angular
+                    fast_t = (_stamp_ns(msg), (lin.x, lin.y, lin.z, ang.x, ang.y, ang.z))
+                mot_t.append(t_log if stamps == "receive" else fast_t[0])
+                mot.append(fast_t[1])
             else:
-                names = list(msg.name)
+                fast_j = js_decoder.decode(raw) if rd.is2 else None
+                if fast_j is None:
+                    msg = deser(raw, c.msgtype)
+                    fast_j = (_stamp_ns(msg), list(msg.name),
+                              np.asarray(msg.position, dtype=np.float64),
+                              np.asarray(msg.velocity, dtype=np.float64))
+                stamp, names, pos, vel = fast_j
+                mot_t.append(t_log if stamps == "receive" else stamp)
                 if jt_cols is None or names != jt_names_msg:
                     jt_names_msg = names
                     jt_cols = match_joints(jt_names, names, f"{bag}: {topic}")
-                pos = np.asarray(msg.position, dtype=np.float64)
-                vel = np.asarray(msg.velocity, dtype=np.float64)
                 if pos.size != len(names) or vel.size not in (0, len(names)):
                     raise BagError(f"{bag}: {topic}: message {len(mot)}: {len(names)} names, "
                                    f"{pos.size} positions, {vel.size} velocities (allowed: as "
