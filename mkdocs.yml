@@ -63,6 +63,8 @@ nav:
       - The estimator alone: howto/estimator.md
       - Lens distortion and calibration files: lens.md
       - Recorded sequences: sequences.md
+      - ROS bags: bags.md
+      - Viewing a run (Foxglove): viewing.md
       - Sweeps on a Dask cluster: howto/dask.md
   - Reference:
       - Configuration: reference/configuration.md

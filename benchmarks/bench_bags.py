@@ -37,7 +37,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), os.p
 from vsasfm.bags.joints import AFMA6_JOINT_NAMES  # noqa: E402
 from vsasfm.robots import make_robot  # noqa: E402
 
-W, H, F = 640, 480, 600.0
+W, H, F = 640, 480, 450.0
 
 
 def write_bag(path: Path, seconds: float) -> dict:
