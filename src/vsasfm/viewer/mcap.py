@@ -36,13 +36,13 @@ from __future__ import annotations
 import json
 import os
 import time
-import tomllib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..errors import ConfigError
+from .run_data import RunView, check_new_file, load_run_view
 
 __all__ = ["TOPICS", "export_mcap"]
 
@@ -62,37 +62,25 @@ def _ns(t: float) -> int:
     return int(round(float(t) * 1e9))
 
 
-def _rot_from_axis(z: np.ndarray) -> np.ndarray:
-    z = z / np.linalg.norm(z)
-    up = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
-    x = np.cross(up, z)
-    x /= np.linalg.norm(x)
-    return np.column_stack([x, np.cross(z, x), z])
+def _f(x: float) -> float | None:
+    x = float(x)
+    return x if np.isfinite(x) else None
 
 
-def _poses(robot: Any, tr: dict[str, np.ndarray], n: int) -> np.ndarray:
-    T = tr["t"].size
-    out = np.empty((T, 4, 4))
-    joint_space = getattr(robot, "name", "") != "free"
-    for k in range(T):
-        if joint_space:
-            out[k] = robot.camera_pose(np.array([tr[f"q{j}"][k] for j in range(robot.nq)]))
-        else:
-            M = np.eye(4)
-            M[:3, 3] = [tr["px"][k], tr["py"][k], tr["pz"][k]]
-            M[:3, :3] = _rot_from_axis(np.array([tr["ax"][k], tr["ay"][k], tr["az"][k]]))
-            out[k] = M
-    return out
+def _inv(c: float) -> float | None:
+    return _f(1.0 / c) if c else None
 
 
-def _video_frames(path: Path) -> Any:
-    import imageio.v2 as iio
-
-    rd = iio.get_reader(str(path), format="FFMPEG")
-    try:
-        yield from rd
-    finally:
-        rd.close()
+def series_row(v: RunView, k: int) -> dict[str, Any]:
+    """The ``/vsasfm/series`` message of trace row ``k``."""
+    tr = v.trace
+    return {"t": float(v.t[k]), "nu": _f(tr["nu"][k]), "nu_meas": _f(tr["nu_meas"][k]),
+            "z_norm": _f(tr["z_norm"][k]), "sigma2": _f(tr["sigma2"][k]),
+            "lambda": _f(tr["lambda"][k]), "phase": _f(tr["phase"][k]),
+            "e": [_f(x) for x in (v.s[k] - v.s_star).ravel()],
+            "Z": [_inv(c) for c in v.chi[k]], "Z_hat": [_inv(c) for c in v.chi_hat[k]],
+            "chi": [_f(c) for c in v.chi[k]], "chi_hat": [_f(c) for c in v.chi_hat[k]],
+            "q": [_f(x) for x in v.q[k]], "qd": [_f(x) for x in v.qd[k]]}
 
 
 def export_mcap(run_dir: str | Path, out: str | Path, timings: dict[str, float] | None = None
@@ -123,44 +111,18 @@ def export_mcap(run_dir: str | Path, out: str | Path, timings: dict[str, float] 
         Vector3,
     )
 
-    from ..core import kernels as K
-    from ..experiments.io import check_results_folder, read_trace_csv
     from ..geometry import rot_to_quat
-    from ..sim.config import typed
-    from ..sim.scene import build_scene, calibration_of, intrinsics_of
 
     t_start = time.perf_counter()
     run_dir, out = Path(run_dir), Path(out)
-    if check_results_folder(run_dir) != "run":
-        raise ConfigError(f"RUN_DIR: {run_dir} is a paper folder (allowed: a `vsasfm run` "
-                          "output folder; export one of its runs, e.g. RUN_DIR/case1)")
-    if out.exists():
-        raise ConfigError(f"--mcap: {out} exists (allowed: a new file; vsasfm never "
-                          "overwrites a file)")
-    if not out.parent.is_dir():
-        raise ConfigError(f"--mcap: {out.parent} is not a folder")
-    cfg = typed(tomllib.loads((run_dir / "config.toml").read_text()))
-    summary = json.loads((run_dir / "summary.json").read_text())
-    tr = read_trace_csv(run_dir / "trace.csv")
-    scene = build_scene(cfg)
-    robot = scene.robot
-    Ki = intrinsics_of(cfg)
-    cal = calibration_of(cfg)
-    dist = cal.dist_array if cal is not None else np.zeros(5)
-    N = scene.points_w.shape[0]
-    t = tr["t"]
-    poses = _poses(robot, tr, robot.n_dof)
+    v = load_run_view(run_dir)
+    check_new_file(out, "--mcap")
+    Ki = v.intrinsics
 
     def stamp(ts: float) -> Timestamp:
         n = _ns(ts)
         return Timestamp(sec=n // 1_000_000_000, nsec=n % 1_000_000_000)
 
-    def pixels(s: np.ndarray) -> np.ndarray:
-        sd = np.empty_like(s)
-        K.distort_points_into(np.ascontiguousarray(s, dtype=np.float64), dist, sd)
-        return Ki.normalized_to_pixel(sd)
-
-    uv_star = pixels(np.ascontiguousarray(scene.s_star))
     counts: dict[str, int] = {}
     tmp = out.with_name(f".{out.name}.partial")
     if tmp.exists():
@@ -185,39 +147,38 @@ def export_mcap(run_dir: str | Path, out: str | Path, timings: dict[str, float] 
             ch.log(msg, log_time=_ns(ts))
             counts[topic] = counts.get(topic, 0) + 1
 
-        log(ch_sum, "/vsasfm/summary", json.loads(json.dumps(summary, default=str)), float(t[0]))
+        t0 = float(v.t[0])
+        log(ch_sum, "/vsasfm/summary", json.loads(json.dumps(v.summary, default=str)), t0)
         Kmat = [Ki.px, 0.0, Ki.u0, 0.0, Ki.py, Ki.v0, 0.0, 0.0, 1.0]
         P = [Ki.px, 0.0, Ki.u0, 0.0, 0.0, Ki.py, Ki.v0, 0.0, 0.0, 0.0, 1.0, 0.0]
-        wMo = scene.wMo
+        D = [float(x) for x in v.dist]
+
+        def calibration(ts: float) -> None:
+            log(ch_cal, "/camera/calibration", CameraCalibration(
+                timestamp=stamp(ts), frame_id="camera", width=Ki.width, height=Ki.height,
+                distortion_model="plumb_bob", D=D, K=Kmat, R=[1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0],
+                P=P), ts)
+
+        n_frames = 0
+        for tk, frame in v.frames():
+            ok, jpg = cv2.imencode(".jpg", np.ascontiguousarray(frame[:, :, ::-1]),
+                                   [cv2.IMWRITE_JPEG_QUALITY, 90])
+            if not ok:
+                raise ConfigError(f"{v.video}: frame {n_frames} cannot be encoded")
+            log(ch_img, "/camera/image", CompressedImage(
+                timestamp=stamp(tk), frame_id="camera", data=jpg.tobytes(), format="jpeg"), tk)
+            calibration(tk)
+            n_frames += 1
+        if n_frames == 0:
+            calibration(t0)
+        wMo = v.wMo
         qo = rot_to_quat(wMo[:3, :3])
         green, red = Color(r=0.1, g=0.9, b=0.2, a=1.0), Color(r=0.95, g=0.15, b=0.1, a=1.0)
-        has_meas = all(f"xm{i}" in tr for i in range(N))
-        video = run_dir / "camera.mp4"
-        fps = float(cfg.sensing.fps)
-        hz = int(cfg.run.control_hz)
-        if video.is_file():
-            for k, frame in enumerate(_video_frames(video)):
-                tk = _capture_t(k, hz, fps)
-                ok, jpg = cv2.imencode(".jpg", np.ascontiguousarray(frame[:, :, ::-1]),
-                                       [cv2.IMWRITE_JPEG_QUALITY, 90])
-                if not ok:
-                    raise ConfigError(f"{video}: frame {k} cannot be encoded")
-                log(ch_img, "/camera/image", CompressedImage(
-                    timestamp=stamp(tk), frame_id="camera", data=jpg.tobytes(), format="jpeg"),
-                    tk)
-                log(ch_cal, "/camera/calibration", CameraCalibration(
-                    timestamp=stamp(tk), frame_id="camera", width=Ki.width, height=Ki.height,
-                    distortion_model="plumb_bob", D=[float(x) for x in dist], K=Kmat,
-                    R=[1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0], P=P), tk)
-        else:
-            log(ch_cal, "/camera/calibration", CameraCalibration(
-                timestamp=stamp(t[0]), frame_id="camera", width=Ki.width, height=Ki.height,
-                distortion_model="plumb_bob", D=[float(x) for x in dist], K=Kmat,
-                R=[1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0], P=P), float(t[0]))
-        star_pts = [Point2(x=float(u), y=float(v)) for u, v in uv_star]
-        for k in range(t.size):
-            tk = float(t[k])
-            M = poses[k]
+        clear = Color(r=0.0, g=0.0, b=0.0, a=0.0)
+        star_pts = [Point2(x=float(u), y=float(w)) for u, w in v.uv_star]
+        for k in range(v.t.size):
+            tk = float(v.t[k])
+            M = v.poses[k]
             qc = rot_to_quat(M[:3, :3])
             log(ch_tf, "/tf", FrameTransforms(transforms=[
                 FrameTransform(timestamp=stamp(tk), parent_frame_id="world",
@@ -228,30 +189,15 @@ def export_mcap(run_dir: str | Path, out: str | Path, timings: dict[str, float] 
                                child_frame_id="target",
                                translation=Vector3(x=wMo[0, 3], y=wMo[1, 3], z=wMo[2, 3]),
                                rotation=Quaternion(x=qo[1], y=qo[2], z=qo[3], w=qo[0]))]), tk)
-            s = np.array([[tr[f"x{i}"][k], tr[f"y{i}"][k]] for i in range(N)])
-            sm = (np.array([[tr[f"xm{i}"][k], tr[f"ym{i}"][k]] for i in range(N)])
-                  if has_meas else s)
-            circles = []
-            if np.all(np.isfinite(sm)):
-                circles = [CircleAnnotation(timestamp=stamp(tk), position=Point2(x=u, y=v),
-                                            diameter=12.0, thickness=2.0, outline_color=green,
-                                            fill_color=Color(r=0, g=0, b=0, a=0))
-                           for u, v in pixels(sm)]
+            uv = v.uv_meas[k]
+            circles = [] if not np.all(np.isfinite(uv)) else [
+                CircleAnnotation(timestamp=stamp(tk), position=Point2(x=float(a), y=float(b)),
+                                 diameter=12.0, thickness=2.0, outline_color=green,
+                                 fill_color=clear) for a, b in uv]
             log(ch_ann, "/camera/features", ImageAnnotations(circles=circles, points=[
                 PointsAnnotation(timestamp=stamp(tk), type=PointsAnnotationType.Points,
                                  points=star_pts, outline_color=red, thickness=8.0)]), tk)
-            chi = np.array([tr[f"chi{i}"][k] for i in range(N)])
-            chih = np.array([tr[f"chi_hat{i}"][k] for i in range(N)])
-            log(ch_ser, "/vsasfm/series", {
-                "t": tk, "nu": _f(tr["nu"][k]), "nu_meas": _f(tr["nu_meas"][k]),
-                "z_norm": _f(tr["z_norm"][k]), "sigma2": _f(tr["sigma2"][k]),
-                "lambda": _f(tr["lambda"][k]), "phase": _f(tr["phase"][k]),
-                "e": [_f(x) for x in (s - scene.s_star).ravel()],
-                "Z": [_f(1.0 / c) if c else None for c in chi],
-                "Z_hat": [_f(1.0 / c) if c else None for c in chih],
-                "chi": [_f(c) for c in chi], "chi_hat": [_f(c) for c in chih],
-                "q": [_f(tr[f"q{j}"][k]) for j in range(robot.n_dof)],
-                "qd": [_f(tr[f"qd{j}"][k]) for j in range(robot.n_dof)]}, tk)
+            log(ch_ser, "/vsasfm/series", series_row(v, k), tk)
         writer.close()
         os.replace(tmp, out)
     except BaseException:
@@ -262,16 +208,3 @@ def export_mcap(run_dir: str | Path, out: str | Path, timings: dict[str, float] 
     if timings is not None:
         timings["export_s"] = secs
     return {"mcap": str(out), "messages": counts, "seconds": secs}
-
-
-def _capture_t(k: int, hz: int, fps: float) -> float:
-    """Capture time of frame ``k``: tick ``ceil(k hz / fps)`` (the sensor's rule)."""
-    from fractions import Fraction
-
-    r = Fraction(k * hz) / Fraction(fps).limit_denominator(10_000)
-    return float(-((-r.numerator) // r.denominator)) / hz
-
-
-def _f(x: float) -> float | None:
-    x = float(x)
-    return x if np.isfinite(x) else None

@@ -1,0 +1,142 @@
+"""A ``vsasfm run`` folder as the arrays a viewer draws (read once, for every exporter).
+
+The camera pose is the robot's forward kinematics of the logged joints (``q``); the free
+camera logs only its position and optical axis, so its frame is built from the axis with the
+world's ``z`` as up (its roll about the axis is not logged). Pixels are those of the
+(distorted) image: the normalized features through the run's lens and intrinsics.
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from collections.abc import Iterator
+from dataclasses import dataclass
+from fractions import Fraction
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigError
+
+__all__ = ["RunView", "check_new_file", "load_run_view"]
+
+
+@dataclass(frozen=True)
+class RunView:
+    """The data of one run folder, at the trace's rows (``t``) unless noted."""
+
+    run_dir: Path
+    summary: dict[str, Any]
+    trace: dict[str, np.ndarray]
+    t: np.ndarray            # (T,) s
+    poses: np.ndarray        # (T, 4, 4) wMc
+    wMo: np.ndarray          # (4, 4) the target's frame
+    intrinsics: Any          # CameraIntrinsics
+    dist: np.ndarray         # (5,) plumb_bob
+    s: np.ndarray            # (T, N, 2) true normalized features
+    s_star: np.ndarray       # (N, 2)
+    uv_meas: np.ndarray      # (T, N, 2) measured features, pixels (NaN: none)
+    uv_star: np.ndarray      # (N, 2) desired features, pixels
+    chi: np.ndarray          # (T, N) true inverse depths
+    chi_hat: np.ndarray      # (T, N)
+    q: np.ndarray            # (T, n)
+    qd: np.ndarray           # (T, n) commanded joint velocities
+    video: Path | None       # camera.mp4 of an image run
+    fps: float
+    control_hz: int
+
+    def capture_time(self, k: int) -> float:
+        """Capture time of frame ``k``: tick ``ceil(k control_hz / fps)`` (the sensor's)."""
+        r = Fraction(k * self.control_hz) / Fraction(self.fps).limit_denominator(10_000)
+        return float(-((-r.numerator) // r.denominator)) / self.control_hz
+
+    def frames(self) -> Iterator[tuple[float, np.ndarray]]:
+        """``(capture time, RGB frame)`` of every frame of ``camera.mp4`` (none without)."""
+        if self.video is None:
+            return
+        import imageio.v2 as iio
+
+        rd = iio.get_reader(str(self.video), format="FFMPEG")
+        try:
+            for k, frame in enumerate(rd):
+                yield self.capture_time(k), np.asarray(frame)
+        finally:
+            rd.close()
+
+
+def check_new_file(out: Path, opt: str) -> None:
+    """``out`` must be a new file in an existing folder (vsasfm never overwrites a file)."""
+    if out.exists():
+        raise ConfigError(f"{opt}: {out} exists (allowed: a new file; vsasfm never "
+                          "overwrites a file)")
+    if not out.parent.is_dir():
+        raise ConfigError(f"{opt}: {out.parent} is not a folder")
+
+
+def _rot_from_axis(z: np.ndarray) -> np.ndarray:
+    z = z / np.linalg.norm(z)
+    up = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    x = np.cross(up, z)
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+def load_run_view(run_dir: str | Path) -> RunView:
+    """The :class:`RunView` of a ``vsasfm run`` folder (checked as ``vsasfm plot`` does)."""
+    from ..core import kernels as K
+    from ..experiments.io import check_results_folder, read_trace_csv
+    from ..sim.config import typed
+    from ..sim.scene import build_scene, calibration_of, intrinsics_of
+
+    run_dir = Path(run_dir)
+    if check_results_folder(run_dir) != "run":
+        raise ConfigError(f"RUN_DIR: {run_dir} is a paper folder (allowed: a `vsasfm run` "
+                          "output folder; export one of its runs, e.g. RUN_DIR/case1)")
+    cfg = typed(tomllib.loads((run_dir / "config.toml").read_text()))
+    summary = json.loads((run_dir / "summary.json").read_text())
+    tr = read_trace_csv(run_dir / "trace.csv")
+    scene = build_scene(cfg)
+    robot = scene.robot
+    Ki = intrinsics_of(cfg)
+    cal = calibration_of(cfg)
+    dist = cal.dist_array if cal is not None else np.zeros(5)
+    N = scene.points_w.shape[0]
+    n = robot.n_dof
+    t = tr["t"]
+    T = t.size
+
+    def col(fmt: str, m: int) -> np.ndarray:
+        return np.column_stack([tr[fmt.format(i)] for i in range(m)]) if m else np.zeros((T, 0))
+
+    def pixels(s: np.ndarray) -> np.ndarray:
+        out = np.full_like(s, np.nan)
+        for k in range(s.shape[0]):
+            if np.all(np.isfinite(s[k])):
+                sd = np.empty_like(s[k])
+                K.distort_points_into(np.ascontiguousarray(s[k]), dist, sd)
+                out[k] = Ki.normalized_to_pixel(sd)
+        return out
+
+    s = np.stack([col("x{}", N), col("y{}", N)], axis=2)
+    sm = (np.stack([col("xm{}", N), col("ym{}", N)], axis=2)
+          if all(f"xm{i}" in tr for i in range(N)) else s)
+    q = col("q{}", n)
+    poses = np.empty((T, 4, 4))
+    for k in range(T):
+        if robot.name != "free":
+            poses[k] = robot.camera_pose(q[k, :robot.nq])
+        else:
+            M = np.eye(4)
+            M[:3, 3] = [tr["px"][k], tr["py"][k], tr["pz"][k]]
+            M[:3, :3] = _rot_from_axis(np.array([tr["ax"][k], tr["ay"][k], tr["az"][k]]))
+            poses[k] = M
+    video = run_dir / "camera.mp4"
+    s_star = np.ascontiguousarray(scene.s_star, dtype=np.float64)
+    return RunView(run_dir=run_dir, summary=summary, trace=tr, t=t, poses=poses,
+                   wMo=np.asarray(scene.wMo), intrinsics=Ki, dist=dist, s=s, s_star=s_star,
+                   uv_meas=pixels(sm), uv_star=pixels(s_star[None])[0], chi=col("chi{}", N),
+                   chi_hat=col("chi_hat{}", N), q=q, qd=col("qd{}", n),
+                   video=video if video.is_file() else None, fps=float(cfg.sensing.fps),
+                   control_hz=int(cfg.run.control_hz))
