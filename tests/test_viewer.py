@@ -82,3 +82,21 @@ def test_export_writes_a_new_file_and_refuses_to_overwrite(run_dir, tmp_path, ca
     assert "exists" in capsys.readouterr().err
     assert main(["export", str(tmp_path), "--mcap", str(tmp_path / "x.mcap")]) == 2
     assert not (tmp_path / "x.mcap").exists()
+
+
+def test_export_rrd(run_dir, tmp_path):
+    """The Rerun recording (the rerun extra): written, entities and frames reported."""
+    pytest.importorskip("rerun")
+    from vsasfm.viewer.rerun import export_rrd
+
+    out = tmp_path / "run.rrd"
+    r = export_rrd(run_dir, out)
+    assert out.read_bytes()[:4] in (b"RRF2", b"RRF3", b"RRF1")  # the .rrd file header
+    assert r["frames"] == 31
+    for e in ("world/camera", "world/camera/image", "world/camera/image/features",
+              "series/nu", "series/Z_hat/3", "series/q/5"):
+        assert e in r["entities"]
+    from vsasfm.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="exists"):
+        export_rrd(run_dir, out)

@@ -15,7 +15,7 @@
                   [--format sequence|rosbag2 [--storage mcap|sqlite3]]
     vsasfm estimate (SEQUENCE | BAG [--image-topic T ...]) [--out DIR] [--every N] [--skip-missing]
     vsasfm convert SRC DST [--storage mcap|sqlite3]   (a sequence folder <-> a ROS bag)
-    vsasfm export RUN_DIR --mcap FILE                 (a run for Foxglove)
+    vsasfm export RUN_DIR [--mcap FILE] [--rrd FILE]  (a run for Foxglove / Rerun)
     vsasfm study NAME [--out DIR] [--reduced] [--workers N] [--no-publish] [--report-only]
 
 Output folders: :mod:`vsasfm.outdir` (a foreign non-empty folder is refused, exit 2;
@@ -163,6 +163,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             res = replay(Path(args.from_sweep), args.run, None)
             cfg = res.config
             summary = _write_run(stage, res, cfg)
+            _viewer_files(args, stage)
     else:
         if args.run is not None:
             raise ConfigError("--run: goes with --from-sweep (allowed: CONFIG [--set ...] "
@@ -183,10 +184,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                 raise
             prog.close()
             summary = _write_run(stage, res, cfg)
-            if args.mcap:  # the run as one MCAP file for Foxglove (docs/viewing.md)
-                from .viewer.mcap import export_mcap
-
-                export_mcap(stage, stage / "run.mcap")
+            _viewer_files(args, stage)
     out = Path(args.out)
     end = ("" if summary["end_reason"] in ("completed", "converged")
            else f" (ended early: {_end_text(summary)})")
@@ -194,6 +192,15 @@ def cmd_run(args: argparse.Namespace) -> int:
           f"nu_final={_num(summary.get('nu_final'))} z_settle_s={_num(summary.get('z_settle_s'))}"
           f"  -> {out}/")
     return 0
+
+
+def _viewer_files(args: argparse.Namespace, stage: Path) -> None:
+    """``--mcap`` / ``--rrd``: the run for a viewer, beside it (docs/viewing.md)."""
+    if args.mcap or args.rrd:
+        from .viewer.cli import export_run_files
+
+        export_run_files(stage, stage / "run.mcap" if args.mcap else None,
+                         stage / "run.rrd" if args.rrd else None)
 
 
 def _run_config(args: argparse.Namespace) -> dict[str, Any]:
@@ -437,6 +444,8 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--force", action="store_true", help=_FORCE_HELP)
     pr.add_argument("--mcap", action="store_true", help="also write run.mcap, the run for "
                     "Foxglove (needs the viewer extra; docs/viewing.md)")
+    pr.add_argument("--rrd", action="store_true", help="also write run.rrd, the run for "
+                    "Rerun (needs the rerun extra)")
     pr.set_defaults(func=cmd_run)
 
     pl = sub.add_parser("plot", help="draw figures from saved results (no re-simulation)")

@@ -1,4 +1,5 @@
-"""``vsasfm export RUN_DIR --mcap FILE`` (``vsasfm.cli`` registers it in a few lines)."""
+"""``vsasfm export RUN_DIR --mcap FILE [--rrd FILE]`` (``vsasfm.cli`` registers it in a few
+lines)."""
 
 from __future__ import annotations
 
@@ -6,25 +7,48 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-__all__ = ["add_export_parser", "cmd_export"]
+__all__ = ["add_export_parser", "cmd_export", "export_run_files"]
 
 
 def add_export_parser(sub: Any) -> None:
-    pe = sub.add_parser("export", help="a run folder as an MCAP file for Foxglove",
+    pe = sub.add_parser("export", help="a run folder as an MCAP file for Foxglove (or an .rrd "
+                        "for Rerun)",
                         description="Writes the camera images (image runs), the features as "
                                     "image annotations, the camera and target frames, the "
                                     "calibration and the time series of a `vsasfm run` folder "
-                                    "into one MCAP file (docs/viewing.md).")
+                                    "into one MCAP file (docs/viewing.md); --rrd: the same as "
+                                    "a Rerun recording (the rerun extra).")
     pe.add_argument("run_dir", help="a `vsasfm run` output folder")
-    pe.add_argument("--mcap", type=Path, required=True, help="the MCAP file (a new path)")
+    pe.add_argument("--mcap", type=Path, default=None, help="the MCAP file (a new path)")
+    pe.add_argument("--rrd", type=Path, default=None,
+                    help="a Rerun recording (a new path; needs the rerun extra)")
     pe.set_defaults(func=cmd_export)
 
 
-def cmd_export(args: argparse.Namespace) -> int:
-    from .mcap import export_mcap
+def export_run_files(run_dir: Path, mcap: Path | None, rrd: Path | None) -> list[str]:
+    """Write the requested exports of ``run_dir``; one line of report each."""
+    lines = []
+    if mcap is not None:
+        from .mcap import export_mcap
 
-    res = export_mcap(Path(args.run_dir), args.mcap)
-    n = sum(res["messages"].values())
-    print(f"{n} messages on {len(res['messages'])} topics in {res['seconds']:.1f} s -> "
-          f"{res['mcap']}")
+        res = export_mcap(run_dir, mcap)
+        n = sum(res["messages"].values())
+        lines.append(f"{n} messages on {len(res['messages'])} topics in "
+                     f"{res['seconds']:.1f} s -> {res['mcap']}")
+    if rrd is not None:
+        from .rerun import export_rrd
+
+        r = export_rrd(run_dir, rrd)
+        lines.append(f"{len(r['entities'])} entities, {r['frames']} frames in "
+                     f"{r['seconds']:.1f} s -> {r['rrd']}")
+    return lines
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    if args.mcap is None and args.rrd is None:
+        from ..errors import ConfigError
+
+        raise ConfigError("--mcap FILE or --rrd FILE: at least one is required")
+    for line in export_run_files(Path(args.run_dir), args.mcap, args.rrd):
+        print(line)
     return 0
