@@ -85,7 +85,7 @@ def test_bag_to_folder_and_back(work):
 # ----------------------------------------------------------------------------- rosbags directly
 def _rosbags_bag(exp, path: Path, storage: str, shuffled: bool, encoding: str = "rgb8",
                  stamp_shift: dict | None = None, drop_motion: tuple | None = None,
-                 rename: dict | None = None) -> Path:
+                 rename: dict | None = None, drop_frames: tuple | None = None) -> Path:
     """The experiment written with rosbags' own Writer (the user's tools)."""
     import cv2
     from rosbags.rosbag2 import StoragePlugin, Writer
@@ -109,6 +109,8 @@ def _rosbags_bag(exp, path: Path, storage: str, shuffled: bool, encoding: str = 
     names = [(rename or {}).get(n, n) for n in names]
     msgs = []
     for k, t in enumerate(exp["tf"]):
+        if drop_frames and drop_frames[0] <= k < drop_frames[1]:
+            continue
         tn = base + int(round(t * 1e9)) + (stamp_shift or {}).get(k, 0)
         g = B.render(exp["uv"][k])
         if encoding == "rgb8":
@@ -438,3 +440,31 @@ def test_cdr_decoders_match_rosbags():
         st, tw = twist_stamped_le(raw)
         assert st == stamp and np.array_equal(tw, u)
     assert dec.decode(b"\x00\x00" + bytes(30)) is None  # big-endian: the caller falls back
+
+
+def test_frame_gap_is_listed_not_an_error(work, exp):
+    """Frames missing from a bag (a dropped burst): the estimator predicts across the gap and
+    the summary lists it, as for a folder."""
+    bag = _rosbags_bag(exp, work["dir"] / "bag_gap", "mcap", shuffled=False, encoding="mono8",
+                       drop_frames=(40, 52))
+    s = _estimate(work, bag, *ROSBAGS_OPTS, "--target", str(_target_file(work, exp)))
+    assert len(s["gaps"]) == 1 and s["frames_used"] == work["ref"]["frames_used"] - 12
+    assert abs(s["gaps"][0][1] - s["gaps"][0][0] - 13 / 30) < 1e-6
+    zt = np.array(work["ref"]["Z_true_end"])
+    assert np.max(np.abs(np.array(s["Z_hat_end"]) / zt - 1)) < 0.01
+
+
+def test_cli_refusals(work, capsys, tmp_path):
+    seq = work["seq"]
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "mine.txt").write_text("a user's file")
+    _fails(capsys, ["convert", str(work["dir"] / "bag_vsasfm"), str(tmp_path / "full")],
+           "DST:", "not an empty folder")
+    assert (tmp_path / "full" / "mine.txt").read_text() == "a user's file"
+    _fails(capsys, ["convert", str(seq), str(work["dir"] / "bag_vsasfm")], "--out:", "exists")
+    _fails(capsys, ["convert", str(tmp_path), str(tmp_path / "b")], "SRC:", "neither a bag")
+    _fails(capsys, ["record", "--scenario", "default", "--sensing", "camera", "--format",
+                    "rosbag2", "--out", str(tmp_path / "rb")], "sensing.mode", "'image'")
+    _fails(capsys, ["estimate", str(work["dir"] / "bag_vsasfm"), "--out",
+                    str(tmp_path / "e"), "--robot", "free"], "--robot: 'free'")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["full"]  # nothing half-written
