@@ -199,10 +199,15 @@ def test_mcap_writer_compressed_images_and_twists(work, exp):
             w.write_message(topic, sch, msg, log_time=n, publish_time=n)
         w.finish()
     cal = work["seq"] / "calibration.yaml"
-    s = _estimate(work, bag, "--image-topic", "/image/compressed", "--twist-topic",
-                  "/camera/twist", "--calibration", str(cal), "--target",
-                  str(_target_file(work, exp)))
+    opts = ["--image-topic", "/image/compressed", "--twist-topic", "/camera/twist",
+            "--calibration", str(cal), "--target", str(_target_file(work, exp))]
+    s = _estimate(work, bag, *opts)
     _check(work, {**s, "Z_true_end": work["ref"]["Z_true_end"]})
+    # the receive times of this writer are the stamps: the same estimate
+    out = work["dir"] / "est_receive"
+    assert main(["estimate", str(bag), "--out", str(out), "--stamps", "receive", *opts]) == 0
+    r = json.loads((out / "summary.json").read_text())
+    assert r["Z_hat_end"] == s["Z_hat_end"]
 
 
 # ----------------------------------------------------------------------------- faults
