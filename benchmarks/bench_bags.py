@@ -56,7 +56,7 @@ def write_bag(path: Path, seconds: float) -> dict:
     h = 0.125
     Pc = np.array([[-h, -h, 0.6], [h, -h, 0.62], [h, h, 0.64], [-h, h, 0.6]])
     Pw = (M0[:3, :3] @ Pc.T).T + M0[:3, 3]
-    names = ["A", "gripper", "X", "C", "Y", "rail", "B", "Z"]
+    names = ["joint_a", "gripper", "joint_x", "joint_c", "joint_y", "rail", "joint_b", "joint_z"]
     cols = [3, -1, 0, 5, 1, -1, 4, 2]
     base = 1_766_275_200 * 10**9
 

@@ -265,10 +265,11 @@ def test_motion_silence_is_a_time_jump(work, exp, capsys):
 
 def test_missing_joint_names_both_lists(work, exp, capsys):
     bag = _rosbags_bag(exp, work["dir"] / "bag_renamed", "mcap", shuffled=True,
-                       encoding="mono8", rename={"C": "wrist_3"})
+                       encoding="mono8", rename={"joint_c": "wrist_3"})
     _fails(capsys, ["estimate", str(bag), "--out", str(work["dir"] / "x6"), *ROSBAGS_OPTS,
                     "--target", str(_target_file(work, exp))],
-           "joint(s) 'C' are not in the messages' names", "wrist_3", "[X, Y, Z, A, B, C]")
+           "joint(s) 'joint_c' are not in the messages' names", "wrist_3",
+           "[joint_x, joint_y, joint_z, joint_a, joint_b, joint_c]")
 
 
 def test_joint_states_need_a_robot(work, capsys):
@@ -293,8 +294,8 @@ def test_match_joints_by_name():
     idx = match_joints(AFMA6_JOINT_NAMES, names, "t")
     assert [cols[i] for i in idx] == list(range(6))
     assert robot_joint_names(make_robot("gantry")) == AFMA6_JOINT_NAMES
-    with pytest.raises(ConfigError, match="'C' are not in"):
-        match_joints(AFMA6_JOINT_NAMES, [n for n in names if n != "C"], "t")
+    with pytest.raises(ConfigError, match="'joint_c' are not in"):
+        match_joints(AFMA6_JOINT_NAMES, [n for n in names if n != "joint_c"], "t")
     with pytest.raises(ConfigError, match="no joints"):
         robot_joint_names(make_robot("free"))
 
@@ -473,3 +474,27 @@ def test_cli_refusals(work, capsys, tmp_path):
     _fails(capsys, ["estimate", str(work["dir"] / "bag_vsasfm"), "--out",
                     str(tmp_path / "e"), "--robot", "free"], "--robot: 'free'")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["full"]  # nothing half-written
+
+
+def test_joint_states_of_a_urdf_robot(work, exp):
+    """The joint states matched by name to a URDF robot (``--robot CONFIG.toml`` and
+    ``--set robot.*``): the package's URDF of the gantry, whose joint names the bag uses
+    (it models the joint 5-6 coupling as zero, the folder's Afma6 model does not: the two
+    estimates differ by 0.24 % here, a model difference, not a reading one)."""
+    pytest.importorskip("pinocchio")
+    bag = work["dir"] / "bag_rosbags_urdf"
+    _rosbags_bag(exp, bag, "mcap", shuffled=True, encoding="mono8")
+    cfg = work["dir"] / "arm.toml"
+    cfg.write_text('[robot]\nname = "urdf"\nurdf = "package:afma6.urdf"\n'
+                   'camera_frame = "camera"\n')
+    opts = [o for o in ROSBAGS_OPTS if o not in ("--robot", "gantry")]
+    s = _estimate(work, bag, *opts, "--robot", str(cfg), "--target",
+                  str(_target_file(work, exp)))
+    z = np.array(s["Z_hat_end"])
+    assert np.max(np.abs(z / np.array(work["ref"]["Z_true_end"]) - 1)) < 0.01
+    assert np.max(np.abs(z / np.array(work["ref"]["Z_hat_end"]) - 1)) < 0.005
+    out = work["dir"] / "est_urdf_set"
+    assert main(["estimate", str(bag), "--out", str(out), *opts, "--set", 'robot.name="urdf"',
+                 "--set", 'robot.urdf="package:afma6.urdf"', "--set",
+                 'robot.camera_frame="camera"', "--target", str(_target_file(work, exp))]) == 0
+    assert json.loads((out / "summary.json").read_text())["Z_hat_end"] == s["Z_hat_end"]

@@ -7,9 +7,11 @@ by name; the order of the message and any extra joint do not matter.
 
 The robot's names: :attr:`vsasfm.robots.urdf.UrdfRobot.joint_names` (the URDF's, in the
 model's order) for a URDF arm. The gantry (:class:`vsasfm.robots.afma6.Afma6`, ViSP's
-``vpAfma6``) has no URDF and names its joints only in prose (``q = [X, Y, Z, A, B, C]``):
-vsasfm gives them the names :data:`AFMA6_JOINT_NAMES` (ViSP's letters), what ``vsasfm
-record --format rosbag2`` writes and what ``vsasfm estimate BAG --robot gantry`` expects.
+``vpAfma6``) is not built from a URDF and names its joints only in prose (``q = [X, Y, Z, A,
+B, C]``): vsasfm gives it the names of its own URDF of the same robot
+(``package:afma6.urdf``), :data:`AFMA6_JOINT_NAMES`, so one bag matches either model. They
+are what ``vsasfm record --format rosbag2`` writes and what ``vsasfm estimate BAG --robot
+gantry`` expects.
 """
 
 from __future__ import annotations
@@ -21,10 +23,11 @@ from ..errors import ConfigError
 
 __all__ = ["AFMA6_JOINT_NAMES", "match_joints", "robot_joint_names"]
 
-#: The gantry's joint names, in ``q`` order: three prismatic axes ``X, Y, Z`` (m) and the
-#: three revolute wrist axes ``A, B, C`` (rad), as ViSP's ``vpAfma6`` documentation names
-#: them.
-AFMA6_JOINT_NAMES: tuple[str, ...] = ("X", "Y", "Z", "A", "B", "C")
+#: The gantry's joint names, in ``q`` order: the three prismatic axes ``X, Y, Z`` (m) and the
+#: three revolute wrist axes ``A, B, C`` (rad) of ViSP's ``vpAfma6``, named as in the
+#: package's URDF of the gantry (``src/vsasfm/robots/urdf/afma6.urdf``).
+AFMA6_JOINT_NAMES: tuple[str, ...] = ("joint_x", "joint_y", "joint_z", "joint_a", "joint_b",
+                                      "joint_c")
 
 
 def robot_joint_names(robot: Any) -> tuple[str, ...]:
