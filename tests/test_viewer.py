@@ -100,3 +100,15 @@ def test_export_rrd(run_dir, tmp_path):
 
     with pytest.raises(ConfigError, match="exists"):
         export_rrd(run_dir, out)
+
+
+def test_run_without_images(tmp_path):
+    """A camera-sensing run (points, no images): every channel but /camera/image."""
+    d = tmp_path / "run"
+    assert main(["run", "--scenario", "default", "--set", "run.duration_s=0.5", "--out",
+                 str(d), "--mcap"]) == 0
+    chans, first, last, series = _summary(d / "run.mcap")
+    assert "/camera/image" not in chans
+    assert chans["/camera/calibration"][2] == 1
+    assert chans["/vsasfm/series"][2] == chans["/tf"][2] == len(series) == 51
+    assert last["/tf"] == 500_000_000

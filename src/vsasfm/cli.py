@@ -331,7 +331,8 @@ def cmd_record(args: argparse.Namespace) -> int:
                           progress=lambda k, n: prog(cfg["run"]["case"], k, n))
     finally:
         prog.close()
-    print(f"{summ['run']}: end_reason={summ['end_reason']}  sequence -> {args.out}/")
+    what = "rosbag2 bag" if args.format == "rosbag2" else "sequence"
+    print(f"{summ['run']}: end_reason={summ['end_reason']}  {what} -> {args.out}/")
     return 0
 
 
