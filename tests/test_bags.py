@@ -22,6 +22,7 @@ pytest.importorskip("rosbags")
 pytest.importorskip("cv2")
 
 import bag_helpers as B  # noqa: E402
+from vsasfm.bags.joints import AFMA6_JOINT_NAMES  # noqa: E402
 from vsasfm.cli import main  # noqa: E402
 
 
@@ -65,6 +66,22 @@ def test_vsasfm_bag_estimates_as_the_folder(work):
     s = _estimate(work, bag)  # topics, target, calibration: the bag's own
     _check(work, s)
     assert "Z_true_end" in s  # the ground truth topic was read
+    # an independent reader (the mcap + mcap-ros2-support decoder, as Foxglove reads it)
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    with open(next(bag.glob("*.mcap")), "rb") as f:
+        rd = make_reader(f, decoder_factories=[DecoderFactory()])
+        summ = rd.get_summary()
+        assert {sc.encoding for sc in summ.schemas.values()} == {"ros2msg"}
+        seen: dict[str, object] = {}
+        for _, ch, _, msg in rd.iter_decoded_messages():
+            seen.setdefault(ch.topic, msg)
+    assert seen["/camera/image_raw"].encoding == "mono8"
+    assert seen["/camera/camera_info"].distortion_model == "plumb_bob"
+    assert list(seen["/joint_states"].name) == list(AFMA6_JOINT_NAMES)
+    assert seen["/tf"].transforms[0].child_frame_id == "camera"
+    assert len(seen["/vsasfm/ground_truth"].data) == 4
 
 
 def test_vsasfm_bag_joint_states_with_the_gantry(work):
