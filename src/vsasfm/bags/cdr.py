@@ -3,7 +3,7 @@
 A 30 s bag holds 30 000 joint states; ``rosbags``' generic deserializer builds a message
 object (and its header, and its stamp) for each, ~0.2 ms apiece on this 2-core machine:
 most of the reading time. These decoders read the fields the estimate needs straight from
-the little-endian CDR bytes (``struct`` and ``numpy.frombuffer``), ~10x faster; a message
+the little-endian CDR bytes (``struct``), several times faster; a message
 in another encoding (big-endian CDR, ROS 1) returns ``None`` and the caller falls back to
 ``rosbags``. The layout (OMG CDR as ROS 2 writes it): a 4-byte encapsulation header
 (``00 01``: little-endian), then every primitive aligned to its size relative to the start
@@ -15,8 +15,6 @@ of the payload; a string is a ``uint32`` length (with its NUL) and the bytes; a 
 from __future__ import annotations
 
 import struct
-
-import numpy as np
 
 __all__ = ["JointStateDecoder", "joint_state_le", "twist_stamped_le"]
 
@@ -32,21 +30,25 @@ def _header(b: memoryview) -> tuple[int, int]:
     return sec * 1_000_000_000 + nsec, 12 + n
 
 
-def _f64_seq(b: memoryview, off: int) -> tuple[np.ndarray, int]:
+_F64: dict[int, struct.Struct] = {}
+
+
+def _f64_seq(b: memoryview, off: int) -> tuple[tuple[float, ...], int]:
     off = (off + 3) & ~3
     (n,) = _U32.unpack_from(b, off)
     off += 4
     if n:
         off = (off + 7) & ~7
-    end = off + 8 * n
-    if end > len(b):
-        raise ValueError("sequence beyond the message")
-    return np.frombuffer(b[off:end], dtype="<f8"), end
+    st = _F64.get(n)
+    if st is None:
+        st = _F64[n] = struct.Struct(f"<{n}d")
+    return st.unpack_from(b, off), off + 8 * n
 
 
 class JointStateDecoder:
     """``decode(raw) -> (stamp_ns, names, position, velocity)`` of CDR
-    ``sensor_msgs/msg/JointState`` messages (``None``: not little-endian CDR). The name list
+    ``sensor_msgs/msg/JointState`` messages (``None``: not little-endian CDR); the same
+    ``names`` list object is returned while the names do not change. The name list
     of a publisher rarely changes: its bytes are compared with the previous message's and
     parsed only when they differ."""
 
@@ -54,8 +56,8 @@ class JointStateDecoder:
         self._names_raw = b""
         self._names: list[str] = []
 
-    def decode(self, raw: bytes | memoryview) -> tuple[int, list[str], np.ndarray,
-                                                       np.ndarray] | None:
+    def decode(self, raw: bytes | memoryview) -> tuple[int, list[str], tuple[float, ...],
+                                                       tuple[float, ...]] | None:
         if len(raw) < 16 or bytes(raw[:2]) != b"\x00\x01":
             return None
         b = memoryview(raw)[4:]
@@ -82,8 +84,8 @@ class JointStateDecoder:
         return stamp, self._names, pos, vel
 
 
-def joint_state_le(raw: bytes | memoryview) -> tuple[int, list[str], np.ndarray, np.ndarray
-                                                     ] | None:
+def joint_state_le(raw: bytes | memoryview) -> tuple[int, list[str], tuple[float, ...],
+                                                     tuple[float, ...]] | None:
     """``(stamp_ns, names, position, velocity)`` of one CDR ``sensor_msgs/msg/JointState``;
     ``None`` when it is not little-endian CDR."""
     return JointStateDecoder().decode(raw)

@@ -393,14 +393,15 @@ def _read(bag: Path, rd: Any, topics: BagTopics, target: str | Path | None,
                               np.asarray(msg.velocity, dtype=np.float64))
                 stamp, names, pos, vel = fast_j
                 mot_t.append(t_log if stamps == "receive" else stamp)
-                if jt_cols is None or names != jt_names_msg:
+                if jt_cols is None or (names is not jt_names_msg and names != jt_names_msg):
                     jt_names_msg = names
                     jt_cols = match_joints(jt_names, names, f"{bag}: {topic}")
-                if pos.size != len(names) or vel.size not in (0, len(names)):
-                    raise BagError(f"{bag}: {topic}: message {len(mot)}: {len(names)} names, "
-                                   f"{pos.size} positions, {vel.size} velocities (allowed: as "
+                n_names = len(names)
+                if len(pos) != n_names or len(vel) not in (0, n_names):
+                    raise BagError(f"{bag}: {topic}: message {len(mot)}: {n_names} names, "
+                                   f"{len(pos)} positions, {len(vel)} velocities (allowed: as "
                                    "many positions as names; velocities as many or none)")
-                mot.append((pos[jt_cols], vel[jt_cols] if vel.size else None))
+                mot.append((jt_cols, pos, vel))  # columns picked once, after the loop
         elif topic == topics.camera_info:
             if cam_info is None:
                 cam_info = deser(raw, c.msgtype)
@@ -426,11 +427,9 @@ def _read(bag: Path, rd: Any, topics: BagTopics, target: str | Path | None,
     if motion[0] == "twists":
         U = np.ascontiguousarray(np.array(mot, dtype=np.float64).reshape(-1, 6))
     else:
-        Q = np.array([p for p, _ in mot], dtype=np.float64)
-        if any(v is None for _, v in mot):
+        Q, QD = _joint_arrays(mot)
+        if QD is None:
             QD = np.gradient(Q, tm, axis=0)  # no velocities: central differences
-        else:
-            QD = np.array([v for _, v in mot], dtype=np.float64)
         U = np.empty((Q.shape[0], 6))
         for k in range(Q.shape[0]):
             U[k] = robot.camera_jacobian(Q[k]) @ QD[k]
@@ -487,6 +486,21 @@ def _read(bag: Path, rd: Any, topics: BagTopics, target: str | Path | None,
             out[f"{pre}_t"] = (np.array(ts, dtype=np.int64) - t0) * 1e-9
             out[f"{pre}_Z"] = np.array(vals)
     return out
+
+
+def _joint_arrays(mot: list[Any]) -> tuple[np.ndarray, np.ndarray | None]:
+    """``(q, q_dot or None)`` (K, n) of ``(columns, positions, velocities)`` per message; one
+    gather when the publisher's name list never changed (the usual case)."""
+    cols = mot[0][0]
+    if all(m[0] is cols and len(m[1]) == len(mot[0][1]) for m in mot):
+        Q = np.array([m[1] for m in mot], dtype=np.float64)[:, cols]
+        if any(len(m[2]) == 0 for m in mot):
+            return Q, None
+        return Q, np.array([m[2] for m in mot], dtype=np.float64)[:, cols]
+    Q = np.array([np.asarray(m[1], dtype=np.float64)[m[0]] for m in mot])
+    if any(len(m[2]) == 0 for m in mot):
+        return Q, None
+    return Q, np.array([np.asarray(m[2], dtype=np.float64)[m[0]] for m in mot])
 
 
 def _embedded_manifest(bag: Path, rd: Any, conns: dict[str, str]) -> dict[str, Any]:
