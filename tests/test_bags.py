@@ -486,6 +486,8 @@ def test_cli_refusals(work, capsys, tmp_path):
     assert (tmp_path / "full" / "mine.txt").read_text() == "a user's file"
     _fails(capsys, ["convert", str(seq), str(work["dir"] / "bag_vsasfm")], "--out:", "exists")
     _fails(capsys, ["convert", str(tmp_path), str(tmp_path / "b")], "SRC:", "neither a bag")
+    _fails(capsys, ["convert", str(work["dir"] / "bag_vsasfm"), str(tmp_path / "s"),
+                    "--storage", "sqlite3"], "--storage:")
     _fails(capsys, ["record", "--scenario", "default", "--sensing", "camera", "--format",
                     "rosbag2", "--out", str(tmp_path / "rb")], "sensing.mode", "'image'")
     _fails(capsys, ["estimate", str(work["dir"] / "bag_vsasfm"), "--out",

@@ -116,6 +116,11 @@ def cmd_convert(args: argparse.Namespace) -> int:
 
     src = Path(args.src)
     if is_bag(src):
+        if args.storage != "mcap":
+            from ..errors import ConfigError
+
+            raise ConfigError("--storage: the storage of a bag written from a folder; SRC is "
+                              "a bag, DST a sequence folder")
         res = convert(src, args.dst, **_read_kw(args))
         print(f"{res['frames']} frames, {res['motion_samples']} motion samples -> "
               f"{args.dst}/ (sequence)")
