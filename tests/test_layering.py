@@ -67,6 +67,9 @@ CONTRACT: list[tuple[str, tuple[str, ...]]] = [
     ("L9.8 study.runner", ("vsasfm.study.runner",)),
     ("L9.9 study.report", ("vsasfm.study.report",)),
     ("L9.10 study.driver", ("vsasfm.study", "vsasfm.study.driver")),
+    # ROS 2 (`vsasfm node`, `vsasfm sim-node`): messages, DDS, the node and the simulated
+    # robot, built on the loop, the simulator's setup and the vision trackers.
+    ("L9.11 ros2", ("vsasfm.ros2",)),
     # Entry points.
     ("L10 entry points", ("vsasfm.bench", "vsasfm.cli")),
 ]

@@ -14,6 +14,9 @@
     vsasfm record [CONFIG.toml | --scenario NAME] [--sensing image|camera] [--set ...] --out DIR
     vsasfm estimate SEQUENCE [--out DIR] [--every N] [--skip-missing]
     vsasfm study NAME [--out DIR] [--reduced] [--workers N] [--no-publish] [--report-only]
+    vsasfm node (CONFIG.toml | --scenario NAME) [--set ...] [--duration S]
+    vsasfm sim-node (CONFIG.toml | --scenario NAME) [--set ...] [--fault KIND:START[:DUR]]
+    vsasfm track (CONFIG.toml | --scenario NAME) (--video FILE | --camera INDEX) --out DIR
 
 Output folders: :mod:`vsasfm.outdir` (a foreign non-empty folder is refused, exit 2;
 ``--force`` replaces only vsasfm's own files). Every bad input is one line on stderr and
@@ -502,6 +505,11 @@ def build_parser() -> argparse.ArgumentParser:
     pst.add_argument("--report-only", action="store_true", help="regenerate the figures and "
                      "the page from the data already in --out (no simulation)")
     pst.set_defaults(func=cmd_study)
+    from .experiments.track import add_parser as add_track  # vsasfm track (live video)
+    from .ros2.commands import add_parsers as add_ros2  # vsasfm node, vsasfm sim-node
+
+    add_ros2(sub, _run_config)
+    add_track(sub, _run_config)
     return p
 
 

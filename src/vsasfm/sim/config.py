@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
@@ -68,6 +69,14 @@ TAG_KEYS = ("tag_size_m", "tag_ids", "tag_spacing_m")
 #: Two target points closer than this (m) are coincident; a target whose points all lie
 #: within this distance of one line is collinear.
 POINT_TOL_M = 1e-3
+
+
+_TOPIC = re.compile(r"^~?(/[A-Za-z_][A-Za-z0-9_]*)+$"
+                    r"|^[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")
+_topic_chk = ((lambda x: bool(_TOPIC.match(x))),
+              "a ROS 2 topic name: /a/b, a/b or ~/a (letters, digits, underscores)")
+_ros_name_chk = ((lambda x: bool(re.match(r"^[A-Za-z_][A-Za-z0-9_]*$", x))),
+                 "a ROS 2 node name (letters, digits, underscores)")
 
 
 def _all_pos(v: list[float]) -> bool:
@@ -313,6 +322,64 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "h_min": Key(float, 2.0, "floor of the critical H (1/s)", _pos, "> 0"),
         "h_const": Key(float, 10.0, "H when h_mode = constant (1/s)", _pos, "> 0"),
         "integrator": Key(str, "euler", "discretization of (2)", _int_chk, _int_allowed),
+    },
+    # `vsasfm node` / `vsasfm sim-node` (vsasfm.ros2, the ros extra): read only by them
+    "node": {
+        "name": Key(str, "vsasfm", "ROS 2 node name (the ~/ of the topics below)",
+                    *_ros_name_chk),
+        "domain_id": Key(int, 0, "DDS domain (ROS_DOMAIN_ID)", *_range(0, 232)),
+        "output": Key(str, "joints", "joints: joint velocities as std_msgs/Float64MultiArray "
+                      "on command_topic (ros2_control's forward command controller); twist: "
+                      "the camera twist as geometry_msgs/TwistStamped on twist_topic (MoveIt "
+                      "Servo; robot.name = 'free')", *_choice("joints", "twist")),
+        "command_hz": Key(int, 100, "rate of the published commands (Hz); must divide "
+                          "run.control_hz", *_range(1, 1000)),
+        "command_topic": Key(str, "/forward_velocity_controller/commands", "joint velocity "
+                             "command topic (output = 'joints')", *_topic_chk),
+        "twist_topic": Key(str, "/servo_node/delta_twist_cmds", "camera twist topic (output = "
+                           "'twist')", *_topic_chk),
+        "twist_frame": Key(str, "camera", "header.frame_id of the published twists"),
+        "image_topic": Key(str, "/camera/image_raw", "sensor_msgs/Image topic", *_topic_chk),
+        "compressed": Key(bool, False, "subscribe image_topic + '/compressed' "
+                          "(sensor_msgs/CompressedImage, PNG or JPEG) instead",
+                          allowed="true or false"),
+        "camera_info_topic": Key(str, "/camera/camera_info", "sensor_msgs/CameraInfo topic",
+                                 *_topic_chk),
+        "camera_info": Key(str, "topic", "topic: the intrinsics and plumb_bob distortion of "
+                           "camera_info_topic (the node waits for it); config: those of "
+                           "[sensing]", *_choice("topic", "config")),
+        "joint_states_topic": Key(str, "/joint_states", "sensor_msgs/JointState topic",
+                                  *_topic_chk),
+        "joint_names": Key(str, "", "the robot's joints in command order, comma-separated, "
+                           "matched by name in joint_states ('' = the robot's own: a URDF's "
+                           "movable joints, joint1..joint6 for the gantry)"),
+        "status_topic": Key(str, "~/status", "diagnostic_msgs/DiagnosticArray: state, stop "
+                            "reason, rejected messages", *_topic_chk),
+        "state_topic": Key(str, "~/state", "std_msgs/Float64MultiArray: t, nu, phase, lambda, "
+                           "sigma2, enabled, stopped, depths Z_hat (docs/howto/ros2.md)",
+                           *_topic_chk),
+        "enable_topic": Key(str, "~/enable", "std_msgs/Bool: true starts (or resumes after "
+                            "a stop), false stops", *_topic_chk),
+        "image_qos": Key(str, "sensor_data", "QoS of the image subscription",
+                         *_choice("sensor_data", "reliable")),
+        "command_qos": Key(str, "reliable", "QoS of the command publication",
+                           *_choice("sensor_data", "reliable")),
+        "image_timeout_s": Key(float, 0.25, "no image for this long: safety stop",
+                               *_range(0.001, 60.0)),
+        "joint_timeout_s": Key(float, 0.1, "no joint state for this long: safety stop "
+                               "(output = 'joints')", *_range(0.001, 60.0)),
+        "max_image_age_s": Key(float, 0.5, "an image whose stamp is older than this (or in "
+                               "the future by more than it) on arrival: safety stop",
+                               *_range(0.001, 60.0)),
+        "brake_decel": Key(float, 0.0, "deceleration of the braking ramp of a stop (m/s^2, "
+                           "rad/s^2); 0: the robot's acceleration limits (1.0 if it has none)",
+                           _nonneg, ">= 0"),
+        "enabled": Key(bool, True, "start enabled (false: wait for true on enable_topic)",
+                       allowed="true or false"),
+        "status_hz": Key(float, 10.0, "rate of status_topic and state_topic (Hz)",
+                         *_range(0.1, 100.0)),
+        "sim_joint_hz": Key(float, 250.0, "vsasfm sim-node: rate of joint_states (Hz)",
+                            *_range(1.0, 1000.0)),
     },
 }
 
@@ -774,6 +841,35 @@ class ControlSection:
 
 
 @dataclass(frozen=True)
+class NodeSection:
+    name: str
+    domain_id: int
+    output: str
+    command_hz: int
+    command_topic: str
+    twist_topic: str
+    twist_frame: str
+    image_topic: str
+    compressed: bool
+    camera_info_topic: str
+    camera_info: str
+    joint_states_topic: str
+    joint_names: str
+    status_topic: str
+    state_topic: str
+    enable_topic: str
+    image_qos: str
+    command_qos: str
+    image_timeout_s: float
+    joint_timeout_s: float
+    max_image_age_s: float
+    brake_decel: float
+    enabled: bool
+    status_hz: float
+    sim_joint_hz: float
+
+
+@dataclass(frozen=True)
 class ObserverSection:
     alpha: float
     h_mode: str
@@ -797,7 +893,8 @@ def _thawed(v: Any) -> Any:
 _SECTIONS: dict[str, type] = {"run": RunSection, "robot": RobotSection, "scene": SceneSection,
                               "sensing": SensingSection, "gains": GainsSection,
                               "active": ActiveSection, "switching": SwitchingSection,
-                              "control": ControlSection, "observer": ObserverSection}
+                              "control": ControlSection, "observer": ObserverSection,
+                              "node": NodeSection}
 
 
 @dataclass(frozen=True)
@@ -813,6 +910,7 @@ class Config:
     switching: SwitchingSection
     control: ControlSection
     observer: ObserverSection
+    node: NodeSection
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         """The nested mapping (the file format)."""
