@@ -79,7 +79,8 @@ class NodeStats:
     ticks: int = 0
     late_max_s: float = 0.0
     commands: int = 0
-    frames: int = 0
+    images: int = 0  # images taken from DDS
+    frames: int = 0  # images tracked and handed to the loop
     frames_dropped: int = 0
     rejected: int = 0
 
@@ -97,12 +98,14 @@ class ServoNode:
 
     ``cfg``: a resolved configuration (``node.*`` and the run's robot, target, gains).
     ``log``: where stops and rejected messages are written (one line each; stderr).
-    ``latency_probe``: ``f(recv_wall, publish_wall)`` called for the first command published
-    after each frame (the benchmark's image -> command latency).
+    ``latency_probe``: ``f(recv_wall, computed_wall, publish_wall)`` called at the first
+    command published after each frame: when the image was received, when the loop tick
+    that used it ended (its command computed), when that command was published (the
+    benchmark's image -> command latency). ``tick_probe``: ``f(late_s)`` every tick.
     """
 
     def __init__(self, cfg: CfgLike, log: Callable[[str], None] | None = None,
-                 latency_probe: Callable[[float, float], None] | None = None,
+                 latency_probe: Callable[[float, float, float], None] | None = None,
                  tick_probe: Callable[[float], None] | None = None) -> None:
         from ..sim.engines.setup import make_loop
         from ..sim.scene import build_scene, intrinsics_of, lens_of
@@ -118,9 +121,6 @@ class ServoNode:
         self.scene = build_scene(cfg)
         self.robot = self.scene.robot
         self._make_loop = lambda: make_loop(cfg, self.scene)
-        self._warm_up()
-        self.loop = self._make_loop()
-        self._loop_started = False
         self.twist = self.nd.output == "twist"
         self.n = int(self.robot.n_dof)
         self.N = int(self.scene.s_star.shape[0])
@@ -154,6 +154,9 @@ class ServoNode:
         self.margin = float(cfg.sensing.margin_px)
         self.tags = cfg.scene.target == "apriltag"
         self.tracker = self._new_tracker()
+        self._warm_up()
+        self.loop = self._make_loop()
+        self._loop_started = False
         # state shared between the threads (single writers; reads of a reference are atomic)
         self.enabled = bool(self.nd.enabled)
         self.fault: str | None = None
@@ -176,7 +179,7 @@ class ServoNode:
         self._threads: list[threading.Thread] = []
         self._reported: set[str] = set()
         self.bus: Bus | None = None
-        self._pending_latency: float | None = None
+        self._pending_latency: tuple[float, float] | None = None
 
     # ------------------------------------------------------------------ setup
     def _warm_up(self) -> None:
@@ -190,6 +193,26 @@ class ServoNode:
         loop.tick(1e-3, None, q0, np.zeros(nd), reuse=True)
         loop.tick(2e-3, sc.s_star, q0, np.zeros(nd), meas_delay=1e-3, reuse=True)
         self.robot.camera_pose(q0)
+        # the tracker's first call imports and compiles too (OpenCV, SciPy's assignment)
+        import cv2
+
+        from ..sim.scene import intrinsics_of
+
+        K = intrinsics_of(self.cfg)
+        s, _, _ = sc.features(self.robot.camera_pose(q0))
+        uv = K.normalized_to_pixel(s)
+        img = np.full((K.height, K.width), 200, np.uint8)
+        for u, v in uv:
+            cv2.circle(img, (int(u), int(v)), 8, 30, -1)
+        tr = self._new_tracker()
+        try:
+            if self.tags:
+                tr.detect(img)
+            else:
+                tr.initialize(img, uv)
+                tr.track(img)
+        except (ValueError, RuntimeError):
+            pass  # a target drawn off the image: only the warm-up is lost
 
     def _new_tracker(self) -> Any:
         if self.tags:
@@ -318,7 +341,7 @@ class ServoNode:
                 self._initialized = False
                 self._reinit.set()
                 self._running_since_m = now
-                self._img_m = self._q_m = -math.inf
+                self._img_m = -math.inf
                 self.log("enabled: tracking and servoing")
             elif not m.data and self.enabled:
                 self._set_fault("disabled on ~/enable")
@@ -346,8 +369,6 @@ class ServoNode:
         if self._img_fault is not None:
             reason, self._img_fault = self._img_fault, None
             self._set_fault(reason)
-        if frame is not None:
-            self._img_m = frame.recv_m
         running = self.enabled and self.fault is None
         if running and now - self._running_since_m > 0.0:
             started = self._initialized
@@ -369,7 +390,7 @@ class ServoNode:
         if send:
             self._publish(cmd, wall)
             if self._pending_latency is not None and self.latency_probe is not None:
-                self.latency_probe(self._pending_latency, time.time())
+                self.latency_probe(*self._pending_latency, time.time())
             self._pending_latency = None
             self.stats.commands += 1
 
@@ -405,12 +426,13 @@ class ServoNode:
         if frame is not None:
             s = frame.s
             delay = min(max(0.0, wall - frame.stamp), self.nd.max_image_age_s)
-            self._pending_latency = frame.recv_wall
         try:
             out = loop.tick(t, s, q, qd, meas_delay=delay, reuse=True)
         except (ValueError, NumericalFault, FloatingPointError, np.linalg.LinAlgError) as exc:
             self._set_fault(f"numerical fault: {exc}")
             return self.ramp.command(now)
+        if frame is not None:
+            self._pending_latency = (frame.recv_wall, time.time())
         self._chi_keep = out.chi_hat.copy()
         self._out_diag = out.diag_vector
         cmd = clip_to_limits(np.array(out.q_dot_cmd), self.v_max)
@@ -449,6 +471,7 @@ class ServoNode:
             got = self._img_rd.take(N=10)
             if not got:
                 continue
+            self.stats.images += len(got)
             self.stats.frames_dropped += len(got) - 1
             try:
                 self._on_image(got[-1])
@@ -490,6 +513,7 @@ class ServoNode:
         except ValueError as exc:
             self._reject(topic, str(exc))
             return
+        self._img_m = recv_m  # a valid image arrived (what the image timeout watches)
         K = self.K
         if K is None:
             return  # no camera_info yet
@@ -639,7 +663,8 @@ class ServoNode:
                   M.KeyValue("lambda", f"{sv[3]:.6g}"), M.KeyValue("sigma2", f"{sv[4]:.6g}"),
                   M.KeyValue("depths_m", ", ".join(f"{z:.4f}" for z in sv[8:])),
                   M.KeyValue("tracker", "tracking" if self._initialized else "searching"),
-                  M.KeyValue("frames", str(st.frames)),
+                  M.KeyValue("ticks", str(st.ticks)),
+                  M.KeyValue("images", str(st.images)), M.KeyValue("frames", str(st.frames)),
                   M.KeyValue("frames_dropped", str(st.frames_dropped)),
                   M.KeyValue("rejected", str(st.rejected)),
                   M.KeyValue("last_rejected", self.last_reject),

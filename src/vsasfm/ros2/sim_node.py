@@ -108,6 +108,7 @@ class SimNode:
         self._q = np.asarray(self.plant.q, dtype=np.float64).copy()
         self._cmd = np.zeros(self.n)
         self._stop = threading.Event()
+        self._go = threading.Event()
         self._threads: list[threading.Thread] = []
         self.t0 = 0.0
         self.frames = 0
@@ -131,11 +132,19 @@ class SimNode:
             self._cmd_rd = bus.reader(nd.twist_topic, M.TwistStamped, nd.command_qos)
         else:
             self._cmd_rd = bus.reader(nd.command_topic, M.Float64MultiArray, nd.command_qos)
+        self._ready = threading.Event()
+        cam = threading.Thread(target=self._camera_loop, name="vsasfm-sim-camera", daemon=True)
+        cam.start()
+        self._threads.append(cam)
+        if not self._ready.wait(120.0):  # the renderer is up and warm before the clock starts
+            self._stop.set()
+            raise RuntimeError("sim-node: the renderer did not start within 120 s")
+        sys.setswitchinterval(5e-4)  # the camera thread is not kept waiting for the GIL
         self.t0 = time.monotonic()
-        for name, fn in (("plant", self._plant_loop), ("camera", self._camera_loop)):
-            th = threading.Thread(target=fn, name=f"vsasfm-sim-{name}", daemon=True)
-            th.start()
-            self._threads.append(th)
+        self._go.set()
+        th = threading.Thread(target=self._plant_loop, name="vsasfm-sim-plant", daemon=True)
+        th.start()
+        self._threads.append(th)
         self.log(f"up: domain {nd.domain_id}, {self.robot.name} ({self.cfg.robot.plant} plant), "
                  f"camera {self.K.width}x{self.K.height} at {self.fps:g} fps on "
                  f"{nd.image_topic}, joint_states at {nd.sim_joint_hz:g} Hz")
@@ -201,19 +210,27 @@ class SimNode:
             self.plant.command(v)
             self.commands += 1
 
+    #: the plant's integration rate (Hz): it integrates over the measured elapsed time, so a
+    #: late step only samples the held command later
+    PLANT_HZ = 250.0
+
     def _plant_loop(self) -> None:
-        dt = 1.0 / 500.0
-        js_every = max(1, int(round(500.0 / self.nd.sim_joint_hz)))
+        dt = 1.0 / self.PLANT_HZ
+        js_every = max(1, int(round(self.PLANT_HZ / self.nd.sim_joint_hz)))
         k = 0
         last = time.monotonic()
+        t0 = self.t0
         while not self._stop.is_set():
-            deadline = self.t0 + k * dt
+            deadline = t0 + k * dt
             now = time.monotonic()
             if now < deadline:
                 time.sleep(deadline - now)
                 now = time.monotonic()
+            else:  # behind: skip the missed slots (never a busy catch-up holding the GIL)
+                k = int((now - t0) / dt)
+                time.sleep(1e-4)
             self._take_commands()
-            step = min(now - last, 0.05)
+            step = min(now - last, 1.0)  # the elapsed time (a stall: the robot moved on)
             last = now
             if step > 0:
                 q = np.asarray(self.plant.step(step), dtype=np.float64)
@@ -223,8 +240,6 @@ class SimNode:
             if k % js_every == 0 and self._fault("joints", t) is None:
                 self._publish_joints(t)
             k += 1
-            if now - deadline > 0.05:  # suspended: re-anchor
-                self.t0, k = now, 0
 
     def _publish_joints(self, t: float) -> None:
         q = self.q
@@ -257,6 +272,10 @@ class SimNode:
         self.sensor = self._make_sensor()
         self.renderer = self.sensor.renderer
         try:
+            for _ in range(3):  # the first renders of a context are slow
+                self.renderer.render(self.robot.camera_pose(self.q))
+            self._ready.set()
+            self._go.wait()
             self._frames()
         finally:
             self.sensor.close()

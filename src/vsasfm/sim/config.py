@@ -366,7 +366,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
                            *_choice("sensor_data", "reliable")),
         "image_timeout_s": Key(float, 0.25, "no image for this long: safety stop",
                                *_range(0.001, 60.0)),
-        "joint_timeout_s": Key(float, 0.1, "no joint state for this long: safety stop "
+        "joint_timeout_s": Key(float, 0.2, "no joint state for this long: safety stop "
                                "(output = 'joints')", *_range(0.001, 60.0)),
         "max_image_age_s": Key(float, 0.5, "an image whose stamp is older than this (or in "
                                "the future by more than it) on arrival: safety stop",
@@ -378,8 +378,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                        allowed="true or false"),
         "status_hz": Key(float, 10.0, "rate of status_topic and state_topic (Hz)",
                          *_range(0.1, 100.0)),
-        "sim_joint_hz": Key(float, 250.0, "vsasfm sim-node: rate of joint_states (Hz)",
-                            *_range(1.0, 1000.0)),
+        "sim_joint_hz": Key(float, 125.0, "vsasfm sim-node: rate of joint_states (Hz)",
+                            *_range(1.0, 250.0)),
     },
 }
 

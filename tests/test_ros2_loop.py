@@ -1,0 +1,183 @@
+"""``vsasfm node`` + ``vsasfm sim-node`` in real time over DDS on the loopback interface.
+
+Each test starts the two commands as processes on a DDS domain of its own (random per run:
+other test runs on this machine do not cross-talk) with ``CYCLONEDDS_URI`` restricted to
+``lo``, 127.0.0.1, multicast off, and watches the node's ``~/state``, ``~/status`` and
+commands from the test process (:class:`vsasfm.ros2.watch.NodeWatch`).
+
+- case 1 converges (nu below 2 % of nu(0) within 20 s of the servo's start), with dots and
+  with an AprilTag (the run ends as soon as the criterion is met);
+- the stops, in one run: the sim-node's images stop (a camera unplugged), its joint states
+  stop, an image whose stamp is not a time, a feature that leaves the image: each brings
+  the command to zero by the braking ramp (within the acceleration limits, reaching zero
+  within one command period of the ramp's end), the reason is published, and ``~/enable``
+  resumes; a joint state with a joint missing, an image with too few bytes and a publisher
+  of the wrong type on the joint states topic are ignored and reported.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("cyclonedds")
+
+from vsasfm.ros2.dds import LOOPBACK_URI  # noqa: E402
+
+os.environ["CYCLONEDDS_URI"] = LOOPBACK_URI  # this process's participants: loopback only
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+#: the processes import and warm up their kernels first (a minute on a loaded machine)
+STARTUP_S = 240.0
+CMD_PERIOD = 0.01
+A_MAX = np.array([1.0, 1.0, 1.0, 2.0, 2.0, 2.0])  # the gantry's acceleration limits
+#: timeouts above the defaults (0.25 s, 0.2 s): the machine running CI is shared and loaded;
+#: a stall longer than them would be a (correct) stop, and a failed test
+TIMEOUTS = ["node.image_timeout_s=0.5", "node.joint_timeout_s=0.4"]
+
+
+def _domain() -> int:
+    return random.Random(os.getpid() ^ time.time_ns()).randrange(20, 230)
+
+
+def _spawn(cmd: str, sets: list[str], log: Path, extra: list[str] | None = None
+           ) -> subprocess.Popen:
+    env = dict(os.environ, CYCLONEDDS_URI=LOOPBACK_URI,
+               PYTHONPATH=os.pathsep.join([str(SRC), os.environ.get("PYTHONPATH", "")]),
+               MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    args = [sys.executable, "-m", "vsasfm.cli", cmd, "--scenario", "default"]
+    for s in sets:
+        args += ["--set", s]
+    args += extra or []
+    return subprocess.Popen(args, env=env, stdout=open(log, "w"), stderr=subprocess.STDOUT)
+
+
+def _stop(*procs: subprocess.Popen) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    for p in procs:
+        try:
+            p.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+
+
+def _watch(domain: int):
+    from vsasfm.ros2.watch import NodeWatch
+
+    return NodeWatch(domain)
+
+
+def _start_pair(tmp_path: Path, sets: list[str], faults: list[str] | None = None):
+    """The node first (its status topic shows it is up), then the sim-node."""
+    w = _watch(int(sets[0].split("=")[1]))
+    node = _spawn("node", sets, tmp_path / "node.log")
+    assert w.wait_for(lambda: bool(w.rec.status), STARTUP_S), \
+        (tmp_path / "node.log").read_text()[-2000:]
+    extra = [a for f in (faults or []) for a in ("--fault", f)]
+    sim = _spawn("sim-node", sets, tmp_path / "sim.log", extra)
+    return w, node, sim
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("target", ["dots", "apriltag"])
+def test_case1_converges_over_dds(target, tmp_path):
+    sets = [f"node.domain_id={_domain()}", 'sensing.mode="image"'] + TIMEOUTS
+    if target == "apriltag":
+        sets.append('scene.target="apriltag"')
+    w, node, sim = _start_pair(tmp_path, sets)
+    try:
+        assert w.wait_for(w.servoing, STARTUP_S), (tmp_path / "sim.log").read_text()[-2000:]
+        t0 = time.time()
+        nu0 = w.last_state()[1]
+        ok = w.wait_for(lambda: w.last_state()[1] < 0.02 * nu0 or not w.servoing(), 20.0,
+                        poll=0.1)
+        st = w.last_state()
+        elapsed = time.time() - t0
+    finally:
+        _stop(node, sim)
+        w.close()
+    log = (tmp_path / "node.log").read_text()
+    assert "safety stop" not in log, log[-2000:]
+    assert ok and st[1] < 0.02 * nu0, (f"nu {st[1]:.4g} vs nu0 {nu0:.4g} after {elapsed:.1f} s"
+                                       f"\n{log[-2000:]}")
+    assert np.all(np.isfinite(st[8:])) and np.all(np.array(st[8:]) > 0)  # depth estimates
+
+
+def _check_stop(w, reason: str, t_from: float, timeout: float = 3.0) -> dict:
+    """Wait for a stop whose status message contains ``reason``; check the braking ramp."""
+    assert w.wait_for(lambda: reason in w.status_message(), timeout), \
+        f"expected a stop '{reason}', status: {w.status_message()!r}"
+    st = [s for _, s in w.rec.state if s[6] == 1.0 and s[7] >= t_from]
+    assert st, "no stopped state published"
+    fw = st[0][7]  # the wall time the stop was detected
+    assert w.wait_for(lambda: any(t > fw + 0.05 and all(c == 0.0 for c in cmd)
+                                  for t, cmd in w.rec.commands), 3.0)
+    before = [np.array(c) for t, c in w.rec.commands if t <= fw]
+    after = [(t, np.array(c)) for t, c in w.rec.commands if t > fw]
+    v0 = before[-1] if before else np.zeros(6)
+    T = float(np.max(np.abs(v0) / A_MAX))  # the ramp within the acceleration limits
+    t_zero = next(t for t, c in after if not np.any(c))
+    norms = [float(np.linalg.norm(c)) for _, c in after]
+    assert all(b <= a + 1e-12 for a, b in zip(norms, norms[1:])), norms  # only decreasing
+    assert norms[0] <= 1.05 * np.linalg.norm(v0) + 1e-6  # v0: the last one received
+    # zero within one command period of the ramp's end (+ the delivery on a loaded machine)
+    assert t_zero - fw <= T + CMD_PERIOD + 0.1, (t_zero - fw, T)
+    # a ramp, not a jump: the deceleration never exceeded the limits
+    cs = [v0] + [c for _, c in after if np.any(c)]
+    if len(cs) > 1:
+        steps = np.abs(np.diff(np.array(cs), axis=0))
+        assert np.all(steps <= A_MAX * 3 * CMD_PERIOD + 1e-9)
+    return {"reason": reason, "ramp_s": T, "zero_after_s": t_zero - fw}
+
+
+@pytest.mark.slow
+def test_safety_stops_and_resume(tmp_path):
+    sets = [f"node.domain_id={_domain()}", 'sensing.mode="image"'] + TIMEOUTS
+    faults = ["images:3:1.5", "joints:7:1.0", "badsize:9", "wrongtype:9", "stamp:10.5",
+              "leave:13.5"]
+    w, node, sim = _start_pair(tmp_path, sets, faults)
+    out = []
+    try:
+        assert w.wait_for(lambda: bool(w.rec.camera_info), STARTUP_S)
+        t_sim = w.rec.camera_info[0][1]  # the sim-node's clock: its first frame's stamp
+
+        def at(t: float) -> None:  # wait until the sim-node's time t
+            time.sleep(max(0.0, t_sim + t - time.time()))
+
+        assert w.wait_for(w.servoing, 10.0)
+        out.append(_check_stop(w, "no image", t_sim + 3.0))
+        at(4.8)
+        w.enable()
+        assert w.wait_for(w.servoing, 3.0), w.status_message()
+        out.append(_check_stop(w, "no joint state", t_sim + 7.0))
+        at(8.3)
+        w.enable()
+        assert w.wait_for(w.servoing, 3.0), w.status_message()
+        out.append(_check_stop(w, "image stamp: not a valid time", t_sim + 10.5))
+        at(11.0)
+        w.enable()
+        assert w.wait_for(w.servoing, 3.0), w.status_message()
+        out.append(_check_stop(w, "feature", t_sim + 13.5, timeout=6.0))
+        rejected = int(w.status_value("rejected") or 0)
+    finally:
+        _stop(node, sim)
+        w.close()
+    log = (tmp_path / "node.log").read_text()
+    assert rejected >= 3, log[-3000:]
+    assert "ignored a message on /joint_states: name: joints ['joint6'] missing" in log
+    assert "ignored a message on /camera/image_raw: data:" in log
+    assert "a publisher of type std_msgs::msg::dds_::Float64MultiArray_" in log
+    assert log.count("safety stop") == 4, log[-3000:]
+    print(out)
+    assert all(math.isfinite(o["zero_after_s"]) for o in out)
