@@ -61,6 +61,7 @@ nav:
       - Your own target: howto/own-target.md
       - Your own robot (URDF): howto/own-robot.md
       - The estimator alone: howto/estimator.md
+      - On a ROS 2 robot (node, sim-node, track): howto/ros2.md
       - Lens distortion and calibration files: lens.md
       - Recorded sequences: sequences.md
       - Sweeps on a Dask cluster: howto/dask.md

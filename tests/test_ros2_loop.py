@@ -114,11 +114,14 @@ def test_case1_converges_over_dds(target, tmp_path):
     assert np.all(np.isfinite(st[8:])) and np.all(np.array(st[8:]) > 0)  # depth estimates
 
 
-def _check_stop(w, reason: str, t_from: float, timeout: float = 3.0) -> dict:
-    """Wait for a stop whose status message contains ``reason``; check the braking ramp."""
+def _check_stop(w, reason: str, t_from: float, after: float, timeout: float = 3.0) -> dict:
+    """Wait for a stop whose status message contains ``reason`` (the fault starts about
+    ``t_from``; the previous stop was detected at ``after``); check the braking ramp."""
+    timeout += max(0.0, t_from - time.time())
     assert w.wait_for(lambda: reason in w.status_message(), timeout), \
         f"expected a stop '{reason}', status: {w.status_message()!r}"
-    st = [s for _, s in w.rec.state if s[6] == 1.0 and s[7] >= t_from]
+    assert w.wait_for(lambda: any(s[6] == 1.0 and s[7] > after for _, s in w.rec.state), 1.0)
+    st = [s for _, s in w.rec.state if s[6] == 1.0 and s[7] > after]
     assert st, "no stopped state published"
     fw = st[0][7]  # the wall time the stop was detected
     assert w.wait_for(lambda: any(t > fw + 0.05 and all(c == 0.0 for c in cmd)
@@ -129,7 +132,7 @@ def _check_stop(w, reason: str, t_from: float, timeout: float = 3.0) -> dict:
     T = float(np.max(np.abs(v0) / A_MAX))  # the ramp within the acceleration limits
     t_zero = next(t for t, c in after if not np.any(c))
     norms = [float(np.linalg.norm(c)) for _, c in after]
-    assert all(b <= a + 1e-12 for a, b in zip(norms, norms[1:])), norms  # only decreasing
+    assert np.all(np.diff(norms) <= 1e-12), norms  # only decreasing
     assert norms[0] <= 1.05 * np.linalg.norm(v0) + 1e-6  # v0: the last one received
     # zero within one command period of the ramp's end (+ the delivery on a loaded machine)
     assert t_zero - fw <= T + CMD_PERIOD + 0.1, (t_zero - fw, T)
@@ -138,7 +141,7 @@ def _check_stop(w, reason: str, t_from: float, timeout: float = 3.0) -> dict:
     if len(cs) > 1:
         steps = np.abs(np.diff(np.array(cs), axis=0))
         assert np.all(steps <= A_MAX * 3 * CMD_PERIOD + 1e-9)
-    return {"reason": reason, "ramp_s": T, "zero_after_s": t_zero - fw}
+    return {"reason": reason, "ramp_s": T, "zero_after_s": t_zero - fw, "fw": fw}
 
 
 @pytest.mark.slow
@@ -150,25 +153,26 @@ def test_safety_stops_and_resume(tmp_path):
     out = []
     try:
         assert w.wait_for(lambda: bool(w.rec.camera_info), STARTUP_S)
-        t_sim = w.rec.camera_info[0][1]  # the sim-node's clock: its first frame's stamp
+        # the sim-node's clock, about (its first frame seen here, discovery may delay it)
+        t_sim = w.rec.camera_info[0][1]
 
         def at(t: float) -> None:  # wait until the sim-node's time t
             time.sleep(max(0.0, t_sim + t - time.time()))
 
         assert w.wait_for(w.servoing, 10.0)
-        out.append(_check_stop(w, "no image", t_sim + 3.0))
+        out.append(_check_stop(w, "no image", t_sim + 3.0, 0.0))
         at(4.8)
         w.enable()
         assert w.wait_for(w.servoing, 3.0), w.status_message()
-        out.append(_check_stop(w, "no joint state", t_sim + 7.0))
+        out.append(_check_stop(w, "no joint state", t_sim + 7.0, out[-1]["fw"]))
         at(8.3)
         w.enable()
         assert w.wait_for(w.servoing, 3.0), w.status_message()
-        out.append(_check_stop(w, "image stamp: not a valid time", t_sim + 10.5))
+        out.append(_check_stop(w, "image stamp: not a valid time", t_sim + 10.5, out[-1]["fw"]))
         at(11.0)
         w.enable()
         assert w.wait_for(w.servoing, 3.0), w.status_message()
-        out.append(_check_stop(w, "feature", t_sim + 13.5, timeout=6.0))
+        out.append(_check_stop(w, "feature", t_sim + 13.5, out[-1]["fw"], timeout=6.0))
         rejected = int(w.status_value("rejected") or 0)
     finally:
         _stop(node, sim)

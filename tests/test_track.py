@@ -2,7 +2,7 @@
 same frames (the sequence track writes), and approach the true depths.
 
 The video is made here: the default scene's target (four dots) seen by a camera that starts
-at the scene's initial pose and translates sideways at a constant speed (known twists), drawn
+at the scene's initial pose and sweeps sideways and back (known twists), drawn
 with anti-aliased disks and encoded as MP4 (mp4v) by OpenCV."""
 
 from __future__ import annotations
@@ -19,7 +19,22 @@ from vsasfm.cli import main  # noqa: E402
 from vsasfm.sim.config import load  # noqa: E402
 
 FPS = 30.0
-V = np.array([0.06, -0.02, 0.0])  # camera-frame translation (m/s)
+N_FRAMES = 90
+A = np.array([0.2, -0.08, 0.0])  # camera-frame velocity amplitude (m/s)
+W = np.pi  # rad/s: v(t) = A cos(W t), a sideways sweep of +-A/W
+
+
+def _offset(t: float) -> np.ndarray:
+    return A * np.sin(W * t) / W  # the integral of the twist
+
+
+def _true_depths(t: float) -> np.ndarray:
+    from vsasfm.sim.scene import build_scene
+
+    sc = build_scene(load(None, []))
+    M = sc.robot.camera_pose(sc.q0)
+    M[:3, 3] += M[:3, :3] @ _offset(t)
+    return sc.features(M)[2]
 
 
 def _make_video(tmp: Path) -> tuple[Path, Path, np.ndarray]:
@@ -29,13 +44,12 @@ def _make_video(tmp: Path) -> tuple[Path, Path, np.ndarray]:
     sc = build_scene(cfg)
     K = intrinsics_of(cfg)
     wMc0 = sc.robot.camera_pose(sc.q0)
-    n_frames = 45
     vw = cv2.VideoWriter(str(tmp / "run.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), FPS,
                          (K.width, K.height))
     Z = []
-    for f in range(n_frames):
+    for f in range(N_FRAMES):
         M = wMc0.copy()
-        M[:3, 3] += wMc0[:3, :3] @ V * (f / FPS)
+        M[:3, 3] += wMc0[:3, :3] @ _offset(f / FPS)
         s, _, z = sc.features(M)
         Z.append(z)
         uv = K.normalized_to_pixel(s)
@@ -45,12 +59,12 @@ def _make_video(tmp: Path) -> tuple[Path, Path, np.ndarray]:
                        -1, lineType=cv2.LINE_AA, shift=4)
         vw.write(img)
     vw.release()
-    t = np.arange(0, int(n_frames / FPS * 1000) + 60) / 1000.0
+    t = np.arange(0, int(N_FRAMES / FPS * 1000) + 60) / 1000.0
     with open(tmp / "twists.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["t", "vx", "vy", "vz", "wx", "wy", "wz"])
         for ti in t:
-            w.writerow([repr(float(ti)), *V.tolist(), 0.0, 0.0, 0.0])
+            w.writerow([repr(float(ti)), *(A * np.cos(W * ti)).tolist(), 0.0, 0.0, 0.0])
     return tmp / "run.mp4", tmp / "twists.csv", np.array(Z)
 
 
@@ -63,19 +77,19 @@ def test_track_video_gives_the_estimates_of_estimate(tmp_path, capsys):
     out = tmp_path / "tracked"
     assert main(["track", "--scenario", "default", "--video", str(video), "--twists", str(tw),
                  "--every", "5", "--out", str(out)]) == 0
-    assert "45 frames tracked" in capsys.readouterr().out
+    assert f"{N_FRAMES} frames tracked" in capsys.readouterr().out
     for f in ("sequence.toml", "images.csv", "calibration.yaml", "target.toml", "twists.csv",
               "estimates.csv", "summary.json", "tracked.mp4"):
         assert (out / f).is_file(), f
-    assert len(list((out / "images").glob("*.png"))) == 45
+    assert len(list((out / "images").glob("*.png"))) == N_FRAMES
     est = tmp_path / "est"
     assert main(["estimate", str(out), "--every", "5", "--out", str(est)]) == 0
     live, replay = _csv(out / "estimates.csv"), _csv(est / "estimates.csv")
     assert live.shape == replay.shape and live.shape[0] > 100
     np.testing.assert_allclose(live, replay, rtol=1e-9, atol=0)  # the same estimates
     z_end = live[-1, 1:5]
-    t_last = (45 - 1) / FPS
-    np.testing.assert_allclose(z_end, Z[-1], rtol=0.05)  # and close to the truth
+    t_last = (N_FRAMES - 1) / FPS
+    np.testing.assert_allclose(z_end, _true_depths(live[-1, 0]), rtol=0.03)  # near the truth
     assert live[-1, 0] >= t_last
     # a second run into the same folder replaces track's own files
     assert main(["track", "--scenario", "default", "--video", str(video), "--max-frames",

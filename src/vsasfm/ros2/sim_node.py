@@ -12,10 +12,10 @@ real robot, nothing changes but the topic names.
 
 Faults to rehearse the node's stops (``--fault KIND:START[:DURATION]``, seconds from the
 start): ``images`` (no images: a camera unplugged), ``joints`` (no joint states), ``stamp``
-(one image whose stamp is not a time), ``leave`` (the target slides sideways until a
-feature leaves the image), ``badsize`` (one joint state with a missing joint and one image
-whose data is too short), ``wrongtype`` (a publisher of another type on the joint states
-topic).
+(one image whose stamp is not a time), ``leave`` (the target slides sideways at 1.5 m/s,
+faster than the servo follows, until a feature leaves the image), ``badsize`` (one joint
+state with a missing joint and one image whose data is too short), ``wrongtype`` (a
+publisher of another type on the joint states topic).
 
 A command of the wrong size or with a non-finite value is ignored and reported (stderr).
 """
@@ -300,9 +300,9 @@ class SimNode:
             t = time.monotonic() - self.t0
             stamp = time.time()
             lv = self._fault("leave", t)
-            if lv is not None:  # the target slides along the world x axis at 0.2 m/s
+            if lv is not None:  # the target slides along the world x axis at 1.5 m/s
                 wMo = wMo0.copy()
-                wMo[0, 3] += 0.2 * (t - lv.start)
+                wMo[0, 3] += 1.5 * (t - lv.start)
                 self.renderer.set_target_pose(wMo)
             img = self.renderer.render(self.robot.camera_pose(self.q))
             f += 1
