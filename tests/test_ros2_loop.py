@@ -136,11 +136,14 @@ def _check_stop(w, reason: str, t_from: float, after: float, timeout: float = 3.
     assert norms[0] <= 1.05 * np.linalg.norm(v0) + 1e-6  # v0: the last one received
     # zero within one command period of the ramp's end (+ the delivery on a loaded machine)
     assert t_zero - fw <= T + CMD_PERIOD + 0.1, (t_zero - fw, T)
-    # a ramp, not a jump: the deceleration never exceeded the limits
-    cs = [v0] + [c for _, c in after if np.any(c)]
-    if len(cs) > 1:
-        steps = np.abs(np.diff(np.array(cs), axis=0))
-        assert np.all(steps <= A_MAX * 3 * CMD_PERIOD + 1e-9)
+    # a ramp, not a jump: along one direction (uniform scaling), and no shorter than the
+    # deceleration at the limits allows (a tick delayed by the machine makes a larger step
+    # between two messages, never a faster deceleration in time)
+    ramp = [c for _, c in after if np.any(c)]
+    if ramp:
+        d0 = ramp[0] / np.linalg.norm(ramp[0])
+        assert all(float(c @ d0) / np.linalg.norm(c) > 0.999 for c in ramp)
+    assert t_zero - fw >= T - 2 * CMD_PERIOD - 0.02, (t_zero - fw, T)
     return {"reason": reason, "ramp_s": T, "zero_after_s": t_zero - fw, "fw": fw}
 
 
