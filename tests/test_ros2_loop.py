@@ -43,6 +43,10 @@ A_MAX = np.array([1.0, 1.0, 1.0, 2.0, 2.0, 2.0])  # the gantry's acceleration li
 #: timeouts above the defaults (0.25 s, 0.2 s): the machine running CI is shared and loaded;
 #: a stall longer than them would be a (correct) stop, and a failed test
 TIMEOUTS = ["node.image_timeout_s=0.5", "node.joint_timeout_s=0.4"]
+#: a 320x240 camera with the same field of view as the default 640x480 one (the same
+#: normalized features, the same servo): a quarter of the rendering and tracking work
+SMALL = ["sensing.width=320", "sensing.height=240", "sensing.px=300", "sensing.py=300",
+         "sensing.u0=159.5", "sensing.v0=119.5"]
 
 
 def _domain() -> int:
@@ -92,7 +96,7 @@ def _start_pair(tmp_path: Path, sets: list[str], faults: list[str] | None = None
 @pytest.mark.slow
 @pytest.mark.parametrize("target", ["dots", "apriltag"])
 def test_case1_converges_over_dds(target, tmp_path):
-    sets = [f"node.domain_id={_domain()}", 'sensing.mode="image"'] + TIMEOUTS
+    sets = [f"node.domain_id={_domain()}", 'sensing.mode="image"'] + TIMEOUTS + SMALL
     if target == "apriltag":
         sets.append('scene.target="apriltag"')
     w, node, sim = _start_pair(tmp_path, sets)
@@ -102,6 +106,7 @@ def test_case1_converges_over_dds(target, tmp_path):
         nu0 = w.last_state()[1]
         ok = w.wait_for(lambda: w.last_state()[1] < 0.02 * nu0 or not w.servoing(), 20.0,
                         poll=0.1)
+        ticks = w.status_value("ticks")
         st = w.last_state()
         elapsed = time.time() - t0
     finally:
@@ -110,7 +115,7 @@ def test_case1_converges_over_dds(target, tmp_path):
     log = (tmp_path / "node.log").read_text()
     assert "safety stop" not in log, log[-2000:]
     assert ok and st[1] < 0.02 * nu0, (f"nu {st[1]:.4g} vs nu0 {nu0:.4g} after {elapsed:.1f} s"
-                                       f"\n{log[-2000:]}")
+                                       f" ({ticks} ticks)\n{log[-2000:]}")
     assert np.all(np.isfinite(st[8:])) and np.all(np.array(st[8:]) > 0)  # depth estimates
 
 
@@ -149,7 +154,7 @@ def _check_stop(w, reason: str, t_from: float, after: float, timeout: float = 3.
 
 @pytest.mark.slow
 def test_safety_stops_and_resume(tmp_path):
-    sets = [f"node.domain_id={_domain()}", 'sensing.mode="image"'] + TIMEOUTS
+    sets = [f"node.domain_id={_domain()}", 'sensing.mode="image"'] + TIMEOUTS + SMALL
     faults = ["images:3:1.5", "joints:7:1.0", "badsize:9", "wrongtype:9", "stamp:10.5",
               "leave:13.5"]
     w, node, sim = _start_pair(tmp_path, sets, faults)

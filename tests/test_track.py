@@ -104,7 +104,7 @@ def test_track_errors_are_one_line(tmp_path, capsys):
     assert main(["track", "--scenario", "default", "--camera", "57",
                  "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err and "--camera: camera 57 cannot be opened" in err[-1]
+    assert len(err) == 1 and "--camera: camera 57 cannot be opened" in err[0]
     (tmp_path / "mine").mkdir()
     (tmp_path / "mine" / "notes.txt").write_text("a user's file")
     video = tmp_path / "v.mp4"

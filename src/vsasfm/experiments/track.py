@@ -227,7 +227,12 @@ def track(cfg: CfgLike, out: Path, video: Path | None = None, camera: int | None
         K.distort_points_into(np.ascontiguousarray(s0), dist, sd)
         s0 = sd
     uv_expected = Ki.normalized_to_pixel(s0)
-    cap = cv2.VideoCapture(str(video) if video is not None else int(camera))  # type: ignore[arg-type]
+    level = cv2.utils.logging.getLogLevel()
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)  # our one line instead
+    try:
+        cap = cv2.VideoCapture(str(video) if video is not None else int(camera))  # type: ignore[arg-type]
+    finally:
+        cv2.utils.logging.setLogLevel(level)
     if not cap.isOpened():
         what = f"--video: {video}: cannot be read by OpenCV" if video is not None else \
             f"--camera: camera {camera} cannot be opened"
