@@ -468,7 +468,9 @@ class ServoNode:
                                 | InstanceState.Any))
         while not self._stop.is_set():
             ws.wait(duration(milliseconds=50))
-            got = self._img_rd.take(N=10)
+            # samples that only say a writer left (InvalidSample, no data) are skipped
+            got = [m for m in self._img_rd.take(N=10)
+                   if isinstance(m, (M.Image, M.CompressedImage))]
             if not got:
                 continue
             self.stats.images += len(got)
@@ -607,7 +609,8 @@ class ServoNode:
         n_watch = 0
         while not self._stop.wait(period):
             if self.nd.camera_info == "topic":
-                for m in self._info_rd.take(N=5)[-1:]:
+                infos = [m for m in self._info_rd.take(N=5) if isinstance(m, M.CameraInfo)]
+                for m in infos[-1:]:
                     self._on_camera_info(m)
             n_watch += 1
             if n_watch % max(1, int(self.nd.status_hz)) == 1:

@@ -48,13 +48,17 @@ class NodeWatch:
         while not self._stop.wait(0.002):
             now = time.time()
             for m in self._rd["commands"].take(N=100):
-                r.commands.append((now, list(m.data)))
+                if isinstance(m, M.Float64MultiArray):
+                    r.commands.append((now, list(m.data)))
             for m in self._rd["state"].take(N=100):
-                r.state.append((now, list(m.data)))
+                if isinstance(m, M.Float64MultiArray):
+                    r.state.append((now, list(m.data)))
             for m in self._rd["status"].take(N=100):
-                r.status.append((now, m))
+                if isinstance(m, M.DiagnosticArray):
+                    r.status.append((now, m))
             for m in self._rd["camera_info"].take(N=100):
-                r.camera_info.append((now, M.time_of(m.header.stamp)))
+                if isinstance(m, M.CameraInfo):
+                    r.camera_info.append((now, M.time_of(m.header.stamp)))
 
     def enable(self, on: bool = True) -> None:
         self._en.write(M.Bool(data=on))
