@@ -85,7 +85,9 @@ def main() -> int:
     from vsasfm.sim.config import load
 
     domain = random.Random(time.time_ns()).randrange(20, 230)
-    sets = [f"node.domain_id={domain}", 'sensing.mode="image"', "run.duration_s=1000"]
+    # timeouts of 1 s: a stall of the shared machine must not stop the node mid-measurement
+    sets = [f"node.domain_id={domain}", 'sensing.mode="image"', "run.duration_s=1000",
+            "node.image_timeout_s=1.0", "node.joint_timeout_s=1.0"]
     cfg = load(None, sets)
     load0 = os.getloadavg()
     base = baseline(a.seconds)
@@ -120,12 +122,14 @@ def main() -> int:
             return 1
         time.sleep(0.5)
         c0, f0 = node.stats.commands, node.stats.frames
+        b0, k0 = node.stats.busy_s, node.stats.ticks
         t0 = time.monotonic()
         rec["on"] = True
         time.sleep(a.seconds)
         rec["on"] = False
         el = time.monotonic() - t0
         n_cmd, n_frames = node.stats.commands - c0, node.stats.frames - f0
+        cost_us = (node.stats.busy_s - b0) / max(1, node.stats.ticks - k0) * 1e6
         stopped = node.fault
     finally:
         node.stop()
@@ -141,7 +145,7 @@ def main() -> int:
         "latency_to_command_computed": _pct(lat_c),
         "latency_to_command_published": _pct(lat_p),
         "tick_lateness": ticks, "ticks_over_2ms": int(np.count_nonzero(np.asarray(late) > 2e-3)),
-        "ticks_per_s": len(late) / el,
+        "ticks_per_s": len(late) / el, "tick_cost_mean_us": cost_us,
         "command_rate_hz": n_cmd / el,
         "command_rate_error": abs(n_cmd / el - cfg["node"]["command_hz"])
         / cfg["node"]["command_hz"],
@@ -160,7 +164,7 @@ def main() -> int:
           f"max {lp['max_ms']:.2f} ms   (includes the wait for the 100 Hz slot)")
     print(f"1 kHz tick lateness       : p50 {ticks['p50_ms']:.3f}  p99 {ticks['p99_ms']:.3f}  "
           f"max {ticks['max_ms']:.3f} ms, {res['ticks_over_2ms']} ticks > 2 ms of "
-          f"{ticks['n']} ({res['ticks_per_s']:.1f} ticks/s)")
+          f"{ticks['n']} ({res['ticks_per_s']:.1f} ticks/s, {cost_us:.0f} us of work per tick)")
     print(f"  baseline (bare thread)  : p50 {b['p50_ms']:.3f}  p99 {b['p99_ms']:.3f}  "
           f"max {b['max_ms']:.3f} ms")
     print(f"command rate              : {res['command_rate_hz']:.2f} Hz "

@@ -78,6 +78,8 @@ class NodeStats:
 
     ticks: int = 0
     late_max_s: float = 0.0
+    busy_s: float = 0.0  # time spent in the ticks (their work, not the sleeps)
+    cost_max_s: float = 0.0
     commands: int = 0
     images: int = 0  # images taken from DDS
     frames: int = 0  # images tracked and handed to the loop
@@ -326,14 +328,18 @@ class ServoNode:
             if self.tick_probe is not None:
                 self.tick_probe(late)
             try:
-                self._tick(now, k % self.cmd_every == 0)
+                self._tick(now, k % self.cmd_every == 0, k)
             except Exception as exc:  # noqa: BLE001  (the node stays up: a stop, reported)
                 self._set_fault(f"internal error: {type(exc).__name__}: {exc}")
+            cost = time.monotonic() - now
+            st.busy_s += cost
+            if cost > st.cost_max_s:
+                st.cost_max_s = cost
             st.ticks += 1
             k += 1
 
-    def _take_inputs(self, now: float) -> None:
-        for m in self._en_rd.take(N=10):
+    def _take_inputs(self, now: float, k: int) -> None:
+        for m in (self._en_rd.take(N=10) if k % 10 == 0 else ()):  # ~/enable at 100 Hz
             if not isinstance(m, M.Bool):
                 continue
             if m.data and not (self.enabled and self.fault is None):
@@ -362,8 +368,8 @@ class ServoNode:
             self._qd = np.where(np.isfinite(qd), qd, self._cmd)
             self._q_m = now
 
-    def _tick(self, now: float, send: bool) -> None:
-        self._take_inputs(now)
+    def _tick(self, now: float, send: bool, k: int = 0) -> None:
+        self._take_inputs(now, k)
         wall = time.time()
         frame, self._frame = self._frame, None
         if self._img_fault is not None:
@@ -380,7 +386,7 @@ class ServoNode:
                                 f"(node.joint_timeout_s = {self.nd.joint_timeout_s})")
             running = self.fault is None
         if running:
-            cmd = self._servo(now, wall, frame)
+            cmd = self._servo(now, wall, frame, send)  # the limit look-ahead per command
         elif self.fault is not None:
             cmd = self.ramp.command(now)
             self._initialized = False
@@ -394,7 +400,8 @@ class ServoNode:
             self._pending_latency = None
             self.stats.commands += 1
 
-    def _servo(self, now: float, wall: float, frame: _Frame | None) -> FloatArray:
+    def _servo(self, now: float, wall: float, frame: _Frame | None,
+               check_limits: bool = True) -> FloatArray:
         loop = self.loop
         if self.twist:
             q = self.scene.q0 if self._q is None else self._q
@@ -439,7 +446,7 @@ class ServoNode:
         if not np.all(np.isfinite(out.q_dot_cmd)):
             self._set_fault("numerical fault: non-finite command")
             return self.ramp.command(now)
-        if self.q_lo is not None and not self.twist:
+        if self.q_lo is not None and not self.twist and check_limits:
             bad = limit_ahead(q, cmd, self.decel, 2.0 * self.cmd_period, self.q_lo, self.q_hi)
             if bad:
                 self._cmd = cmd
@@ -671,7 +678,9 @@ class ServoNode:
                   M.KeyValue("frames_dropped", str(st.frames_dropped)),
                   M.KeyValue("rejected", str(st.rejected)),
                   M.KeyValue("last_rejected", self.last_reject),
-                  M.KeyValue("tick_late_max_ms", f"{st.late_max_s * 1e3:.3f}")]
+                  M.KeyValue("tick_late_max_ms", f"{st.late_max_s * 1e3:.3f}"),
+                  M.KeyValue("tick_cost_mean_us",
+                             f"{st.busy_s / max(st.ticks, 1) * 1e6:.1f}")]
         status = M.DiagnosticStatus(level=level, name=f"{self.nd.name}: servo", message=text,
                                     hardware_id=self.cfg.robot.name, values=values)
         self._status_wr.write(M.DiagnosticArray(header=M.Header(stamp=M.stamp_of(sv[0])),

@@ -237,7 +237,8 @@ class SimNode:
                 with self._lock:
                     self._q = q.copy()
             t = now - self.t0
-            if k % js_every == 0 and self._fault("joints", t) is None:
+            if (k % js_every == 0 and not self.twist  # a free camera has no joints
+                    and self._fault("joints", t) is None):
                 self._publish_joints(t)
             k += 1
 
