@@ -72,6 +72,7 @@ def _csv(p: Path) -> np.ndarray:
     return np.loadtxt(p, delimiter=",", skiprows=1)
 
 
+@pytest.mark.slow
 def test_track_video_gives_the_estimates_of_estimate(tmp_path, capsys):
     video, tw, Z = _make_video(tmp_path)
     out = tmp_path / "tracked"
