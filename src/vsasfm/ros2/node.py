@@ -13,8 +13,9 @@ Threads (the 1 kHz loop is in-process: DDS round trips from Python cost millisec
 - the *tick* thread, at ``run.control_hz``: takes the joint states and ``~/enable``, picks
   up the latest tracked frame, checks the stops, ticks the loop (between frames the loop
   predicts the features, [P] Sec. IV; a frame is moved forward over its age, the time from
-  its header stamp to the tick that uses it) and publishes the command every
-  ``control_hz / command_hz`` ticks;
+  its header stamp to the tick that uses it) and publishes the current command every
+  ``1 / command_hz`` seconds of its clock (not every N ticks: a late tick does not lower the
+  rate);
 - the *image* thread: takes the newest image (older ones queued behind it are dropped and
   counted), decodes and tracks it, converts the pixels to normalized (undistorted)
   coordinates with the camera_info intrinsics, and hands the features to the tick thread;
@@ -132,7 +133,6 @@ class ServoNode:
                               f"{self.n} joints")
         self.matcher = JointMatcher(self.names)
         self.hz = int(cfg.run.control_hz)
-        self.cmd_every = self.hz // self.nd.command_hz
         self.cmd_period = 1.0 / self.nd.command_hz
         vmax = self.robot.velocity_limits() if hasattr(self.robot, "velocity_limits") else None
         amax = (self.robot.acceleration_limits()
@@ -314,6 +314,9 @@ class ServoNode:
         t0 = time.monotonic()
         k = 0
         st = self.stats
+        # commands on their own clock (every cmd_period of wall time, not every N ticks):
+        # the rate holds when ticks are late or dropped, as long as one tick runs per period
+        next_cmd = t0
         while not self._stop.is_set():
             deadline = t0 + k * dt
             now = time.monotonic()
@@ -327,8 +330,13 @@ class ServoNode:
                 st.late_max_s = late
             if self.tick_probe is not None:
                 self.tick_probe(late)
+            send = now >= next_cmd
+            if send:
+                next_cmd += self.cmd_period
+                if next_cmd <= now:  # more than a period behind: re-anchor, no burst
+                    next_cmd = now + self.cmd_period
             try:
-                self._tick(now, k % self.cmd_every == 0, k)
+                self._tick(now, send, k)
             except Exception as exc:  # noqa: BLE001  (the node stays up: a stop, reported)
                 self._set_fault(f"internal error: {type(exc).__name__}: {exc}")
             cost = time.monotonic() - now
