@@ -15,7 +15,8 @@ Threads (the 1 kHz loop is in-process: DDS round trips from Python cost millisec
   predicts the features, [P] Sec. IV; a frame is moved forward over its age, the time from
   its header stamp to the tick that uses it) and publishes the current command every
   ``1 / command_hz`` seconds of its clock (not every N ticks: a late tick does not lower the
-  rate);
+  rate; a slot missed by up to two periods is caught up by the next tick, beyond that slots
+  are skipped rather than sent in a burst);
 - the *image* thread: takes the newest image (older ones queued behind it are dropped and
   counted), decodes and tracks it, converts the pixels to normalized (undistorted)
   coordinates with the camera_info intrinsics, and hands the features to the tick thread;
@@ -333,7 +334,7 @@ class ServoNode:
             send = now >= next_cmd
             if send:
                 next_cmd += self.cmd_period
-                if next_cmd <= now:  # more than a period behind: re-anchor, no burst
+                if next_cmd + self.cmd_period <= now:  # > 2 periods behind: skip, no burst
                     next_cmd = now + self.cmd_period
             try:
                 self._tick(now, send, k)
