@@ -49,6 +49,19 @@ SMALL = ["sensing.width=320", "sensing.height=240", "sensing.px=300", "sensing.p
          "sensing.u0=159.5", "sensing.v0=119.5"]
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _need_render_backend() -> None:
+    """The sim-node renders its camera (MuJoCo offscreen): skip without a backend, as the
+    other image tests do."""
+    pytest.importorskip("mujoco")
+    from vsasfm.vision.backend import choose_backend
+
+    try:
+        choose_backend()
+    except Exception:  # noqa: BLE001
+        pytest.skip("no offscreen OpenGL backend (see src/vsasfm/vision/README_backend.txt)")
+
+
 def _domain() -> int:
     return random.Random(os.getpid() ^ time.time_ns()).randrange(20, 230)
 
