@@ -505,11 +505,10 @@ def build_parser() -> argparse.ArgumentParser:
     pst.add_argument("--report-only", action="store_true", help="regenerate the figures and "
                      "the page from the data already in --out (no simulation)")
     pst.set_defaults(func=cmd_study)
-    from .experiments.track import add_parser as add_track  # vsasfm track (live video)
-    from .ros2.commands import add_parsers as add_ros2  # vsasfm node, vsasfm sim-node
+    from .ros2.commands import add_parsers, add_track_parser  # node, sim-node, track
 
-    add_ros2(sub, _run_config)
-    add_track(sub, _run_config)
+    add_parsers(sub, _run_config)
+    add_track_parser(sub, _run_config)
     return p
 
 

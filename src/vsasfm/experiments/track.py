@@ -42,35 +42,9 @@ from ..features.points import FloatArray
 from ..sim.config import CfgLike, to_toml, typed
 from .io import write_json, write_text_atomic
 
-__all__ = ["add_parser", "track"]
+__all__ = ["cmd_track", "track"]
 
 _WRITTEN_BY = "vsasfm track"
-
-
-def add_parser(sub: Any, config_of: Callable[[argparse.Namespace], dict[str, Any]]) -> None:
-    """Register ``vsasfm track`` on the subparsers ``sub``."""
-    p = sub.add_parser("track", help="track the target and estimate its depths live on a "
-                       "video file or a camera", description="Writes a sequence folder "
-                       "(docs/sequences.md) with the frames, tracked.mp4 (the frames with "
-                       "the tracked points and depths drawn) and, with --twists, "
-                       "estimates.csv and summary.json.")
-    p.add_argument("config", nargs="?", type=Path, help="configuration TOML file (camera, "
-                   "target, observer)")
-    p.add_argument("--scenario", default=None, help="a shipped scenario instead of a file")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a key")
-    g = p.add_mutually_exclusive_group(required=True)
-    g.add_argument("--video", type=Path, default=None, help="a video file (MP4, AVI, ...)")
-    g.add_argument("--camera", type=int, default=None, help="a camera index (OpenCV)")
-    p.add_argument("--twists", type=Path, default=None, help="the camera twists, "
-                   "t,vx,vy,vz,wx,wy,wz (camera frame, m/s, rad/s) on the video's clock")
-    p.add_argument("--frame-times", type=Path, default=None, help="a CSV whose first column "
-                   "is each frame's capture time (s), header row first")
-    p.add_argument("--max-frames", type=int, default=None, help="stop after N frames "
-                   "(a camera: default until Ctrl-C)")
-    p.add_argument("--every", type=int, default=10, help="write every N-th motion sample to "
-                   "estimates.csv (default 10)")
-    p.add_argument("--out", required=True, help="the sequence folder (new or empty)")
-    p.set_defaults(func=lambda a: cmd_track(a, config_of))
 
 
 def cmd_track(args: argparse.Namespace, config_of: Callable[[argparse.Namespace],

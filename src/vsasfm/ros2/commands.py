@@ -1,5 +1,6 @@
-"""The ``vsasfm node`` and ``vsasfm sim-node`` subcommands (argument parsing only here; the
-DDS parts are imported when a command runs, so ``vsasfm --help`` needs no ``cyclonedds``)."""
+"""The live commands' parsers: ``vsasfm node``, ``vsasfm sim-node`` and ``vsasfm track``
+(argument parsing only here; the DDS, OpenCV and numba parts are imported when a command
+runs, so ``vsasfm --help`` needs neither ``cyclonedds`` nor numba)."""
 
 from __future__ import annotations
 
@@ -89,3 +90,35 @@ def cmd_sim_node(args: argparse.Namespace, config_of: ConfigOf) -> int:
     from .sim_node import run_sim_node
 
     return run_sim_node(cfg, faults, dur)
+
+
+def add_track_parser(sub: Any, config_of: ConfigOf) -> None:
+    """Register ``vsasfm track`` (:mod:`vsasfm.experiments.track`, imported when it runs)."""
+    p = sub.add_parser("track", help="track the target and estimate its depths live on a "
+                       "video file or a camera", description="Writes a sequence folder "
+                       "(docs/sequences.md) with the frames, tracked.mp4 (the frames with "
+                       "the tracked points and depths drawn) and, with --twists, "
+                       "estimates.csv and summary.json.")
+    p.add_argument("config", nargs="?", type=Path, help="configuration TOML file (camera, "
+                   "target, observer)")
+    p.add_argument("--scenario", default=None, help="a shipped scenario instead of a file")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a key")
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--video", type=Path, default=None, help="a video file (MP4, AVI, ...)")
+    g.add_argument("--camera", type=int, default=None, help="a camera index (OpenCV)")
+    p.add_argument("--twists", type=Path, default=None, help="the camera twists, "
+                   "t,vx,vy,vz,wx,wy,wz (camera frame, m/s, rad/s) on the video's clock")
+    p.add_argument("--frame-times", type=Path, default=None, help="a CSV whose first column "
+                   "is each frame's capture time (s), header row first")
+    p.add_argument("--max-frames", type=int, default=None, help="stop after N frames "
+                   "(a camera: default until Ctrl-C)")
+    p.add_argument("--every", type=int, default=10, help="write every N-th motion sample to "
+                   "estimates.csv (default 10)")
+    p.add_argument("--out", required=True, help="the sequence folder (new or empty)")
+    p.set_defaults(func=lambda a: _cmd_track(a, config_of))
+
+
+def _cmd_track(args: argparse.Namespace, config_of: ConfigOf) -> int:
+    from ..experiments.track import cmd_track
+
+    return cmd_track(args, config_of)
