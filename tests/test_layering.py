@@ -70,6 +70,9 @@ CONTRACT: list[tuple[str, tuple[str, ...]]] = [
     # bags (ROS bags in and out) and viewer (a run as MCAP for Foxglove): over experiments.
     ("L9.11 bags", ("vsasfm.bags",)),
     ("L9.12 viewer", ("vsasfm.viewer",)),
+    # ROS 2 (`vsasfm node`, `vsasfm sim-node`): messages, DDS, the node and the simulated
+    # robot, built on the loop, the simulator's setup and the vision trackers.
+    ("L9.13 ros2", ("vsasfm.ros2",)),
     # Entry points.
     ("L10 entry points", ("vsasfm.bench", "vsasfm.cli")),
 ]

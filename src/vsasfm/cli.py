@@ -17,6 +17,9 @@
     vsasfm convert SRC DST [--storage mcap|sqlite3]   (a sequence folder <-> a ROS bag)
     vsasfm export RUN_DIR [--mcap FILE] [--rrd FILE]  (a run for Foxglove / Rerun)
     vsasfm study NAME [--out DIR] [--reduced] [--workers N] [--no-publish] [--report-only]
+    vsasfm node (CONFIG.toml | --scenario NAME) [--set ...] [--duration S]
+    vsasfm sim-node (CONFIG.toml | --scenario NAME) [--set ...] [--fault KIND:START[:DUR]]
+    vsasfm track (CONFIG.toml | --scenario NAME) (--video FILE | --camera INDEX) --out DIR
 
 Output folders: :mod:`vsasfm.outdir` (a foreign non-empty folder is refused, exit 2;
 ``--force`` replaces only vsasfm's own files). Every bad input is one line on stderr and
@@ -545,6 +548,10 @@ def build_parser() -> argparse.ArgumentParser:
     pst.add_argument("--report-only", action="store_true", help="regenerate the figures and "
                      "the page from the data already in --out (no simulation)")
     pst.set_defaults(func=cmd_study)
+    from .ros2.commands import add_parsers, add_track_parser  # node, sim-node, track
+
+    add_parsers(sub, _run_config)
+    add_track_parser(sub, _run_config)
     return p
 
 

@@ -8,8 +8,9 @@ by name; the order of the message and any extra joint do not matter.
 The robot's names: :attr:`vsasfm.robots.urdf.UrdfRobot.joint_names` (the URDF's, in the
 model's order) for a URDF arm. The gantry (:class:`vsasfm.robots.afma6.Afma6`, ViSP's
 ``vpAfma6``) is not built from a URDF and names its joints only in prose (``q = [X, Y, Z, A,
-B, C]``): vsasfm gives it the names of its own URDF of the same robot
-(``package:afma6.urdf``), :data:`AFMA6_JOINT_NAMES`, so one bag matches either model. They
+B, C]``): it carries the names of the package's URDF of the same robot
+(``package:afma6.urdf``), :data:`vsasfm.robots.afma6.AFMA6_JOINT_NAMES`, so one bag matches
+either model. They
 are what ``vsasfm record --format rosbag2`` writes and what ``vsasfm estimate BAG --robot
 gantry`` expects.
 """
@@ -20,22 +21,16 @@ from collections.abc import Sequence
 from typing import Any
 
 from ..errors import ConfigError
+from ..robots.afma6 import AFMA6_JOINT_NAMES
 
 __all__ = ["AFMA6_JOINT_NAMES", "match_joints", "robot_joint_names"]
 
-#: The gantry's joint names, in ``q`` order: the three prismatic axes ``X, Y, Z`` (m) and the
-#: three revolute wrist axes ``A, B, C`` (rad) of ViSP's ``vpAfma6``, named as in the
-#: package's URDF of the gantry (``src/vsasfm/robots/urdf/afma6.urdf``).
-AFMA6_JOINT_NAMES: tuple[str, ...] = ("joint_x", "joint_y", "joint_z", "joint_a", "joint_b",
-                                      "joint_c")
 
 
 def robot_joint_names(robot: Any) -> tuple[str, ...]:
     """The joint names of ``robot`` in its ``q`` order (:data:`AFMA6_JOINT_NAMES` for the
     gantry); a :class:`ConfigError` for a robot without joints (the free camera)."""
     names = getattr(robot, "joint_names", None)
-    if names is None and getattr(robot, "name", "") in ("afma6", "gantry"):
-        names = AFMA6_JOINT_NAMES
     if names is None:
         raise ConfigError(f"robot.name: {getattr(robot, 'name', robot)!r} has no joints to "
                           "match joint_states against (allowed: 'gantry', 'urdf' with "

@@ -96,6 +96,14 @@ def _default_qmax() -> FloatArray:
     return np.array(AFMA6_Q_MAX, dtype=np.float64)
 
 
+#: The gantry's joint names, in ``q`` order: the three prismatic axes ``X, Y, Z`` (m) and the
+#: three revolute wrist axes ``A, B, C`` (rad) of ViSP's ``vpAfma6``, named as in the
+#: package's URDF of the same robot (``package:afma6.urdf``), so that one ``JointState``
+#: stream (a bag, a ROS 2 topic) matches either model.
+AFMA6_JOINT_NAMES: tuple[str, ...] = ("joint_x", "joint_y", "joint_z", "joint_a", "joint_b",
+                                      "joint_c")
+
+
 @dataclass(frozen=True, eq=False)
 class Afma6:
     """Kinematic model of the Afma6 gantry carrying a camera (implements :class:`Robot`).
@@ -156,6 +164,7 @@ class Afma6:
     name: str = field(default="afma6", init=False)
     n_dof: int = field(default=6, init=False)
     nq: int = field(default=6, init=False)
+    joint_names: tuple[str, ...] = field(default=AFMA6_JOINT_NAMES, init=False)
     _cMe: FloatArray = field(init=False, repr=False)
     _cVe: FloatArray = field(init=False, repr=False)
     _rp: FloatArray = field(init=False, repr=False, compare=False)
