@@ -171,7 +171,6 @@ def test_joint_matching_by_name():
 
 def test_joint_names_of_the_robots():
     from vsasfm.robots import make_robot
-
     from vsasfm.robots.afma6 import AFMA6_JOINT_NAMES
 
     assert default_joint_names(make_robot("gantry")) == AFMA6_JOINT_NAMES
