@@ -161,8 +161,10 @@ class ServoLoop:
         acceleration_limits: bool = True,
         joint_limit_avoidance: JointLimitAvoidance | None = None,
     ) -> None:
+        # the smallest robot: ``name`` and ``n_dof`` (``nq`` defaults to ``n_dof``) when the
+        # caller passes J_C and J_C_dot to every tick; limits are optional
         for name in ("n_dof", "nq"):
-            v = getattr(robot, name, None)
+            v = getattr(robot, name, getattr(robot, "n_dof", None))
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"robot.{name}: must be an integer >= 1, got {v!r}")
         self.robot = robot
@@ -197,7 +199,7 @@ class ServoLoop:
             )
         self.velocity_feedback = velocity_feedback
         nd = int(robot.n_dof)
-        self._n, self._nq, self._N = nd, int(robot.nq), n
+        self._n, self._nq, self._N = nd, int(getattr(robot, "nq", nd)), n
         self._compiled = robot_kind(robot) != K.ROBOT_GIVEN
         #: optional fast hook of a robot without compiled kinematics:
         #: ``camera_kinematics_into(q, q_dot, J_C_out, J_C_dot_out)``
@@ -231,9 +233,11 @@ class ServoLoop:
 
     # ------------------------------------------------------------------ state
     def reset(
-        self, t: float, s: ArrayLike, q: ArrayLike, q_dot: ArrayLike | None = None
+        self, t: float, s: ArrayLike, q: ArrayLike, q_dot: ArrayLike | None = None,
+        J_C: ArrayLike | None = None,
     ) -> None:
-        """Start at ``t`` with the first measurement ``s``, the robot at rest or at ``q_dot``."""
+        """Start at ``t`` with the first measurement ``s``, the robot at rest or at ``q_dot``
+        (``J_C`` (6 x n): the camera Jacobian at ``q``, else the robot model's)."""
         p = np.ascontiguousarray(as_points(s, "s", self._N))
         qv = self._as_q(q)
         qd = np.zeros(self._n) if q_dot is None else self._as_qd(q_dot)
@@ -241,7 +245,12 @@ class ServoLoop:
             raise ValueError(f"q_dot: expected a finite vector of shape ({self._n},)")
         if not np.isfinite(t):
             raise ValueError(f"t: must be a finite number, got {t!r}")
-        if self._compiled:
+        if J_C is not None:
+            JC = np.ascontiguousarray(J_C, dtype=np.float64)
+            if JC.shape != (6, self._n) or not np.all(np.isfinite(JC)):
+                raise ValueError(f"J_C: expected a finite array of shape (6, {self._n}), got "
+                                 f"{JC.shape}")
+        elif self._compiled:
             JC = K.camera_jacobian(qv, self._cst[K.C_R:K.C_R + K.R_SIZE])
         else:
             JC = np.ascontiguousarray(self.robot.camera_jacobian(qv), dtype=np.float64)
@@ -341,7 +350,7 @@ class ServoLoop:
         if not self._started:
             if s_meas is None:
                 raise ValueError("s_meas: the first tick needs a measurement")
-            self.reset(t, s_meas, q, None)
+            self.reset(t, s_meas, q, None, J_C=J_C)
         N = self._N
         if s_meas is None:
             sm = self._s_none

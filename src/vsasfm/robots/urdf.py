@@ -43,16 +43,30 @@ the two passes once. The cache is a memo of a pure function (results are copies)
 lives in a mutable Pinocchio ``Data``: a :class:`UrdfRobot` is not thread-safe; give each
 thread its own.
 
-Accepted joints: revolute, continuous, prismatic (and fixed, which Pinocchio turns into
-frames). Refused with a :class:`UrdfError` (a ``ValueError``): a missing or malformed file,
-a floating or planar joint, a mimic joint (vsasfm's ``q_dot`` would no longer be the
-actuated velocities), an unknown ``camera_frame``, a non-rigid ``eMc``.
+Reading (:mod:`vsasfm.robots.urdf_xml`): only the kinematic tree counts (``<transmission>``,
+``<ros2_control>``, ``<gazebo>`` ... are dropped), a ``.xacro`` is expanded, the file's size
+and faults are checked before Pinocchio parses it (its C++ ``stderr`` is captured into the
+one-line message), the joints that do not move the camera are locked, more with
+``locked_joints``. ``q`` holds the *active* joints only (:attr:`UrdfRobot.joint_names`);
+:attr:`UrdfRobot.locked_joints` the others with their values. Refused with a
+:class:`UrdfError` (a ``ValueError``) naming the argument: see
+:mod:`~vsasfm.robots.urdf_xml`, and an unknown ``camera_frame``, a non-rigid ``eMc``, an
+active joint with ``velocity="0"`` or a bad ``acceleration_limits``.
+
+Limits by joint: position and velocity from the URDF; accelerations from
+``acceleration_limits`` (one value per active joint, or a mapping joint name -> value),
+else from the tables vsasfm knows matched by joint *name* (Franka's datasheet for
+``panda_joint1..7``), else the generic default (10 rad/s^2, 2 m/s^2);
+:attr:`UrdfRobot.acceleration_source` says which, per joint.
 """
 
 from __future__ import annotations
 
 import math
-import xml.etree.ElementTree as ET
+import os
+import sys
+import tempfile
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -60,31 +74,21 @@ from numpy.typing import ArrayLike
 
 from ..geometry import as_array
 from .base import FloatArray
+from .urdf_xml import UrdfError, kinematic_xml, plan_locks, read_urdf
 
 try:  # optional dependency: the ``robots`` extra (PyPI ``pin``)
     import pinocchio as pin
 except ImportError:  # pragma: no cover - exercised only without pinocchio
     pin = None
 
-__all__ = ["CAMERA_FRAME_NAME", "URDF_DIR", "UrdfError", "UrdfRobot", "resolve_urdf_path",
-           "shipped_urdfs"]
+__all__ = ["CAMERA_FRAME_NAME", "KNOWN_AMAX", "URDF_DIR", "UrdfError", "UrdfRobot",
+           "resolve_urdf_path", "shipped_urdfs"]
 
 #: Folder of the URDFs shipped with vsasfm (``robot.urdf = "package:NAME.urdf"``).
 URDF_DIR = Path(__file__).resolve().parent / "urdf"
 #: Name of the operational frame added for ``camera_frame @ eMc``.
 CAMERA_FRAME_NAME = "vsasfm_camera"
 _PACKAGE = "package:"
-_ACCEPTED = ("revolute", "continuous", "prismatic", "fixed")
-
-
-class UrdfError(ValueError):
-    """A URDF robot that cannot be built; ``arg`` names the constructor argument at fault
-    (``"urdf_path"``, ``"camera_frame"`` or ``"eMc"``) so the configuration layer can name
-    its own key (``robot.urdf``, ``robot.camera_frame``, ``robot.eMc``)."""
-
-    def __init__(self, arg: str, message: str) -> None:
-        super().__init__(f"{arg}: {message}")
-        self.arg = arg
 
 
 def shipped_urdfs() -> list[Path]:
@@ -109,39 +113,74 @@ def resolve_urdf_path(spec: str | Path, base_dir: str | Path | None = None) -> P
     return p
 
 
-def _check_xml(path: Path) -> None:
-    """What Pinocchio's parser would accept silently or crash on: the file, the XML, the
-    joint types and mimic tags (:class:`UrdfError` naming ``urdf_path``)."""
-    if not path.is_file():
-        raise UrdfError("urdf_path", f"no such file {str(path)!r}")
-    try:
-        root = ET.parse(path).getroot()
-    except ET.ParseError as exc:
-        raise UrdfError("urdf_path", f"{str(path)!r} is not well-formed XML ({exc})") from None
-    if root.tag != "robot":
-        raise UrdfError("urdf_path", f"{str(path)!r}: the root element is <{root.tag}>, "
-                                     "a URDF has <robot>")
-    for j in root.iter("joint"):
-        name, kind = j.get("name", "?"), j.get("type", "")
-        if kind not in _ACCEPTED:
-            raise UrdfError("urdf_path", f"{str(path)!r}: joint {name!r} has type {kind!r}; "
-                                         f"allowed: {', '.join(_ACCEPTED)} (a floating or "
-                                         "planar joint is not a joint of an arm)")
-        if j.find("mimic") is not None:
-            raise UrdfError("urdf_path", f"{str(path)!r}: joint {name!r} is a mimic joint, "
-                                         "not supported (every joint must be actuated; "
-                                         "remove the <mimic> or make the joint fixed)")
-
-
-#: Joint acceleration limits of the shipped URDFs that have published ones (rad/s^2), by
-#: file name: Franka Emika's datasheet for the Panda.
-_SHIPPED_AMAX = {"panda.urdf": (15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0)}
+#: Published joint acceleration limits (rad/s^2), by joint name: Franka Emika's datasheet
+#: for the Panda (the joint names of Franka's description and of the shipped panda.urdf).
+KNOWN_AMAX = {f"panda_joint{i + 1}": v
+              for i, v in enumerate((15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0))}
+_KNOWN_SOURCE = "Franka Emika datasheet"
 #: Generic joint acceleration limits (revolute rad/s^2, prismatic m/s^2), by "is prismatic".
 _GENERIC_AMAX = {False: 10.0, True: 2.0}
 
 
 def _is_prismatic(shortname: str) -> bool:
     return shortname.startswith("JointModelP")
+
+
+def _parse(xml: str, path: Path) -> tuple[pin.Model, str]:
+    """Pinocchio's model of a URDF text, with what its C++ parser prints on ``stderr`` (file
+    descriptor 2, redirected around the call) captured: ``(model, output)``; a
+    :class:`UrdfError` whose one line carries the parser's first words on failure."""
+    with tempfile.TemporaryFile() as tmp:
+        sys.stderr.flush()
+        saved = os.dup(2)
+        os.dup2(tmp.fileno(), 2)
+        err: Exception | None = None
+        try:
+            model = pin.buildModelFromXML(xml)
+        except Exception as exc:  # the parser's own errors (RuntimeError, ValueError, ...)
+            err = exc
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        tmp.seek(0)
+        noise = tmp.read().decode("utf-8", "replace").strip()
+    if err is not None:
+        detail = " ".join(f"{err} {noise}".split())[:300]
+        raise UrdfError("urdf_path", f"{str(path)!r}: Pinocchio cannot read it ({detail})")
+    return model, noise
+
+
+def _acceleration_limits(names: list[str], prismatic: list[bool],
+                         given: Sequence[float] | Mapping[str, float] | None
+                         ) -> tuple[FloatArray, tuple[str, ...]]:
+    """Per active joint: the given value, else the known table's (by name), else the generic
+    default; with the source of each."""
+    n = len(names)
+    vals = [KNOWN_AMAX.get(jn, _GENERIC_AMAX[pr]) for jn, pr in zip(names, prismatic, strict=True)]
+    src = [_KNOWN_SOURCE if jn in KNOWN_AMAX else
+           f"generic default ({_GENERIC_AMAX[pr]:g} {'m/s^2' if pr else 'rad/s^2'})"
+           for jn, pr in zip(names, prismatic, strict=True)]
+    if given is not None:
+        if isinstance(given, Mapping):
+            items = list(given.items())
+            for k, _ in items:
+                if k not in names:
+                    raise UrdfError("acceleration_limits", f"{k!r} is not an active joint "
+                                                           f"(allowed: {', '.join(names)})")
+        else:
+            seq = list(given)
+            if len(seq) != n:
+                raise UrdfError("acceleration_limits", f"{len(seq)} values for {n} active "
+                                                       f"joints ({', '.join(names)})")
+            items = list(zip(names, seq, strict=True))
+        for k, v in items:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0.0 \
+                    or not math.isfinite(v):
+                raise UrdfError("acceleration_limits", f"{k}: {v!r} (allowed: a finite "
+                                                       "number > 0)")
+            i = names.index(k)
+            vals[i], src[i] = float(v), "given"
+    return np.array(vals, dtype=np.float64), tuple(src)
 
 
 class UrdfRobot:
@@ -159,13 +198,25 @@ class UrdfRobot:
         is the camera: z optical axis, x right, y down in the image).
     name : str, optional
         Robot name; default ``"urdf:" + the URDF's robot name``.
+    locked_joints : mapping, optional
+        More joints to lock, name -> value (m, rad), besides those off the camera chain.
+    acceleration_limits : sequence or mapping, optional
+        Joint acceleration limits (rad/s^2, m/s^2, > 0): one per active joint, or by joint
+        name (the others from the known tables or the generic default).
 
     Attributes
     ----------
     joint_names : tuple of str
-        The joints in the order of ``q``.
+        The active joints, in the order of ``q``.
+    locked_joints : dict
+        The locked joints, name -> value; :attr:`lock_reasons` says why each is locked.
+    acceleration_source : tuple of str
+        Where each active joint's acceleration limit comes from.
     model : pinocchio.Model
-        The constant model (with the camera frame added when ``eMc`` is given).
+        The constant model of the active joints (with the camera frame added when ``eMc``
+        is given).
+    parser_output : str
+        What Pinocchio's parser printed (captured), usually empty.
 
     Raises
     ------
@@ -176,24 +227,36 @@ class UrdfRobot:
     """
 
     def __init__(self, urdf_path: str | Path, camera_frame: str,
-                 eMc: ArrayLike | None = None, name: str | None = None) -> None:
+                 eMc: ArrayLike | None = None, name: str | None = None,
+                 locked_joints: Mapping[str, float] | None = None,
+                 acceleration_limits: Sequence[float] | Mapping[str, float] | None = None
+                 ) -> None:
         if pin is None:
             raise ImportError("UrdfRobot needs Pinocchio: pip install 'vsasfm[robots]' "
                               "(PyPI package pin)")
         path = resolve_urdf_path(urdf_path)
-        _check_xml(path)
-        try:
-            model = pin.buildModelFromUrdf(str(path))
-        except Exception as exc:  # the parser's own errors (RuntimeError, ValueError, ...)
-            raise UrdfError("urdf_path", f"{str(path)!r}: Pinocchio cannot read it "
-                                         f"({exc})") from None
+        if not isinstance(camera_frame, str) or not camera_frame:
+            raise UrdfError("camera_frame", f"expected a link or frame name, got "
+                                            f"{camera_frame!r}")
+        desc = read_urdf(path)
+        plan = plan_locks(desc, camera_frame, locked_joints)
+        for jn in plan.active:
+            v = desc.joints[jn].velocity
+            if v is not None and not v > 0.0:
+                raise UrdfError("urdf_path", f"{str(path)!r}: joint {jn!r} has velocity="
+                                             f"\"{v:g}\" (a joint that cannot move; allowed: "
+                                             "its velocity limit > 0, or lock it with "
+                                             "robot.locked_joints)")
+        model, noise = _parse(kinematic_xml(desc, plan.locked), path)
         if model.nv == 0:
             raise UrdfError("urdf_path", f"{str(path)!r}: the robot has no movable joint")
-        if not isinstance(camera_frame, str) or not model.existFrame(camera_frame):
+        if not model.existFrame(camera_frame):
             frames = sorted({f.name for f in model.frames} - {"universe"})
             raise UrdfError("camera_frame", f"{camera_frame!r} is not a frame of "
                                             f"{str(path)!r} (frames: {', '.join(frames)})")
-        fid = model.getFrameId(camera_frame)
+        body = pin.FrameType.BODY  # a link and a joint of the same name: the link
+        fid = (model.getFrameId(camera_frame, body) if model.existFrame(camera_frame, body)
+               else next(i for i, f in enumerate(model.frames) if f.name == camera_frame))
         if eMc is not None:
             E = np.array(as_array(eMc, (4, 4), "eMc"), dtype=np.float64)
             R = E[:3, :3]
@@ -231,11 +294,10 @@ class UrdfRobot:
                                                  f"has limits [{a}, {b}] (need lower < "
                                                  "upper)")
                 lo[iv], hi[iv] = a, b
-        amax = np.array([_GENERIC_AMAX[_is_prismatic(model.joints[j].shortname())]
-                         for j in range(1, model.njoints)], dtype=np.float64)
-        amax = np.array(_SHIPPED_AMAX.get(path.name, amax), dtype=np.float64)
+        prism = [_is_prismatic(model.joints[j].shortname()) for j in range(1, model.njoints)]
+        amax, asrc = _acceleration_limits(joint_names, prism, acceleration_limits)
         vmax = np.array(model.velocityLimit, dtype=np.float64)
-        vmax[~(vmax > 0.0)] = np.inf  # 0 or absent: no limit given
+        vmax[~(vmax > 0.0)] = np.inf  # absent (a continuous joint without <limit>): none
         self.name = name if name is not None else f"urdf:{model.name}"
         self.n_dof = int(model.nv)
         self.nq = int(model.nv)
@@ -243,6 +305,11 @@ class UrdfRobot:
         self.camera_frame = camera_frame
         self.eMc = None if eMc is None else np.array(eMc, dtype=np.float64)
         self.joint_names = tuple(joint_names)
+        self.locked_joints = dict(plan.locked)
+        self.lock_reasons = dict(plan.reasons)
+        self.acceleration_source = asrc
+        self.parser_output = noise
+        self.description = desc
         self.model = model
         self._data = model.createData()
         self._fid = fid
@@ -267,6 +334,12 @@ class UrdfRobot:
         self._Jd = np.zeros((6, self.n_dof))
         self._LOCAL = pin.ReferenceFrame.LOCAL
         self._shape = (self.n_dof,)
+
+    def joint_report(self) -> dict[str, object]:
+        """The active and locked joints (what a run's summary records)."""
+        return {"active_joints": list(self.joint_names),
+                "locked_joints": {k: float(v) for k, v in self.locked_joints.items()},
+                "acceleration_limits_source": list(self.acceleration_source)}
 
     def __repr__(self) -> str:
         return (f"UrdfRobot({str(self.urdf_path)!r}, camera_frame={self.camera_frame!r}, "
@@ -362,9 +435,10 @@ class UrdfRobot:
 
     def acceleration_limits(self) -> FloatArray:
         """Max ``|q_ddot|`` per joint (rad/s^2, m/s^2; read-only). URDF has no acceleration
-        limit: the shipped Panda has Franka's published ones (15, 7.5, 10, 12.5, 15, 20,
-        20 rad/s^2); any other URDF (the shipped UR5e and Afma6 included) gets generic
-        values, 10 rad/s^2 per revolute and 2 m/s^2 per prismatic joint."""
+        limit: the given ``acceleration_limits``, else by joint name Franka's published ones
+        for ``panda_joint1..7`` (15, 7.5, 10, 12.5, 15, 20, 20 rad/s^2: the shipped Panda and
+        Franka's own description), else generic values, 10 rad/s^2 per revolute and 2 m/s^2
+        per prismatic joint (the shipped UR5e and Afma6); :attr:`acceleration_source`."""
         return self._amax
 
     def limits_violated(self, q: ArrayLike) -> list[int]:
@@ -376,8 +450,8 @@ class UrdfRobot:
     # ------------------------------------------------------------------ configurations
     def middle_q(self) -> FloatArray:
         """The middle of the joint ranges (0 for a continuous joint): the home
-        configuration when ``scene.home_q`` does not fit
-        (:func:`vsasfm.sim.scene.home_configuration`)."""
+        configuration of a URDF arm when ``scene.home_q`` is not set
+        (:func:`vsasfm.sim.scene.home_configuration`, which checks it)."""
         lo, hi = self._q_min, self._q_max
         finite = np.isfinite(lo) & np.isfinite(hi)
         return np.where(finite, 0.5 * (np.where(finite, lo, 0.0) + np.where(finite, hi, 0.0)),

@@ -35,6 +35,7 @@ class Key:
     empty_ok: bool = False  # the empty list stands for "not set" (a key of another target)
     unit: str = ""  # physical unit; "" = inferred (vsasfm.sim.reference.key_unit)
     ints: bool = False  # a list of integers (not floats)
+    strings: bool = False  # a list of strings (not floats)
 
 
 def _pos(x: Any) -> bool:
@@ -68,6 +69,17 @@ TAG_KEYS = ("tag_size_m", "tag_ids", "tag_spacing_m")
 #: Two target points closer than this (m) are coincident; a target whose points all lie
 #: within this distance of one line is collinear.
 POINT_TOL_M = 1e-3
+
+
+def _accel_chk(v: Any) -> bool:
+    if isinstance(v, str):
+        return v in ("saturate", "off")
+    vals = v.values() if isinstance(v, dict) else v
+    return 1 <= len(vals) <= 64 and all(x > 0 for x in vals)
+
+
+def _locked_chk(v: Any) -> bool:
+    return len(v) <= 64
 
 
 def _all_pos(v: list[float]) -> bool:
@@ -130,11 +142,31 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                "uniformly and counted in the summary; strict = the run ends "
                                "with velocity_limit; off = limits ignored",
                                *_choice("saturate", "strict", "off")),
-        "acceleration_limits": Key(str, "saturate", "a joint acceleration beyond a joint's "
-                                   "acceleration limit (the gantry's, an arm's, see "
-                                   "README 'Joint limits'): saturate = q_ddot scaled "
-                                   "uniformly and counted in the summary; off = ignored",
-                                   *_choice("saturate", "off")),
+        "acceleration_limits": Key((str, list, dict), "saturate", "a joint acceleration "
+                                   "beyond a joint's acceleration limit (the gantry's, an "
+                                   "arm's, see README 'Joint limits'): saturate = q_ddot "
+                                   "scaled uniformly and counted in the summary; off = "
+                                   "ignored; a URDF arm also takes the limits themselves "
+                                   "(rad/s^2, m/s^2; saturated): a list of one value per "
+                                   "active joint, or a table by joint name (the others: "
+                                   "Franka's datasheet for panda_joint1..7, else 10 rad/s^2 "
+                                   "and 2 m/s^2)", _accel_chk,
+                                   "'saturate', 'off', a list of numbers > 0 or a table "
+                                   "{joint = number > 0} (name = 'urdf')"),
+        "locked_joints": Key(dict, {}, "joints of the URDF held fixed, {joint = value} (m, "
+                             "rad; name = 'urdf'), besides those that do not move "
+                             "camera_frame (fingers, other branches: locked at 0 clipped "
+                             "into their range)", _locked_chk,
+                             "a table {joint = number}, at most 64 joints"),
+        "package_dirs": Key(list, [], "folders searched for the URDF's package:// files "
+                            "(name = 'urdf'; then ROS_PACKAGE_PATH, AMENT_PREFIX_PATH's "
+                            "share folders and the folders above the URDF; relative: to the "
+                            "configuration file's folder)", None, "a list of folder paths",
+                            -1, empty_ok=True, strings=True),
+        "meshes": Key(bool, True, "robot.plant = 'mujoco' on a URDF arm: load the URDF's "
+                      "meshes (package:// resolved; a missing one is an error); false: the "
+                      "kinematic tree with the URDF's primitive shapes only",
+                      allowed="true or false"),
     },
     "scene": {
         "target": Key(str, "square", "target geometry: square (scene.side_m, [P] Sec. IV), "
@@ -344,9 +376,17 @@ def _coerce(sec: str, name: str, key: Key, value: Any) -> Any:
     elif key.type is str:
         if not isinstance(value, str):
             raise ConfigError(f"{full}: expected a string ({key.allowed}), got {_short(value)}")
+    elif isinstance(key.type, tuple) or key.type is dict:
+        value = _mixed(full, key, value)
     elif key.type is list and key.empty_ok and isinstance(value, (list, tuple)) \
             and len(value) == 0:
         return []  # not set
+    elif key.type is list and key.strings:
+        if not isinstance(value, (list, tuple)) or len(value) > 64 \
+                or not all(isinstance(v, str) and v.strip() for v in value):
+            raise ConfigError(f"{full}: expected a list of at most 64 non-empty strings "
+                              f"({key.allowed}), got {_short(value)}")
+        value = list(value)
     elif key.type is list and key.ints:
         value = _int_list(full, value)
     elif key.type is list and key.item_length is not None:
@@ -361,6 +401,25 @@ def _coerce(sec: str, name: str, key: Key, value: Any) -> Any:
     if key.check is not None and not key.check(value):
         raise ConfigError(f"{full}: {_short(value)} is not allowed (allowed: {key.allowed})")
     return value
+
+
+def _mixed(full: str, key: Key, value: Any) -> Any:
+    """A key taking a string, a list of numbers or a table ``{name = number}`` (the types of
+    ``key.type``): the value with its numbers as floats, or a :class:`ConfigError`."""
+    types = key.type if isinstance(key.type, tuple) else (key.type,)
+    if isinstance(value, str) and str in types:
+        return value
+    if isinstance(value, (list, tuple)) and list in types:
+        return _float_list(full, value, -1)
+    if isinstance(value, dict) and dict in types:
+        out = {}
+        for k, v in value.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ConfigError(f"{full}.{k}: expected a number, got {_short(v)} (allowed: "
+                                  f"{key.allowed})")
+            out[str(k)] = _finite(f"{full}.{k}", v)
+        return out
+    raise ConfigError(f"{full}: got {_short(value)} (allowed: {key.allowed})")
 
 
 def _short(value: Any, n: int = 80) -> str:
@@ -475,10 +534,17 @@ def check_urdf_keys(rb: Mapping[str, Any]) -> None:
                 raise ConfigError(f"robot.{k}: required by robot.name='urdf' (allowed: "
                                   f"{allowed})")
         return
-    for k in ("urdf", "camera_frame"):
+    for k in ("urdf", "camera_frame", "locked_joints", "package_dirs"):
         if rb[k]:
             raise ConfigError(f"robot.{k}: goes with robot.name='urdf', not with "
                               f"robot.name={rb['name']!r}; remove it")
+    if not isinstance(rb["acceleration_limits"], str):
+        raise ConfigError(f"robot.acceleration_limits: limit values go with robot.name="
+                          f"'urdf', not with robot.name={rb['name']!r} (allowed: 'saturate' "
+                          "or 'off')")
+    if rb["meshes"] is not True:
+        raise ConfigError(f"robot.meshes: goes with robot.name='urdf', not with "
+                          f"robot.name={rb['name']!r}; remove it")
     if any(x != 0.0 for x in rb["eMc"]):
         raise ConfigError(f"robot.eMc: goes with robot.name='urdf', not with "
                           f"robot.name={rb['name']!r}; remove it")
@@ -488,6 +554,12 @@ def _resolve_file_paths(data: dict[str, Any], folder: Path) -> None:
     """Rewrite a relative ``robot.urdf`` or ``sensing.calibration`` of a configuration file
     against the file's folder (``package:`` names and absolute paths are kept), so the
     resolved configuration written beside the results names the same file from anywhere."""
+    tab = data.get("robot")
+    dirs = tab.get("package_dirs") if isinstance(tab, dict) else None
+    if isinstance(dirs, list):
+        tab["package_dirs"] = [str((folder / Path(d).expanduser()).resolve())
+                               if isinstance(d, str) and d.strip()
+                               and not Path(d).expanduser().is_absolute() else d for d in dirs]
     for sec, key in (("robot", "urdf"), ("sensing", "calibration")):
         tab = data.get(sec)
         if not isinstance(tab, dict):
@@ -660,6 +732,9 @@ def _toml_value(v: Any) -> str:
         return repr(v)
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, Mapping):
+        return "{" + ", ".join(f"{_toml_value(str(k))} = {_toml_value(x)}"
+                               for k, x in v.items()) + "}"
     return str(v)
 
 
@@ -690,7 +765,10 @@ class RobotSection:
     camera_frame: str
     eMc: tuple[float, ...]
     velocity_limits: str
-    acceleration_limits: str
+    acceleration_limits: str | tuple[float, ...] | Mapping[str, float]
+    locked_joints: Mapping[str, float]
+    package_dirs: tuple[str, ...]
+    meshes: bool
 
 
 @dataclass(frozen=True)

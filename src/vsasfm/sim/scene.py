@@ -176,11 +176,21 @@ def lens_of(cfg: CfgLike) -> tuple[FloatArray, bool] | None:
     return cal.dist_array, bool(typed(cfg).sensing.undistort)
 
 
+def _names(robot: Robot) -> str:
+    names = getattr(robot, "joint_names", None)
+    return f" ({', '.join(names)})" if names else ""
+
+
 def home_configuration(robot: Robot, sc: SceneSection) -> FloatArray:
-    """Home (desired) configuration of a user's robot: ``robot.default_q()`` if it has one,
-    else ``scene.home_q`` when its length is ``robot.nq``, else ``robot.middle_q()`` if it
-    has one (a URDF arm, :class:`vsasfm.robots.urdf.UrdfRobot`: the middle of its joint
-    ranges); otherwise a :class:`ConfigError`.
+    """Home (desired) configuration of a URDF arm or a user's robot: ``robot.default_q()``
+    if it has one; else ``scene.home_q``, which must have ``robot.nq`` values; else, when
+    ``scene.home_q`` is left at its default (the gantry's 6 values) and the robot has
+    another number of joints and a ``middle_q()`` (a URDF arm,
+    :class:`vsasfm.robots.urdf.UrdfRobot`): the middle of its joint ranges, checked by
+    :func:`build_scene` (a near-singular camera Jacobian or a target not seen there is an
+    error naming ``scene.home_q``). Any other length is a :class:`ConfigError` naming
+    ``scene.home_q``, the number of joints and their names: a value is never silently
+    replaced. (A 6-joint arm reads the default ``home_q`` as its own.)
 
     (The built-in robots keep their own rule, see :func:`build_scene`: ``scene.home_q`` for
     the gantry, the identity pose for the free camera.)
@@ -188,23 +198,36 @@ def home_configuration(robot: Robot, sc: SceneSection) -> FloatArray:
     if callable(getattr(robot, "default_q", None)):
         return np.asarray(robot.default_q(), dtype=np.float64)  # type: ignore[attr-defined]
     q = np.asarray(sc.home_q, dtype=np.float64)
-    if q.shape == (robot.nq,):
+    nq = int(getattr(robot, "nq", getattr(robot, "n_dof", 0)))
+    if q.shape == (nq,):
         return q
-    if callable(getattr(robot, "middle_q", None)):
+    from .config import SCHEMA
+
+    unset = list(sc.home_q) == SCHEMA["scene"]["home_q"].default
+    if unset and callable(getattr(robot, "middle_q", None)):
         return np.asarray(robot.middle_q(), dtype=np.float64)  # type: ignore[attr-defined]
     raise ConfigError(f"scene.home_q: has {q.size} values but robot {robot.name!r} has "
-                      f"nq = {robot.nq} and no default_q() (allowed: a list of {robot.nq} "
-                      "floats, or a robot with a default_q() method)")
+                      f"{nq} active joints{_names(robot)} (allowed: a list of {nq} "
+                      "floats" + (", or leave it unset for the middle of the joint ranges)"
+                                  if callable(getattr(robot, "middle_q", None)) else ")"))
+
+
+#: Below this ratio of the smallest to the largest singular value of ``J_C`` the default home
+#: configuration (the middle of the joint ranges) is refused as near singular.
+HOME_SINGULAR_RATIO = 1e-3
 
 
 #: The ``robot.*`` key of each :class:`vsasfm.robots.urdf.UrdfError` argument.
 _URDF_KEYS = {"urdf_path": "robot.urdf", "camera_frame": "robot.camera_frame",
-              "eMc": "robot.eMc"}
+              "eMc": "robot.eMc", "locked_joints": "robot.locked_joints",
+              "acceleration_limits": "robot.acceleration_limits",
+              "package_dirs": "robot.package_dirs"}
 
 
 def urdf_robot(cfg: CfgLike) -> Robot:
-    """The :class:`vsasfm.robots.urdf.UrdfRobot` of ``robot.urdf``, ``robot.camera_frame``
-    and ``robot.eMc`` (translation m + theta-u deg; all zeros: the frame is the camera).
+    """The :class:`vsasfm.robots.urdf.UrdfRobot` of ``robot.urdf``, ``robot.camera_frame``,
+    ``robot.eMc`` (translation m + theta-u deg; all zeros: the frame is the camera),
+    ``robot.locked_joints`` and ``robot.acceleration_limits`` (when it gives values).
 
     Raises :class:`ConfigError` naming the key: a missing, malformed or unsupported URDF
     (``robot.urdf``), an unknown frame (``robot.camera_frame``), Pinocchio not installed
@@ -214,13 +237,31 @@ def urdf_robot(cfg: CfgLike) -> Robot:
     e = np.asarray(rb.eMc, dtype=np.float64)
     eMc = None if not np.any(e) else pose_from_tu(e[:3], np.radians(e[3:]))
     try:
-        return make_robot("urdf", urdf_path=rb.urdf, camera_frame=rb.camera_frame, eMc=eMc)
+        amax = None if isinstance(rb.acceleration_limits, str) else rb.acceleration_limits
+        return make_robot("urdf", urdf_path=rb.urdf, camera_frame=rb.camera_frame, eMc=eMc,
+                          locked_joints=dict(rb.locked_joints), acceleration_limits=amax)
     except ImportError as exc:
         raise ConfigError(f"robot.name: 'urdf' needs Pinocchio ({exc})") from None
     except ValueError as exc:
         key = _URDF_KEYS.get(getattr(exc, "arg", ""), "robot.urdf")
         msg = str(exc).split(": ", 1)[1] if getattr(exc, "arg", None) else str(exc)
         raise ConfigError(f"{key}: {msg}") from None
+
+
+def _check_home(robot: Robot, sc: SceneSection, q_star: FloatArray) -> None:
+    """A home configuration taken by default (``scene.home_q`` not set: the middle of the
+    joint ranges) must not be near singular (:data:`HOME_SINGULAR_RATIO`); the target's
+    visibility there is checked with every home by :func:`build_scene`."""
+    if list(sc.home_q) == list(q_star) or not callable(getattr(robot, "middle_q", None)):
+        return
+    sv = np.linalg.svd(np.asarray(robot.camera_jacobian(q_star)), compute_uv=False)
+    if sv.size < 6 or sv[-1] <= HOME_SINGULAR_RATIO * sv[0]:
+        raise ConfigError(f"scene.home_q: not set, and the default home (the middle of the "
+                          f"joint ranges, {np.array2string(q_star, precision=3)}) is a "
+                          f"singular configuration of the camera Jacobian (singular values "
+                          f"{np.array2string(sv, precision=3)}); allowed: a list of "
+                          f"{robot.nq} joint values{_names(robot)} where the camera moves "
+                          "freely and sees the target")
 
 
 def _solve_ik(robot: Robot, wMc: FloatArray, seed: FloatArray) -> FloatArray:
@@ -291,8 +332,14 @@ def build_scene(cfg: CfgLike, robot: Robot | None = None) -> Scene:
                           f"nq = {robot.nq} (allowed: a list of {robot.nq} floats)")
     bad = robot.limits_violated(q_star)
     if bad:
+        names = getattr(robot, "joint_names", None)
+        lim = robot.joint_limits() if names else None
+        what = "" if lim is None else " (" + ", ".join(
+            f"{names[i]} = {q_star[i]:g} not in [{lim[0][i]:g}, {lim[1][i]:g}]"
+            for i in bad) + ")"
         raise ConfigError(f"scene.home_q: joint(s) {bad} outside the {label}'s joint "
-                          "limits")
+                          f"limits{what}")
+    _check_home(robot, sc, q_star)
     K = intrinsics_of(cfg)
     wMc_star = robot.camera_pose(q_star)
     wMo = wMc_star @ pose(np.eye(3), [0.0, 0.0, sc.z_star_m])
@@ -305,6 +352,8 @@ def build_scene(cfg: CfgLike, robot: Robot | None = None) -> Scene:
     issue = visibility_issue(Ps, K, lens=None if lens is None else lens[0])
     if issue is not None:
         where = "behind the camera" if issue[0] == "behind_camera" else "outside the image"
+        if list(sc.home_q) != list(q_star) and callable(getattr(robot, "middle_q", None)):
+            geom_key = "scene.home_q (not set: the middle of the joint ranges) / " + geom_key
         raise PoseInfeasible(
             f"{geom_key} / scene.z_star_m: target point(s) {issue[1]} are {where} at the "
             f"desired pose (allowed: a target seen whole from the desired pose, whose z axis "

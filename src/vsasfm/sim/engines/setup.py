@@ -15,7 +15,7 @@ from ...core import kernels as K
 from ...estimation.observer import ActiveSfMObserver
 from ...features.points import FloatArray
 from ...loop import ServoLoop
-from ..config import CfgLike, typed
+from ..config import CfgLike, ConfigError, typed
 from ..plants import KinematicPlant
 from ..scene import Scene, intrinsics_of, lens_of
 from ..sensing import CameraSensor, IdealSensor, Lens
@@ -98,8 +98,20 @@ def make_plant(cfg: CfgLike, scene: Scene) -> Any:
         from ..plants.mujoco_urdf import MujocoUrdfPlant  # vision extra
 
         r = scene.robot
-        return MujocoUrdfPlant(r.urdf_path, scene.q0,  # type: ignore[attr-defined]
-                               camera_frame=r.camera_frame, eMc=r.eMc)  # type: ignore[attr-defined]
+        try:
+            plant = MujocoUrdfPlant(r.urdf_path, scene.q0,  # type: ignore[attr-defined]
+                                    camera_frame=r.camera_frame, eMc=r.eMc,  # type: ignore[attr-defined]
+                                    locked_joints=r.locked_joints,  # type: ignore[attr-defined]
+                                    package_dirs=cfg.robot.package_dirs,
+                                    meshes=cfg.robot.meshes)
+        except (ValueError, FileNotFoundError) as exc:  # one line naming the link or file
+            msg = " ".join(str(exc).split())
+            raise ConfigError(msg if msg.startswith("robot.") else f"robot.urdf: {msg}") \
+                from None
+        if plant.joint_names != r.joint_names:  # type: ignore[attr-defined]
+            raise ConfigError(f"robot.plant: the MuJoCo model's joints {plant.joint_names} "
+                              f"differ from the robot's {r.joint_names}")  # type: ignore[attr-defined]
+        return plant
     if cfg.robot.plant == "mujoco":
         from ..plants.mujoco import MujocoGantryPlant  # vision extra
 

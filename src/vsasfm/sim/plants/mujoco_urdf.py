@@ -36,9 +36,13 @@ Importing this module imports :mod:`mujoco`; it first calls
 
 from __future__ import annotations
 
+import logging
 import math
 import os
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -50,13 +54,20 @@ select_gl_backend()
 import mujoco  # noqa: E402  (MUJOCO_GL must be chosen before the first import)
 
 from vsasfm.geometry import FloatArray, as_array  # noqa: E402
+from vsasfm.robots.urdf_xml import (  # noqa: E402
+    UrdfDescription,
+    kinematic_xml,
+    plan_locks,
+    read_urdf,
+    resolve_package_uri,
+)
 from vsasfm.sim.plants.mujoco_servo import (  # noqa: E402
     PiServoPlant,
     add_pi_velocity_servos,
     critical_gains,
 )
 
-__all__ = ["ArmDynamics", "MujocoUrdfPlant", "urdf_spec"]
+__all__ = ["MESH_FORMATS", "ArmDynamics", "MujocoUrdfPlant", "compile_model", "urdf_spec"]
 
 _SUPPORTED = (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE)
 
@@ -115,21 +126,143 @@ class ArmDynamics:
             raise ValueError("ArmDynamics: servo_bandwidth, timestep > 0, gravity >= 0")
 
 
+#: Mesh formats MuJoCo reads; a URDF mesh in another (Collada ``.dae``) is left out.
+MESH_FORMATS = (".stl", ".obj", ".msh")
+#: The inertia given to a moving link that has none (a kinematic-only URDF): a 1 g point
+#: of 1e-6 kg m^2 (negligible beside the drives' 0.1 kg m^2 armature, and MuJoCo needs
+#: ``mass, inertia > mjMINVAL`` on every moving body).
+MIN_MASS, MIN_INERTIA = 1e-3, 1e-6
+log = logging.getLogger("vsasfm")
+
+
+def _inertia_of(link: ET.Element) -> tuple[float, np.ndarray] | None:
+    """``(mass, 3x3 inertia)`` of a link's ``<inertial>``, ``None`` without one."""
+    el = link.find("inertial")
+    if el is None:
+        return None
+    m = el.find("mass")
+    mass = float(m.get("value", "0")) if m is not None else 0.0
+    i = el.find("inertia")
+    g = {k: float(i.get(k, "0")) if i is not None else 0.0
+         for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+    tensor = np.array([[g["ixx"], g["ixy"], g["ixz"]], [g["ixy"], g["iyy"], g["iyz"]],
+                       [g["ixz"], g["iyz"], g["izz"]]])
+    return mass, tensor
+
+
+def _prepare(desc: UrdfDescription, locked: dict[str, float], package_dirs: tuple[str, ...],
+             meshes: bool, notes: list[str]) -> tuple[str, bool]:
+    """The URDF text MuJoCo compiles: the kinematic tree with the locked joints fixed, the
+    visuals dropped (MuJoCo discards them anyway), the collision meshes resolved to absolute
+    paths (or dropped, ``meshes=False``), a minimal inertia on the moving links that have
+    none. One-line ``ValueError`` naming the link: a missing mesh, a negative mass, a
+    non-positive-definite inertia. Returns ``(xml, balance)``: ``balance`` when an inertia
+    violates the triangle inequality (MuJoCo's ``balanceinertia`` fixes it, noted)."""
+    root = ET.fromstring(kinematic_xml(desc, locked))
+    moving_children = {j.child for j in desc.joints.values()
+                       if j.moving and j.name not in locked}
+    where = repr(str(desc.path))
+    dropped: list[str] = []
+    fixed_inertia: list[str] = []
+    balance = False
+    for link in root.findall("link"):
+        name = link.get("name", "")
+        for v in link.findall("visual"):
+            link.remove(v)
+        for c in link.findall("collision"):
+            mesh = c.find("geometry/mesh")
+            if mesh is None:
+                continue
+            if not meshes:
+                link.remove(c)
+                continue
+            uri = mesh.get("filename", "")
+            f = resolve_package_uri(uri, desc.path, package_dirs)
+            if f is None:
+                raise ValueError(f"robot.urdf: {where}: link {name!r}: mesh {uri!r} not found "
+                                 "(searched robot.package_dirs, ROS_PACKAGE_PATH, "
+                                 "AMENT_PREFIX_PATH and the folders above the URDF; allowed: "
+                                 "a folder holding it in robot.package_dirs, or robot.meshes "
+                                 "= false)")
+            if f.suffix.lower() not in MESH_FORMATS:
+                link.remove(c)
+                dropped.append(f.name)
+                continue
+            mesh.set("filename", str(f))
+        inert = _inertia_of(link)
+        if inert is not None:
+            mass, tensor = inert
+            if not (math.isfinite(mass) and np.all(np.isfinite(tensor))) or mass < 0.0:
+                raise ValueError(f"robot.urdf: {where}: link {name!r} has mass {mass:g} "
+                                 "(allowed: a finite mass >= 0 kg)")
+            ev = np.linalg.eigvalsh(tensor)
+            if ev[0] < -1e-12 * max(1.0, abs(ev[-1])):
+                raise ValueError(f"robot.urdf: {where}: link {name!r} has an inertia that "
+                                 f"is not positive semi-definite (principal moments "
+                                 f"{np.array2string(ev, precision=3)} kg m^2)")
+            if ev[0] + ev[1] < ev[2] * (1.0 - 1e-9):
+                balance = True
+        if name in moving_children and (inert is None or inert[0] <= MIN_MASS * 1e-6
+                                        or np.linalg.eigvalsh(inert[1])[0] <= 1e-12):
+            for old in link.findall("inertial"):
+                link.remove(old)
+            m = inert[0] if inert is not None and inert[0] > MIN_MASS * 1e-6 else MIN_MASS
+            el = ET.SubElement(link, "inertial")  # at the link origin
+            ET.SubElement(el, "mass", {"value": repr(float(m))})
+            ET.SubElement(el, "inertia", {"ixx": repr(MIN_INERTIA), "iyy": repr(MIN_INERTIA),
+                                          "izz": repr(MIN_INERTIA), "ixy": "0", "ixz": "0",
+                                          "iyz": "0"})
+            fixed_inertia.append(name)
+    if fixed_inertia:
+        notes.append(f"MuJoCo plant: moving link(s) {', '.join(fixed_inertia)} of {where} "
+                     f"have no mass or inertia; given a minimal one ({MIN_MASS:g} kg, "
+                     f"{MIN_INERTIA:g} kg m^2)")
+    if dropped:
+        kinds = sorted({Path(d).suffix for d in dropped})
+        notes.append(f"MuJoCo plant: {len(dropped)} collision mesh(es) in {', '.join(kinds)} "
+                     f"(a format MuJoCo does not read) left out, e.g. {dropped[0]!r}; contacts "
+                     "are off, the inertias are the URDF's")
+    if balance:
+        notes.append(f"MuJoCo plant: an inertia of {where} violates the triangle inequality; "
+                     "balanced by MuJoCo (compiler balanceinertia)")
+    return ET.tostring(root, encoding="unicode"), balance
+
+
 def urdf_spec(urdf_path: str | os.PathLike[str], dyn: ArmDynamics | None = None,
-              camera_frame: str = "camera", eMc: ArrayLike | None = None) -> mujoco.MjSpec:
+              camera_frame: str = "camera", eMc: ArrayLike | None = None,
+              locked_joints: Mapping[str, float] | None = None,
+              package_dirs: tuple[str, ...] = (), meshes: bool = True,
+              notes: list[str] | None = None) -> mujoco.MjSpec:
     """The :class:`mujoco.MjSpec` of a URDF arm with ``dyn``'s physics, without servos.
 
-    A site ``camera`` is added to the body ``camera_frame`` at ``eMc`` (default identity).
-    ``FileNotFoundError`` for a missing file, ``ValueError`` naming the offending joint or
-    frame for what the plant does not support (a ball/free joint, a mimic joint coupled by
-    an equality constraint, an unknown ``camera_frame``).
+    The URDF is read as :class:`vsasfm.robots.urdf.UrdfRobot` reads it
+    (:mod:`vsasfm.robots.urdf_xml`: the kinematic tree only, the joints off the camera chain
+    and ``locked_joints`` made fixed), its ``package://`` meshes resolved
+    (:func:`~vsasfm.robots.urdf_xml.resolve_package_uri` with ``package_dirs``; none with
+    ``meshes=False``). A site ``camera`` is added to the body of ``camera_frame`` at ``eMc``
+    (default identity). ``FileNotFoundError`` for a missing file, a one-line ``ValueError``
+    naming the link, joint or frame otherwise; ``notes`` (a list) receives what was supplied
+    (a minimal inertia, a mesh left out).
     """
     dyn = ArmDynamics() if dyn is None else dyn
     path = os.fspath(urdf_path)
     if not os.path.isfile(path):
         raise FileNotFoundError(f"URDF file not found: {path!r}")
-    spec = mujoco.MjSpec.from_file(path)
+    desc = read_urdf(path)
+    link = desc.link_of(camera_frame)
+    if link is None:
+        raise ValueError(f"camera_frame {camera_frame!r} is not a link of {path!r} "
+                         f"(links: {desc.links})")
+    plan = plan_locks(desc, camera_frame, locked_joints)
+    out: list[str] = [] if notes is None else notes
+    xml, balance = _prepare(desc, plan.locked, tuple(package_dirs), meshes, out)
+    try:
+        spec = mujoco.MjSpec.from_string(xml)
+    except ValueError as exc:
+        raise ValueError(f"robot.urdf: {path!r}: MuJoCo cannot read it "
+                         f"({' '.join(str(exc).split())})") from None
     spec.compiler.fusestatic = False  # keep fixed-joint children (flange, camera) as bodies
+    spec.compiler.balanceinertia = balance
     spec.option.timestep = dyn.timestep
     spec.option.gravity = [0.0, 0.0, -dyn.gravity]
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
@@ -157,11 +290,9 @@ def urdf_spec(urdf_path: str | os.PathLike[str], dyn: ArmDynamics | None = None,
             j.actfrcrange = [-flim[i], flim[i]]
     for b in spec.bodies[1:]:
         b.gravcomp = 1.0 if dyn.gravity_compensation else 0.0
-    names = [b.name for b in spec.bodies]
-    if camera_frame not in names:
-        raise ValueError(f"camera_frame {camera_frame!r} is not a link of {path!r} "
-                         f"(links: {names[1:]})")
     M = np.eye(4) if eMc is None else as_array(eMc, (4, 4), "eMc")
+    if link != camera_frame:  # a joint's frame: its child link's origin (Pinocchio's too)
+        camera_frame = link
     quat = np.empty(4)
     mujoco.mju_mat2Quat(quat, np.ascontiguousarray(M[:3, :3], dtype=np.float64).reshape(-1))
     site = spec.body(camera_frame).add_site()
@@ -169,6 +300,15 @@ def urdf_spec(urdf_path: str | os.PathLike[str], dyn: ArmDynamics | None = None,
     site.pos = M[:3, 3]
     site.quat = quat
     return spec
+
+
+def compile_model(spec: mujoco.MjSpec, path: str | os.PathLike[str]) -> mujoco.MjModel:
+    """``spec.compile()``, MuJoCo's error as one line naming the URDF."""
+    try:
+        return spec.compile()
+    except ValueError as exc:
+        raise ValueError(f"robot.urdf: {os.fspath(path)!r}: MuJoCo cannot compile it "
+                         f"({' '.join(str(exc).split())})") from None
 
 
 @dataclass
@@ -188,6 +328,12 @@ class MujocoUrdfPlant(PiServoPlant):
         Link carrying the camera (default ``"camera"``, the shipped URDFs' camera link).
     eMc : array_like, shape (4, 4), optional
         Camera pose in ``camera_frame`` (default identity).
+    locked_joints : mapping, optional
+        Joints held fixed besides those off the camera chain (:func:`urdf_spec`).
+    package_dirs : tuple of str
+        Folders searched first for ``package://`` meshes.
+    meshes : bool
+        Load the collision meshes (``False``: the primitive shapes only).
 
     Attributes
     ----------
@@ -195,6 +341,8 @@ class MujocoUrdfPlant(PiServoPlant):
         The model's spec (URDF + physics + servos; compile it for a copy of the model).
     model, data : mujoco.MjModel, mujoco.MjData
     joint_names : tuple of str
+    notes : list of str
+        What the plant supplied (a minimal inertia, meshes left out), also logged.
     kv, ki : ndarray, shape (n,)
         Servo gains (N m s/rad, N m/rad).
 
@@ -208,6 +356,10 @@ class MujocoUrdfPlant(PiServoPlant):
     dyn: ArmDynamics = field(default_factory=ArmDynamics)
     camera_frame: str = "camera"
     eMc: ArrayLike | None = None
+    locked_joints: Mapping[str, float] | None = None
+    package_dirs: tuple[str, ...] = ()
+    meshes: bool = True
+    notes: list[str] = field(init=False, default_factory=list)
     spec: mujoco.MjSpec = field(init=False, repr=False)
     model: mujoco.MjModel = field(init=False, repr=False)
     data: mujoco.MjData = field(init=False, repr=False)
@@ -218,7 +370,12 @@ class MujocoUrdfPlant(PiServoPlant):
     fault: str = field(init=False, default="")
 
     def __post_init__(self) -> None:
-        self.spec = urdf_spec(self.urdf_path, self.dyn, self.camera_frame, self.eMc)
+        self.spec = urdf_spec(self.urdf_path, self.dyn, self.camera_frame, self.eMc,
+                              self.locked_joints, tuple(self.package_dirs), self.meshes,
+                              self.notes)
+        compile_model(self.spec, self.urdf_path)  # MuJoCo's faults as one line first
+        for note in self.notes:
+            log.warning("vsasfm: %s", note)
         self.joint_names = tuple(j.name for j in self.spec.joints)
         n = len(self.joint_names)
         q0 = np.array(as_array(self.q0, (n,), "q0"), dtype=np.float64)
