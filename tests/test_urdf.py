@@ -284,11 +284,18 @@ def test_continuous_joint_is_an_angle(tmp_path):
     np.testing.assert_allclose(robot.camera_jacobian_dot(q, qd), Jd, atol=1e-8)
 
 
-def test_home_is_the_middle_of_the_ranges_when_home_q_does_not_fit(tmp_path):
+def test_home_is_the_middle_of_the_ranges_only_when_home_q_is_not_set(tmp_path):
+    """``scene.home_q`` left at its default: the middle of the ranges; given with another
+    length than the arm's: an error naming the key, the count and the joints (never a
+    silent replacement)."""
     body = _LINKS1 + _J1.replace('lower="-1"', 'lower="-0.5"')
     robot = UrdfRobot(_write(tmp_path, body), "l1")
-    sc = typed(_cfg()).scene  # home_q has 6 values, the arm 1 joint
+    sc = typed(_cfg()).scene  # home_q at its default (6 values), the arm 1 joint
     np.testing.assert_array_equal(home_configuration(robot, sc), [0.25])
+    sc = typed(_cfg("scene.home_q=[0.1, 0.2]")).scene
+    with pytest.raises(ConfigError, match=r"scene\.home_q: has 2 values but robot 'urdf:arm' "
+                                          r"has 1 active joints \(j1\)"):
+        home_configuration(robot, sc)
 
 
 # ----------------------------------------------------------------------------- configuration
@@ -308,9 +315,10 @@ def test_config_errors_name_the_key(tmp_path):
         ('robot.camera_frame="tool0"', r"robot\.camera_frame: 'tool0' is not a frame"),
     ]
     mimic = _write(tmp_path, _LINKS + _J1 + _J2_MIMIC, "mimic.urdf")
-    cases.append((f'robot.urdf="{mimic}"', r"robot\.urdf: .*mimic"))
+    cases.append((f'robot.urdf="{mimic}"', r"robot\.camera_frame: 'camera' is not a frame"))
+    cases.append((f'robot.urdf="{mimic}"\nrobot.camera_frame="l2"', r"robot\.urdf: .*mimic"))
     for override, match in cases:
-        cfg = _cfg(*URDF_KEYS, override)
+        cfg = _cfg(*URDF_KEYS, *override.split("\n"))
         with pytest.raises(ConfigError, match=match):
             build_scene(cfg)
     cfg = _cfg(*URDF_KEYS, "scene.init_translation_m=[0.0, 0.0, -3.0]",

@@ -14,6 +14,7 @@
     vsasfm record [CONFIG.toml | --scenario NAME] [--sensing image|camera] [--set ...] --out DIR
     vsasfm estimate SEQUENCE [--out DIR] [--every N] [--skip-missing]
     vsasfm study NAME [--out DIR] [--reduced] [--workers N] [--no-publish] [--report-only]
+    vsasfm robot URDF [--camera-frame NAME] [--home-q Q] [--lock JOINT=VALUE ...]
 
 Output folders: :mod:`vsasfm.outdir` (a foreign non-empty folder is refused, exit 2;
 ``--force`` replaces only vsasfm's own files). Every bad input is one line on stderr and
@@ -502,6 +503,18 @@ def build_parser() -> argparse.ArgumentParser:
     pst.add_argument("--report-only", action="store_true", help="regenerate the figures and "
                      "the page from the data already in --out (no simulation)")
     pst.set_defaults(func=cmd_study)
+
+    prb = sub.add_parser("robot", help="what vsasfm makes of a URDF arm: chain, active and "
+                         "locked joints, limits, frames, manipulability at home")
+    prb.add_argument("urdf", help="URDF (or .xacro) file, or package:NAME.urdf (shipped)")
+    prb.add_argument("--camera-frame", default=None, help="link or frame carrying the camera "
+                     "(default: the tip of the longest chain)")
+    prb.add_argument("--home-q", default=None, help="home configuration, comma-separated "
+                     "(default: the middle of the joint ranges)")
+    prb.add_argument("--lock", action="append", default=[], metavar="JOINT=VALUE",
+                     help="lock a joint at a value (m, rad); repeatable")
+    prb.set_defaults(func=lambda a: __import__("vsasfm.robots.describe",
+                                               fromlist=["cmd_robot"]).cmd_robot(a))
     return p
 
 

@@ -110,6 +110,28 @@ class LoopView:
         return self._d
 
 
+class _NoLimits:
+    """A robot without ``joint_limits()`` (or ``nq``) seen as one without limits by the
+    packing of the loop's constants; every other attribute is the robot's."""
+
+    def __init__(self, robot: object) -> None:
+        self._robot = robot
+        self.nq = getattr(robot, "nq", getattr(robot, "n_dof", 0))
+
+    def joint_limits(self) -> None:
+        return None
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._robot, name)
+
+
+def _with_limits(robot: Robot) -> Robot:
+    """``robot``, or a :class:`_NoLimits` view of it when it lacks ``joint_limits``/``nq``."""
+    if callable(getattr(robot, "joint_limits", None)) and hasattr(robot, "nq"):
+        return robot
+    return _NoLimits(robot)  # type: ignore[return-value]
+
+
 _MESSAGES = {
     K.LS_NONFINITE_QDOT: "q_dot: expected a finite vector of shape ({n},)",
     K.LS_NONFINITE_Q: "q: expected a finite vector of shape ({nq},)",
@@ -205,7 +227,7 @@ class ServoLoop:
         #: ``camera_kinematics_into(q, q_dot, J_C_out, J_C_dot_out)``
         hook = getattr(robot, "camera_kinematics_into", None)
         self._kin_into = hook if callable(hook) else None
-        self._cst = pack_loop(self.controller, self.observer, robot, depth_source,
+        self._cst = pack_loop(self.controller, self.observer, _with_limits(robot), depth_source,
                               velocity_feedback, self.s_star, self.chi_star, self.chi_hat0,
                               velocity_limits, acceleration_limits,
                               joint_limit_avoidance)

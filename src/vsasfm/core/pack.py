@@ -134,8 +134,7 @@ def position_limits(robot: Any) -> tuple[np.ndarray, np.ndarray]:
     """``(q_min, q_max)`` (n,) of a joint-space robot (``nq == n_dof``), ``-inf, inf`` for a
     robot without limits or whose configuration is not its joint vector (the free camera)."""
     n = int(robot.n_dof)
-    fn = getattr(robot, "joint_limits", None)  # optional (a user's smallest robot)
-    lim = fn() if callable(fn) and int(getattr(robot, "nq", n)) == n else None
+    lim = robot.joint_limits() if int(robot.nq) == n else None
     if lim is None:
         return np.full(n, -np.inf), np.full(n, np.inf)
     return (np.asarray(lim[0], dtype=np.float64).reshape(n),

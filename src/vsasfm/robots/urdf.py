@@ -372,7 +372,7 @@ class UrdfRobot:
         m, d = self.model, self._data
         pin.computeJointJacobians(m, d, self.pin_q(qa))
         self._M = pin.updateFramePlacement(m, d, self._fid).homogeneous
-        self._J = pin.getFrameJacobian(m, d, self._fid, self._LOCAL)
+        self._J = pin.getFrameJacobian(m, d, self._fid, self._LOCAL).reshape(6, -1)
         self._key_q = key
         self._key_qd = b""
 
@@ -404,9 +404,10 @@ class UrdfRobot:
             pin.computeJointJacobiansTimeVariation(m, d, self.pin_q(qa), qd)
             if kq != self._key_q:
                 self._M = pin.updateFramePlacement(m, d, self._fid).homogeneous
-                self._J = pin.getFrameJacobian(m, d, self._fid, self._LOCAL)
+                self._J = pin.getFrameJacobian(m, d, self._fid, self._LOCAL).reshape(6, -1)
                 self._key_q = kq
-            self._Jd = pin.getFrameJacobianTimeVariation(m, d, self._fid, self._LOCAL)
+            self._Jd = pin.getFrameJacobianTimeVariation(m, d, self._fid,
+                                                     self._LOCAL).reshape(6, -1)
             self._key_qd = kd
 
     def camera_kinematics_into(self, q: FloatArray, q_dot: FloatArray, J_C: FloatArray,

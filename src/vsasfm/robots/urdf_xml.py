@@ -4,8 +4,9 @@ one line, the joints to lock, ``package://`` files.
 A URDF exported from a ROS package carries much more than the kinematic tree
 (``<transmission>``, ``<ros2_control>``, ``<gazebo>``, ``<sensor>``, materials). Only the
 ``<link>`` and ``<joint>`` elements directly under ``<robot>`` (and the named
-``<material>`` colours the links' visuals refer to) count; every other element is dropped
-from the text handed to Pinocchio and MuJoCo (:func:`kinematic_xml`).
+``<material>`` colours the links' visuals refer to, and MuJoCo's own ``<mujoco>``
+extension) count; every other element is dropped from the text handed to Pinocchio and
+MuJoCo (:func:`kinematic_xml`).
 
 Faults caught here, each a :class:`UrdfError` naming the joint or link (Pinocchio's own
 parser crashes on some of them, e.g. it segfaults on a 10 000-link chain, and prints others
@@ -202,7 +203,7 @@ def read_urdf(path: str | os.PathLike[str]) -> UrdfDescription:
     if root.tag != "robot":
         raise UrdfError("urdf_path", f"{wh}: the root element is <{root.tag}>, a URDF has "
                                      "<robot>")
-    keep = [c for c in root if c.tag in ("link", "joint", "material")]
+    keep = [c for c in root if c.tag in ("link", "joint", "material", "mujoco")]
     link_els = [c for c in keep if c.tag == "link"]
     if len(link_els) > MAX_LINKS:
         raise UrdfError("urdf_path", f"{wh} has {len(link_els)} links (allowed: at most "

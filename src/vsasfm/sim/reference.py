@@ -47,10 +47,13 @@ def key_unit(name: str, key: Key) -> str:
 
 
 def _type_name(key: Key) -> str:
+    if key.type is list and getattr(key, "strings", False):
+        return "list of strings"
     if key.type is list:
         return "list of [x, y, z]" if key.item_length == 3 else "list of floats"
     t = key.type
-    names = {float: "float", int: "int", str: "string", bool: "bool"}
+    names = {float: "float", int: "int", str: "string", bool: "bool", list: "list",
+             dict: "table"}
     if isinstance(t, tuple):
         return " or ".join(names.get(x, x.__name__) for x in t)
     return names.get(t, t.__name__)

@@ -74,14 +74,19 @@ def simulate(
     if engine == "fused":
         from .engines.fused import simulate_fast
 
-        return simulate_fast(cfg, name=name, progress=progress, scene=scene)
-    if engine == "fused_image":
+        res = simulate_fast(cfg, name=name, progress=progress, scene=scene)
+    elif engine == "fused_image":
         from .engines.fused_image import simulate_image_fast
 
-        return simulate_image_fast(cfg, name=name, progress=progress, scene=scene,
-                                   video_path=video_path, frame_hook=frame_hook)
-    return simulate_stepped(cfg, name=name, progress=progress, scene=scene,
-                            video_path=video_path, frame_hook=frame_hook)
+        res = simulate_image_fast(cfg, name=name, progress=progress, scene=scene,
+                                  video_path=video_path, frame_hook=frame_hook)
+    else:
+        res = simulate_stepped(cfg, name=name, progress=progress, scene=scene,
+                               video_path=video_path, frame_hook=frame_hook)
+    report = getattr(scene.robot, "joint_report", None)  # a URDF arm: active/locked joints
+    if callable(report):
+        res.summary.update(report())
+    return res
 
 
 __all__ = ["CASE_SPECS", "Z_MIN", "CaseSpec", "FeatureLost", "RunResult", "SensingError",
