@@ -309,3 +309,20 @@ def test_mujoco_plant_supplies_inertias_and_drops_what_it_cannot_read(hand_arm, 
     p2 = MujocoUrdfPlant(hand_arm, q, camera_frame="tool", meshes=False)
     assert not any(".dae" in n for n in p2.notes)
     np.testing.assert_allclose(p2.camera_pose(), r.camera_pose(q), atol=1e-9)
+
+
+def test_robot_command_prints_the_chain_joints_and_manipulability(hand_arm, capsys):
+    from vsasfm.cli import main
+
+    assert main(["robot", str(hand_arm)]) == 0
+    out = capsys.readouterr().out
+    assert "camera frame: tool (default" in out  # a tool-named link, not a finger
+    assert "chain: base -> j1 (revolute) -> j2 (revolute) -> j3 (prismatic) -> tool_joint" in out
+    assert "active joints (3, the order of q and scene.home_q)" in out
+    assert "locked joints (2):" in out and "finger_b_joint = 0.005" in out
+    assert "generic default (2 m/s^2)" in out and "manipulability" in out
+    assert main(["robot", str(hand_arm), "--camera-frame", "tool", "--home-q", "0,0",
+                 "--lock", "j3=0.1"]) == 0
+    out = capsys.readouterr().out
+    assert "j3 = 0.1  (robot.locked_joints)" in out
+    assert "near singular" in out  # 2 joints cannot move the camera freely

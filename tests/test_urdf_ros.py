@@ -85,3 +85,42 @@ def test_arm_reads_as_shipped(arm):
     assert sv[-1] > 0.05 * sv[0]
     scene = build_scene(arm_config(arm))
     assert scene.q0.shape == (len(active),)
+
+
+@needs_erd
+@pytest.mark.slow
+@pytest.mark.parametrize("arm", list(ARMS))
+def test_cases_0_and_1_converge_on_the_arm(arm):
+    """Cases 0 and 1, ideal sensing, 30 s: nu below 1 % of nu(0); the summary records the
+    active and locked joints."""
+    from vsasfm.sim.simulator import simulate
+
+    _, _, _, _, active, locked = ARMS[arm]
+    for case in ("case0", "case1"):
+        r = simulate(arm_config(arm, f'run.case="{case}"'))
+        nu = r.trace["nu"]
+        assert r.summary["end_reason"] == "completed", (case, r.summary["end_detail"])
+        assert nu[-1] < 0.01 * nu[0], (case, nu[-1] / nu[0])
+        assert r.summary["active_joints"] == active
+        assert r.summary["locked_joints"] == locked
+
+
+@needs_erd
+@pytest.mark.slow
+@pytest.mark.skipif(not HAS_MUJOCO, reason="mujoco not installed")
+def test_mujoco_plant_runs_the_panda_with_its_meshes():
+    """Franka's own Panda description with its hand and its package:// meshes (resolved from
+    the folders above the URDF) on the MuJoCo plant: case 1 completes and converges."""
+    from vsasfm.sim.simulator import simulate
+
+    cfg = arm_config("panda", 'robot.plant="mujoco"', 'run.case="case1"')
+    scene = build_scene(cfg)
+    from vsasfm.sim.engines.setup import make_plant
+
+    plant = make_plant(cfg, scene)
+    assert plant.joint_names == scene.robot.joint_names
+    assert plant.model.nmesh > 0 and plant.notes == []  # the STL collision meshes loaded
+    r = simulate(cfg, scene=scene)
+    nu = r.trace["nu"]
+    assert r.summary["end_reason"] == "completed", r.summary["end_detail"]
+    assert nu[-1] < 0.01 * nu[0]

@@ -508,7 +508,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "locked joints, limits, frames, manipulability at home")
     prb.add_argument("urdf", help="URDF (or .xacro) file, or package:NAME.urdf (shipped)")
     prb.add_argument("--camera-frame", default=None, help="link or frame carrying the camera "
-                     "(default: the tip of the longest chain)")
+                     "(default: a link named like the tool end: tcp, tool0, flange, ...; else "
+                     "the tip of the longest chain)")
     prb.add_argument("--home-q", default=None, help="home configuration, comma-separated "
                      "(default: the middle of the joint ranges)")
     prb.add_argument("--lock", action="append", default=[], metavar="JOINT=VALUE",

@@ -25,17 +25,24 @@ from .urdf_xml import UrdfError, read_urdf
 NEAR_SINGULAR = 1e-3
 
 
+#: Link names that say "the tool end", best first (matched as substrings, lower case).
+TOOL_NAMES = ("tcp", "tool0", "flange", "eef", "end_effector", "ee_link", "tool", "hand")
+
+
 def default_camera_frame(urdf: str | Path) -> str:
-    """The tip of the longest chain of moving joints (ties: the deepest link, then the
-    first in the file): where a camera on the flange would be."""
+    """Where a camera on the tool would be: among the links named like a tool end
+    (:data:`TOOL_NAMES`) the one with the most moving joints above it (ties: the earlier
+    name of the list); without such a link, the tip of the longest chain of moving joints."""
     desc = read_urdf(urdf)
 
-    def score(link: str) -> tuple[int, int]:
-        chain = desc.chain(link)
-        return (sum(desc.joints[j].moving for j in chain), len(chain))
+    def moving(link: str) -> int:
+        return sum(desc.joints[j].moving for j in desc.chain(link))
 
-    best = max(desc.links, key=score)
-    return best
+    named = [(moving(ln), -next(i for i, t in enumerate(TOOL_NAMES) if t in ln.lower()), ln)
+             for ln in desc.links if any(t in ln.lower() for t in TOOL_NAMES)]
+    if named:
+        return max(named)[2]
+    return max(desc.links, key=lambda ln: (moving(ln), len(desc.chain(ln))))
 
 
 def _fmt(x: float) -> str:
@@ -67,8 +74,8 @@ def describe(urdf: str | Path, camera_frame: str | None = None,
     desc = robot.description
     lines = [f"robot {desc.name!r}: {path}",
              f"root link: {desc.root_link}; {len(desc.links)} links, {len(desc.joints)} joints",
-             f"camera frame: {frame}" + (" (default: the tip of the longest chain; choose "
-                                         "with --camera-frame)" if chosen else "")]
+             f"camera frame: {frame}" + (" (default: the tool end, see --help; choose with "
+                                         "--camera-frame)" if chosen else "")]
     link = desc.link_of(frame) or frame
     chain = desc.chain(link)
     lines.append("chain: " + " -> ".join(
@@ -152,5 +159,5 @@ def cmd_robot(args: argparse.Namespace) -> int:
     return 0
 
 
-__all__ = ["NEAR_SINGULAR", "cmd_robot", "default_camera_frame", "describe",
+__all__ = ["NEAR_SINGULAR", "TOOL_NAMES", "cmd_robot", "default_camera_frame", "describe",
            "jacobian_report"]

@@ -10,8 +10,8 @@ The paper gives neither the initial nor the desired pose. A scenario fixes them 
 
 - desired camera pose ``wMc*``: the robot's home configuration (gantry: ``scene.home_q``;
   free camera: the world frame; a URDF arm, ``robot.name = "urdf"``, and a user's robot:
-  see :func:`home_configuration`, i.e. ``scene.home_q`` when it has ``nq`` values, else the
-  middle of the URDF's joint ranges), the target
+  see :func:`home_configuration`, i.e. ``scene.home_q`` with one value per active joint, or
+  for a URDF arm without ``scene.home_q`` the middle of its joint ranges, checked), the target
   frame placed ``z_star_m`` in front of it, fronto-parallel (``c*Mo = transl(0, 0, z_star)``,
   the convention of the ViSP references);
 - initial camera pose ``wMc0 = wMc* @ c*Mc0`` with ``c*Mc0`` given by ``init_translation_m``
@@ -35,6 +35,7 @@ rejects and redraws it through the same function with the margin.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -181,31 +182,46 @@ def _names(robot: Robot) -> str:
     return f" ({', '.join(names)})" if names else ""
 
 
+def _is_shipped_gantry(robot: Robot) -> bool:
+    """The shipped gantry URDF (``package:afma6.urdf``), whose home is the gantry's."""
+    from .. import robots
+
+    p = getattr(robot, "urdf_path", None)
+    return p is not None and Path(p).resolve() == (
+        Path(robots.__file__).resolve().parent / "urdf" / "afma6.urdf")
+
+
+def home_unset(robot: Robot, sc: SceneSection) -> bool:
+    """``scene.home_q`` counts as not set for a URDF arm (a robot with ``middle_q()``) when it
+    is left at its default, the gantry's 6 values (except on the shipped gantry URDF, whose
+    home they are)."""
+    from .config import SCHEMA
+
+    return (callable(getattr(robot, "middle_q", None))
+            and list(sc.home_q) == SCHEMA["scene"]["home_q"].default
+            and not _is_shipped_gantry(robot))
+
+
 def home_configuration(robot: Robot, sc: SceneSection) -> FloatArray:
     """Home (desired) configuration of a URDF arm or a user's robot: ``robot.default_q()``
-    if it has one; else ``scene.home_q``, which must have ``robot.nq`` values; else, when
-    ``scene.home_q`` is left at its default (the gantry's 6 values) and the robot has
-    another number of joints and a ``middle_q()`` (a URDF arm,
-    :class:`vsasfm.robots.urdf.UrdfRobot`): the middle of its joint ranges, checked by
-    :func:`build_scene` (a near-singular camera Jacobian or a target not seen there is an
-    error naming ``scene.home_q``). Any other length is a :class:`ConfigError` naming
-    ``scene.home_q``, the number of joints and their names: a value is never silently
-    replaced. (A 6-joint arm reads the default ``home_q`` as its own.)
+    if it has one; for a URDF arm (:class:`vsasfm.robots.urdf.UrdfRobot`) whose
+    ``scene.home_q`` is not set (:func:`home_unset`), the middle of its joint ranges,
+    checked by :func:`build_scene` (a near-singular camera Jacobian there is an error
+    naming ``scene.home_q``); else ``scene.home_q``, which must have one value per active
+    joint: any other length is a :class:`ConfigError` naming ``scene.home_q``, the number
+    of joints and their names (a value is never silently replaced).
 
     (The built-in robots keep their own rule, see :func:`build_scene`: ``scene.home_q`` for
     the gantry, the identity pose for the free camera.)
     """
     if callable(getattr(robot, "default_q", None)):
         return np.asarray(robot.default_q(), dtype=np.float64)  # type: ignore[attr-defined]
+    if home_unset(robot, sc):
+        return np.asarray(robot.middle_q(), dtype=np.float64)  # type: ignore[attr-defined]
     q = np.asarray(sc.home_q, dtype=np.float64)
     nq = int(getattr(robot, "nq", getattr(robot, "n_dof", 0)))
     if q.shape == (nq,):
         return q
-    from .config import SCHEMA
-
-    unset = list(sc.home_q) == SCHEMA["scene"]["home_q"].default
-    if unset and callable(getattr(robot, "middle_q", None)):
-        return np.asarray(robot.middle_q(), dtype=np.float64)  # type: ignore[attr-defined]
     raise ConfigError(f"scene.home_q: has {q.size} values but robot {robot.name!r} has "
                       f"{nq} active joints{_names(robot)} (allowed: a list of {nq} "
                       "floats" + (", or leave it unset for the middle of the joint ranges)"
@@ -252,7 +268,7 @@ def _check_home(robot: Robot, sc: SceneSection, q_star: FloatArray) -> None:
     """A home configuration taken by default (``scene.home_q`` not set: the middle of the
     joint ranges) must not be near singular (:data:`HOME_SINGULAR_RATIO`); the target's
     visibility there is checked with every home by :func:`build_scene`."""
-    if list(sc.home_q) == list(q_star) or not callable(getattr(robot, "middle_q", None)):
+    if not home_unset(robot, sc):
         return
     sv = np.linalg.svd(np.asarray(robot.camera_jacobian(q_star)), compute_uv=False)
     if sv.size < 6 or sv[-1] <= HOME_SINGULAR_RATIO * sv[0]:
@@ -352,7 +368,7 @@ def build_scene(cfg: CfgLike, robot: Robot | None = None) -> Scene:
     issue = visibility_issue(Ps, K, lens=None if lens is None else lens[0])
     if issue is not None:
         where = "behind the camera" if issue[0] == "behind_camera" else "outside the image"
-        if list(sc.home_q) != list(q_star) and callable(getattr(robot, "middle_q", None)):
+        if home_unset(robot, sc):
             geom_key = "scene.home_q (not set: the middle of the joint ranges) / " + geom_key
         raise PoseInfeasible(
             f"{geom_key} / scene.z_star_m: target point(s) {issue[1]} are {where} at the "
