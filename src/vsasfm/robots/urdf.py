@@ -127,12 +127,16 @@ def _is_prismatic(shortname: str) -> bool:
 
 
 def _parse(xml: str, path: Path) -> tuple[pin.Model, str]:
-    """Pinocchio's model of a URDF text, with what its C++ parser prints on ``stderr`` (file
-    descriptor 2, redirected around the call) captured: ``(model, output)``; a
-    :class:`UrdfError` whose one line carries the parser's first words on failure."""
+    """Pinocchio's model of a URDF text, with what its C++ parser (urdfdom) prints captured:
+    file descriptors 1 and 2 are redirected around the call. ``(model, output)``; a
+    :class:`UrdfError` whose one line carries the parser's words when it fails or reports an
+    ``Error`` (urdfdom skips an element it cannot parse, e.g. a malformed ``<inertial>``, and
+    goes on: vsasfm does not run on such a partly read file)."""
     with tempfile.TemporaryFile() as tmp:
+        sys.stdout.flush()
         sys.stderr.flush()
-        saved = os.dup(2)
+        saved = (os.dup(1), os.dup(2))
+        os.dup2(tmp.fileno(), 1)
         os.dup2(tmp.fileno(), 2)
         err: Exception | None = None
         try:
@@ -140,12 +144,14 @@ def _parse(xml: str, path: Path) -> tuple[pin.Model, str]:
         except Exception as exc:  # the parser's own errors (RuntimeError, ValueError, ...)
             err = exc
         finally:
-            os.dup2(saved, 2)
-            os.close(saved)
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            os.close(saved[0])
+            os.close(saved[1])
         tmp.seek(0)
-        noise = tmp.read().decode("utf-8", "replace").strip()
-    if err is not None:
-        detail = " ".join(f"{err} {noise}".split())[:300]
+        noise = " ".join(tmp.read().decode("utf-8", "replace").split())
+    if err is not None or "error" in noise.lower():
+        detail = " ".join(f"{err or ''} {noise}".split())[:300]
         raise UrdfError("urdf_path", f"{str(path)!r}: Pinocchio cannot read it ({detail})")
     return model, noise
 
