@@ -352,6 +352,8 @@ def plan_locks(desc: UrdfDescription, camera_frame: str,
                 v = min(max(v, j.lower), j.upper)
             out[name] = v
             why[name] = f"mimics {master!r}, locked"
+    if not any(j.moving for j in desc.joints.values()):
+        raise UrdfError("urdf_path", f"{_where(desc.path)}: the robot has no movable joint")
     if not active:
         raise UrdfError("camera_frame", f"no moving joint between the root "
                                         f"{desc.root_link!r} and {camera_frame!r} is left "

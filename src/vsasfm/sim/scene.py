@@ -183,12 +183,17 @@ def _names(robot: Robot) -> str:
 
 
 def _is_shipped_gantry(robot: Robot) -> bool:
-    """The shipped gantry URDF (``package:afma6.urdf``), whose home is the gantry's."""
+    """The shipped gantry URDF (``package:afma6.urdf``, or a copy of it), whose home is the
+    gantry's."""
     from .. import robots
 
     p = getattr(robot, "urdf_path", None)
-    return p is not None and Path(p).resolve() == (
-        Path(robots.__file__).resolve().parent / "urdf" / "afma6.urdf")
+    ref = Path(robots.__file__).resolve().parent / "urdf" / "afma6.urdf"
+    try:
+        return p is not None and (Path(p).resolve() == ref
+                                  or Path(p).read_bytes() == ref.read_bytes())
+    except OSError:
+        return False
 
 
 def home_unset(robot: Robot, sc: SceneSection) -> bool:
