@@ -135,3 +135,27 @@ def test_mujoco_plant_runs_the_panda_with_its_meshes():
     assert r.summary["end_reason"] == "completed", r.summary["end_detail"]
     kin = simulate(arm_config("panda", 'run.case="case1"', "run.duration_s=1.0"))
     assert nu[-1] < nu[0] and abs(nu[-1] - kin.trace["nu"][-1]) < 0.01 * nu[0]
+
+
+@needs_erd
+@pytest.mark.skipif(not HAS_MUJOCO, reason="mujoco not installed")
+def test_mujoco_plant_on_continuous_joints_and_collada_meshes():
+    """The Kinova's three continuous joints are unlimited hinges in MuJoCo (no end stop on
+    their set point); its Collada meshes, which MuJoCo does not read, are left out with a
+    note; the camera site is Pinocchio's frame."""
+    from vsasfm.sim.plants.mujoco_urdf import MujocoUrdfPlant
+
+    path, frame, _, home, active, _ = ARMS["kinova"]
+    robot = UrdfRobot(ERD / path, frame)
+    plant = MujocoUrdfPlant(ERD / path, np.array(home), camera_frame=frame)
+    assert plant.joint_names == tuple(active)
+    assert any(".dae" in n and "left out" in n for n in plant.notes)
+    lo, _ = plant.joint_limits()
+    assert np.isinf(lo[[0, 3, 5]]).all() and np.isfinite(lo[[1, 2, 4]]).all()
+    np.testing.assert_allclose(plant.camera_pose(), robot.camera_pose(np.array(home)),
+                               atol=1e-9)
+    plant.command(np.full(6, 0.2))
+    q = plant.q
+    for _ in range(20):
+        q = plant.step(0.01)
+    assert plant.fault == "" and np.all(np.isfinite(q)) and q[0] > home[0] + 0.02

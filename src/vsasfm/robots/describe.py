@@ -5,9 +5,9 @@ Prints the chain from the root link to the camera frame, the active joints (the 
 limit comes from), the locked joints with their values and why, the frames a camera can be
 put on, and the camera Jacobian at the home configuration: its singular values, the
 manipulability ``w = sqrt(det(J_C J_C^T))`` (Yoshikawa; ``sqrt(det(J_C^T J_C))`` for an arm
-of fewer than 6 joints) and ``sigma_min / sigma_max``. A home whose ratio is below :data:`NEAR_SINGULAR` (the ratio
-below which a run refuses a default home, ``vsasfm.sim.scene.HOME_SINGULAR_RATIO``) is
-flagged as near singular.
+of fewer than 6 joints) and ``sigma_min / sigma_max``. A home whose ratio is below
+:data:`NEAR_SINGULAR` (the ratio below which a run refuses a default home,
+``vsasfm.sim.scene.HOME_SINGULAR_RATIO``) is flagged as near singular.
 """
 
 from __future__ import annotations
