@@ -20,6 +20,7 @@
     vsasfm node (CONFIG.toml | --scenario NAME) [--set ...] [--duration S]
     vsasfm sim-node (CONFIG.toml | --scenario NAME) [--set ...] [--fault KIND:START[:DUR]]
     vsasfm track (CONFIG.toml | --scenario NAME) (--video FILE | --camera INDEX) --out DIR
+    vsasfm robot URDF [--camera-frame NAME] [--home-q Q] [--lock JOINT=VALUE ...]
 
 Output folders: :mod:`vsasfm.outdir` (a foreign non-empty folder is refused, exit 2;
 ``--force`` replaces only vsasfm's own files). Every bad input is one line on stderr and
@@ -552,6 +553,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_parsers(sub, _run_config)
     add_track_parser(sub, _run_config)
+
+    prb = sub.add_parser("robot", help="what vsasfm makes of a URDF arm: chain, active and "
+                         "locked joints, limits, frames, manipulability at home")
+    prb.add_argument("urdf", help="URDF (or .xacro) file, or package:NAME.urdf (shipped)")
+    prb.add_argument("--camera-frame", default=None, help="link or frame carrying the camera "
+                     "(default: a link named like the tool end: tcp, tool0, flange, ...; else "
+                     "the tip of the longest chain)")
+    prb.add_argument("--home-q", default=None, help="home configuration, comma-separated "
+                     "(default: the middle of the joint ranges)")
+    prb.add_argument("--lock", action="append", default=[], metavar="JOINT=VALUE",
+                     help="lock a joint at a value (m, rad); repeatable")
+    prb.set_defaults(func=lambda a: __import__("vsasfm.robots.describe",
+                                               fromlist=["cmd_robot"]).cmd_robot(a))
     return p
 
 

@@ -10,8 +10,8 @@ The paper gives neither the initial nor the desired pose. A scenario fixes them 
 
 - desired camera pose ``wMc*``: the robot's home configuration (gantry: ``scene.home_q``;
   free camera: the world frame; a URDF arm, ``robot.name = "urdf"``, and a user's robot:
-  see :func:`home_configuration`, i.e. ``scene.home_q`` when it has ``nq`` values, else the
-  middle of the URDF's joint ranges), the target
+  see :func:`home_configuration`, i.e. ``scene.home_q`` with one value per active joint, or
+  for a URDF arm without ``scene.home_q`` the middle of its joint ranges, checked), the target
   frame placed ``z_star_m`` in front of it, fronto-parallel (``c*Mo = transl(0, 0, z_star)``,
   the convention of the ViSP references);
 - initial camera pose ``wMc0 = wMc* @ c*Mc0`` with ``c*Mc0`` given by ``init_translation_m``
@@ -35,6 +35,7 @@ rejects and redraws it through the same function with the margin.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -176,35 +177,78 @@ def lens_of(cfg: CfgLike) -> tuple[FloatArray, bool] | None:
     return cal.dist_array, bool(typed(cfg).sensing.undistort)
 
 
+def _names(robot: Robot) -> str:
+    names = getattr(robot, "joint_names", None)
+    return f" ({', '.join(names)})" if names else ""
+
+
+def _is_shipped_gantry(robot: Robot) -> bool:
+    """The shipped gantry URDF (``package:afma6.urdf``, or a copy of it), whose home is the
+    gantry's."""
+    from .. import robots
+
+    p = getattr(robot, "urdf_path", None)
+    ref = Path(robots.__file__).resolve().parent / "urdf" / "afma6.urdf"
+    try:
+        return p is not None and (Path(p).resolve() == ref
+                                  or Path(p).read_bytes() == ref.read_bytes())
+    except OSError:
+        return False
+
+
+def home_unset(robot: Robot, sc: SceneSection) -> bool:
+    """``scene.home_q`` counts as not set for a URDF arm (a robot with ``middle_q()``) when it
+    is left at its default, the gantry's 6 values (except on the shipped gantry URDF, whose
+    home they are)."""
+    from .config import SCHEMA
+
+    return (callable(getattr(robot, "middle_q", None))
+            and list(sc.home_q) == SCHEMA["scene"]["home_q"].default
+            and not _is_shipped_gantry(robot))
+
+
 def home_configuration(robot: Robot, sc: SceneSection) -> FloatArray:
-    """Home (desired) configuration of a user's robot: ``robot.default_q()`` if it has one,
-    else ``scene.home_q`` when its length is ``robot.nq``, else ``robot.middle_q()`` if it
-    has one (a URDF arm, :class:`vsasfm.robots.urdf.UrdfRobot`: the middle of its joint
-    ranges); otherwise a :class:`ConfigError`.
+    """Home (desired) configuration of a URDF arm or a user's robot: ``robot.default_q()``
+    if it has one; for a URDF arm (:class:`vsasfm.robots.urdf.UrdfRobot`) whose
+    ``scene.home_q`` is not set (:func:`home_unset`), the middle of its joint ranges,
+    checked by :func:`build_scene` (a near-singular camera Jacobian there is an error
+    naming ``scene.home_q``); else ``scene.home_q``, which must have one value per active
+    joint: any other length is a :class:`ConfigError` naming ``scene.home_q``, the number
+    of joints and their names (a value is never silently replaced).
 
     (The built-in robots keep their own rule, see :func:`build_scene`: ``scene.home_q`` for
     the gantry, the identity pose for the free camera.)
     """
     if callable(getattr(robot, "default_q", None)):
         return np.asarray(robot.default_q(), dtype=np.float64)  # type: ignore[attr-defined]
-    q = np.asarray(sc.home_q, dtype=np.float64)
-    if q.shape == (robot.nq,):
-        return q
-    if callable(getattr(robot, "middle_q", None)):
+    if home_unset(robot, sc):
         return np.asarray(robot.middle_q(), dtype=np.float64)  # type: ignore[attr-defined]
+    q = np.asarray(sc.home_q, dtype=np.float64)
+    nq = int(getattr(robot, "nq", getattr(robot, "n_dof", 0)))
+    if q.shape == (nq,):
+        return q
     raise ConfigError(f"scene.home_q: has {q.size} values but robot {robot.name!r} has "
-                      f"nq = {robot.nq} and no default_q() (allowed: a list of {robot.nq} "
-                      "floats, or a robot with a default_q() method)")
+                      f"{nq} active joints{_names(robot)} (allowed: a list of {nq} "
+                      "floats" + (", or leave it unset for the middle of the joint ranges)"
+                                  if callable(getattr(robot, "middle_q", None)) else ")"))
+
+
+#: Below this ratio of the smallest to the largest singular value of ``J_C`` the default home
+#: configuration (the middle of the joint ranges) is refused as near singular.
+HOME_SINGULAR_RATIO = 1e-3
 
 
 #: The ``robot.*`` key of each :class:`vsasfm.robots.urdf.UrdfError` argument.
 _URDF_KEYS = {"urdf_path": "robot.urdf", "camera_frame": "robot.camera_frame",
-              "eMc": "robot.eMc"}
+              "eMc": "robot.eMc", "locked_joints": "robot.locked_joints",
+              "acceleration_limits": "robot.acceleration_limits",
+              "package_dirs": "robot.package_dirs"}
 
 
 def urdf_robot(cfg: CfgLike) -> Robot:
-    """The :class:`vsasfm.robots.urdf.UrdfRobot` of ``robot.urdf``, ``robot.camera_frame``
-    and ``robot.eMc`` (translation m + theta-u deg; all zeros: the frame is the camera).
+    """The :class:`vsasfm.robots.urdf.UrdfRobot` of ``robot.urdf``, ``robot.camera_frame``,
+    ``robot.eMc`` (translation m + theta-u deg; all zeros: the frame is the camera),
+    ``robot.locked_joints`` and ``robot.acceleration_limits`` (when it gives values).
 
     Raises :class:`ConfigError` naming the key: a missing, malformed or unsupported URDF
     (``robot.urdf``), an unknown frame (``robot.camera_frame``), Pinocchio not installed
@@ -214,13 +258,31 @@ def urdf_robot(cfg: CfgLike) -> Robot:
     e = np.asarray(rb.eMc, dtype=np.float64)
     eMc = None if not np.any(e) else pose_from_tu(e[:3], np.radians(e[3:]))
     try:
-        return make_robot("urdf", urdf_path=rb.urdf, camera_frame=rb.camera_frame, eMc=eMc)
+        amax = None if isinstance(rb.acceleration_limits, str) else rb.acceleration_limits
+        return make_robot("urdf", urdf_path=rb.urdf, camera_frame=rb.camera_frame, eMc=eMc,
+                          locked_joints=dict(rb.locked_joints), acceleration_limits=amax)
     except ImportError as exc:
         raise ConfigError(f"robot.name: 'urdf' needs Pinocchio ({exc})") from None
     except ValueError as exc:
         key = _URDF_KEYS.get(getattr(exc, "arg", ""), "robot.urdf")
         msg = str(exc).split(": ", 1)[1] if getattr(exc, "arg", None) else str(exc)
         raise ConfigError(f"{key}: {msg}") from None
+
+
+def _check_home(robot: Robot, sc: SceneSection, q_star: FloatArray) -> None:
+    """A home configuration taken by default (``scene.home_q`` not set: the middle of the
+    joint ranges) must not be near singular (:data:`HOME_SINGULAR_RATIO`); the target's
+    visibility there is checked with every home by :func:`build_scene`."""
+    if not home_unset(robot, sc):
+        return
+    sv = np.linalg.svd(np.asarray(robot.camera_jacobian(q_star)), compute_uv=False)
+    if sv.size < 6 or sv[-1] <= HOME_SINGULAR_RATIO * sv[0]:
+        raise ConfigError(f"scene.home_q: not set, and the default home (the middle of the "
+                          f"joint ranges, {np.array2string(q_star, precision=3)}) is a "
+                          f"singular configuration of the camera Jacobian (singular values "
+                          f"{np.array2string(sv, precision=3)}); allowed: a list of "
+                          f"{robot.nq} joint values{_names(robot)} where the camera moves "
+                          "freely and sees the target")
 
 
 def _solve_ik(robot: Robot, wMc: FloatArray, seed: FloatArray) -> FloatArray:
@@ -291,8 +353,14 @@ def build_scene(cfg: CfgLike, robot: Robot | None = None) -> Scene:
                           f"nq = {robot.nq} (allowed: a list of {robot.nq} floats)")
     bad = robot.limits_violated(q_star)
     if bad:
+        names = getattr(robot, "joint_names", None)
+        lim = robot.joint_limits() if names else None
+        what = "" if lim is None else " (" + ", ".join(
+            f"{names[i]} = {q_star[i]:g} not in [{lim[0][i]:g}, {lim[1][i]:g}]"
+            for i in bad) + ")"
         raise ConfigError(f"scene.home_q: joint(s) {bad} outside the {label}'s joint "
-                          "limits")
+                          f"limits{what}")
+    _check_home(robot, sc, q_star)
     K = intrinsics_of(cfg)
     wMc_star = robot.camera_pose(q_star)
     wMo = wMc_star @ pose(np.eye(3), [0.0, 0.0, sc.z_star_m])
@@ -305,6 +373,8 @@ def build_scene(cfg: CfgLike, robot: Robot | None = None) -> Scene:
     issue = visibility_issue(Ps, K, lens=None if lens is None else lens[0])
     if issue is not None:
         where = "behind the camera" if issue[0] == "behind_camera" else "outside the image"
+        if home_unset(robot, sc):
+            geom_key = "scene.home_q (not set: the middle of the joint ranges) / " + geom_key
         raise PoseInfeasible(
             f"{geom_key} / scene.z_star_m: target point(s) {issue[1]} are {where} at the "
             f"desired pose (allowed: a target seen whole from the desired pose, whose z axis "
