@@ -28,8 +28,7 @@ from typing import Any
 
 from ..outdir import output_folder
 from ..sim.config import to_toml
-from ..sim.scene import build_scene
-from ..sim.simulator import simulate
+from ..sim.simulator import build_target_scene, simulate
 from ..sim.types import CASE_SPECS, CASES
 from .io import load_run, save_run, write_json, write_text_atomic
 from .metrics import closed_form_deviation, match_time, run_metrics
@@ -79,8 +78,9 @@ def _simulate_runs(
                 tr = results[name].trace
                 summaries[name]["nu_match_s"] = match_time(tr["t"], tr["nu"], ref["t"], ref["nu"],
                                                            0.02 * nu0)
-        summaries["case0"]["closed_form_dev"] = closed_form_deviation(
-            ref, scene.s_star, gains, scene.s_star.shape[0])
+        summaries["case0"]["closed_form_dev"] = (
+            scene.closed_form_dev(ref, gains) if hasattr(scene, "closed_form_dev")
+            else closed_form_deviation(ref, scene.s_star, gains, scene.s_star.shape[0]))
     return results, summaries
 
 
@@ -112,7 +112,7 @@ def _run_paper(cfg: dict[str, Any], stage: Path | None,
                progress: Callable[[str, int, int], None] | None, figures: bool,
                runs: tuple[str, ...], compare_ideal: bool) -> dict[str, Any]:
     """:func:`run_paper` writing (if ``stage``) into the folder ``stage``."""
-    scene = build_scene(cfg)
+    scene = build_target_scene(cfg)
     video_dir = stage if stage is not None and cfg["sensing"]["mode"] == "image" else None
     results, summaries = _simulate_runs(cfg, runs, scene, progress, video_dir)
     nu0 = (float(results["case0"].trace["nu"][0])

@@ -57,11 +57,13 @@ _hm_chk, _hm_allowed = _choice("critical", "constant")
 _int_chk, _int_allowed = _choice("euler", "rk4")
 _vf_chk, _vf_allowed = _choice("commanded", "measured")
 _plant_chk, _plant_allowed = _choice("kinematic", "mujoco")
-TARGETS = ("square", "rectangle", "points", "apriltag")
+TARGETS = ("square", "rectangle", "points", "apriltag", "sphere", "cylinder")
 _target_chk, _target_allowed = _choice(*TARGETS)
 #: Which geometry key goes with which ``scene.target``.
 TARGET_KEYS = {"square": "side_m", "rectangle": "size_m", "points": "points_m",
-               "apriltag": "tag_size_m"}
+               "apriltag": "tag_size_m", "sphere": "radius_m", "cylinder": "radius_m"}
+#: The keys of the sphere and the cylinder (left at their defaults by the other targets).
+PRIMITIVE_KEYS = {"sphere": ("radius_m",), "cylinder": ("radius_m", "axis_length_m")}
 #: The keys an AprilTag target reads besides ``scene.tag_size_m`` (left at their defaults by
 #: the other targets).
 TAG_KEYS = ("tag_size_m", "tag_ids", "tag_spacing_m")
@@ -141,7 +143,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                       "rectangle (scene.size_m), points (scene.points_m) or apriltag (the "
                       "corners of AprilTag 36h11 tags: scene.tag_size_m, scene.tag_ids, "
                       "scene.tag_spacing_m; rendered and detected with sensing.mode = "
-                      "'image')",
+                      "'image'), sphere (scene.radius_m) or cylinder (scene.radius_m, "
+                      "scene.axis_length_m): see docs/features.md",
                       _target_chk, _target_allowed),
         "side_m": Key(float, 0.25, "side of the square target (m); target = 'square'",
                       _pos, "> 0"),
@@ -167,6 +170,15 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "tag_spacing_m": Key(float, 0.0, "gap between the black borders of neighbouring tags "
                              "of a board (m); 0: tag_size_m / 4 (2 cells, the smallest "
                              "allowed); target = 'apriltag'", _nonneg, ">= 0"),
+        "radius_m": Key(float, 0.1, "radius of the sphere or the cylinder (m); target = "
+                        "'sphere' or 'cylinder'", _pos, "> 0"),
+        "axis_length_m": Key(float, 0.6, "length of the cylinder (m), along the target "
+                             "frame's x axis; target = 'cylinder'", _pos, "> 0"),
+        "projection": Key(str, "auto", "projection of the features: auto = planar for the "
+                          "point targets, spherical for the sphere and the cylinder; "
+                          "spherical = the points of square/rectangle/points on the unit "
+                          "sphere (s = P/|P|, chi = 1/|P|)",
+                          *_choice("auto", "planar", "spherical")),
         "z_star_m": Key(float, 0.5, "depth of the target at the desired pose (m)", _pos, "> 0"),
         "init_translation_m": Key(list, [-0.1, -0.1, -0.15], "initial camera position in the "
                                   "desired camera frame (m)", _all_within(100.0),
@@ -515,20 +527,31 @@ def check_target(sc: Mapping[str, Any]) -> None:
     """
     kind = sc["target"]
     want = TARGET_KEYS[kind]
-    keys_of = {other: (TAG_KEYS if other == "apriltag" else (key,))
+    keys_of = {other: (TAG_KEYS if other == "apriltag" else PRIMITIVE_KEYS.get(other, (key,)))
                for other, key in TARGET_KEYS.items()}
     for other, keys in keys_of.items():
         if other == kind:
             continue
         for key in keys:
+            if key in keys_of[kind]:
+                continue
             default = SCHEMA["scene"][key].default
-            unset = sc[key] == default if key in ("side_m", *TAG_KEYS) else not sc[key]
+            unset = (sc[key] == default if key in ("side_m", *TAG_KEYS, "radius_m",
+                                                   "axis_length_m") else not sc[key])
             if not unset:
                 raise ConfigError(f"scene.{key}: goes with scene.target={other!r}, not with "
                                   f"scene.target={kind!r} (which reads scene.{want}); "
                                   "remove it")
+    proj = sc["projection"]
+    if (kind in PRIMITIVE_KEYS and proj == "planar") or (kind == "apriltag"
+                                                         and proj == "spherical"):
+        raise ConfigError(f"scene.projection: {proj!r} is not available with scene.target="
+                          f"{kind!r} (allowed: 'auto', "
+                          + ("'spherical')" if kind in PRIMITIVE_KEYS else "'planar')"))
     if kind == "apriltag":
         check_tags(sc)
+        return
+    if kind in PRIMITIVE_KEYS:
         return
     if kind != "square" and not sc[want]:
         raise ConfigError(f"scene.{want}: required by scene.target={kind!r} "
@@ -702,6 +725,9 @@ class SceneSection:
     tag_size_m: float
     tag_ids: tuple[int, ...]
     tag_spacing_m: float
+    radius_m: float
+    axis_length_m: float
+    projection: str
     z_star_m: float
     init_translation_m: tuple[float, ...]
     init_rotation_deg: tuple[float, ...]

@@ -88,6 +88,9 @@ def target_points(sc: SceneSection) -> FloatArray:
     points).
     """
     kind = sc.target
+    if kind in ("sphere", "cylinder"):
+        raise ConfigError(f"scene.target: {kind!r} has no points (it runs on the primitive "
+                          "engine, vsasfm.sim.engines.primitive: vsasfm run / vsasfm paper)")
     if kind == "square":
         return square_points(sc.side_m)
     if kind == "rectangle":

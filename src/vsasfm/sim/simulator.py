@@ -27,6 +27,7 @@ from typing import Any
 
 from ..errors import ConfigError, FeatureLost, SensingError
 from .config import CfgLike, load, typed
+from .engines.primitive import build_primitive_scene, is_primitive, simulate_primitive
 from .engines.setup import intrinsics_of, make_gains, make_loop, make_plant, make_sensor
 from .engines.stepped import simulate_stepped
 from .scene import Scene, build_scene
@@ -64,6 +65,8 @@ def simulate(
     sensing; :func:`vsasfm.experiments.sequence.record` writes them).
     """
     cfg = typed(load() if cfg is None else cfg)
+    if is_primitive(cfg):  # a sphere, a cylinder, spherical points: their own engine
+        return simulate_primitive(cfg, name=name, progress=progress, scene=scene)  # type: ignore[arg-type]
     scene = build_scene(cfg) if scene is None else scene
     engine = engine_for(cfg, scene)
     if cfg.control.limits == "qp" and engine != "fused":
@@ -84,6 +87,12 @@ def simulate(
                             video_path=video_path, frame_hook=frame_hook)
 
 
+def build_target_scene(cfg: CfgLike) -> Any:
+    """The scene of a configuration: :func:`vsasfm.sim.scene.build_scene` for the point
+    targets, :func:`vsasfm.sim.engines.primitive.build_primitive_scene` for the others."""
+    return build_primitive_scene(cfg) if is_primitive(cfg) else build_scene(cfg)
+
+
 __all__ = ["CASE_SPECS", "Z_MIN", "CaseSpec", "FeatureLost", "RunResult", "SensingError",
-           "engine_for", "intrinsics_of", "make_gains", "make_loop", "make_plant",
-           "make_sensor", "simulate", "trace_columns"]
+           "build_target_scene", "engine_for", "intrinsics_of", "make_gains", "make_loop",
+           "make_plant", "make_sensor", "simulate", "trace_columns"]
