@@ -32,8 +32,8 @@ exactly whenever ``v`` is constant (``sigma^2 = |v|^2`` for a sphere), which
 ``tests/test_primitives.py`` checks. The components of ``xi`` orthogonal to ``Omega^T``
 decay at the rate ``h`` and do not reach ``z``.
 
-Only ``active.strategy = "paper"`` ([P] Eq. (8)) and the paper's switching (no
-estimation-aware gathering) are compiled for primitives.
+Only ``active.strategy = "paper"`` ([P] Eq. (8)) and ``"normalized"``, and the paper's
+switching (no estimation-aware gathering) are compiled for primitives.
 """
 
 from __future__ import annotations
@@ -333,7 +333,10 @@ def active_term_into(kind, s, u, sdb, JC, JCd, qd, g, A, jv, out):
     ``A = J_v J_C,v`` (``J_C,v``: the linear-velocity rows), ``b = J_v J_C_dot,v q_dot +
     sum_i J_s,i s_dot_i``; ``q_ddot_sigma = k_sigma A^T - A^+ b`` so that ``d/dt sigma^2 =
     k_sigma |A|^2`` (Eq. (7)); ``|A|^2`` floored at ``eps_norm`` (``A = 0`` at ``v = 0``),
-    as :func:`vsasfm.core.kernels.active_term_into` does for the points."""
+    as :func:`vsasfm.core.kernels.active_term_into` does for the points. With
+    ``active.strategy = "normalized"`` the climbing part is ``k_sigma A^T / |A|`` (as
+    :func:`vsasfm.core.kernels.active_normalized_into`: a push of constant magnitude, which
+    the damping ``-k_d1 q_dot`` of (11) balances at a speed of about ``k_sigma / k_d1``)."""
     n = qd.shape[0]
     sig2, bs = sigma2_into(kind, s, u, sdb, jv)
     t0 = 0.0
@@ -350,9 +353,26 @@ def active_term_into(kind, s, u, sdb, JC, JCd, qd, g, A, jv, out):
         AA += A[j] * A[j]
     den = AA if not (g[K.G_EPSNORM] > AA) else g[K.G_EPSNORM]
     fb = bb / den
+    ks = g[K.G_KSIGMA]
+    if g[K.G_ASTRAT] == K.ACTIVE_NORMALIZED:
+        ks = ks / math.sqrt(den)  # the climbing part of magnitude k_sigma
     for j in range(n):
-        out[j] = g[K.G_KSIGMA] * A[j] - A[j] * fb
+        out[j] = ks * A[j] - A[j] * fb
     return sig2
+
+
+@_jit_inline
+def classical_into(J, Jd, e, ed, qd, g, QA, rhs, qb, qv, Rinv, V, r, tmp, out):
+    """Law (9) and the self-motion damping ``(I - J^+ J)(-k_d1 q_dot)`` of its null space,
+    whatever the shape of ``J``: a primitive's ``J`` has a null space by construction (the
+    cylinder's 6 x 6 ``J`` has rank 4), where ``q_dot`` would otherwise keep what it
+    gathered in phases 1-2 (:func:`vsasfm.core.kernels.add_null_space_into`; 0 when ``J``
+    has full column rank)."""
+    n = qd.shape[0]
+    K.classical_law_into(J, Jd, e, ed, qd, g, QA, rhs, qb, qv, Rinv, V, out)
+    for j in range(n):
+        r[j] = -g[K.G_KD1] * qd[j]
+    K.add_null_space_into(J, r, g[K.G_RCOND], QA, rhs, qb, qv, Rinv, V, tmp, out)
 
 
 @_jit_inline
@@ -393,7 +413,7 @@ def controller_core(kind, s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, 
     h = 0.0
     jlw = 0.0
     if ph == K.PHASE_CLASSICAL:
-        K.classical_command_into(J, Jd, e, ed, qd, g, QA, rhs, qb, qv, Rinv, V, r, tmp, qdd)
+        classical_into(J, Jd, e, ed, qd, g, QA, rhs, qb, qv, Rinv, V, r, tmp, qdd)
         sig2, _bs = sigma2_into(kind, s, u, sdb, jv)
     else:
         sig2 = active_term_into(kind, s, u, sdb, JC, JCd, qd, g, A, jv, r)
@@ -409,7 +429,7 @@ def controller_core(kind, s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, 
         nu_dot_n = K.norm_jacobian_into(e, ed, J, Jd, qd, nu, g, Jnu, Jnud, eJ)
         K.norm_law_into(Jnu, Jnud, qd, nu, nu_dot_n, r, g, P, qdd)
         if g[K.G_MUG] > 0.0:
-            K.classical_command_into(J, Jd, e, ed, qd, g, QA, rhs, qb, qv, Rinv, V, r, tmp, A)
+            classical_into(J, Jd, e, ed, qd, g, QA, rhs, qb, qv, Rinv, V, eJ, tmp, A)
             rho, mu, h = K.norm_singularity(Jnu, J, K.norm_task_rhs(Jnud, qd, nu, nu_dot_n, g),
                                             A, g)
             if h >= 1.0:

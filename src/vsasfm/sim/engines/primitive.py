@@ -38,6 +38,7 @@ from ...core import primitive as KP
 from ...core.pack import pack_loop
 from ...errors import ConfigError
 from ...estimation.observer import ActiveSfMObserver
+from ...features import cylinder as FC
 from ...features import sphere as FS
 from ...geometry import pose, pose_from_tu
 from ...robots import make_robot
@@ -188,10 +189,18 @@ def build_primitive_scene(cfg: CfgLike) -> PrimitiveScene:
             raise PoseInfeasible("scene.init_translation_m / scene.init_rotation_deg: the "
                                  f"initial camera pose is not reachable ({exc})", "initial",
                                  "unreachable") from None
-    if base.features(wMc0) is None:
+    seen0 = base.features(wMc0)
+    if seen0 is None:
         raise PoseInfeasible("scene.init_translation_m: the camera starts inside the target "
                              "or the target is behind it", "initial", "behind_camera")
-    return PrimitiveScene(kind, robot, base.geo, wMo, wMc_star, wMc0, q_star, q0,
+    geo = base.geo
+    if kind == KP.KIND_CYLINDER and seen0[0][0, 3:] @ f_star[0, 3:] < 0.0:
+        # the axis is unoriented: its direction is the one that starts nearest the goal
+        geo = geo.copy()
+        geo[3:6] = -geo[3:6]
+        f_star = f_star.copy()
+        f_star[0, 3:] = -f_star[0, 3:]
+    return PrimitiveScene(kind, robot, geo, wMo, wMc_star, wMc0, q_star, q0,
                           np.ascontiguousarray(f_star), chi_star.copy(),
                           image_points(kind, f_star))
 
@@ -235,9 +244,10 @@ def _check_supported(cfg: CfgLike) -> None:
     if cfg.robot.plant != "kinematic":
         raise ConfigError(f"robot.plant: {cfg.robot.plant!r} with scene.target = "
                           f"{cfg.scene.target!r} (allowed for primitives: 'kinematic')")
-    if cfg.active.strategy != "paper":
+    if cfg.active.strategy not in ("paper", "normalized"):
         raise ConfigError(f"active.strategy: {cfg.active.strategy!r} with scene.target = "
-                          f"{cfg.scene.target!r} (allowed for primitives: 'paper')")
+                          f"{cfg.scene.target!r} (allowed for primitives: 'paper', "
+                          "'normalized')")
     if cfg.switching.estimation_aware:
         raise ConfigError("switching.estimation_aware: not available for spheres, cylinders "
                           "and spherical points (allowed: false)")
@@ -246,16 +256,14 @@ def _check_supported(cfg: CfgLike) -> None:
     if cfg.sensing.calibration.strip():
         raise ConfigError("sensing.calibration: a lens is not modelled for primitives "
                           "(allowed: '')")
-    mode = cfg.sensing.mode
-    kind = kind_of(cfg)
-    if mode == "image" or (mode == "camera" and kind == KP.KIND_CYLINDER):
-        raise ConfigError(f"sensing.mode: {mode!r} is not implemented for scene.target = "
-                          f"{cfg.scene.target!r} (allowed: 'ideal'"
-                          + (")" if kind == KP.KIND_CYLINDER else ", 'camera')"))
+    if cfg.sensing.mode == "image" and kind_of(cfg) == KP.KIND_SPOINT:
+        raise ConfigError("sensing.mode: 'image' is not implemented for points under the "
+                          "spherical projection (allowed: 'ideal', 'camera')")
 
 
 class _Camera:
-    """Camera sensing of a primitive (module docstring): the measurement of a frame."""
+    """Camera sensing of a primitive (module docstring): the measurement of a frame from the
+    true features ``s`` (N, m_b) and the camera pose ``wMc``."""
 
     def __init__(self, cfg: CfgLike, kind: int, rng: np.random.Generator) -> None:
         cfg = typed(cfg)
@@ -264,22 +272,80 @@ class _Camera:
         self.Kc = intrinsics_of(cfg)
         self.rng = rng
 
-    def measure(self, s: np.ndarray) -> np.ndarray:
+    def _px_noise(self, shape: tuple[int, ...]) -> np.ndarray:
         Kc = self.Kc
+        return self.rng.standard_normal(shape) * self.noise / np.array([Kc.px, Kc.py])
+
+    def measure(self, s: np.ndarray, wMc: np.ndarray, last: np.ndarray) -> np.ndarray:
         if self.kind == KP.KIND_SPHERE:
             pts = FS.contour_points(s[0], 32)
             if self.noise > 0.0:
-                d = self.rng.standard_normal(pts.shape) * self.noise
-                pts = pts + d / np.array([Kc.px, Kc.py])
+                pts = pts + self._px_noise(pts.shape)
             return FS.features_from_conic(FS.fit_conic(pts))[None, :]
+        if self.kind == KP.KIND_CYLINDER:
+            # each limb: the line through two noisy pixels 150 px either side of its point
+            # nearest the principal point
+            out = []
+            f = 150.0 / self.Kc.px
+            for n in FC.limb_normals(s[0]):
+                e = np.hypot(n[0], n[1])
+                nn, rho = n[:2] / e, -n[2] / e
+                p0 = rho * nn
+                tg = np.array([-nn[1], nn[0]])
+                ends = np.stack([p0 - f * tg, p0 + f * tg])
+                if self.noise > 0.0:
+                    ends = ends + self._px_noise(ends.shape)
+                d = ends[1] - ends[0]
+                m = np.array([-d[1], d[0]]) / np.hypot(*d)
+                out += [float(m @ ends[0]), float(np.arctan2(m[1], m[0]))]
+            return FC.features_from_lines(np.array(out), last[0])[None, :]
         x = s[:, :2] / s[:, 2:3]
         if self.noise > 0.0:
-            x = x + self.rng.standard_normal(x.shape) * self.noise / np.array([Kc.px, Kc.py])
+            x = x + self._px_noise(x.shape)
         p = np.column_stack([x, np.ones(len(x))])
         return p / np.linalg.norm(p, axis=1)[:, None]
 
 
+class _Image(_Camera):
+    """Image sensing (sphere, cylinder): the frame rendered by MuJoCo, the ellipse measured
+    by its moments, the limbs by edge-fitted lines around the lines the last measurement
+    predicts (:mod:`vsasfm.vision.primitives`); a lost measurement ends the run
+    (``feature_lost``)."""
+
+    def __init__(self, cfg: CfgLike, kind: int, rng: np.random.Generator,
+                 scene: PrimitiveScene) -> None:
+        super().__init__(cfg, kind, rng)
+        from ...vision.primitives import PrimitiveRenderer
+
+        c = typed(cfg)
+        self.renderer = PrimitiveRenderer(self.Kc, scene.wMo, c.scene.target,
+                                          c.scene.radius_m, c.scene.axis_length_m)
+        self.errors: list[float] = []
+
+    def measure(self, s: np.ndarray, wMc: np.ndarray, last: np.ndarray) -> np.ndarray:
+        from ...vision.primitives import measure_ellipse, measure_limbs
+
+        img = self.renderer.render(wMc)
+        if self.kind == KP.KIND_SPHERE:
+            m = measure_ellipse(img, self.Kc)
+            if m is None:
+                raise _Lost()
+            return FS.features_from_ellipse(*m)[None, :]
+        lines = measure_limbs(img, self.Kc, FC.limb_lines(last[0]))
+        if lines is None:
+            raise _Lost()
+        return FC.features_from_lines(lines, last[0])[None, :]
+
+
+class _Lost(Exception):
+    """The image measurement failed (the ellipse or a limb not found)."""
+
+
+#: the image measurement was lost (the run's ``end_reason`` is ``feature_lost``)
+END_LOST = -2
+
 _END_REASON = {
+    END_LOST: "feature_lost",
     K.END_COMPLETED: "completed", K.END_CONVERGED: "converged",
     K.END_BEHIND: "point_behind_camera", K.END_OUT_OF_IMAGE: "feature_out_of_image",
     K.END_JOINT_LIMIT: "joint_limit", K.END_NONFINITE_QDD: "numerical_fault",
@@ -370,7 +436,8 @@ def simulate_primitive(cfg: CfgLike, name: str | None = None,
     else:
         from fractions import Fraction
 
-        cam = _Camera(cfg, kind, np.random.default_rng(cfg.run.seed))
+        rng = np.random.default_rng(cfg.run.seed)
+        cam = _Image(cfg, kind, rng, sc) if se.mode == "image" else _Camera(cfg, kind, rng)
         lat = int(round(se.latency_ms * 1e-3 * hz))
 
         def cap(i: int) -> int:
@@ -378,14 +445,21 @@ def simulate_primitive(cfg: CfgLike, name: str | None = None,
             return -((-r.numerator) // r.denominator)
 
         frame, pending = 0, []  # (delivery tick, measurement)
+        tracked = s0.copy()  # the last measurement: what the limbs are searched around
         have, delay = True, 0.0  # the run starts on the exact features of the first capture
         while code == KP.END_SEGMENT:
             while cap(frame) <= k:  # capture: the true features at tick k
-                seen = sc.features(_pose(robot, q))
+                wMc = _pose(robot, q)
+                seen = sc.features(wMc)
                 if seen is None:
                     code = K.END_BEHIND
                     break
-                pending.append((cap(frame) + lat, cam.measure(seen[0])))
+                try:
+                    pending.append((cap(frame) + lat, cam.measure(seen[0], wMc, tracked)))
+                except (_Lost, ValueError):
+                    code = END_LOST
+                    break
+                tracked = pending[-1][1]
                 frame += 1
             if code != KP.END_SEGMENT:
                 break
@@ -398,6 +472,8 @@ def simulate_primitive(cfg: CfgLike, name: str | None = None,
             have, delay = False, 0.0
             if progress is not None and k % 1000 < (k_next - k + 1):
                 progress(min(k, n_ticks), n_ticks)
+    if se.mode == "image":
+        cam.renderer.close()  # type: ignore[attr-defined]
     n_rows = k
     trace = {c: buf[:n_rows, j].copy() for j, c in enumerate(cols)}
     reason = _END_REASON.get(code, "numerical_fault")
