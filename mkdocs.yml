@@ -56,6 +56,7 @@ nav:
   - Home: index.md
   - Quick start: quickstart.md
   - Concepts: concepts.md
+  - Spheres, cylinders, spherical points: features.md
   - How-to:
       - Your own loop on a real robot: howto/own-loop.md
       - Your own target: howto/own-target.md

@@ -41,7 +41,7 @@ def semi_axes_px(e, K):
 def main(n: int = 40) -> dict[str, dict[str, float]]:
     out: dict[str, dict[str, float]] = {}
     for name in ("sphere", "cylinder"):
-        cfg = typed(load(SCENARIO_DIR / f"{name}.toml"))
+        cfg = typed(load(SCENARIO_DIR / f"primitive_{name}.toml"))
         sc = build_primitive_scene(cfg)
         K = intrinsics_of(cfg)
         rng = np.random.default_rng(0)

@@ -14,7 +14,7 @@ from vsasfm.sim.simulator import simulate
 
 
 def _run(scenario, case, *over):
-    cfg = load(SCENARIO_DIR / f"{scenario}.toml",
+    cfg = load(SCENARIO_DIR / f"primitive_{scenario}.toml",
                ['sensing.mode="ideal"', f'run.case="{case}"', *over])
     r = simulate(cfg, name=case)
     return r, run_metrics(r.trace, cfg["gains"])
@@ -41,7 +41,7 @@ def test_sphere_case0_follows_the_closed_form_and_case3_is_case0():
     r0, _ = _run("sphere", "case0", "run.duration_s=8.0")
     r3, _ = _run("sphere", "case3", "run.duration_s=8.0")
     sc = r0.extras["scene"]
-    cfg = load(SCENARIO_DIR / "sphere.toml")
+    cfg = load(SCENARIO_DIR / "primitive_sphere.toml")
     assert sc.closed_form_dev(r0.trace, cfg["gains"]) < 0.02
     np.testing.assert_allclose(r3.trace["nu"], r0.trace["nu"], rtol=0, atol=1e-12)
 
@@ -49,7 +49,7 @@ def test_sphere_case0_follows_the_closed_form_and_case3_is_case0():
 def test_spherical_points_run_and_match_the_planar_scene():
     """The square under the spherical projection: the same poses, features on the unit
     sphere, a short run that starts, moves and estimates."""
-    cfg = load(SCENARIO_DIR / "spherical_points.toml",
+    cfg = load(SCENARIO_DIR / "primitive_spherical_points.toml",
                ['sensing.mode="ideal"', "run.duration_s=0.5"])
     r = simulate(cfg)
     assert r.summary["end_reason"] == "completed"
@@ -63,7 +63,7 @@ def test_spherical_points_run_and_match_the_planar_scene():
 def test_sphere_camera_sensing_runs():
     """Camera sensing of the sphere: frames at 30 fps, latency, 0.25 px on 32 contour points
     through a fitted conic; the estimate moves towards 1/R."""
-    cfg = load(SCENARIO_DIR / "sphere.toml", ["run.duration_s=2.0"])
+    cfg = load(SCENARIO_DIR / "primitive_sphere.toml", ["run.duration_s=2.0"])
     r = simulate(cfg)
     assert r.summary["end_reason"] == "completed"
     assert r.trace["z_norm"][-1] < 0.5 * r.trace["z_norm"][0]
@@ -72,8 +72,8 @@ def test_sphere_camera_sensing_runs():
 
 
 @pytest.mark.parametrize("over, key", [
-    (['scene.target="sphere"', 'sensing.mode="image"'], "sensing.mode"),
-    (['scene.target="cylinder"', 'sensing.mode="camera"'], "sensing.mode"),
+    (['scene.projection="spherical"', 'sensing.mode="image"'], "sensing.mode"),
+    (['scene.target="cylinder"', 'robot.plant="mujoco"'], "robot.plant"),
     (['scene.target="sphere"', 'scene.projection="planar"'], "scene.projection"),
     (['scene.target="square"', "scene.radius_m=0.2"], "scene.radius_m"),
     (['scene.target="sphere"', "scene.axis_length_m=0.2"], "scene.axis_length_m"),
