@@ -8,7 +8,7 @@ import pytest
 
 from vsasfm.cli import SCENARIO_DIR
 from vsasfm.errors import ConfigError
-from vsasfm.experiments.metrics import run_metrics
+from vsasfm.experiments.metrics import closed_form_deviation, run_metrics
 from vsasfm.sim.config import load
 from vsasfm.sim.simulator import simulate
 
@@ -42,7 +42,8 @@ def test_sphere_case0_follows_the_closed_form_and_case3_is_case0():
     r3, _ = _run("sphere", "case3", "run.duration_s=8.0")
     sc = r0.extras["scene"]
     cfg = load(SCENARIO_DIR / "primitive_sphere.toml")
-    assert sc.closed_form_dev(r0.trace, cfg["gains"]) < 0.02
+    assert closed_form_deviation(r0.trace, sc.f_star, cfg["gains"], 1,
+                                 sc.feature_columns()) < 0.02
     np.testing.assert_allclose(r3.trace["nu"], r0.trace["nu"], rtol=0, atol=1e-12)
 
 

@@ -81,7 +81,8 @@ def test_cylinder_limbs_by_edges():
 @pytest.mark.slow
 def test_sphere_image_sensing_in_the_loop():
     """Rendered and measured at 30 fps in the loop: the estimate converges towards 1/R."""
-    cfg = load(SCENARIO_DIR / "primitive_sphere.toml", ['sensing.mode="image"', "run.duration_s=2.0"])
+    cfg = load(SCENARIO_DIR / "primitive_sphere.toml",
+               ['sensing.mode="image"', "run.duration_s=2.0"])
     r = simulate(cfg)
     assert r.summary["end_reason"] == "completed"
     assert r.trace["z_norm"][-1] < 0.3 * r.trace["z_norm"][0]

@@ -128,13 +128,18 @@ def run_metrics(trace: dict[str, FloatArray], gains: dict[str, float]) -> dict[s
 
 
 def closed_form_deviation(
-    trace: dict[str, FloatArray], s_star: FloatArray, gains: dict[str, float], n_points: int
+    trace: dict[str, FloatArray], s_star: FloatArray, gains: dict[str, float], n_points: int,
+    columns: list[str] | None = None,
 ) -> float | None:
-    """``max_t |e(t) - e_cf(t)| / |e(0)|``, ``e_cf`` solving [P] Eq. (13) from the trace's start."""
+    """``max_t |e(t) - e_cf(t)| / |e(0)|``, ``e_cf`` solving [P] Eq. (13) from the trace's start.
+
+    ``columns``: the trace columns of the features (default: ``x_i, y_i`` of ``n_points``
+    points; a sphere's or a cylinder's ``s{i}_{k}``), in the order of ``s_star`` flattened."""
     t = trace["t"]
     if len(t) < 3:
         return None
-    E = np.stack([trace[f"{c}{i}"] for i in range(n_points) for c in ("x", "y")], axis=1)
+    cols = columns or [f"{c}{i}" for i in range(n_points) for c in ("x", "y")]
+    E = np.stack([trace[c] for c in cols], axis=1)
     E = E - np.asarray(s_star).reshape(-1)[None, :]
     e0 = E[0]
     ed0 = (E[1] - E[0]) / (t[1] - t[0])

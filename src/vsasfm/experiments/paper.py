@@ -78,9 +78,10 @@ def _simulate_runs(
                 tr = results[name].trace
                 summaries[name]["nu_match_s"] = match_time(tr["t"], tr["nu"], ref["t"], ref["nu"],
                                                            0.02 * nu0)
-        summaries["case0"]["closed_form_dev"] = (
-            scene.closed_form_dev(ref, gains) if hasattr(scene, "closed_form_dev")
-            else closed_form_deviation(ref, scene.s_star, gains, scene.s_star.shape[0]))
+        prim = hasattr(scene, "f_star")  # a primitive: e on its features s{i}_{k}
+        summaries["case0"]["closed_form_dev"] = closed_form_deviation(
+            ref, scene.f_star if prim else scene.s_star, gains, scene.s_star.shape[0],
+            scene.feature_columns() if prim else None)
     return results, summaries
 
 

@@ -97,20 +97,10 @@ class PrimitiveScene:
                                      img)
         return None if code else (s, chi, img)
 
-    def closed_form_dev(self, trace: dict[str, np.ndarray], gains: dict[str, float]
-                        ) -> float | None:
-        """``max_t |e(t) - e_cf(t)| / |e(0)|`` of [P] Eq. (13) on the features (case 0)."""
-        from ...experiments.metrics import second_order_response
-
-        t = trace["t"]
-        if len(t) < 3:
-            return None
+    def feature_columns(self) -> list[str]:
+        """The trace columns of the true features, in the order of ``f_star`` flattened."""
         N, mb = self.f_star.shape
-        E = np.stack([trace[f"s{i}_{c}"] for i in range(N) for c in range(mb)], axis=1)
-        E = E - self.f_star.reshape(-1)[None, :]
-        ecf = second_order_response(t - t[0], E[0], (E[1] - E[0]) / (t[1] - t[0]),
-                                    gains["k_p"], gains["k_v"])
-        return float(np.max(np.linalg.norm(E - ecf, axis=1)) / np.linalg.norm(E[0]))
+        return [f"s{i}_{k}" for i in range(N) for k in range(mb)]
 
 
 def _robot_and_home(cfg: CfgLike) -> tuple[Any, np.ndarray]:
