@@ -84,3 +84,19 @@ def test_sphere_camera_sensing_runs():
 def test_bad_primitive_configurations_name_the_key(over, key):
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         simulate(load(None, over + ["run.duration_s=0.01"]))
+
+
+def test_cli_run_writes_a_sphere_run(tmp_path):
+    """`vsasfm run --scenario primitive_sphere` writes its trace, summary and figures (the
+    desired image points of Fig. 4b: the ellipse's centre)."""
+    import json
+
+    from vsasfm import cli
+
+    out = tmp_path / "o"
+    assert cli.main(["run", "--scenario", "primitive_sphere", "--set", "run.duration_s=0.2",
+                     "--set", 'sensing.mode="ideal"', "--out", str(out)]) == 0
+    summ = json.loads((out / "summary.json").read_text())
+    assert summ["feature_kind"] == "sphere"
+    np.testing.assert_allclose(summ["s_star"], [[0.0, 0.0]], atol=1e-12)
+    assert (out / "figures" / "fig3_z.png").is_file()

@@ -226,11 +226,11 @@ def _write_run(stage: Path, res: Any, cfg: dict[str, Any]) -> dict[str, Any]:
     """Write one run (trace, summary, config, figures) into ``stage``; its summary."""
     from .experiments.io import save_run
     from .experiments.metrics import run_metrics
-    from .sim.scene import build_scene
+    from .sim.simulator import build_target_scene
 
     summary = dict(res.summary)
     summary.update(run_metrics(res.trace, cfg["gains"]))
-    summary["s_star"] = build_scene(cfg).s_star.tolist()  # Fig. 4b's desired features
+    summary["s_star"] = build_target_scene(cfg).s_star.tolist()  # Fig. 4b's desired features
     save_run(stage, res.trace, summary, cfg, cfg["run"]["control_hz"] // cfg["run"]["log_hz"])
     if len(res.trace["t"]) >= 2:  # a run that ended at its first tick has nothing to draw
         from .experiments.figures import run_figures
