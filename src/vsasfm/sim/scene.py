@@ -274,6 +274,9 @@ def build_scene(cfg: CfgLike, robot: Robot | None = None) -> Scene:
     """
     cfg = typed(cfg)
     sc = cfg.scene
+    if sc.projection == "spherical":
+        raise ConfigError("scene.projection: 'spherical' points run on the primitive engine "
+                          "(vsasfm.sim.engines.primitive: vsasfm run / vsasfm paper), not here")
     label = cfg.robot.name if robot is None else getattr(robot, "name", "robot")
     if robot is None and cfg.robot.name == "urdf":
         robot = urdf_robot(cfg)
