@@ -253,3 +253,52 @@ def test_sphere_observer_follows_the_reference_system(integ):
     # the measurement is held over each step: first order in dt whatever the integrator
     assert np.max(np.abs(z - ref)) < 2e-3 * abs(z0)
     assert abs(z[-1]) < 0.01 * abs(z0)
+
+
+def _cylinder_chart(rng):
+    """A cylinder, a goal pose and a start: the goal's features, its chart, the start's."""
+    geo = random_geo(KP.KIND_CYLINDER, rng)
+    s_star, _ = true_features(KP.KIND_CYLINDER, geo, np.eye(4))
+    B = np.zeros((1, 6, KP.TASK_SIZE[KP.KIND_CYLINDER]))
+    KP.task_basis_into(KP.KIND_CYLINDER, s_star, B)
+    return geo, s_star, B
+
+
+def test_cylinder_task_error_is_a_chart_with_its_interaction_matrix():
+    """The cylinder's 4-coordinate task error ``e = B^T (s - s*)``: its rate along a true
+    trajectory is ``L_e u`` (central differences), ``L_e_dot`` against central differences
+    of ``L_e``, ``L_e`` has full row rank 4 (``L_s``: 4 of 6), ``e = 0`` at the goal and at
+    the same axis with ``-a``, not at a pose moved within the manifold."""
+    rng = np.random.default_rng(41)
+    kind = KP.KIND_CYLINDER
+
+    def task(s, chi):
+        e = np.empty(4)
+        KP.task_error_into(s, s_star, B, e)
+        Le, Lf = np.empty((4, 6)), np.empty((6, 6))
+        KP.task_interaction_into(kind, s, chi, B, Lf, Le)
+        return e, Le
+
+    for _ in range(4):
+        geo, s_star, B = _cylinder_chart(rng)
+        M0 = start_pose(rng)
+        u = rng.uniform(-0.3, 0.3, 6)
+        s, chi = along(kind, geo, M0, u, 0.0)
+        e, Le = task(s, chi)
+        h = 1e-5
+        ep, Lp = task(*along(kind, geo, M0, u, h))
+        em, Lm = task(*along(kind, geo, M0, u, -h))
+        np.testing.assert_allclose(Le @ u, (ep - em) / (2 * h), atol=1e-7 * max(1, abs(s).max()))
+        sv = np.linalg.svd(Le, compute_uv=False)
+        assert sv[3] > 1e-3 * sv[0]
+        assert np.linalg.matrix_rank(L_of(kind, s, chi), tol=1e-9 * sv[0]) == 4
+        sd, cd = rates(kind, s, chi, u)
+        Led, Lfd = np.empty((4, 6)), np.empty((6, 6))
+        KP.task_interaction_dot_into(kind, s, chi, sd, cd, B, Lfd, Led)
+        np.testing.assert_allclose(Led, (Lp - Lm) / (2 * h), atol=1e-6 * max(1.0, abs(Led).max()))
+        e0, _ = task(s_star, chi)
+        np.testing.assert_allclose(e0, 0.0, atol=1e-14)
+        flip = s_star.copy()
+        flip[0, 3:] *= -1.0
+        np.testing.assert_allclose(task(flip, chi)[0], 0.0, atol=1e-14)
+        assert np.linalg.norm(e) > 1e-3

@@ -33,6 +33,8 @@ parallel to the axis.
 
 from __future__ import annotations
 
+import math
+
 from numba import njit
 
 from .sphere import cross_into, skew_rows
@@ -41,6 +43,8 @@ _jit_inline = njit(cache=True, error_model="numpy", nogil=True, inline="always")
 
 #: features per cylinder
 M_CYL = 6
+#: coordinates of the cylinder's task error (the chart of ``docs/features.md``)
+M_TASK_CYL = 4
 
 
 @_jit_inline
@@ -107,3 +111,40 @@ def sigma2_cyl(s, u, sd, jv):
         pi = p0 if i == 0 else (p1 if i == 1 else p2)
         js_sd += -2.0 * (av * pi + pa * u[i]) * sd[3 + i]
     return p0 * p0 + p1 * p1 + p2 * p2, js_sd
+
+
+@_jit_inline
+def task_basis_cyl(s_star, B):
+    """The chart of the task error into ``B`` (6 x 4): ``e = B^T (s - s*)``.
+
+    With ``u1 = h* / |h*|`` and ``u2 = a* x u1`` (an orthonormal basis of the plane
+    orthogonal to ``a*``), ``e = (u1 . (h - h*), u2 . (h - h*), u1 . a, u2 . a)``: the
+    projection of ``(h, a)`` on that plane, a chart of the 4-dof manifold ``|a| = 1``,
+    ``h . a = 0`` over ``a . a* > 0`` (``e = 0`` iff the axis is the goal's, either sign of
+    ``a``; ``B^T L_s`` has rank 4 iff ``a . a* != 0``; derivation in ``docs/features.md``).
+    """
+    n = math.sqrt(s_star[0] * s_star[0] + s_star[1] * s_star[1] + s_star[2] * s_star[2])
+    u1x = s_star[0] / n
+    u1y = s_star[1] / n
+    u1z = s_star[2] / n
+    ax = s_star[3]
+    ay = s_star[4]
+    az = s_star[5]
+    u2x = ay * u1z - az * u1y
+    u2y = az * u1x - ax * u1z
+    u2z = ax * u1y - ay * u1x
+    for k in range(6):
+        for j in range(4):
+            B[k, j] = 0.0
+    B[0, 0] = u1x
+    B[1, 0] = u1y
+    B[2, 0] = u1z
+    B[0, 1] = u2x
+    B[1, 1] = u2y
+    B[2, 1] = u2z
+    B[3, 2] = u1x
+    B[4, 2] = u1y
+    B[5, 2] = u1z
+    B[3, 3] = u2x
+    B[4, 3] = u2y
+    B[5, 3] = u2z

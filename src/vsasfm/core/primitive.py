@@ -45,12 +45,14 @@ from numba import njit
 from . import kernels as K
 from .cylinder import (
     M_CYL,
+    M_TASK_CYL,
     dot_rows_cyl,
     f_m_cyl,
     f_u_cyl,
     omega_cyl,
     rows_cyl,
     sigma2_cyl,
+    task_basis_cyl,
 )
 from .sphere import (
     M_SPHERE,
@@ -78,6 +80,8 @@ _jit_inline = njit(cache=True, error_model="numpy", nogil=True, inline="always")
 KIND_SPHERE, KIND_SPOINT, KIND_CYLINDER = 0, 1, 2
 #: features per block of each kind
 BLOCK_SIZE = (M_SPHERE, M_SPOINT, M_CYL)
+#: coordinates of each kind's task error per block (the chart of :func:`task_basis_into`)
+TASK_SIZE = (M_SPHERE, M_SPOINT, M_TASK_CYL)
 
 #: end codes of :func:`run_segment` (beside ``kernels.END_*``): the camera inside the
 #: primitive (or a point behind it) reuses ``END_BEHIND``
@@ -285,12 +289,84 @@ def predict_into(kind, s, chi, u, dt, om, fm):
 
 # ----------------------------------------------------------------------------- controller
 @_jit_inline
-def task_kinematics_into(kind, s, chi, qd, s_star, JC, JCd, is_free, ws):
-    """``u = J_C q_dot``, ``e = s - s*``, ``e_dot = L_s u``, ``chi_hat_dot = f_u``, ``L``,
-    ``L_dot``, ``J = L J_C``, ``J_dot = L_dot J_C + L J_C_dot`` ([P] Sec. III-A) into the
-    workspace ``ws`` (:func:`vsasfm.sim.engines.primitive.controller_workspace`)."""
-    L, Ld, J, Jd, QA, Vm, chid, u, Vn, P, Rinv, V, sdb = ws
+def task_rows_into(B, Lf, r0, mb, L, t0):
+    """Rows ``t0 .. t0+m_t`` of the task's matrix: ``B^T`` (m_t x m_b) times the block's
+    rows ``r0 .. r0+m_b`` of ``Lf`` (the chart is constant: ``d/dt (B^T L_s) = B^T
+    L_s_dot``)."""
+    mt = B.shape[1]
+    for j in range(mt):
+        for c in range(L.shape[1]):
+            acc = 0.0
+            for k in range(mb):
+                acc += B[k, j] * Lf[r0 + k, c]
+            L[t0 + j, c] = acc
+
+
+@_jit_inline
+def task_vec_into(B, x, y, out, t0):
+    """``out[t0 .. t0+m_t] = B^T (x - y)`` for one block (``y`` may be ``x`` minus a rate:
+    pass a zero ``y`` for ``B^T x``)."""
+    mt = B.shape[1]
+    for j in range(mt):
+        acc = 0.0
+        for k in range(B.shape[0]):
+            acc += B[k, j] * (x[k] - y[k])
+        out[t0 + j] = acc
+
+
+@_jit
+def task_basis_into(kind, s_star, B):
+    """The chart of the task error of each block into ``B`` (N, m_b, m_t): ``e_i = B_i^T
+    (s_i - s*_i)``. The identity for the sphere and the spherical point (``e = s - s*``);
+    the cylinder's 4 coordinates of :func:`vsasfm.core.cylinder.task_basis_cyl`."""
+    N, mb, mt = B.shape
+    for i in range(N):
+        if kind == KIND_CYLINDER:
+            task_basis_cyl(s_star[i], B[i])
+        else:
+            for k in range(mb):
+                for j in range(mt):
+                    B[i, k, j] = 1.0 if k == j else 0.0
+
+
+@_jit
+def task_error_into(s, s_star, B, e):
+    """The task error ``e`` (N m_t) of the features ``s`` (N, m_b) in the chart ``B``."""
+    mt = B.shape[2]
+    for i in range(s.shape[0]):
+        task_vec_into(B[i], s[i], s_star[i], e, i * mt)
+
+
+@_jit
+def task_interaction_into(kind, s, chi, B, Lf, L):
+    """The task's interaction matrix ``L_e = B^T L_s`` (N m_t x 6); ``Lf`` (N m_b x 6)
+    receives ``L_s``."""
     N, mb = s.shape
+    mt = B.shape[2]
+    for i in range(N):
+        block_rows(kind, s[i], chi[i], Lf, i * mb)
+        task_rows_into(B[i], Lf, i * mb, mb, L, i * mt)
+
+
+@_jit
+def task_interaction_dot_into(kind, s, chi, sd, cd, B, Lfd, Ld):
+    """``L_e_dot = B^T L_s_dot`` (N m_t x 6) along ``(s_dot, chi_dot)``; ``Lfd`` scratch."""
+    N, mb = s.shape
+    mt = B.shape[2]
+    for i in range(N):
+        block_dot_rows(kind, s[i], chi[i], sd[i], cd[i], Lfd, i * mb)
+        task_rows_into(B[i], Lfd, i * mb, mb, Ld, i * mt)
+
+
+@_jit_inline
+def task_kinematics_into(kind, s, chi, qd, s_star, JC, JCd, is_free, ws):
+    """``u = J_C q_dot``, the task error ``e = B^T (s - s*)`` in the chart ``B`` of
+    :func:`task_basis_into`, ``e_dot = B^T s_dot``, ``chi_hat_dot = f_u``, ``L = B^T L_s``,
+    ``L_dot = B^T L_s_dot``, ``J = L J_C``, ``J_dot = L_dot J_C + L J_C_dot`` ([P] Sec.
+    III-A) into the workspace ``ws`` (:func:`vsasfm.sim.engines.primitive.controller_workspace`)."""
+    L, Ld, J, Jd, QA, Vm, chid, u, Vn, P, Rinv, V, sdb, Lf, Lfd, B, om = ws
+    N, mb = s.shape
+    mt = B.shape[2]
     n = qd.shape[0]
     e = Vm[0]
     ed = Vm[1]
@@ -299,14 +375,19 @@ def task_kinematics_into(kind, s, chi, qd, s_star, JC, JCd, is_free, ws):
         for j in range(n):
             acc += JC[i, j] * qd[j]
         u[i] = acc
-    feature_rates_into(kind, s, chi, u, sdb, chid, Vm[2])
+    feature_rates_into(kind, s, chi, u, sdb, chid, om)
     for i in range(N):
-        block_rows(kind, s[i], chi[i], L, i * mb)
-        block_dot_rows(kind, s[i], chi[i], sdb[i], chid[i], Ld, i * mb)
-        for k in range(mb):
-            e[i * mb + k] = s[i, k] - s_star[i, k]
-            ed[i * mb + k] = sdb[i, k]
-    m = N * mb
+        block_rows(kind, s[i], chi[i], Lf, i * mb)
+        block_dot_rows(kind, s[i], chi[i], sdb[i], chid[i], Lfd, i * mb)
+        task_rows_into(B[i], Lf, i * mb, mb, L, i * mt)
+        task_rows_into(B[i], Lfd, i * mb, mb, Ld, i * mt)
+        task_vec_into(B[i], s[i], s_star[i], e, i * mt)
+        for j in range(mt):
+            acc = 0.0
+            for k in range(mb):
+                acc += B[i, k, j] * sdb[i, k]
+            ed[i * mt + j] = acc
+    m = N * mt
     if is_free:
         for i in range(m):
             for j in range(n):
@@ -385,7 +466,7 @@ def controller_core(kind, s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, 
     the details), without the estimation-aware gathering phase. Writes ``q_ddot`` into
     ``qdd`` and the ``D_*`` diagnostics into ``diag``; returns the phase."""
     n = qd.shape[0]
-    L, Ld, J, Jd, QA, Vm, chid, u, Vn, P, Rinv, V, sdb = ws
+    L, Ld, J, Jd, QA, Vm, chid, u, Vn, P, Rinv, V, sdb, Lf, Lfd, B, om = ws
     e = Vm[0]
     ed = Vm[1]
     delta = Vm[2]
@@ -716,7 +797,7 @@ def run_segment(k0, k1, have0, meas, delay0, ip, fp, g, op, rp, geo, s_star, chi
             for j in range(n):
                 qd_app[j] = qd_cmd[j]
         nu = trace_row_into(buf[k], t, kind, s, s_star, chi, chi_hat, diag, wMc, q, qd_app,
-                            last, img, imgm)
+                            last, img, imgm, ws[15])
         if fp[FP_STOPNU] > 0.0 and nu < fp[FP_STOPNU] and k > 0:
             return k + 1, K.END_CONVERGED
         if k == ip[P_NTICKS]:
@@ -760,16 +841,21 @@ def image_points_into(kind, sm, imgm):
 
 
 @_jit_inline
-def trace_row_into(row, t, kind, s, s_star, chi, chi_hat, diag, wMc, q, qd, last, img, imgm):
-    """One trace row (:func:`vsasfm.sim.engines.primitive.trace_columns`); returns ``nu``."""
+def trace_row_into(row, t, kind, s, s_star, chi, chi_hat, diag, wMc, q, qd, last, img, imgm,
+                   B):
+    """One trace row (:func:`vsasfm.sim.engines.primitive.trace_columns`); returns ``nu``,
+    the norm of the true task error ``B^T (s - s*)`` (also written, after the features)."""
     N, mb = s.shape
+    mt = B.shape[2]
     n = qd.shape[0]
     nq = q.shape[0]
     ee = 0.0
     zz = 0.0
+    oe = row.shape[0] - N * mt
     for i in range(N):
-        for c in range(mb):
-            ex = s[i, c] - s_star[i, c]
+        task_vec_into(B[i], s[i], s_star[i], row, oe + i * mt)
+        for j in range(mt):
+            ex = row[oe + i * mt + j]
             ee += ex * ex
         zi = chi[i] - chi_hat[i]
         zz += zi * zi

@@ -78,10 +78,10 @@ def _simulate_runs(
                 tr = results[name].trace
                 summaries[name]["nu_match_s"] = match_time(tr["t"], tr["nu"], ref["t"], ref["nu"],
                                                            0.02 * nu0)
-        prim = hasattr(scene, "f_star")  # a primitive: e on its features s{i}_{k}
+        prim = hasattr(scene, "f_star")  # a primitive: its task error e{i}_{j} (goal 0)
         summaries["case0"]["closed_form_dev"] = closed_form_deviation(
-            ref, scene.f_star if prim else scene.s_star, gains, scene.s_star.shape[0],
-            scene.feature_columns() if prim else None)
+            ref, [0.0] * len(scene.task_columns()) if prim else scene.s_star, gains,
+            scene.s_star.shape[0], scene.task_columns() if prim else None)
     return results, summaries
 
 

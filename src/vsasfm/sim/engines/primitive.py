@@ -74,7 +74,9 @@ class PrimitiveScene:
     ``s_star`` (N, 2): the desired *image points* of the blocks (the ellipse's centre, the
     points, the projection of the axis' middle), what the figures draw; ``f_star`` (N, m_b)
     the desired features, ``chi_star`` (N,) their unknowns; ``geo`` the packed world
-    geometry of :func:`vsasfm.core.primitive.true_features_into`."""
+    geometry of :func:`vsasfm.core.primitive.true_features_into`; ``basis`` (N, m_b, m_t)
+    the chart of the task error ``e = B^T (s - s*)`` (:func:`vsasfm.core.primitive.task_basis_into`:
+    the identity but for the cylinder, whose 6 features have 4 dof)."""
 
     kind: int
     robot: Any
@@ -87,6 +89,7 @@ class PrimitiveScene:
     f_star: np.ndarray
     chi_star: np.ndarray
     s_star: np.ndarray
+    basis: np.ndarray
 
     def features(self, wMc: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """``(s (N, m_b), chi (N,), img (N, 4))`` seen from ``wMc``; ``None`` when the camera
@@ -101,6 +104,19 @@ class PrimitiveScene:
         """The trace columns of the true features, in the order of ``f_star`` flattened."""
         N, mb = self.f_star.shape
         return [f"s{i}_{k}" for i in range(N) for k in range(mb)]
+
+    def task_columns(self) -> list[str]:
+        """The trace columns of the true task error ``e{i}_{j}`` (its goal: 0)."""
+        N, _mb, mt = self.basis.shape
+        return [f"e{i}_{j}" for i in range(N) for j in range(mt)]
+
+    def task_error(self, s: np.ndarray) -> np.ndarray:
+        """The task error ``B^T (s - s*)`` (N m_t) of the features ``s`` (N, m_b)."""
+        N, _mb, mt = self.basis.shape
+        e = np.empty(N * mt)
+        KP.task_error_into(np.ascontiguousarray(s, dtype=np.float64), self.f_star, self.basis,
+                           e)
+        return e
 
 
 def _robot_and_home(cfg: CfgLike) -> tuple[Any, np.ndarray]:
@@ -152,8 +168,10 @@ def build_primitive_scene(cfg: CfgLike) -> PrimitiveScene:
         geo = (pts @ wMo[:3, :3].T + wMo[:3, 3]).reshape(-1)
     N = 1 if kind != KP.KIND_SPOINT else geo.size // 3
     mb = KP.BLOCK_SIZE[kind]
+    mt = KP.TASK_SIZE[kind]
     base = PrimitiveScene(kind, robot, np.ascontiguousarray(geo), wMo, wMc_star, wMc_star,
-                          q_star, q_star, np.zeros((N, mb)), np.zeros(N), np.zeros((N, 2)))
+                          q_star, q_star, np.zeros((N, mb)), np.zeros(N), np.zeros((N, 2)),
+                          np.zeros((N, mb, mt)))
     Kc = intrinsics_of(cfg)
     seen = base.features(wMc_star)
     where = f"scene.target = {sc.target!r} / scene.z_star_m"
@@ -190,9 +208,11 @@ def build_primitive_scene(cfg: CfgLike) -> PrimitiveScene:
         geo[3:6] = -geo[3:6]
         f_star = f_star.copy()
         f_star[0, 3:] = -f_star[0, 3:]
-    return PrimitiveScene(kind, robot, geo, wMo, wMc_star, wMc0, q_star, q0,
-                          np.ascontiguousarray(f_star), chi_star.copy(),
-                          image_points(kind, f_star))
+    f_star = np.ascontiguousarray(f_star)
+    basis = np.zeros((N, mb, mt))
+    KP.task_basis_into(kind, f_star, basis)
+    return PrimitiveScene(kind, robot, geo, wMo, wMc_star, wMc0, q_star, q0, f_star,
+                          chi_star.copy(), image_points(kind, f_star), basis)
 
 
 def chi_hat0_of(kind: int, f0: np.ndarray, z_hat0: float) -> np.ndarray:
@@ -202,10 +222,11 @@ def chi_hat0_of(kind: int, f0: np.ndarray, z_hat0: float) -> np.ndarray:
     return np.linalg.norm(f0[:, :3], axis=1) / z_hat0
 
 
-def trace_columns(n_blocks: int, n_dof: int, mb: int) -> list[str]:
+def trace_columns(n_blocks: int, n_dof: int, mb: int, mt: int) -> list[str]:
     """The trace of a primitive's run: the columns of :func:`vsasfm.sim.types.trace_columns`
-    (``x_i, y_i``: the block's image point, ``xm_i, ym_i``: that of the last measurement),
-    then the true features ``s{i}_{k}``."""
+    (``x_i, y_i``: the block's image point, ``xm_i, ym_i``: that of the last measurement;
+    ``nu``: the norm of the true task error), then the true features ``s{i}_{k}`` and the
+    true task error ``e{i}_{j}`` (``m_t`` per block)."""
     cols = ["t", "nu", "nu_meas", "nu_dot", "z_norm", "phase", "lambda", "delta_sq", "sigma2",
             "px", "py", "pz", "ax", "ay", "az"]
     cols += [f"q{j}" for j in range(n_dof)] + [f"qd{j}" for j in range(n_dof)]
@@ -216,17 +237,23 @@ def trace_columns(n_blocks: int, n_dof: int, mb: int) -> list[str]:
     cols += ["sing_rho", "sing_mu", "handover", "vel_scale", "acc_scale", "jl_weight",
              "excitation", "gather"]
     cols += [f"s{i}_{k}" for i in range(n_blocks) for k in range(mb)]
+    cols += [f"e{i}_{j}" for i in range(n_blocks) for j in range(mt)]
     return cols
 
 
-def controller_workspace(m: int, n: int, N: int, mb: int) -> tuple[np.ndarray, ...]:
-    """The controller's named temporaries (:func:`vsasfm.core.primitive.controller_core`):
-    ``L, L_dot`` (m x 6); ``J, J_dot``, QR scratch (m x n); six m-vectors; ``chi_hat_dot``
-    (N); ``u`` (6); seven n-vectors; ``P_nu, R^-1, V`` (n x n); ``s_dot`` (N x m_b)."""
+def controller_workspace(basis: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
+    """The controller's named temporaries (:func:`vsasfm.core.primitive.controller_core`)
+    for the chart ``basis`` (N, m_b, m_t), ``m = N m_t`` task coordinates: ``L, L_dot``
+    (m x 6); ``J, J_dot``, QR scratch (m x n); six m-vectors; ``chi_hat_dot`` (N); ``u``
+    (6); seven n-vectors; ``P_nu, R^-1, V`` (n x n); ``s_dot`` (N x m_b); ``L_s, L_s_dot``
+    (N m_b x 6); the chart itself; an m_b-vector."""
+    N, mb, mt = basis.shape
+    m = N * mt
     return (np.zeros((m, 6)), np.zeros((m, 6)), np.zeros((m, n)), np.zeros((m, n)),
             np.zeros((m, n)), np.zeros((6, m)), np.zeros(N), np.zeros(6),
             np.zeros((7, max(n, 3))), np.zeros((n, n)), np.zeros((n, n)), np.zeros((n, n)),
-            np.zeros((N, mb)))
+            np.zeros((N, mb)), np.zeros((N * mb, 6)), np.zeros((N * mb, 6)),
+            np.ascontiguousarray(basis, dtype=np.float64), np.zeros(mb))
 
 
 def _check_supported(cfg: CfgLike) -> None:
@@ -361,7 +388,6 @@ def simulate_primitive(cfg: CfgLike, name: str | None = None,
     robot = sc.robot
     N, mb = sc.f_star.shape
     n = int(robot.n_dof)
-    m = N * mb
     # the packed gains, observer, robot and limits of the point loop (one packing)
     cst = pack_loop(controller, observer, robot, spec.depth_source, cfg.run.velocity_feedback,
                     np.zeros((1, 2)), None, np.ones(1),
@@ -400,12 +426,12 @@ def simulate_primitive(cfg: CfgLike, name: str | None = None,
     st = (np.zeros((N, mb)), chi_hat0.copy(), np.zeros((N, mb)), np.zeros(n), np.zeros(n),
           np.zeros(6), np.zeros((N, mb)))
     scs = np.zeros(3)
-    ws = controller_workspace(m, n, N, mb)
+    ws = controller_workspace(sc.basis, n)
     tw = (np.zeros((4, 4)), np.zeros((4, 4)), np.zeros((6, 6)), np.zeros((6, n)),
           np.zeros((6, n)), np.zeros((N, mb)), np.zeros(N), np.zeros((N, 4)), np.zeros(n),
           np.zeros(K.D_SIZE), np.zeros(n), np.zeros(n), np.zeros(6), np.zeros((7, mb)),
           np.zeros(robot.nq), np.zeros((N, 2)))
-    cols = trace_columns(N, n, mb)
+    cols = trace_columns(N, n, mb, sc.basis.shape[2])
     buf = np.zeros((n_ticks + 1, len(cols)))
     meas = np.ascontiguousarray(s0.copy())
     geo = sc.geo
