@@ -89,6 +89,9 @@ def target_points(sc: SceneSection) -> FloatArray:
     points).
     """
     kind = sc.target
+    if kind in ("sphere", "cylinder"):
+        raise ConfigError(f"scene.target: {kind!r} has no points (it runs on the primitive "
+                          "engine, vsasfm.sim.engines.primitive: vsasfm run / vsasfm paper)")
     if kind == "square":
         return square_points(sc.side_m)
     if kind == "rectangle":
@@ -333,6 +336,9 @@ def build_scene(cfg: CfgLike, robot: Robot | None = None) -> Scene:
     """
     cfg = typed(cfg)
     sc = cfg.scene
+    if sc.projection == "spherical":
+        raise ConfigError("scene.projection: 'spherical' points run on the primitive engine "
+                          "(vsasfm.sim.engines.primitive: vsasfm run / vsasfm paper), not here")
     label = cfg.robot.name if robot is None else getattr(robot, "name", "robot")
     if robot is None and cfg.robot.name == "urdf":
         robot = urdf_robot(cfg)
