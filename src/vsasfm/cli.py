@@ -90,13 +90,21 @@ def _base_config(args: argparse.Namespace) -> dict[str, Any]:
     from .sim.config import load
 
     over: list[str] = []
-    if getattr(args, "sensing", None):
-        over.append(f'sensing.mode="{args.sensing}"')
-    if getattr(args, "robot", None):
-        over.append(f'robot.name="{args.robot}"')
-    if getattr(args, "plant", None):
-        over.append(f'robot.plant="{args.plant}"')
-    over += list(args.set or [])
+    flags = {"sensing": "sensing.mode", "robot": "robot.name", "plant": "robot.plant"}
+    sets = list(args.set or [])
+    for flag, key in flags.items():
+        v = getattr(args, flag, None)
+        if not v:
+            continue
+        for item in sets:  # the same key twice: refused unless they agree
+            k, eq, val = item.partition("=")
+            if eq and k.strip() == key and val.strip().strip("'\"") != v:
+                from .sim.config import ConfigError
+
+                raise ConfigError(f"--{flag} {v} and --set {item} disagree on {key} (allowed: "
+                                  "one of them, or both with the same value)")
+        over.append(f'{key}="{v}"')
+    over += sets
     path = args.config if getattr(args, "config", None) else _scenario_path(args.scenario)
     return load(path, over)
 
@@ -243,26 +251,27 @@ def _write_run(stage: Path, res: Any, cfg: dict[str, Any]) -> dict[str, Any]:
 
 def cmd_plot(args: argparse.Namespace) -> int:
     from .experiments.io import check_results_folder
-    from .outdir import adopt
+    from .outdir import update_folder
     from .sim.config import ConfigError
 
     d = Path(args.run_dir)
     kind = check_results_folder(d)
-    try:
-        if kind == "paper":
-            from .experiments.paper import make_figures
+    notes: list[str] = []
+    # staged: the figures are swapped in only when all are drawn (a failure changes nothing)
+    with update_folder(d, ("paper", "run"), "figures") as stage:
+        try:
+            if kind == "paper":
+                from .experiments.paper import make_figures
 
-            paths = make_figures(d)
-        else:
-            from .experiments.figures import run_figures
+                paths = make_figures(d, stage / "figures")
+            else:
+                from .experiments.figures import run_figures
 
-            notes: list[str] = []
-            paths = run_figures(d, notes)
-            _print_notes(notes)
-    except KeyError as exc:  # a trace without a column a figure needs
-        raise ConfigError(f"run_dir: {d}: a trace lacks the column {exc.args[0]!r} that a "
-                          "figure needs") from None
-    adopt(d, ["figures"])
+                paths = run_figures(d, notes, stage / "figures")
+        except KeyError as exc:  # a trace without a column a figure needs
+            raise ConfigError(f"run_dir: {d}: a trace lacks the column {exc.args[0]!r} "
+                              "that a figure needs") from None
+    _print_notes(notes)
     print(f"{len(paths)} files written to {d / 'figures'}")
     return 0
 
@@ -285,8 +294,17 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     spec: Any = with_overrides(args.sweep, args.set) if args.set else args.sweep
     _compile_note()
-    run_sweep(spec, Path(args.out), workers=args.workers, scheduler=args.scheduler,
-              resume=args.resume, progress=True, force=args.force)
+    try:
+        run_sweep(spec, Path(args.out), workers=args.workers, scheduler=args.scheduler,
+                  resume=args.resume, progress=True, force=args.force)
+    except KeyboardInterrupt:  # a sweep grows in place: what is done is kept
+        runs = Path(args.out) / "runs"
+        n = sum(1 for _ in runs.glob("*.json")) if runs.is_dir() else 0
+        if not n:
+            raise
+        print(f"vsasfm: interrupted; the {n} runs done are kept in {args.out} (--resume "
+              "continues the sweep)", file=sys.stderr)
+        return 130
     print(f"results: {args.out}/  report: {args.out}/report.md")
     return 0
 
@@ -510,25 +528,63 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split())
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, raised as an interrupt so that every output is cleaned up."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _on_signal(signum: int, frame: Any) -> None:
+    raise _Terminated(signum)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    import signal
+    import threading
+
+    from .errors import OutputError
+    from .outdir import committed
     from .sim.config import ConfigError
 
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGTERM, signal.SIGHUP):
+            signal.signal(sig, _on_signal)
+    n0 = len(committed())
     try:
         return int(args.func(args))
     except ConfigError as exc:
         print(f"vsasfm: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_CONFIG
+    except OutputError as exc:
+        print(f"vsasfm: error: {_one_line(exc)}", file=sys.stderr)
+        return 1
     except Exception as exc:  # known run-time failures get one line, not a traceback
         name = type(exc).__name__
         if name in ("SensingError", "RenderBackendError"):
             print(f"vsasfm: error: {_one_line(exc)}", file=sys.stderr)
             return 1
+        import errno
+
+        if isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT,
+                                                      errno.EFBIG, errno.EROFS):
+            print(f"vsasfm: error: cannot write {exc.filename or 'the output'}: "
+                  f"{exc.strerror}", file=sys.stderr)
+            return 1
         raise
-    except KeyboardInterrupt:
-        print("vsasfm: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        done = committed()[n0:]
+        if done:  # the interrupt came after the output was in place: it is complete
+            print(f"vsasfm: output complete in {done[-1]} (the interrupt came after it was "
+                  "written)", file=sys.stderr)
+            return 0
+        what = (f"terminated (signal {exc.signum})" if isinstance(exc, _Terminated)
+                else "interrupted")
+        print(f"vsasfm: {what}; no output was changed", file=sys.stderr)
+        return 128 + (exc.signum if isinstance(exc, _Terminated) else signal.SIGINT)
 
 
 if __name__ == "__main__":

@@ -11,6 +11,8 @@ Every layer raises and matches these by type, never by message text:
 - :class:`NumericalFault` (a ``FloatingPointError``): a numerical fault of the loop (a
   non-finite command, state or input); the simulator ends the run with
   ``end_reason = "numerical_fault"``.
+- :class:`OutputError`: an output could not be written (a full disk, a quota); the old
+  output is left in place (:mod:`vsasfm.outdir`). The command line: one line, exit 1.
 """
 
 from __future__ import annotations
@@ -37,4 +39,8 @@ class NumericalFault(FloatingPointError):
     """A non-finite value in the loop (command, configuration, features or depths)."""
 
 
-__all__ = ["ConfigError", "FeatureLost", "NumericalFault", "SensingError"]
+class OutputError(RuntimeError):
+    """An output folder could not be written; the message names it and says what is left."""
+
+
+__all__ = ["ConfigError", "FeatureLost", "NumericalFault", "OutputError", "SensingError"]

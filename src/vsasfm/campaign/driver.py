@@ -21,7 +21,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from ..outdir import discard_created, prepare_in_place
+from ..outdir import discard_created, locked, prepare_in_place
 from ..sim.config import ConfigError, defaults, merge
 from ..sim.simulator import simulate
 from ..sim.types import RunResult
@@ -152,6 +152,13 @@ def run_sweep(
     """
     sweep = load_sweep(path_or_dict)
     check_cluster_options(workers, scheduler)
+    with locked(out_dir):  # one writer at a time; a killed writer's debris removed
+        return _run_sweep(sweep, Path(out_dir), workers, scheduler, resume, progress, report,
+                          force)
+
+
+def _run_sweep(sweep: Sweep, out_dir: Path, workers: int | None, scheduler: str | None,
+               resume: bool, progress: bool, report: bool, force: bool) -> Any:
     target = _check_out_dir(Path(out_dir), sweep, resume, force)
     the_plan = plan(sweep)
     out = target.path
@@ -183,6 +190,7 @@ def run_sweep(
                                          scheduler)
     except BaseException:
         _close_client(client)
+        discard_created(target)
         raise
     specs = {r["run_id"]: r for r in the_plan.runs()}
     t_start = time.perf_counter()
@@ -195,8 +203,11 @@ def run_sweep(
         if not any(runs_dir.glob("*.json")):
             discard_created(target)  # no run recorded: nothing to keep, a retry starts afresh
             raise
-        close_session(out, manifest, session, time.perf_counter() - t_start)
-        consolidate(out, sweep)
+        try:
+            close_session(out, manifest, session, time.perf_counter() - t_start)
+            consolidate(out, sweep)
+        except OSError:
+            pass  # (a full disk): the run records are kept; a --resume consolidates them
         raise
     close_session(out, manifest, session, time.perf_counter() - t_start)
     df = consolidate(out, sweep)

@@ -33,8 +33,12 @@ def _write_json(path: Path, data: Any) -> None:
     from ..experiments.io import _clean
 
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(_clean(data), indent=1) + "\n")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(json.dumps(_clean(data), indent=1) + "\n")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def _diff(cfg: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
@@ -243,12 +247,23 @@ def consolidate(out_dir: str | Path, sweep: Sweep | None = None) -> Any:
         first = [c for c in _ID_COLS + sweep.grid_keys if c in df.columns]
         df = df[first + [c for c in df.columns if c not in first]]
     try:
-        df.to_parquet(out / "results.parquet.tmp", engine="pyarrow", index=False)
-        os.replace(out / "results.parquet.tmp", out / "results.parquet")
+        _write_table(out, "results.parquet",
+                     lambda p: df.to_parquet(p, engine="pyarrow", index=False))
     except ImportError:
-        df.to_csv(out / "results.csv.tmp", index=False)
-        os.replace(out / "results.csv.tmp", out / "results.csv")
+        _write_table(out, "results.csv", lambda p: df.to_csv(p, index=False))
     return df
+
+
+def _write_table(out: Path, name: str, write: Any) -> None:
+    """``write(tmp)`` then rename it to ``out/name``; the temporary file is removed on any
+    failure (a full disk, an interrupt), so the old table stays and nothing is left."""
+    tmp = out / f".{name}.{os.getpid()}.tmp"
+    try:
+        write(tmp)
+        os.replace(tmp, out / name)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def _stored_sweep(out: Path) -> Sweep:

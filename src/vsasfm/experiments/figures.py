@@ -322,9 +322,10 @@ def _gains_of(g: dict[str, Any]) -> Gains:
 
 def paper_figures(out_dir: Path, traces: dict[str, dict[str, FloatArray]],
                   summaries: dict[str, dict[str, Any]], config: dict[str, Any],
-                  s_star: FloatArray | None = None) -> list[Path]:
-    """Fig. 1-5 into ``out_dir/figures`` from the traces of a ``vsasfm paper`` run."""
-    fdir = Path(out_dir) / "figures"
+                  s_star: FloatArray | None = None, fig_dir: Path | None = None) -> list[Path]:
+    """Fig. 1-5 into ``out_dir/figures`` (or ``fig_dir``) from the traces of a ``vsasfm
+    paper`` run."""
+    fdir = Path(out_dir) / "figures" if fig_dir is None else Path(fig_dir)
     g = config["gains"]
     paths = fig1_lambda(_gains_of(g), fdir)
     paths += fig2_nu(traces, fdir)
@@ -359,7 +360,8 @@ def _supports(tr: dict[str, FloatArray], fig: str) -> bool:
     return all(any(c in tr for c in alt) for alt in FIGURE_NEEDS[fig])
 
 
-def run_figures(run_dir: Path, notes: list[str] | None = None) -> list[Path]:
+def run_figures(run_dir: Path, notes: list[str] | None = None,
+                fig_dir: Path | None = None) -> list[Path]:
     """The figures one saved run's data support (``vsasfm run`` / ``vsasfm plot RUN_DIR``),
     into ``run_dir/figures``: Fig. 2 (``nu``, or ``nu_meas`` on a run logged from a real
     robot), Fig. 3 (needs ground truth: ``z_norm``), Fig. 4a (needs the camera's world pose)
@@ -367,14 +369,14 @@ def run_figures(run_dir: Path, notes: list[str] | None = None) -> list[Path]:
     the metadata record ``s_star``; pixels when the configuration has the intrinsics).
 
     A figure the data do not support is not drawn; why is appended to ``notes`` (one line
-    per figure).
+    per figure). ``fig_dir``: where to write them instead (``vsasfm plot`` stages them).
     """
     from .io import load_run
 
     run_dir = Path(run_dir)
     tr, summ, cfg = load_run(run_dir)
     meta = _metadata(run_dir)
-    fdir = run_dir / "figures"
+    fdir = run_dir / "figures" if fig_dir is None else Path(fig_dir)
     name = str(summ.get("run") or summ.get("case") or meta.get("name") or "run")
     notes = [] if notes is None else notes
     paths: list[Path] = []

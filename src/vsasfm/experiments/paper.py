@@ -249,8 +249,9 @@ def write_outputs(out: Path, results: dict[str, Any], top: dict[str, Any], cfg: 
     write_text_atomic(out / "report.md", render_report(top, cfg))
 
 
-def make_figures(out_dir: Path) -> list[Path]:
-    """Figures from a saved paper directory (``vsasfm plot DIR``)."""
+def make_figures(out_dir: Path, fig_dir: Path | None = None) -> list[Path]:
+    """Figures from a saved paper directory (``vsasfm plot DIR``), into ``out_dir/figures``
+    (or ``fig_dir``)."""
     import json
     import tomllib
 
@@ -263,7 +264,7 @@ def make_figures(out_dir: Path) -> list[Path]:
     for name in top["runs"]:
         if (out_dir / name).is_dir():
             traces[name], sums[name], _ = load_run(out_dir / name)
-    return paper_figures(out_dir, traces, sums, cfg, top.get("s_star"))
+    return paper_figures(out_dir, traces, sums, cfg, top.get("s_star"), fig_dir)
 
 
 def _fmt(x: Any) -> str:

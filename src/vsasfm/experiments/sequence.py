@@ -50,7 +50,8 @@ from ..features.points import FloatArray
 from ..sim.config import CfgLike, defaults, merge, to_toml, typed
 from .io import write_json, write_text_atomic
 
-__all__ = ["FORMAT", "SequenceError", "estimate", "read_sequence", "record"]
+__all__ = ["FORMAT", "SequenceError", "check_sequence", "estimate", "read_sequence",
+           "record"]
 
 FORMAT = "vsasfm-sequence"
 VERSION = 1
@@ -69,8 +70,10 @@ def _write_csv(path: Path, header: list[str], rows: FloatArray, fmt: str = "%.17
     tmp.replace(path)
 
 
-def _read_csv(path: Path, want: list[str] | None = None, prefix: str = "") -> tuple[
-        list[str], FloatArray]:
+def _read_csv(path: Path, want: list[str] | None = None, prefix: str = "",
+              finite: bool = True) -> tuple[list[str], FloatArray]:
+    """``(header, rows)`` of a numeric CSV file; ``finite``: every value must be finite (the
+    first non-finite one is named by its line and column)."""
     if not path.is_file():
         raise SequenceError(f"{path}: no such file")
     with open(path, newline="") as fh:
@@ -94,7 +97,24 @@ def _read_csv(path: Path, want: list[str] | None = None, prefix: str = "") -> tu
             except ValueError:
                 raise SequenceError(f"{path}: line {i}: not a number in {r!r}") from None
     data = np.array(rows, dtype=np.float64).reshape(len(rows), len(header))
+    if finite and not np.all(np.isfinite(data)):
+        r, c = (int(x[0]) for x in np.nonzero(~np.isfinite(data)))
+        raise SequenceError(f"{path}: line {_line_of(path, r)}: {header[c]} = {data[r, c]!r} "
+                            "(allowed: a finite number)")
     return header, data
+
+
+def _line_of(path: Path, row: int) -> int:
+    """The line number of data row ``row`` (blank lines skipped, as :func:`_read_csv`)."""
+    k = -1
+    with open(path, newline="") as fh:
+        for i, line in enumerate(fh, start=1):
+            if i == 1 or not line.strip().strip(","):
+                continue
+            k += 1
+            if k == row:
+                return i
+    return row + 2
 
 
 def _increasing(path: Path, t: FloatArray) -> None:
@@ -124,6 +144,10 @@ def _manifest(seq: Path) -> dict[str, Any]:
     if s.get("format") != FORMAT:
         raise SequenceError(f"{p}: sequence.format: expected {FORMAT!r}, got "
                             f"{s.get('format')!r}")
+    v = s.get("version", VERSION)
+    if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= VERSION:
+        raise SequenceError(f"{p}: sequence.version: {v!r} (allowed: 1 to {VERSION}; a newer "
+                            "version is written by a newer vsasfm)")
     for sec in ("camera", "features", "motion", "target"):
         if not isinstance(m.get(sec), dict):
             raise SequenceError(f"{p}: [{sec}]: missing table")
@@ -145,6 +169,57 @@ def _file(seq: Path, m: dict[str, Any], sec: str, key: str, default: str) -> Pat
     return p if p.is_absolute() else seq / p
 
 
+def _check_order(path: Path, uv: FloatArray, P: FloatArray) -> None:
+    """``first_frame.uv_px`` must be the target's points in the target's order: for a planar
+    target of 4 or more points, the plane-to-image homography through them must keep every
+    point on one side of the camera (a wrong order -- two points swapped -- folds the
+    polygon, which no camera sees)."""
+    N = P.shape[0]
+    if N < 4:
+        return
+    c = P - P.mean(axis=0)
+    _, sv, vt = np.linalg.svd(c)
+    if sv[2] > 1e-9 * max(sv[0], 1e-300):
+        return  # not planar: no homography to check against
+    xy = c @ vt[:2].T
+    A = []
+    for (x, y), (u, v) in zip(xy, uv, strict=True):
+        A.append([-x, -y, -1, 0, 0, 0, u * x, u * y, u])
+        A.append([0, 0, 0, -x, -y, -1, v * x, v * y, v])
+    _, _, vh = np.linalg.svd(np.asarray(A))
+    H = vh[-1].reshape(3, 3)
+    w = (np.column_stack([xy, np.ones(N)]) @ H.T)[:, 2]
+    proj = (np.column_stack([xy, np.ones(N)]) @ H.T)
+    spread = float(np.ptp(uv, axis=0).max()) or 1.0
+    ok = bool(np.all(w > 0) or np.all(w < 0))
+    if ok and N > 4:
+        err = np.abs(proj[:, :2] / proj[:, 2:3] - uv).max()
+        ok = bool(err < 0.1 * spread)
+    if not ok:
+        raise SequenceError(f"{path}: first_frame.uv_px: the {N} pixels are not the target's "
+                            "points in the target's order (no camera sees the target so: "
+                            "two points swapped?); list them in the order of the target's "
+                            "points")
+
+
+def _check_first(path: Path, given: FloatArray, measured: FloatArray) -> None:
+    """The first frame's measured points must be where ``first_frame.uv_px`` says, each the
+    nearest to its own given pixel (else the dots are identified in another order)."""
+    d = np.linalg.norm(given[:, None, :] - measured[None, :, :], axis=2)
+    near = np.argmin(d, axis=1)
+    sep = np.linalg.norm(given[:, None, :] - given[None, :, :], axis=2)
+    sep[np.diag_indices_from(sep)] = np.inf
+    tol = 0.5 * float(sep.min()) if given.shape[0] > 1 else np.inf
+    bad = [i for i in range(given.shape[0]) if near[i] != i or d[i, i] > tol]
+    if bad and given.shape[0] > 1:
+        i = bad[0]
+        raise SequenceError(f"{path}: first_frame.uv_px: point {i} is given at "
+                            f"({given[i, 0]:.1f}, {given[i, 1]:.1f}) px but the first frame "
+                            f"has it at ({measured[i, 0]:.1f}, {measured[i, 1]:.1f}) px, "
+                            f"nearer to point {int(near[i])}'s (allowed: within "
+                            f"{tol:.1f} px, half the smallest distance between the points)")
+
+
 def _target(path: Path) -> tuple[int, FloatArray | None, dict[str, Any]]:
     """``(N, first-frame uv or None, scene keys)`` of a target.toml."""
     if not path.is_file():
@@ -158,6 +233,12 @@ def _target(path: Path) -> tuple[int, FloatArray | None, dict[str, Any]]:
         raise SequenceError(f"{path}: [scene]: missing (the target keys of a configuration: "
                             "target, side_m / size_m / points_m)")
     try:
+        uv_raw = data.get("first_frame", {}).get("uv_px")
+        np.asarray(uv_raw, dtype=np.float64) if uv_raw is not None else None
+    except (TypeError, ValueError):
+        raise SequenceError(f"{path}: first_frame.uv_px: expected [u, v] pixel pairs, got "
+                            f"{str(uv_raw)[:60]}") from None
+    try:
         cfg = typed(merge(defaults(), {"scene": scene}))
     except ConfigError as exc:
         raise SequenceError(f"{path}: {exc}") from None
@@ -170,6 +251,7 @@ def _target(path: Path) -> tuple[int, FloatArray | None, dict[str, Any]]:
         if a.shape != (N, 2) or not np.all(np.isfinite(a)):
             raise SequenceError(f"{path}: first_frame.uv_px: expected {N} [u, v] pixels (the "
                                 f"target's points in the first image), got shape {a.shape}")
+        _check_order(path, a, target_points(cfg.scene))
         uv = a
     return N, uv, scene
 
@@ -226,13 +308,27 @@ def read_sequence(seq: str | Path, skip_missing: bool = False) -> dict[str, Any]
     elif kind == "points":
         pth = _file(seq, m, "features", "points", "points.csv")
         want = ["t"] + [f"{c}{i}" for i in range(N) for c in ("u", "v")]
-        _, data = _read_csv(pth, want, f" ({N} points of {seq / 'target.toml'})")
+        _, data = _read_csv(pth, want, f" ({N} points of {seq / 'target.toml'})",
+                            finite=False)
         _increasing(pth, data[:, 0])
         if not np.all(np.isfinite(data[:, 1:])):
             r = int(np.flatnonzero(~np.all(np.isfinite(data[:, 1:]), axis=1))[0])
-            raise SequenceError(f"{pth}: line {r + 2}: a point is not seen (NaN)")
+            raise SequenceError(f"{pth}: line {_line_of(pth, r)}: a point is not seen "
+                                "(not a finite number)")
+        W, H = cal.intrinsics.width, cal.intrinsics.height
+        lim = np.tile([W, H], N)
+        off = (data[:, 1:] < -lim) | (data[:, 1:] > 2 * lim)
+        if np.any(off):
+            r, c = (int(x[0]) for x in np.nonzero(off))
+            raise SequenceError(f"{pth}: line {_line_of(pth, r)}: {want[c + 1]} = "
+                                f"{data[r, c + 1]!r} px is not a pixel of the {W}x{H} image "
+                                f"of the calibration (allowed: {-W if c % 2 == 0 else -H} to "
+                                f"{2 * W if c % 2 == 0 else 2 * H} px: the image and its own "
+                                "size around it)")
         out.update(kind="points", t_frames=data[:, 0].copy(),
                    uv=data[:, 1:].reshape(-1, N, 2).copy())
+        if uv0 is not None:
+            _check_first(_file(seq, m, "target", "file", "target.toml"), uv0, out["uv"][0])
     else:
         raise SequenceError(f"sequence.toml: features.kind: {kind!r} (allowed: 'images', "
                             "'points')")
@@ -244,7 +340,7 @@ def read_sequence(seq: str | Path, skip_missing: bool = False) -> dict[str, Any]
         out.update(t_motion=d[:, 0].copy(), twists=np.ascontiguousarray(d[:, 1:7]))
     elif mk == "joints":
         p = _file(seq, m, "motion", "file", "joints.csv")
-        robot = _robot(m)
+        robot = _robot(m, seq)
         n = int(robot.nq)
         want = ["t"] + [f"q{j}" for j in range(n)] + [f"qd{j}" for j in range(robot.n_dof)]
         _, d = _read_csv(p, want, f" (robot {robot.name!r}: nq = {n})")
@@ -256,14 +352,18 @@ def read_sequence(seq: str | Path, skip_missing: bool = False) -> dict[str, Any]
     else:
         raise SequenceError(f"sequence.toml: motion.kind: {mk!r} (allowed: 'twists', "
                             "'joints')")
-    gt = m.get("ground_truth", {}).get("file", "ground_truth.csv")
-    gp = seq / gt
+    gp = _file(seq, m, "ground_truth", "file", "ground_truth.csv")
     if gp.is_file():
         _, d = _read_csv(gp, ["t"] + [f"Z{i}" for i in range(N)])
+        _increasing(gp, d[:, 0])
+        if np.any(d[:, 1:] <= 0.0):
+            r = int(np.flatnonzero(np.any(d[:, 1:] <= 0.0, axis=1))[0])
+            raise SequenceError(f"{gp}: line {_line_of(gp, r)}: a depth <= 0 (allowed: "
+                                "depths > 0 m, the points in front of the camera)")
         out.update(gt_t=d[:, 0].copy(), gt_Z=d[:, 1:].copy())
-    lp = seq / m.get("live", {}).get("file", "live_estimates.csv")
-    if lp.is_file():
-        _, d = _read_csv(lp, ["t"] + [f"Z_hat{i}" for i in range(N)])
+    lp = _file(seq, m, "live", "file", "live_estimates.csv")
+    if lp.is_file():  # the live run's estimates: compared where finite
+        _, d = _read_csv(lp, ["t"] + [f"Z_hat{i}" for i in range(N)], finite=False)
         out.update(live_t=d[:, 0].copy(), live_Z=d[:, 1:].copy())
     est = m.get("estimator", {})
     try:
@@ -271,11 +371,34 @@ def read_sequence(seq: str | Path, skip_missing: bool = False) -> dict[str, Any]
             "alpha", "h_mode", "h_min", "h_const", "integrator") if k in est})
     except (TypeError, ValueError) as exc:
         raise SequenceError(f"sequence.toml: [estimator]: {exc}") from None
-    out["z_hat0"] = float(est.get("z_hat0_m", 0.2))
+    out["z_hat0"] = est.get("z_hat0_m", 0.2)
+    check_sequence(out)
     return out
 
 
-def _robot(m: dict[str, Any]) -> Any:
+def check_sequence(sq: dict[str, Any]) -> None:
+    """The checks of an in-memory sequence (from :func:`read_sequence` or another reader)
+    that do not depend on its files: the initial depth guess, the latency against the
+    motion's span, finite twists and times. A :class:`SequenceError` naming the key."""
+    z0 = sq.get("z_hat0", 0.2)
+    if isinstance(z0, bool) or not isinstance(z0, (int, float)) or not (
+            math.isfinite(z0) and 0.0 < z0 <= 1e6):
+        raise SequenceError(f"sequence.toml: estimator.z_hat0_m: {z0!r} (allowed: a number "
+                            "> 0 and <= 1e6, metres: the initial depth guess)")
+    sq["z_hat0"] = float(z0)
+    tm, U = np.asarray(sq["t_motion"]), np.asarray(sq["twists"])
+    if tm.size == 0 or not np.all(np.isfinite(tm)) or not np.all(np.isfinite(U)):
+        raise SequenceError(f"{sq.get('dir', 'sequence')}: the motion has non-finite times "
+                            "or twists (allowed: finite numbers)")
+    lat = float(sq.get("latency_s", 0.0))
+    span = float(tm[-1] - tm[0])
+    if lat > 0.0 and lat >= span:
+        raise SequenceError(f"sequence.toml: sequence.latency_s: {lat!r} s is not shorter "
+                            f"than the motion ({span:.6g} s): no frame would reach the "
+                            "estimator (allowed: a latency < the motion's span)")
+
+
+def _robot(m: dict[str, Any], seq: Path) -> Any:
     from ..robots import make_robot
 
     mo = m["motion"]
@@ -287,6 +410,13 @@ def _robot(m: dict[str, Any]) -> Any:
         if not path or not frame:
             raise SequenceError("sequence.toml: motion.urdf and motion.camera_frame: required "
                                 "by motion.robot = 'urdf'")
+        if not isinstance(path, str) or not isinstance(frame, str):
+            raise SequenceError("sequence.toml: motion.urdf and motion.camera_frame: expected "
+                                "strings (a URDF file, relative to the sequence folder, or "
+                                "package:NAME; a frame name)")
+        if not path.startswith("package:"):  # relative to the sequence folder, as every file
+            up = Path(path).expanduser()
+            path = str(up if up.is_absolute() else seq / up)
         return make_robot("urdf", urdf_path=path, camera_frame=frame)
     raise SequenceError(f"sequence.toml: motion.robot: {name!r} (allowed: 'gantry', 'urdf' "
                         "with motion.urdf and motion.camera_frame) for motion.kind = 'joints'")
@@ -346,15 +476,28 @@ def _measure_frames(sq: dict[str, Any]) -> FloatArray:
     return s
 
 
-def estimate(seq: str | Path, out: str | Path, every: int = 10, skip_missing: bool = False,
-             figure: bool = True, warn: Callable[[str], None] | None = None) -> dict[str, Any]:
+#: The top-level entries of an estimate output.
+ESTIMATE_FILES = ("estimates.csv", "summary.json", "figures")
+
+
+def estimate(seq: str | Path | dict[str, Any], out: str | Path, every: int = 10,
+             skip_missing: bool = False, figure: bool = True,
+             warn: Callable[[str], None] | None = None, force: bool = False) -> dict[str, Any]:
     """Run the tracker and the standalone estimator on a sequence; write ``estimates.csv``
     (``t``, ``Z_hat_i``, ``chi_hat_i`` at every ``every``-th motion sample and the last),
-    ``summary.json`` and ``figures/depths.png`` into ``out``. Returns the summary."""
+    ``summary.json`` and ``figures/depths.png`` into ``out`` (:func:`vsasfm.outdir.
+    output_folder`: staged, swapped in complete). Returns the summary. An estimate that
+    turns non-finite (data the estimator cannot follow) is an error naming the time."""
+    from ..outdir import check_output_folder, output_folder
+
     warn = warn if warn is not None else (lambda msg: print(f"vsasfm: warning: {msg}",
                                                              file=sys.stderr))
-    _check_estimate_out(Path(out))
-    sq = read_sequence(seq, skip_missing)
+    check_output_folder(out, "estimate", force, entries=ESTIMATE_FILES)  # before reading
+    if isinstance(seq, dict):  # an in-memory sequence (another reader's)
+        sq = seq
+        check_sequence(sq)
+    else:
+        sq = read_sequence(seq, skip_missing)
     N = sq["n_points"]
     tm, U = sq["t_motion"], sq["twists"]
     tf = sq["t_frames"]
@@ -398,9 +541,20 @@ def estimate(seq: str | Path, out: str | Path, every: int = 10, skip_missing: bo
         chi = est.update(float(tm[k]), sm, U[k], meas_delay=delay)
         if (k - k_first) % every == 0 or k == last:
             rows.append(np.concatenate([[tm[k]], 1.0 / chi, chi]))
-    outd = Path(out)
-    outd.mkdir(parents=True, exist_ok=True)
     R = np.array(rows)
+    bad = ~np.all(np.isfinite(R), axis=1)
+    if np.any(bad):
+        t_bad = float(R[int(np.flatnonzero(bad)[0]), 0])
+        raise SequenceError(f"{sq['dir']}: the depth estimate is not finite from t = "
+                            f"{t_bad:.6g} s (the frames and the motion disagree: check the "
+                            "pixels, the twists, their units and the calibration)")
+    with output_folder(out, "estimate", force, entries=ESTIMATE_FILES) as stage:
+        return _write_estimate(stage, R, N, sq, tf, keep, n_out, gaps, max_gap, lat, figure)
+
+
+def _write_estimate(outd: Path, R: FloatArray, N: int, sq: dict[str, Any], tf: FloatArray,
+                    keep: Any, n_out: int, gaps: list[list[float]], max_gap: float,
+                    lat: float, figure: bool) -> dict[str, Any]:
     _write_csv(outd / "estimates.csv", ["t"] + [f"Z_hat{i}" for i in range(N)]
                + [f"chi_hat{i}" for i in range(N)], R, fmt="%.12g")
     summ: dict[str, Any] = {
@@ -421,6 +575,7 @@ def estimate(seq: str | Path, out: str | Path, every: int = 10, skip_missing: bo
         ia = np.searchsorted(np.round(R[:, 0], 9), common)
         ib = np.searchsorted(np.round(sq["live_t"], 9), common)
         rel = np.abs(R[ia, 1:1 + N] / sq["live_Z"][ib] - 1.0)
+        rel = rel[np.all(np.isfinite(rel), axis=1)]  # where the live run's were finite
         summ["rel_err_vs_live_max"] = float(rel.max()) if rel.size else None
         summ["rel_err_vs_live_end"] = rel[-1].tolist() if rel.size else None
         summ["compared_samples"] = int(common.size)
@@ -452,30 +607,15 @@ def _figure(outd: Path, R: FloatArray, N: int, sq: dict[str, Any]) -> Path:
     return p
 
 
-def _check_estimate_out(out: Path) -> None:
-    """``out`` is new, empty, or an earlier output of :func:`estimate` (its files are
-    replaced); anything else is refused, so that no file vsasfm did not write is overwritten."""
-    if not out.exists() or not any(out.iterdir()):
-        return
-    est = out / "estimates.csv"
-    ok = est.is_file() and est.read_text(errors="replace")[:8] == "t,Z_hat0"
-    if not ok:
-        raise ConfigError(f"--out: {out} exists and is not empty (and not an output of "
-                          "vsasfm estimate); allowed: a new or empty folder")
-
-
 # ----------------------------------------------------------------------------- record
-def _check_out(out: Path) -> None:
-    if out.exists() and any(out.iterdir()):
-        man = out / "sequence.toml"
-        ok = man.is_file() and _WRITTEN_BY in man.read_text(errors="replace")
-        if not ok:
-            raise ConfigError(f"--out: {out} exists and is not empty (and not a sequence "
-                              "written by vsasfm record); allowed: a new or empty folder")
+#: The top-level entries of a recorded sequence.
+RECORD_FILES = ("sequence.toml", "calibration.yaml", "target.toml", "images.csv", "images",
+                "points.csv", "twists.csv", "joints.csv", "ground_truth.csv",
+                "live_estimates.csv", "config.toml", "summary.json")
 
 
-def record(cfg: CfgLike, out: str | Path, progress: Callable[[int, int], None] | None = None
-           ) -> dict[str, Any]:
+def record(cfg: CfgLike, out: str | Path, progress: Callable[[int, int], None] | None = None,
+           force: bool = False) -> dict[str, Any]:
     """Simulate ``cfg`` and write it as a sequence into ``out`` (see the module docstring).
 
     ``sensing.mode = "image"``: the rendered images (PNG, lossless) + ``images.csv``;
@@ -486,18 +626,29 @@ def record(cfg: CfgLike, out: str | Path, progress: Callable[[int, int], None] |
     tick), ``ground_truth.csv`` and ``live_estimates.csv`` (at ``run.log_hz``), the
     calibration (OpenCV YAML), ``target.toml``, ``config.toml`` (the resolved run) and the
     run's ``summary.json``. Returns the run's summary.
+
+    The sequence is staged and swapped into ``out`` complete (:func:`vsasfm.outdir.
+    output_folder`): an interrupted recording leaves the old sequence (or nothing), and a
+    re-recording replaces every file of the old one (no stale frames).
     """
-    from ..core import kernels as K
-    from ..sim.scene import build_scene, calibration_of
-    from ..vision.calibration import Calibration, write_opencv_yaml
+    from ..outdir import check_output_folder, output_folder
 
     cfg = typed(cfg)
     mode = cfg.sensing.mode
     if mode not in ("image", "camera"):
         raise ConfigError(f"sensing.mode: {mode!r} has no camera frames to record (allowed for "
                           "vsasfm record: 'image', 'camera')")
-    outd = Path(out)
-    _check_out(outd)
+    check_output_folder(out, "record", force, entries=RECORD_FILES)
+    with output_folder(out, "record", force, entries=RECORD_FILES) as outd:
+        return _record_into(outd, cfg, mode, progress)
+
+
+def _record_into(outd: Path, cfg: Any, mode: str,
+                 progress: Callable[[int, int], None] | None) -> dict[str, Any]:
+    from ..core import kernels as K
+    from ..sim.scene import build_scene, calibration_of
+    from ..vision.calibration import Calibration, write_opencv_yaml
+
     scene = build_scene(cfg)
     robot = scene.robot
     cal = calibration_of(cfg)
@@ -506,7 +657,6 @@ def record(cfg: CfgLike, out: str | Path, progress: Callable[[int, int], None] |
     Ki = intrinsics_of(cfg)
     if cal is None:
         cal = Calibration(Ki, (0.0, 0.0, 0.0, 0.0, 0.0))
-    outd.mkdir(parents=True, exist_ok=True)
     hz = int(cfg.run.control_hz)
     frames: list[tuple[float, str]] = []
     if mode == "image":

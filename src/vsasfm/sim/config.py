@@ -461,6 +461,18 @@ def check_consistency(cfg: Mapping[str, Mapping[str, Any]]) -> None:
     if not se["calibration"].strip() and se["undistort"] is not True:
         raise ConfigError("sensing.undistort: goes with sensing.calibration (a camera without "
                           "a calibration file has no distortion to correct); remove it")
+    for k, side in (("u0", "width"), ("v0", "height")):
+        if not 0.0 <= se[k] <= se[side]:  # the principal point is a pixel of the image
+            raise ConfigError(f"sensing.{k}: {se[k]:g} px is outside the image (allowed: 0 to "
+                              f"sensing.{side} = {se[side]} px)")
+    e = cfg["robot"]["eMc"]
+    if any(abs(x) > MAX_EMC_M for x in e[:3]) or any(abs(x) > 360.0 for x in e[3:]):
+        raise ConfigError(f"robot.eMc: {e} (allowed: a translation within +-{MAX_EMC_M:g} m "
+                          "of the camera link and a theta-u rotation within +-360 deg)")
+
+
+#: The largest offset (m) of the camera from its link (``robot.eMc``).
+MAX_EMC_M = 100.0
 
 
 def check_urdf_keys(rb: Mapping[str, Any]) -> None:

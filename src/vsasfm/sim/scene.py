@@ -303,6 +303,14 @@ def build_scene(cfg: CfgLike, robot: Robot | None = None) -> Scene:
     Ps = pts_o @ cMo_star[:3, :3].T + cMo_star[:3, 3]
     lens = lens_of(cfg)
     issue = visibility_issue(Ps, K, lens=None if lens is None else lens[0])
+    if issue is not None and lens is not None and issue[0] != "behind_camera" \
+            and visibility_issue(Ps, K, lens=None) is None:
+        raise PoseInfeasible(
+            f"sensing.calibration: the lens of {cfg.sensing.calibration!r} (distortion "
+            f"k1, k2, p1, p2, k3 = {', '.join(f'{c:g}' for c in lens[0])}) puts target "
+            f"point(s) {issue[1]} outside the image at the desired pose, where the same "
+            "camera without distortion sees them (allowed: the coefficients of a real lens)",
+            "desired", issue[0])
     if issue is not None:
         where = "behind the camera" if issue[0] == "behind_camera" else "outside the image"
         raise PoseInfeasible(

@@ -1,13 +1,13 @@
 """``vsasfm study NAME``: validate, run, write the data, the figures and the page, publish.
 
-Output folder rules: the study is written into ``OUT.partial`` (a sibling) and renamed to
-``OUT`` when complete, so an interrupted study leaves nothing half-written in ``OUT``; an
-existing ``OUT`` (or ``OUT.partial``) is replaced only if ``vsasfm study`` wrote it (it holds
-``study.json``), an existing page only if its first line is the generator's marker, an
-existing figures folder only if it holds the marker file. Everything is checked before the
-first run. If the runs complete but the page cannot be generated (a template naming a
-value the data do not have), the data stay in ``OUT.partial`` and the error says how to
-finish with ``--report-only --out OUT.partial``.
+Output folder rules (:func:`vsasfm.outdir.output_folder`, kind ``study``): the study is
+staged and swapped into ``OUT`` when complete, so an interrupted study leaves the old ``OUT``
+(or nothing) and no debris; an existing ``OUT`` is replaced only if vsasfm wrote it (a
+user's files in it are kept), an existing page only if its first line is the generator's
+marker, an existing figures folder only if it holds the marker file. Everything is checked
+before the first run. If the runs complete but the page cannot be generated (a template
+naming a value the data do not have), the data are put in ``OUT`` all the same and the
+error says how to finish with ``--report-only --out OUT``.
 
 Publishing (a full study whose file sets ``study.page``; not with ``--reduced``, whose
 numbers are not findings): the page, with its figure links rewritten, and the figures it
@@ -56,11 +56,11 @@ def _ours(d: Path) -> bool:
 
 
 def check_out(out: Path) -> None:
-    """``out`` (and its ``.partial`` sibling) may be written: new, empty, or ours."""
-    for d in (out, out.with_name(out.name + ".partial")):
-        if d.exists() and not (d.is_dir() and (not any(d.iterdir()) or _ours(d))):
-            raise ConfigError(f"--out: {d} exists and was not written by `vsasfm study` "
-                              "(allowed: a new or empty folder, or a study output folder)")
+    """``out`` may be written: new, empty, or a study output
+    (:func:`vsasfm.outdir.check_output_folder`)."""
+    from ..outdir import check_output_folder
+
+    check_output_folder(out, "study")
 
 
 def check_publish(study: Study) -> None:
@@ -163,11 +163,11 @@ def run_study(name_or_path: str | Path, out: str | Path | None = None, reduced: 
         say(f"vsasfm study: part {n!r} skipped: it {why}")
     t0 = time.perf_counter()
     groups = plan_study(study)
-    stage = out_dir.with_name(out_dir.name + ".partial")
-    if stage.exists():
-        shutil.rmtree(stage)
-    (stage / "data").mkdir(parents=True)
-    try:
+    from ..outdir import output_folder
+
+    report_error: ConfigError | None = None
+    with output_folder(out_dir, "study") as stage:
+        (stage / "data").mkdir(parents=True)
         meta = {"generator": GENERATOR, "name": study.name, "reduced": reduced,
                 "study_file": str(path), "spec": study.spec, "skipped": skipped,
                 "created": datetime.now(UTC).isoformat(timespec="seconds")}
@@ -182,16 +182,14 @@ def run_study(name_or_path: str | Path, out: str | Path | None = None, reduced: 
             shutil.copy2(study.template, stage / "template.md.in")
         meta.update({"n_runs": len(rows), "wall_s": time.perf_counter() - t0})
         _write_text(stage / "study.json", json.dumps(meta, indent=1) + "\n")
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
-    try:
-        write_report(stage)
-    except ConfigError as exc:  # the data are complete: keep them for --report-only
-        raise ConfigError(f"{exc} -- the runs' data are kept in {stage} (fix the template "
-                          f"or analysis, then: vsasfm study {study.name} --report-only "
-                          f"--out {stage})") from None
-    _replace_dir(stage, out_dir)
+        try:
+            write_report(stage)
+        except ConfigError as exc:  # the data are complete: keep them for --report-only
+            report_error = exc
+    if report_error is not None:
+        raise ConfigError(f"{report_error} -- the runs' data are in {out_dir} (fix the "
+                          f"template or analysis, then: vsasfm study {study.name} "
+                          f"--report-only --out {out_dir})") from None
     published = publish(study, out_dir) if do_publish else []
     return {"out": out_dir, "page": out_dir / f"{study.name}.md", "published": published,
             "n_runs": len(rows), "skipped": skipped, "wall_s": time.perf_counter() - t0}
@@ -210,9 +208,12 @@ def report_only(out: str | Path, study: Study | None = None,
         if saved.name != study.name or saved.reduced != study.reduced:
             raise ConfigError(f"--out: {out} holds study {saved.name!r} (reduced: "
                               f"{saved.reduced}), not {study.name!r} (reduced: {study.reduced})")
-        if study.template is not None:
+    from ..outdir import written_in_place
+
+    with written_in_place(out):
+        if study is not None and study.template is not None:
             shutil.copy2(study.template, out / "template.md.in")
-    page = write_report(out)
+        page = write_report(out)
     published = []
     if publish_page and study is not None and not study.reduced and study.page is not None:
         published = publish(study, out)

@@ -61,7 +61,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..campaign.schema import AXES, DOMAIN_KEYS, PER_RUN_KEYS, flatten_keys
+from ..campaign.schema import AXES, DOMAIN_KEYS, MAX_RUNS, PER_RUN_KEYS, flatten_keys
 from ..sim.config import SCHEMA, ConfigError, defaults, merge
 from ..sim.types import CASE_SPECS
 
@@ -365,6 +365,13 @@ def _parse_part(i: int, raw: Any, names: set[str], reduced: dict[str, Any] | Non
                      else d.values[:1])) for d in dims]
         if starts is not None:
             starts = {**starts, "n_runs": min(starts["n_runs"], reduced["n_runs"])}
+    n_points = math.prod(len(d.values) for d in dims)
+    n_runs = n_points * len(cases) * (1 + (starts["n_runs"] if starts else 0))
+    if n_runs > MAX_RUNS:
+        sizes = " x ".join(str(len(d.values)) for d in dims) or "1"
+        raise _err(f"{where}.dims", f"{sizes} grid points x {len(cases)} cases x "
+                   f"{1 + (starts['n_runs'] if starts else 0)} starts = {n_runs} runs "
+                   f"(allowed: at most {MAX_RUNS} runs per study, as a sweep's)")
     part = Part(name, kind, tuple(cases), tuple(requires), traces, base, tuple(dims), starts,
                 desc)
     for point in part.points():
@@ -425,10 +432,16 @@ def load_study(path_or_dict: str | Path | Mapping[str, Any], reduced: bool = Fal
         raise _err("part", "expected one or more [[part]] tables")
     names: set[str] = set()
     parts = []
+    total = 0
     for i, pr in enumerate(parts_raw):
         p = _parse_part(i, pr, names, red if reduced else None)
         names.add(p.name)
         parts.append(p)
+        total += len(p.points()) * len(p.cases) * (
+            1 + (p.starts["n_runs"] if p.starts else 0))
+        if total > MAX_RUNS:
+            raise _err("part", f"the parts up to {p.name!r} make {total} runs (allowed: at "
+                       f"most {MAX_RUNS} runs per study, as a sweep's)")
     root = project_root(path) if path is not None else None
     folder = path.resolve().parent if path is not None else Path.cwd()
 

@@ -37,6 +37,10 @@ CALIBRATION_DIR = Path(__file__).resolve().parents[1] / "configs" / "calibration
 _PACKAGE = "package:"
 
 _FIELDS = ("image_width", "image_height", "camera_matrix", "distortion_coefficients")
+#: The largest calibration file read (a real one is a few hundred bytes).
+MAX_FILE_BYTES = 1 << 20
+#: The largest image side (px), as ``sensing.width`` / ``sensing.height``.
+MAX_IMAGE_PX = 16_384
 
 
 @dataclass(frozen=True)
@@ -103,12 +107,29 @@ def _dist(path: Path, D: Any) -> tuple[float, float, float, float, float]:
 def _size(path: Path, name: str, v: Any) -> int:
     if isinstance(v, float) and v.is_integer():
         v = int(v)
-    if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
-        raise _err(path, name, f"expected a positive integer, got {v!r}")
+    if isinstance(v, bool) or not isinstance(v, int) or not 0 < v <= MAX_IMAGE_PX:
+        raise _err(path, name, f"{v!r} (allowed: an integer from 1 to {MAX_IMAGE_PX} px, as "
+                               f"sensing.width / sensing.height)")
     return v
 
 
 def _read_opencv(path: Path) -> dict[str, Any]:
+    """The fields of an OpenCV FileStorage file; OpenCV's own errors (a truncated XML, a
+    YAML syntax error: ``cv2.error``, or the ``SystemError`` its binding raises) become one
+    :class:`ConfigError` line naming the file."""
+    import cv2
+
+    try:
+        return _read_opencv_fields(path)
+    except (cv2.error, SystemError) as exc:
+        lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+        why = next((ln for ln in lines if "error:" in ln), lines[-1] if lines else "")
+        why = why.split("error:", 1)[-1].strip() if "error:" in why else why
+        raise ConfigError(f"sensing.calibration: {path}: not a readable OpenCV FileStorage "
+                          f"file (OpenCV: {why[:160] or type(exc).__name__})") from None
+
+
+def _read_opencv_fields(path: Path) -> dict[str, Any]:
     import cv2
 
     fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
@@ -181,6 +202,10 @@ def load_calibration(path: str | Path) -> Calibration:
         raise ConfigError(f"sensing.calibration: no such file {str(p)!r} (allowed: an OpenCV "
                           "FileStorage YAML/XML or a ROS camera_info YAML file)")
     try:
+        size = p.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ConfigError(f"sensing.calibration: {p}: {size} bytes (allowed: at most "
+                              f"{MAX_FILE_BYTES} bytes; a calibration file is a few hundred)")
         text = p.read_text(errors="replace")
     except OSError as exc:
         raise ConfigError(f"sensing.calibration: {p}: cannot read it ({exc})") from None
@@ -195,6 +220,14 @@ def load_calibration(path: str | Path) -> Calibration:
     W = _size(p, "image_width", data["image_width"])
     H = _size(p, "image_height", data["image_height"])
     fx, fy, cx, cy = _camera_matrix(p, data["camera_matrix"])
+    if not (0.0 <= cx <= W and 0.0 <= cy <= H):
+        raise _err(p, "camera_matrix", f"principal point (cx, cy) = ({cx:g}, {cy:g}) px is "
+                                       f"outside the {W}x{H} image (allowed: 0 <= cx <= "
+                                       f"image_width, 0 <= cy <= image_height)")
+    if not (fx <= 1e3 * max(W, H) and fy <= 1e3 * max(W, H)):
+        raise _err(p, "camera_matrix", f"focal lengths fx = {fx:g}, fy = {fy:g} px (allowed: "
+                                       f"at most 1000 times the image size, "
+                                       f"{1e3 * max(W, H):g} px)")
     dist = _dist(p, data["distortion_coefficients"])
     return Calibration(CameraIntrinsics(W, H, fx, fy, cx, cy), dist, str(p), fmt)
 
