@@ -263,7 +263,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
             if kind == "paper":
                 from .experiments.paper import make_figures
 
-                paths = make_figures(d, stage / "figures")
+                paths = make_figures(d, stage / "figures", notes)
             else:
                 from .experiments.figures import run_figures
 
@@ -541,19 +541,37 @@ def _on_signal(signum: int, frame: Any) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import signal
+
+    from .outdir import committed
+
+    n0 = len(committed())
+    try:
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGTERM, signal.SIGHUP):
+                signal.signal(sig, _on_signal)
+        return _dispatch(argv)
+    except KeyboardInterrupt as exc:
+        done = committed()[n0:]
+        if done:  # the interrupt came after the output was in place: it is complete
+            print(f"vsasfm: output complete in {done[-1]} (the interrupt came after it was "
+                  "written)", file=sys.stderr)
+            return 0
+        what = (f"terminated (signal {exc.signum})" if isinstance(exc, _Terminated)
+                else "interrupted")
+        print(f"vsasfm: {what}; no output was changed", file=sys.stderr)
+        return 128 + (exc.signum if isinstance(exc, _Terminated) else signal.SIGINT)
+
+
+def _dispatch(argv: list[str] | None) -> int:
+    """Parse ``argv`` and run the command; a known failure is one line and its exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    import signal
-    import threading
-
     from .errors import OutputError
-    from .outdir import committed
     from .sim.config import ConfigError
 
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGTERM, signal.SIGHUP):
-            signal.signal(sig, _on_signal)
-    n0 = len(committed())
     try:
         return int(args.func(args))
     except ConfigError as exc:
@@ -575,16 +593,6 @@ def main(argv: list[str] | None = None) -> int:
                   f"{exc.strerror}", file=sys.stderr)
             return 1
         raise
-    except KeyboardInterrupt as exc:
-        done = committed()[n0:]
-        if done:  # the interrupt came after the output was in place: it is complete
-            print(f"vsasfm: output complete in {done[-1]} (the interrupt came after it was "
-                  "written)", file=sys.stderr)
-            return 0
-        what = (f"terminated (signal {exc.signum})" if isinstance(exc, _Terminated)
-                else "interrupted")
-        print(f"vsasfm: {what}; no output was changed", file=sys.stderr)
-        return 128 + (exc.signum if isinstance(exc, _Terminated) else signal.SIGINT)
 
 
 if __name__ == "__main__":

@@ -104,7 +104,12 @@ class Target:
 def _internal(name: str) -> bool:
     """Names vsasfm uses for its own bookkeeping (never a result, never a user's file)."""
     return name in (MARKER, _JOURNAL) or _TMP_TAG in name or name.endswith(_LOCK_TAG) \
-        or (name.startswith(f".{MARKER}.") and name.endswith(".tmp"))
+        or _partial(name)
+
+
+def _partial(name: str) -> bool:
+    """A marker or journal of vsasfm's being written (left by a killed process)."""
+    return name.startswith((f".{MARKER}.", f".{_JOURNAL}.")) and name.endswith(".tmp")
 
 
 def _clean_rel(e: Any) -> bool:
@@ -567,7 +572,7 @@ def recover(path: str | Path, _locked: bool = False) -> None:
             except OSError:
                 continue
             for n in names:
-                if n.startswith(pre):
+                if n.startswith(pre) or (d == p and _partial(n)):
                     _remove(d / n)
 
 
@@ -620,7 +625,15 @@ def _commit(stage: Path, t: Target, files: list[str] | None = None,
         except BaseException:
             jt.unlink(missing_ok=True)
             raise
-        _merge(t.path, journal)
+        try:
+            _merge(t.path, journal)
+        except Exception:  # only renames are left: once more, then the next command's turn
+            try:
+                _merge(t.path, journal)
+            except Exception as exc:
+                raise OutputError(f"--out: the new output of {t.path} could not be moved in "
+                                  f"whole ({exc}); the next vsasfm command on it finishes the "
+                                  f"move ({_JOURNAL})") from None
     return t.path
 
 
@@ -653,6 +666,16 @@ def _staged(t: Target, arg: str) -> Iterator[tuple[Path, _Lock]]:
     try:
         yield stage, lk
     except BaseException as exc:
+        j = t.path / _JOURNAL
+        mine = False
+        if j.is_file():  # a merge of this stage was under way: keep it for recover()
+            try:
+                mine = Path(json.loads(j.read_text())["stage"]) == stage
+            except (OSError, ValueError, KeyError, TypeError):
+                mine = False
+        if mine:
+            lk.release()
+            raise
         with _signals_held():
             shutil.rmtree(stage, ignore_errors=True)
             lk.release()

@@ -356,6 +356,29 @@ _SKIP_REASON = {
 }
 
 
+def finite_rows(tr: dict[str, FloatArray], where: str, notes: list[str] | None
+                ) -> dict[str, FloatArray]:
+    """The rows of a trace whose every value is finite (a row with a NaN or an infinity --
+    a logged gap, a damaged file -- is not drawn; ``notes`` says how many). Fewer than two
+    finite rows: a :class:`~vsasfm.errors.ConfigError` (nothing to draw)."""
+    from ..errors import ConfigError
+
+    cols = list(tr)
+    if not cols:
+        return tr
+    ok = np.all(np.isfinite(np.column_stack([tr[c] for c in cols])), axis=1)
+    n_bad = int(ok.size - np.count_nonzero(ok))
+    if n_bad == 0:
+        return tr
+    if np.count_nonzero(ok) < 2:
+        raise ConfigError(f"run_dir: {where}: {n_bad} of {ok.size} rows have non-finite "
+                          "values (NaN or inf); fewer than 2 rows left to draw")
+    if notes is not None:
+        notes.append(f"{where}: {n_bad} of {ok.size} rows with non-finite values (NaN or "
+                     "inf) not drawn")
+    return {c: v[ok] for c, v in tr.items()}
+
+
 def _supports(tr: dict[str, FloatArray], fig: str) -> bool:
     return all(any(c in tr for c in alt) for alt in FIGURE_NEEDS[fig])
 
@@ -383,6 +406,7 @@ def run_figures(run_dir: Path, notes: list[str] | None = None,
     if len(tr.get("t", ())) == 0:
         notes.append(f"no figures: {run_dir / 'trace.csv'} has no rows")
         return paths
+    tr = finite_rows(tr, str(run_dir / "trace.csv"), notes)
     for fig in FIGURE_NEEDS:
         if not _supports(tr, fig):
             notes.append(f"{fig}: not drawn, {_SKIP_REASON[fig]}")

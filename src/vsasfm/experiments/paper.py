@@ -249,13 +249,14 @@ def write_outputs(out: Path, results: dict[str, Any], top: dict[str, Any], cfg: 
     write_text_atomic(out / "report.md", render_report(top, cfg))
 
 
-def make_figures(out_dir: Path, fig_dir: Path | None = None) -> list[Path]:
+def make_figures(out_dir: Path, fig_dir: Path | None = None,
+                 notes: list[str] | None = None) -> list[Path]:
     """Figures from a saved paper directory (``vsasfm plot DIR``), into ``out_dir/figures``
     (or ``fig_dir``)."""
     import json
     import tomllib
 
-    from .figures import paper_figures
+    from .figures import finite_rows, paper_figures
 
     out_dir = Path(out_dir)
     top = json.loads((out_dir / "summary.json").read_text())
@@ -264,6 +265,7 @@ def make_figures(out_dir: Path, fig_dir: Path | None = None) -> list[Path]:
     for name in top["runs"]:
         if (out_dir / name).is_dir():
             traces[name], sums[name], _ = load_run(out_dir / name)
+            traces[name] = finite_rows(traces[name], str(out_dir / name / "trace.csv"), notes)
     return paper_figures(out_dir, traces, sums, cfg, top.get("s_star"), fig_dir)
 
 

@@ -99,8 +99,8 @@ def _read_csv(path: Path, want: list[str] | None = None, prefix: str = "",
     data = np.array(rows, dtype=np.float64).reshape(len(rows), len(header))
     if finite and not np.all(np.isfinite(data)):
         r, c = (int(x[0]) for x in np.nonzero(~np.isfinite(data)))
-        raise SequenceError(f"{path}: line {_line_of(path, r)}: {header[c]} = {data[r, c]!r} "
-                            "(allowed: a finite number)")
+        raise SequenceError(f"{path}: line {_line_of(path, r)}: {header[c]} = "
+                            f"{float(data[r, c])!r} (allowed: a finite number)")
     return header, data
 
 
@@ -321,7 +321,7 @@ def read_sequence(seq: str | Path, skip_missing: bool = False) -> dict[str, Any]
         if np.any(off):
             r, c = (int(x[0]) for x in np.nonzero(off))
             raise SequenceError(f"{pth}: line {_line_of(pth, r)}: {want[c + 1]} = "
-                                f"{data[r, c + 1]!r} px is not a pixel of the {W}x{H} image "
+                                f"{float(data[r, c + 1])!r} px is not a pixel of the {W}x{H} image "
                                 f"of the calibration (allowed: {-W if c % 2 == 0 else -H} to "
                                 f"{2 * W if c % 2 == 0 else 2 * H} px: the image and its own "
                                 "size around it)")
@@ -417,7 +417,15 @@ def _robot(m: dict[str, Any], seq: Path) -> Any:
         if not path.startswith("package:"):  # relative to the sequence folder, as every file
             up = Path(path).expanduser()
             path = str(up if up.is_absolute() else seq / up)
-        return make_robot("urdf", urdf_path=path, camera_frame=frame)
+        try:
+            return make_robot("urdf", urdf_path=path, camera_frame=frame)
+        except ImportError as exc:
+            raise SequenceError(f"sequence.toml: motion.robot = 'urdf' needs Pinocchio "
+                                f"({exc})") from None
+        except ValueError as exc:  # the URDF's own errors (the file, the frame)
+            key = {"camera_frame": "motion.camera_frame"}.get(getattr(exc, "arg", ""),
+                                                              "motion.urdf")
+            raise SequenceError(f"sequence.toml: {key}: {exc}") from None
     raise SequenceError(f"sequence.toml: motion.robot: {name!r} (allowed: 'gantry', 'urdf' "
                         "with motion.urdf and motion.camera_frame) for motion.kind = 'joints'")
 

@@ -465,6 +465,10 @@ def check_consistency(cfg: Mapping[str, Mapping[str, Any]]) -> None:
         if not 0.0 <= se[k] <= se[side]:  # the principal point is a pixel of the image
             raise ConfigError(f"sensing.{k}: {se[k]:g} px is outside the image (allowed: 0 to "
                               f"sensing.{side} = {se[side]} px)")
+    if se["mode"] != "ideal" and se["latency_ms"] * 1e-3 > r["duration_s"]:
+        raise ConfigError(f"sensing.latency_ms: {se['latency_ms']:g} ms is longer than "
+                          f"run.duration_s = {r['duration_s']:g} s: no frame would reach the "
+                          "controller (allowed: a latency shorter than the run)")
     e = cfg["robot"]["eMc"]
     if any(abs(x) > MAX_EMC_M for x in e[:3]) or any(abs(x) > 360.0 for x in e[3:]):
         raise ConfigError(f"robot.eMc: {e} (allowed: a translation within +-{MAX_EMC_M:g} m "

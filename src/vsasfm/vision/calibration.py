@@ -122,7 +122,8 @@ def _read_opencv(path: Path) -> dict[str, Any]:
     try:
         return _read_opencv_fields(path)
     except (cv2.error, SystemError) as exc:
-        lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+        cause = exc.__cause__ or exc.__context__  # the binding's SystemError wraps cv2.error
+        lines = [ln.strip() for ln in str(cause or exc).splitlines() if ln.strip()]
         why = next((ln for ln in lines if "error:" in ln), lines[-1] if lines else "")
         why = why.split("error:", 1)[-1].strip() if "error:" in why else why
         raise ConfigError(f"sensing.calibration: {path}: not a readable OpenCV FileStorage "
