@@ -68,6 +68,7 @@ nav:
       - Configuration: reference/configuration.md
       - File formats: formats.md
       - Command line: cli.md
+      - Output folders: output_folders.md
   - API:
       - ServoLoop: api/loop.md
       - RunLogger: api/logger.md

@@ -258,7 +258,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
     kind = check_results_folder(d)
     notes: list[str] = []
     # staged: the figures are swapped in only when all are drawn (a failure changes nothing)
-    with update_folder(d, ("paper", "run"), "figures") as stage:
+    with update_folder(d, ("paper", "run"), "figures", kind=kind) as stage:
         try:
             if kind == "paper":
                 from .experiments.paper import make_figures

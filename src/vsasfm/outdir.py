@@ -717,14 +717,16 @@ def output_folder(path: str | Path, kind: str, force: bool = False,
 
 @contextmanager
 def update_folder(path: str | Path, kinds: Iterable[str], under: str,
-                  arg: str = "run_dir") -> Iterator[Path]:
+                  arg: str = "run_dir", kind: str | None = None) -> Iterator[Path]:
     """Add (or replace) the files below ``under`` (e.g. ``"figures"``) of an existing output
     ``path`` of one of ``kinds`` (``vsasfm plot``): yields a staging folder; write the new
     files into ``stage / under``. On success the old files vsasfm wrote below ``under`` are
     replaced by the new ones (a user's files there are kept), the rest of the output is not
-    touched; on any error nothing in ``path`` changes."""
+    touched; on any error nothing in ``path`` changes. A folder vsasfm did not write (a
+    user's logged run) gets a marker of ``kind`` that records only the new files."""
     p = Path(os.path.abspath(path))
     m = read_marker(p)
+    new_kind = kind or ""
     kind = m["kind"] if m else (_legacy(p)[0] or "")
     t = check_output_folder(p, kind, force=True, arg=arg) if m or kind else Target(
         p, "", "forced", foreign_files=_walk(p), inside=_inside(p))
@@ -752,6 +754,8 @@ def update_folder(path: str | Path, kinds: Iterable[str], under: str,
                     (p / f).parent.mkdir(parents=True, exist_ok=True)
                     os.replace(stage / f, p / f)
                 shutil.rmtree(stage, ignore_errors=True)
+                if new_kind:  # the next plot replaces these (and only these)
+                    write_marker(p, new_kind, [], new)
         _COMMITTED.append(p)
 
 
