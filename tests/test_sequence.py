@@ -187,7 +187,7 @@ def test_estimate_refuses_a_foreign_output_folder(camera_seq, tmp_path) -> None:
     out = tmp_path / "o"
     out.mkdir()
     (out / "summary.json").write_text("{}")
-    with pytest.raises(ConfigError, match="--out: .* not an output of vsasfm estimate"):
+    with pytest.raises(ConfigError, match="--out: .* not empty and not a vsasfm output"):
         estimate(camera_seq, out, warn=_quiet([]))
     assert (out / "summary.json").read_text() == "{}"
     estimate(camera_seq, tmp_path / "e", figure=False, warn=_quiet([]))
@@ -196,7 +196,7 @@ def test_estimate_refuses_a_foreign_output_folder(camera_seq, tmp_path) -> None:
 
 def test_record_refuses_a_foreign_folder_and_ideal_sensing(tmp_path) -> None:
     (tmp_path / "mine.txt").write_text("user data")
-    with pytest.raises(ConfigError, match="--out: .* exists and is not empty"):
+    with pytest.raises(ConfigError, match="--out: .* not empty and not a vsasfm output"):
         record(load(DEFAULT, ["run.duration_s=0.1"]), tmp_path)
     assert (tmp_path / "mine.txt").read_text() == "user data"
     with pytest.raises(ConfigError, match="sensing.mode: 'ideal' has no camera frames"):
