@@ -414,3 +414,24 @@ def test_lock_refuses_a_second_writer_in_process(tmp_path: Path) -> None:
             with output_folder(out, "run"):
                 pass
     assert not out.exists() and _debris(out) == []
+
+
+def test_a_crash_into_a_new_nested_folder_creates_no_parent(tmp_path: Path) -> None:
+    """A process that dies during the run (a segfault in a parser, SIGKILL) into a new
+    ``a/b/out``: no parent folder was made (they are made only at the commit); the next
+    command on it removes the staging folder and the lock."""
+    out = tmp_path / "a" / "b" / "out"
+    code = ("import os, signal, sys\nfrom vsasfm.outdir import output_folder\n"
+            "with output_folder(sys.argv[1], 'run') as st:\n"
+            "    (st / 'x.txt').write_text('x')\n"
+            "    os.kill(os.getpid(), signal.SIGSEGV)\n")
+    env = {**os.environ, "PYTHONPATH": SRC}
+    p = subprocess.run([sys.executable, "-c", code, str(out)], env=env, capture_output=True,
+                       timeout=60)
+    assert p.returncode == -signal.SIGSEGV
+    assert not (tmp_path / "a").exists()
+    recover(out)
+    assert list(tmp_path.iterdir()) == []
+    with output_folder(out, "run") as st:  # and the retry is not blocked
+        (st / "x.txt").write_text("x")
+    assert (out / "x.txt").is_file() and _debris(out) == []

@@ -30,11 +30,13 @@ def _write(stage: Path, names: dict[str, str]) -> None:
 def test_new_folder_is_staged_then_moved_with_its_marker(tmp_path: Path) -> None:
     out = tmp_path / "a" / "b" / "out"
     with output_folder(out, "run") as stage:
-        assert stage.parent == out.parent and stage != out and not out.exists()
+        # beside it, in the nearest folder that exists: no parent is made before the commit
+        assert stage.parent == tmp_path and not (tmp_path / "a").exists()
         _write(stage, {"summary.json": "{}", "figures/f.png": "x"})
     m = read_marker(out)
     assert m is not None and m["kind"] == "run" and m["entries"] == ["figures", "summary.json"]
     assert sorted(os.listdir(out.parent)) == ["out"]  # no stage left behind
+    assert sorted(os.listdir(tmp_path)) == ["a"]
     umask = os.umask(0)
     os.umask(umask)
     assert out.stat().st_mode & 0o777 == 0o777 & ~umask  # as mkdir makes it, not 0700

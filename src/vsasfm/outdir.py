@@ -396,22 +396,26 @@ class _Lock:
         self.fd = -1
 
 
+def _home(p: Path) -> tuple[Path, str]:
+    """``(folder, tag)``: where the stage (``.TAG.vsasfm-tmp-*``) and the lock
+    (``.TAG.vsasfm-lock``) of the output ``p`` go, beside it: in the nearest existing
+    ancestor, ``TAG`` the path below it with ``+`` for ``/`` (so that nothing, not even a
+    parent folder, is created before the commit)."""
+    anc = p.parent
+    while not anc.exists() and anc.parent != anc:
+        anc = anc.parent
+    return anc, str(p.relative_to(anc)).replace("/", "+")
+
+
 def _lock_path(t: Target) -> Path:
-    return t.path / _LOCK_TAG if t.inside else t.path.parent / f".{t.path.name}{_LOCK_TAG}"
+    if t.inside:
+        return t.path / _LOCK_TAG
+    d, tag = _home(t.path)
+    return d / f".{tag}{_LOCK_TAG}"
 
 
 def _take_lock(t: Target, arg: str) -> _Lock:
-    for d in t.created_parents:
-        try:
-            d.mkdir(exist_ok=True)
-        except OSError as exc:
-            _remove_created_parents(t.created_parents)
-            raise ConfigError(f"{arg}: cannot create {d} ({exc.strerror})") from None
-    try:
-        lk = _Lock(_lock_path(t), t.path, arg)
-    except BaseException:
-        _remove_created_parents(t.created_parents)
-        raise
+    lk = _Lock(_lock_path(t), t.path, arg)
     try:
         recover(t.path, _locked=True)
     except BaseException:
@@ -433,8 +437,6 @@ def locked(path: str | Path, arg: str = "--out") -> Iterator[None]:
         yield
     finally:
         lk.release()
-        if not p.exists():
-            _remove_created_parents(parents)
 
 
 # ----------------------------------------------------------------------------- signals
@@ -548,8 +550,6 @@ def recover(path: str | Path, _locked: bool = False) -> None:
     it)."""
     p = Path(os.path.abspath(path))
     if not _locked:
-        if not p.exists():
-            return
         try:
             with locked(p):
                 return
@@ -563,10 +563,11 @@ def recover(path: str | Path, _locked: bool = False) -> None:
                 _merge(p, journal)
             except (OSError, ValueError, KeyError, TypeError):
                 pass
-        for d in (p.parent, p):
+        home, tag = _home(p)
+        for d, pre in ((home, f".{tag}{_TMP_TAG}"), (p.parent, f".{p.name}{_TMP_TAG}"),
+                       (p, _TMP_TAG)):
             if not d.is_dir():
                 continue
-            pre = f".{p.name}{_TMP_TAG}" if d == p.parent else _TMP_TAG
             try:
                 names = os.listdir(d)
             except OSError:
@@ -603,7 +604,16 @@ def _commit(stage: Path, t: Target, files: list[str] | None = None,
     write_marker(stage, t.kind, [], [*new, *keep])
     with _signals_held():
         if not t.inside and (t.state == "new" or not t.path.exists()):
-            os.rename(stage, t.path)
+            made = []
+            try:
+                for d in t.created_parents:  # the parents of a new folder: only now
+                    if not d.exists():
+                        d.mkdir()
+                        made.append(d)
+                os.rename(stage, t.path)
+            except BaseException:
+                _remove_created_parents(made)
+                raise
             return t.path
         if not t.inside and not foreign and not keep:
             if t.state == "empty" or not any(True for _ in os.scandir(t.path)):
@@ -649,19 +659,20 @@ def _disk_error(exc: OSError, t: Target, stage: Path) -> OutputError:
 def _staged(t: Target, arg: str) -> Iterator[tuple[Path, _Lock]]:
     lk = _take_lock(t, arg)
     try:
-        base = t.path if t.inside else t.path.parent
-        prefix = _TMP_TAG if t.inside else f".{t.path.name}{_TMP_TAG}"
+        if t.inside:
+            base, prefix = t.path, _TMP_TAG
+        else:
+            base, tag = _home(t.path)
+            prefix = f".{tag}{_TMP_TAG}"
         stage = Path(tempfile.mkdtemp(prefix=prefix, dir=base))
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(stage, 0o777 & ~umask)  # as a folder made by mkdir (mkdtemp makes 0700)
     except OSError as exc:
         lk.release()
-        _remove_created_parents(t.created_parents)
-        raise ConfigError(f"{arg}: cannot write in {t.path.parent} ({exc.strerror})") from None
+        raise ConfigError(f"{arg}: cannot write in {base} ({exc.strerror})") from None
     except BaseException:
         lk.release()
-        _remove_created_parents(t.created_parents)
         raise
     try:
         yield stage, lk
@@ -679,8 +690,6 @@ def _staged(t: Target, arg: str) -> Iterator[tuple[Path, _Lock]]:
         with _signals_held():
             shutil.rmtree(stage, ignore_errors=True)
             lk.release()
-            if not t.path.exists():
-                _remove_created_parents(t.created_parents)
         if isinstance(exc, OSError) and (exc.errno in _DISK_ERRNOS or str(
                 exc.filename or "").startswith(str(stage))):
             raise _disk_error(exc, t, stage) from None
