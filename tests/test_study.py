@@ -190,6 +190,7 @@ def test_reduced_study_end_to_end(reduced_out):
     assert (out / "figures" / "decomposition_grid.png").is_file()
     assert list((out / "traces").glob("*.csv"))
     assert not out.with_name(out.name + ".partial").exists()
+    assert [p.name for p in out.parent.iterdir() if "vsasfm-" in p.name] == []  # no stage
 
 
 def test_page_numbers_come_from_the_data(reduced_out, tmp_path):
@@ -291,7 +292,7 @@ def test_never_overwrites_a_folder_it_did_not_write(tmp_path):
     foreign = tmp_path / "mine"
     foreign.mkdir()
     (foreign / "notes.txt").write_text("keep")
-    with pytest.raises(ConfigError, match="not written by `vsasfm study`"):
+    with pytest.raises(ConfigError, match="not empty and not a vsasfm output"):
         check_out(foreign)
     assert main(["study", "findings", "--reduced", "--out", str(foreign)]) == 2
     assert (foreign / "notes.txt").read_text() == "keep"
