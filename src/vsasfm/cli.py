@@ -546,12 +546,13 @@ def main(argv: list[str] | None = None) -> int:
     from .outdir import committed
 
     n0 = len(committed())
+    old: dict[int, Any] = {}
     try:
         import threading
 
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGTERM, signal.SIGHUP):
-                signal.signal(sig, _on_signal)
+                old[sig] = signal.signal(sig, _on_signal)
         return _dispatch(argv)
     except KeyboardInterrupt as exc:
         done = committed()[n0:]
@@ -562,7 +563,10 @@ def main(argv: list[str] | None = None) -> int:
         what = (f"terminated (signal {exc.signum})" if isinstance(exc, _Terminated)
                 else "interrupted")
         print(f"vsasfm: {what}; no output was changed", file=sys.stderr)
-        return 128 + (exc.signum if isinstance(exc, _Terminated) else signal.SIGINT)
+        return 128 + int(exc.signum if isinstance(exc, _Terminated) else signal.SIGINT)
+    finally:
+        for sig, h in old.items():  # a caller's own handlers back (main called in-process)
+            signal.signal(sig, h)
 
 
 def _dispatch(argv: list[str] | None) -> int:
