@@ -322,9 +322,10 @@ def _gains_of(g: dict[str, Any]) -> Gains:
 
 def paper_figures(out_dir: Path, traces: dict[str, dict[str, FloatArray]],
                   summaries: dict[str, dict[str, Any]], config: dict[str, Any],
-                  s_star: FloatArray | None = None) -> list[Path]:
-    """Fig. 1-5 into ``out_dir/figures`` from the traces of a ``vsasfm paper`` run."""
-    fdir = Path(out_dir) / "figures"
+                  s_star: FloatArray | None = None, fig_dir: Path | None = None) -> list[Path]:
+    """Fig. 1-5 into ``out_dir/figures`` (or ``fig_dir``) from the traces of a ``vsasfm
+    paper`` run."""
+    fdir = Path(out_dir) / "figures" if fig_dir is None else Path(fig_dir)
     g = config["gains"]
     paths = fig1_lambda(_gains_of(g), fdir)
     paths += fig2_nu(traces, fdir)
@@ -355,11 +356,35 @@ _SKIP_REASON = {
 }
 
 
+def finite_rows(tr: dict[str, FloatArray], where: str, notes: list[str] | None
+                ) -> dict[str, FloatArray]:
+    """The rows of a trace whose every value is finite (a row with a NaN or an infinity --
+    a logged gap, a damaged file -- is not drawn; ``notes`` says how many). Fewer than two
+    finite rows: a :class:`~vsasfm.errors.ConfigError` (nothing to draw)."""
+    from ..errors import ConfigError
+
+    cols = list(tr)
+    if not cols:
+        return tr
+    ok = np.all(np.isfinite(np.column_stack([tr[c] for c in cols])), axis=1)
+    n_bad = int(ok.size - np.count_nonzero(ok))
+    if n_bad == 0:
+        return tr
+    if np.count_nonzero(ok) < 2:
+        raise ConfigError(f"run_dir: {where}: {n_bad} of {ok.size} rows have non-finite "
+                          "values (NaN or inf); fewer than 2 rows left to draw")
+    if notes is not None:
+        notes.append(f"{where}: {n_bad} of {ok.size} rows with non-finite values (NaN or "
+                     "inf) not drawn")
+    return {c: v[ok] for c, v in tr.items()}
+
+
 def _supports(tr: dict[str, FloatArray], fig: str) -> bool:
     return all(any(c in tr for c in alt) for alt in FIGURE_NEEDS[fig])
 
 
-def run_figures(run_dir: Path, notes: list[str] | None = None) -> list[Path]:
+def run_figures(run_dir: Path, notes: list[str] | None = None,
+                fig_dir: Path | None = None) -> list[Path]:
     """The figures one saved run's data support (``vsasfm run`` / ``vsasfm plot RUN_DIR``),
     into ``run_dir/figures``: Fig. 2 (``nu``, or ``nu_meas`` on a run logged from a real
     robot), Fig. 3 (needs ground truth: ``z_norm``), Fig. 4a (needs the camera's world pose)
@@ -367,20 +392,21 @@ def run_figures(run_dir: Path, notes: list[str] | None = None) -> list[Path]:
     the metadata record ``s_star``; pixels when the configuration has the intrinsics).
 
     A figure the data do not support is not drawn; why is appended to ``notes`` (one line
-    per figure).
+    per figure). ``fig_dir``: where to write them instead (``vsasfm plot`` stages them).
     """
     from .io import load_run
 
     run_dir = Path(run_dir)
     tr, summ, cfg = load_run(run_dir)
     meta = _metadata(run_dir)
-    fdir = run_dir / "figures"
+    fdir = run_dir / "figures" if fig_dir is None else Path(fig_dir)
     name = str(summ.get("run") or summ.get("case") or meta.get("name") or "run")
     notes = [] if notes is None else notes
     paths: list[Path] = []
     if len(tr.get("t", ())) == 0:
         notes.append(f"no figures: {run_dir / 'trace.csv'} has no rows")
         return paths
+    tr = finite_rows(tr, str(run_dir / "trace.csv"), notes)
     for fig in FIGURE_NEEDS:
         if not _supports(tr, fig):
             notes.append(f"{fig}: not drawn, {_SKIP_REASON[fig]}")
