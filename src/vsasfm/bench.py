@@ -10,9 +10,11 @@ loads or compiles the numba kernels):
   Afma6 gantry *including* ``L_s``, ``L_s_dot``, ``J_C``, ``J_C_dot`` (phases 1, 2: norm
   law (10) with ``r`` of (16); phase 3: law (9) with the pseudo-inverse), same method;
 - ``qp_step_us``: one solve of the QP of ``control.limits = "qp"``
-  (:class:`vsasfm.control.qp.LimitQP`, a bound active) on 200 random gantry states, per
-  Python call; ``qp_check_us``, the same call with no bound active (the baseline: what a
-  tick pays when nothing is limited); ``qp_osqp_us``, the same problems with OSQP;
+  (:class:`vsasfm.control.qp.LimitQP`, a bound active, the compiled active-set solver of
+  :mod:`vsasfm.core.boxqp`) on 200 random gantry states, per Python call; ``qp_solve_us``
+  the compiled solve alone; ``qp_check_us``, the same call with no bound active (the
+  baseline: what a tick pays when nothing is limited); ``qp_proxsuite_us``, the same calls
+  with ProxSuite (the reference solver); ``qp_osqp_us``, the same problems with OSQP;
 - ``loop_tick_us``: one full closed-loop tick of the fused simulator (camera pose,
   projection, checks, sensing, observer, predictor, controller, command integration and
   hold, plant integration, trace row), as *total fused-run time / ticks* of the paper's
@@ -65,6 +67,7 @@ BARS = {
     "first_run_overhead_s": 3.0,
     "cli_help_s": 0.5,
     "loop_tick_urdf_us": 20.0,  # issue #10
+    "qp_step_us": 25.0,  # hard limits in every loop: a QP step with a bound active
 }
 #: Bars of issue #9 on the tail statistics of ``ServoLoop.tick`` (us), and of issue #10
 #: (URDF arms: 1/50 of the 1 ms budget).
@@ -187,25 +190,22 @@ def _qp_states(K: int, seed: int = 0) -> list[tuple[Any, ...]]:
 
 def _bench_qp(repeat: int, n_states: int = 200) -> dict[str, Any]:
     """``qp_step_us``: one :meth:`vsasfm.control.qp.LimitQP.solve` with a bound active
-    (bounds, ProxQP solve, clip), median over ``repeat`` passes of ``n_states`` random
-    gantry states / calls; baseline in the same run: ``qp_check_us``, the same call where
-    no bound is active (the bounds and the check only, what an unconstrained tick costs);
-    ``qp_osqp_us``: the same problems with OSQP (when installed), for the choice of
-    solver (:mod:`vsasfm.control.qp`)."""
-    try:
-        from .control.qp import LimitQP
-    except ImportError as exc:  # pragma: no cover
-        return {"qp_skipped": str(exc)}
+    (bounds, the compiled active-set solve of :mod:`vsasfm.core.boxqp`, warm-started from
+    the previous call), per Python call, median over ``repeat`` passes of ``n_states``
+    random gantry states; ``qp_solve_us``: the compiled solve alone, in a compiled loop
+    over the same problems (what the fused loop and ``ServoLoop`` pay); baselines in the
+    same run: ``qp_check_us``, the same call where no bound is active (the bounds and the
+    check only), ``qp_proxsuite_us``, the same call with ProxSuite's ProxQP (the reference
+    solver), and ``qp_osqp_us`` (when installed), OSQP's solve alone."""
     import numpy as np
 
+    from .control.qp import LimitQP
+    from .core import boxqp as B
     from .robots import Afma6
 
     r = Afma6()
     lo, hi = r.joint_limits()
-    try:
-        qp = LimitQP(lo, hi, r.v_max, r.a_max, 1e-3, 1e-2)
-    except ImportError as exc:
-        return {"qp_skipped": str(exc)}
+    qp = LimitQP(lo, hi, r.v_max, r.a_max, 1e-3, 1e-2)
     states = _qp_states(n_states)
     x = np.empty(6)
 
@@ -221,6 +221,31 @@ def _bench_qp(repeat: int, n_states: int = 200) -> dict[str, Any]:
     check()
     out: dict[str, Any] = {"qp_step_us": _median_time(solve, repeat) / n_states * 1e6,
                            "qp_check_us": _median_time(check, repeat) / n_states * 1e6}
+    boxes = [tuple(b.copy() for b in qp.bounds(q, v)) for _a, _J, q, v in states]
+    Js = np.ascontiguousarray([J for _a, J, _q, _v in states])
+    A = np.ascontiguousarray([a for a, _J, _q, _v in states])
+    Lo = np.ascontiguousarray([b[0] for b in boxes])
+    Up = np.ascontiguousarray([b[1] for b in boxes])
+    act = np.zeros(6)
+    ws = np.zeros(B.boxqp_workspace_size(6))
+    n_it = 20 * n_states
+
+    def solve_compiled() -> None:
+        B.bench_box_lsq(n_it, Js, A, Lo, Up, B.QP_EPS_REL, act, ws, x)
+
+    solve_compiled()
+    out["qp_solve_us"] = _median_time(solve_compiled, repeat) / n_it * 1e6
+    try:
+        pqp = LimitQP(lo, hi, r.v_max, r.a_max, 1e-3, 1e-2, solver="proxsuite")
+
+        def solve_prox() -> None:
+            for a, J, q, v in states:
+                pqp.solve(a, J, q, v, x)
+
+        solve_prox()
+        out["qp_proxsuite_us"] = _median_time(solve_prox, repeat) / n_states * 1e6
+    except ImportError as exc:  # pragma: no cover - the qp extra is installed in CI
+        out["qp_proxsuite_skipped"] = str(exc)
     try:
         import osqp
         import scipy.sparse as sp
@@ -647,9 +672,12 @@ def format_table(res: dict[str, Any]) -> str:
         ("controller_step_phase2_us", "controller phase 2 (10)+(16)", "us"),
         ("controller_step_phase3_us", "controller phase 3 (9) with J^+", "us"),
         ("observer_plus_controller_us", "observer + controller (worst phase)", "us"),
-        ("qp_step_us", "QP of control.limits='qp', a bound active (ProxQP)", "us"),
+        ("qp_step_us", "QP of control.limits='qp', a bound active (compiled, per call)",
+         "us"),
+        ("qp_solve_us", "the compiled active-set solve alone (in the loops)", "us"),
         ("qp_check_us", "the same call, no bound active (bounds + check)", "us"),
-        ("qp_osqp_us", "the same QPs with OSQP", "us"),
+        ("qp_proxsuite_us", "the same calls with ProxSuite's ProxQP", "us"),
+        ("qp_osqp_us", "the same QPs with OSQP (solve only)", "us"),
         ("loop_tick_us", "fused loop tick (case 1, ideal, 30 s run / ticks)", "us"),
         ("loop_tick_single_us", "fused loop tick, single-tick calls - empty call", "us"),
         ("loop_tick_camera_us", "fused loop tick (case 1, camera sensing)", "us"),

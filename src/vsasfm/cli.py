@@ -86,7 +86,7 @@ def _compile_note() -> None:
               file=sys.stderr, flush=True)
 
 
-def _base_config(args: argparse.Namespace) -> dict[str, Any]:
+def _base_config(args: argparse.Namespace, profile: str = "robust") -> dict[str, Any]:
     from .sim.config import load
 
     over: list[str] = []
@@ -98,11 +98,11 @@ def _base_config(args: argparse.Namespace) -> dict[str, Any]:
         over.append(f'robot.plant="{args.plant}"')
     over += list(args.set or [])
     path = args.config if getattr(args, "config", None) else _scenario_path(args.scenario)
-    return load(path, over)
+    return load(path, over, profile=profile)
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
-    cfg = _base_config(args)
+    cfg = _base_config(args, profile="paper")  # [P] as printed, unless a layer names another
     from .experiments.paper import PAPER_RUNS, claim_verdict, run_paper
 
     out = Path(args.out)

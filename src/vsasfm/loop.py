@@ -57,6 +57,8 @@ from .control.controller import Diagnostics, SecondOrderController
 from .control.limits import JointLimitAvoidance
 from .control.switching import PHASES, Phase
 from .core import kernels as K
+from .core.boxqp import limit_qp_workspace_size
+from .core.limitstep import loop_limit_step
 from .core.pack import pack_loop, robot_kind
 from .errors import NumericalFault
 from .estimation.observer import ActiveSfMObserver, ObserverState
@@ -117,6 +119,18 @@ _MESSAGES = {
 }
 
 
+def _has_joint_limits(robot: Robot) -> bool:
+    """Whether ``robot`` has a finite joint limit (the free camera has none)."""
+    if robot_kind(robot) == K.ROBOT_FREE:
+        return False
+    lim = getattr(robot, "joint_limits", None)
+    got = lim() if callable(lim) else None
+    if got is None:
+        return False
+    lo, hi = (np.asarray(x, dtype=np.float64) for x in got)
+    return bool(np.any(np.isfinite(lo)) or np.any(np.isfinite(hi)))
+
+
 class ServoLoop:
     """IBVS + active SfM, one tick at a time ([P] Sec. III-IV).
 
@@ -141,10 +155,28 @@ class ServoLoop:
     acceleration_limits : bool
         Scale ``q_ddot`` uniformly into the robot's joint acceleration limits
         (``robot.acceleration_limits()``, when it has them).
-    joint_limit_avoidance : JointLimitAvoidance or None
+    joint_limit_avoidance : JointLimitAvoidance, None or "profile"
         The joint-limit avoidance in the null space of (10)
         (:func:`vsasfm.core.kernels.joint_limit_term_into`; needs ``q`` at each tick and a
-        robot with finite ``joint_limits()``); ``None`` (default): none.
+        robot with finite ``joint_limits()``); ``None``: none; ``"profile"`` (default):
+        the profile's (robust: on for a robot with finite joint limits; paper: none).
+    hard_limits : bool or None
+        Hard joint limits: law (9) under the robot's position, velocity and acceleration
+        limits, the QP of ``control.limits = "qp"`` (:mod:`vsasfm.control.qp`, compiled:
+        :mod:`vsasfm.core.limitstep`), applied at each tick to the acceleration the tick
+        integrates, with the ``q`` passed in; ``None`` (default): the profile's (robust: on
+        for a robot with finite joint limits; paper: off).
+    limit_margin : float
+        The QP's position bounds are the joint limits moved inwards by this fraction of
+        each range (``control.qp_margin``).
+    control_period, command_period : float or None
+        The QP's tick ``dt`` (``None``: the time since the previous tick) and the command
+        hold (s; the braking bound of a joint without an acceleration limit).
+    profile : {"robust", "paper"}
+        Where ``controller``, ``joint_limit_avoidance`` and ``hard_limits`` are left at
+        their defaults: the robust profile (:mod:`vsasfm.sim.profiles`: the
+        estimation-aware switch, the avoidance, hard limits) or the paper's strategy as
+        printed.
     """
 
     def __init__(
@@ -159,8 +191,35 @@ class ServoLoop:
         velocity_feedback: Literal["commanded", "measured"] = "commanded",
         velocity_limits: bool = True,
         acceleration_limits: bool = True,
-        joint_limit_avoidance: JointLimitAvoidance | None = None,
+        joint_limit_avoidance: JointLimitAvoidance | None | Literal["profile"] = "profile",
+        hard_limits: bool | None = None,
+        limit_margin: float = 0.01,
+        control_period: float | None = None,
+        command_period: float = 0.01,
+        profile: Literal["robust", "paper"] = "robust",
     ) -> None:
+        if profile not in ("robust", "paper"):
+            raise ValueError(f"profile: must be 'robust' or 'paper', got {profile!r}")
+        robust = profile == "robust"
+        limited = _has_joint_limits(robot)
+        if controller is None and robust:
+            from .control.gains import Gains
+
+            controller = SecondOrderController(Gains(estimation_aware=True))
+        if isinstance(joint_limit_avoidance, str):
+            if joint_limit_avoidance != "profile":
+                raise ValueError("joint_limit_avoidance: a JointLimitAvoidance, None or "
+                                 f"'profile', got {joint_limit_avoidance!r}")
+            joint_limit_avoidance = JointLimitAvoidance() if robust and limited else None
+        if hard_limits is None:
+            hard_limits = robust and limited
+        if not 0.0 <= float(limit_margin) < 0.5:
+            raise ValueError(f"limit_margin: must be >= 0 and < 0.5, got {limit_margin!r}")
+        if control_period is not None and not float(control_period) > 0.0:
+            raise ValueError(f"control_period: must be > 0 (s), got {control_period!r}")
+        if not float(command_period) > 0.0:
+            raise ValueError(f"command_period: must be > 0 (s), got {command_period!r}")
+        self.profile = profile
         for name in ("n_dof", "nq"):
             v = getattr(robot, name, None)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
@@ -224,6 +283,15 @@ class ServoLoop:
         sh, ch, sb, qc, qp, up, sc = K.carve_state(self._xs, n, nd)
         self._v_shat, self._v_chi, self._v_sbar, self._v_qdc, self._v_sc = sh, ch, sb, qc, sc
         self._started = False
+        #: hard limits (the QP): on, its box (2 x n), workspace, margin, periods, and the
+        #: number of ticks where a bound was active
+        self.hard_limits = bool(hard_limits) and limited
+        self._qp_box = np.zeros((2, nd))
+        self._qp_ws = np.zeros(limit_qp_workspace_size(nd))
+        self._qp_margin = float(limit_margin)
+        self._qp_dt = None if control_period is None else float(control_period)
+        self._qp_tcmd = float(command_period)
+        self.qp_active_ticks = 0
 
     @property
     def n_points(self) -> int:
@@ -374,6 +442,13 @@ class ServoLoop:
         given = J_C is not None or J_C_dot is not None or not self._compiled
         if given:
             self._given_kinematics(t, qv, qd, J_C, J_C_dot)
+        if self.hard_limits and self._v_sc[2] != 0.0 and t > self._v_sc[0]:
+            # the acceleration this tick integrates, kept inside the QP's box at q (as the
+            # fused loop does after its plant step)
+            dt = t - self._v_sc[0] if self._qp_dt is None else self._qp_dt
+            if loop_limit_step(qv, self._cst, self._xs, self._wk, N, self._qp_margin, dt,
+                               self._qp_tcmd, self._qp_box, self._qp_ws) == 1:
+                self.qp_active_ticks += 1
         code = K.loop_tick(t, have, sm, meas_delay, qv, qd, chi, given, self._cst, self._xs,
                            self._wk, self._out)
         if code:

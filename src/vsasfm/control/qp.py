@@ -30,30 +30,21 @@ All the constraints are bounds on ``a`` (one box), so the QP always has a soluti
 when the state is already past a braking curve (the box is empty) the acceleration
 bounds win and the joint decelerates at ``a_max``.
 
-Solver: ProxSuite's dense ProxQP with native box constraints (``pip install
-'vsasfm[qp]'``), chosen for taking the 6 x 6 dense problem and its box as they are (no
-sparse structure to rebuild each tick, no constraint matrix) and for its accuracy with few
-iterations (11 per solve on these problems, ``eps_abs = 1e-9``). Measured (medians, one
-process, same run): ``vsasfm bench`` on 200 random gantry states with a bound active, a
-quiet moment of the shared 2-core machine: the whole :meth:`LimitQP.solve` 120 us
-(``qp_step_us``) against 30 us for the same call with no bound active (``qp_check_us``, the
-baseline: bounds and check only), i.e. about 90 us for ProxQP's solve; OSQP 1.1 (polished,
-``eps_abs = 1e-9``) on the same problems 64 us for the solve alone (``qp_osqp_us``); under
-load (7 sessions on 2 cores) 494 / 123 / 266 us. OSQP's solve is thus ~1.4x faster here;
-both fit the 1 ms tick with a wide margin, and the QP is solved only on the ticks where a
-bound is active (the check is compiled into the fused loop,
-:func:`vsasfm.core.kernels.qp_bounds_into`), so the choice was kept (a switch to OSQP
-would be local to this class). The runs cap ProxQP at :attr:`LimitQP.MAX_ITER`
-iterations. The QP cannot
-run inside numba: the fused engine runs one compiled tick per call and solves the QP
-between the law and the integration of the next tick
-(:mod:`vsasfm.sim.engines.fused`).
+Solver: :func:`vsasfm.core.boxqp.box_lsq_into`, a compiled primal active-set method for
+the box (warm-started from the previous tick's active set), the one the fused loop and
+:class:`vsasfm.loop.ServoLoop` run every tick (:func:`vsasfm.core.boxqp.limit_qp_into`),
+so hard limits hold in every engine and in a user's loop. ``solver = "proxsuite"`` solves
+the same problem with ProxSuite's dense ProxQP (``pip install 'vsasfm[qp]'``), the
+reference the compiled solver is tested against (``tests/test_boxqp.py``: to 1e-8 on
+random boxes). ``vsasfm bench`` reports both (``qp_step_us``, ``qp_proxsuite_us``,
+docs/robust.md).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ..core import boxqp as B
 from ..core import kernels as K
 from ..features.points import FloatArray
 
@@ -71,18 +62,17 @@ class LimitQP:
 
     #: the regularization ``eps`` relative to ``trace(J^T J) / n``
     EPS_REL = 1e-6
-    #: ProxQP's iteration cap (a badly conditioned tick otherwise ran 3e5 iterations); the
+    #: ProxQP's iteration cap (``solver = "proxsuite"``; a badly conditioned tick otherwise
+    #: ran 3e5 iterations); the
     #: result is clipped into the box whatever the solver's status
     MAX_ITER = 200
 
     def __init__(self, q_lo: FloatArray, q_hi: FloatArray, v_max: FloatArray | None,
                  a_max: FloatArray | None, dt: float, t_cmd: float,
-                 margin: float = 0.01) -> None:
-        try:
-            import proxsuite
-        except ImportError as exc:  # pragma: no cover - the extra is installed in CI
-            raise ImportError("control.limits = 'qp' needs ProxSuite: pip install "
-                              "'vsasfm[qp]' (PyPI package proxsuite)") from exc
+                 margin: float = 0.01, solver: str = "active_set") -> None:
+        if solver not in ("active_set", "proxsuite"):
+            raise ValueError(f"solver: must be 'active_set' or 'proxsuite', got {solver!r}")
+        self.solver = solver
         self.q_lo = np.array(q_lo, dtype=np.float64)
         self.q_hi = np.array(q_hi, dtype=np.float64)
         n = self.q_lo.shape[0]
@@ -92,14 +82,23 @@ class LimitQP:
         self.a_max = np.full(n, np.inf) if a_max is None else np.asarray(a_max, np.float64)
         self.dt = float(dt)
         self.t_cmd = float(t_cmd)
-        qp = proxsuite.proxqp.dense.QP(n, 0, 0, True)
-        qp.settings.eps_abs = 1e-9
-        qp.settings.eps_rel = 0.0
-        qp.settings.max_iter = self.MAX_ITER
-        qp.settings.verbose = False
-        qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
-        self._qp = qp
+        self._qp = None
+        if solver == "proxsuite":
+            try:
+                import proxsuite
+            except ImportError as exc:  # pragma: no cover - the extra is installed in CI
+                raise ImportError("solver = 'proxsuite' needs ProxSuite: pip install "
+                                  "'vsasfm[qp]' (PyPI package proxsuite)") from exc
+            qp = proxsuite.proxqp.dense.QP(n, 0, 0, True)
+            qp.settings.eps_abs = 1e-9
+            qp.settings.eps_rel = 0.0
+            qp.settings.max_iter = self.MAX_ITER
+            qp.settings.verbose = False
+            qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
+            self._qp = qp
         self._init = False
+        self._qws = np.zeros(B.limit_qp_workspace_size(n))
+        self._J0 = np.zeros((1, n))  # stands for "no J" (the identity metric)
         self.l = np.empty(n)
         self.u = np.empty(n)
         self.active = 0  # ticks where a bound moved the solution
@@ -118,6 +117,12 @@ class LimitQP:
         (metric ``J^T J + eps I``) or ``None`` (identity metric). Returns whether a bound
         moved it away from ``a_law``."""
         lo, u = self.bounds(q, v)
+        if self._qp is None:  # the compiled solver (the loops' own)
+            out[:] = a_law
+            Jm = self._J0 if J is None else np.ascontiguousarray(J, dtype=np.float64)
+            hit = B.limit_qp_into(out, J is not None, Jm, lo, u, self._qws)
+            self.active += int(hit)
+            return bool(hit)
         if np.all(a_law >= lo) and np.all(a_law <= u):
             out[:] = a_law  # no bound active: (9) itself
             return False

@@ -60,6 +60,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .boxqp import limit_qp_into, limit_qp_workspace_size
+
 _jit = njit(cache=True, error_model="numpy", nogil=True)
 #: the composite steps, inlined at numba's IR level into their callers (the fused loop, the
 #: Python-facing tick): passing the tuples of workspace views to a separate function costs
@@ -121,7 +123,7 @@ C_VAR = C_R + R_SIZE
 #: (``FC_K1`` ...: the lens's Brown-Conrady coefficients ``k1, k2, p1, p2, k3``, ``LENS_*``)
 (FC_ZMIN, FC_MARGIN, FC_WLIM, FC_HLIM, FC_U0, FC_V0, FC_PX, FC_PY, FC_STOPNU, FC_DT,
  FC_K1, FC_K2, FC_P1, FC_P2, FC_K3, FC_QPMARGIN, FC_TCMD, FC_SIZE) = range(18)
-# fused simulation: evolving integer state ``st_i`` (``SI_QP``: the run paused for the QP)
+# fused simulation: evolving integer state ``st_i`` (``SI_QP``: the ticks the QP was active)
 SI_NEXT_FRAME, SI_NEXT_DELIVER, SI_QP, SI_SIZE = range(4)
 
 MODE_IDEAL, MODE_CAMERA = 0, 1
@@ -2665,7 +2667,7 @@ def fused_given_views(wk, n_points, n_dof):
 def sim_workspace_size(n_points, n_dof, nq):
     N = n_points
     return loop_workspace_size(N, n_dof) + 16 + 3 * N + N + 2 * N + 2 * N + n_dof + nq + \
-        2 * n_dof
+        2 * n_dof + limit_qp_workspace_size(n_dof)
 
 
 @_jit_inline
@@ -2752,6 +2754,7 @@ def run_ticks(k0, k1, ic, fc, cst, points_w, cap_ticks, noise, fb, q, qd_app, xs
     o += nq
     qp_lo = wk[o:o + n]
     qp_up = wk[o + n:o + 2 * n]
+    qp_ws = wk[o + 2 * n:o + 2 * n + limit_qp_workspace_size(n)]
     qp_on = ic[IC_QP] != 0
     amax, lim_lo, lim_hi, _jl, _lims = limit_views(cst, N)
     for j in range(n):
@@ -2854,13 +2857,13 @@ def run_ticks(k0, k1, ic, fc, cst, points_w, cap_ticks, noise, fb, q, qd_app, xs
         if not is_free and outside_limits(q, q_lo, q_hi):
             return k + 1, END_JOINT_LIMIT
         if qp_on:
-            # control.limits = "qp": pause when the acceleration the next tick integrates
-            # leaves the QP's box; the caller solves the QP and replaces it
+            # control.limits = "qp": the acceleration the next tick integrates kept inside
+            # the QP's box, compiled (vsasfm.core.boxqp; st_i[SI_QP] counts those ticks)
             qp_bounds_into(q, qd_cmd, lim_lo, lim_hi, _vmax, amax, fc[FC_QPMARGIN], dt,
                            fc[FC_TCMD], qp_lo, qp_up)
-            if not inside_box(qdd_prev, qp_lo, qp_up):
-                st_i[SI_QP] = 1
-                return k + 1, END_NONE
+            if limit_qp_into(qdd_prev, diag[D_PHASE] == PHASE_CLASSICAL, lw[0][2], qp_lo,
+                             qp_up, qp_ws):
+                st_i[SI_QP] += 1
     return k1, END_NONE
 
 

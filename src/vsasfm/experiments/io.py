@@ -73,10 +73,12 @@ def read_trace_csv(path: Path) -> dict[str, FloatArray]:
 
 def save_run(run_dir: Path, trace: dict[str, FloatArray], summary: dict[str, Any],
              config: dict[str, Any], log_every: int) -> None:
+    from ..sim.scene import camera_as_used  # the intrinsics and the lens actually used
+
     run_dir.mkdir(parents=True, exist_ok=True)
     write_trace_csv(run_dir / "trace.csv", decimate(trace, log_every))
     write_json(run_dir / "summary.json", summary)
-    write_text_atomic(run_dir / "config.toml", to_toml(config))
+    write_text_atomic(run_dir / "config.toml", to_toml(camera_as_used(config)))
 
 
 def load_run(run_dir: Path) -> tuple[dict[str, FloatArray], dict[str, Any], dict[str, Any]]:

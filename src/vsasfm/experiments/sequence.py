@@ -643,7 +643,9 @@ h_const = {ob.h_const!r}
 integrator = "{ob.integrator}"
 z_hat0_m = {cfg.scene.z_hat0_m!r}
 """
-    write_text_atomic(outd / "config.toml", to_toml(cfg.to_dict()))
+    from ..sim.scene import camera_as_used  # the intrinsics and the lens actually used
+
+    write_text_atomic(outd / "config.toml", to_toml(camera_as_used(cfg.to_dict())))
     write_json(outd / "summary.json", res.summary)
     write_text_atomic(outd / "sequence.toml", man)
     return res.summary

@@ -20,6 +20,7 @@ import numpy as np
 
 from ..errors import ConfigError  # re-exported: the leaf module owns it
 from ..vision.tags import TAG36H11_COUNT
+from .profiles import DEFAULT_PROFILE, PROFILES, apply_profile, rebase
 from .types import CASES  # the one case registry
 
 
@@ -113,6 +114,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "engine": Key(str, "fast", "fast: fused numba loop when eligible (kinematic plant, "
                       "ideal/camera sensing); reference: the NumPy loop",
                       *_choice("fast", "reference")),
+        "profile": Key(str, "paper", "the defaults of the keys a configuration leaves out "
+                       "(vsasfm.sim.profiles): robust = the strategy that converges best "
+                       "from wide starts (the default of vsasfm run, sweep, record and "
+                       "ServoLoop); paper = [P]'s strategy as printed (vsasfm paper)",
+                       *_choice(*PROFILES)),
     },
     "robot": {
         "name": Key(str, "gantry", "robot carrying the camera", _robot_chk, _robot_allowed),
@@ -298,10 +304,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
                        lambda x: 0.0 <= x < 0.5, "0 <= x < control.jl_rho"),
         "k_jl": Key(float, 100.0, "joint-limit avoidance: stiffness (1/s^2, acceleration per "
                     "m or rad of penetration)", _pos, "> 0"),
-        "limits": Key(str, "none", "law (9) (phase 3, cases 0/2/3): none = as printed (the "
+        "limits": Key(str, "none", "hard joint limits: none = law (9) as printed (the "
                       "velocity/acceleration limits by uniform scaling); qp = a QP per tick "
-                      "keeping joint positions, velocities and accelerations inside limits "
-                      "while following (9) as closely as possible (needs the 'qp' extra)",
+                      "(compiled, every engine and ServoLoop) keeping joint positions, "
+                      "velocities and accelerations inside limits while following (9) as "
+                      "closely as possible",
                       *_choice("none", "qp")),
         "qp_margin": Key(float, 0.01, "control.limits = 'qp': the position bounds are the "
                          "joint limits moved inwards by this fraction of each range",
@@ -317,10 +324,22 @@ SCHEMA: dict[str, dict[str, Key]] = {
 }
 
 
-def defaults() -> dict[str, dict[str, Any]]:
-    """The default configuration (a fresh nested dict)."""
+def schema_defaults() -> dict[str, dict[str, Any]]:
+    """The values of :data:`SCHEMA` (the paper profile's, a fresh nested dict)."""
     return {sec: {k: copy.deepcopy(key.default) for k, key in keys.items()}
             for sec, keys in SCHEMA.items()}
+
+
+def defaults(profile: str = DEFAULT_PROFILE) -> dict[str, dict[str, Any]]:
+    """The default configuration of ``profile`` (:mod:`vsasfm.sim.profiles`; a fresh
+    nested dict)."""
+    if profile not in PROFILES:
+        raise ConfigError(f"run.profile: unknown profile {profile!r} (allowed: "
+                          f"{', '.join(PROFILES)})")
+    cfg = schema_defaults()
+    cfg["run"]["profile"] = profile
+    apply_profile(cfg, profile)
+    return cfg
 
 
 def _coerce(sec: str, name: str, key: Key, value: Any) -> Any:
@@ -424,6 +443,9 @@ def merge(base: Mapping[str, Mapping[str, Any]], update: Mapping[str, Any]) -> d
                 raise ConfigError(f"{sec}.{name}: unknown key (allowed in [{sec}]: "
                                   f"{', '.join(SCHEMA[sec])})")
             out[sec][name] = _coerce(sec, name, SCHEMA[sec][name], value)
+    old_p = base.get("run", {}).get("profile", DEFAULT_PROFILE)
+    if "run" in out and out["run"].get("profile", old_p) != old_p:
+        rebase(out, old_p, out["run"]["profile"], update, schema_defaults())
     check_consistency(out)
     return out
 
@@ -620,9 +642,14 @@ def load(
     path: str | Path | None = None,
     overrides: list[str] | None = None,
     base: Mapping[str, Mapping[str, Any]] | None = None,
+    profile: str = DEFAULT_PROFILE,
 ) -> dict[str, dict[str, Any]]:
-    """Defaults <- ``base`` <- TOML file ``path`` <- ``--set`` overrides, all validated."""
-    cfg = defaults() if base is None else merge(defaults(), base)
+    """Defaults <- ``base`` <- TOML file ``path`` <- ``--set`` overrides, all validated.
+
+    ``profile``: the profile of the defaults (:mod:`vsasfm.sim.profiles`) when none of the
+    layers names one (``run.profile``); a layer that does switches the keys left at the
+    defaults to its profile's."""
+    cfg = defaults(profile) if base is None else merge(defaults(profile), base)
     if path is not None:
         p = Path(path)
         if not p.is_file():
@@ -680,6 +707,7 @@ class RunSection:
     velocity_feedback: str
     stop_nu: float
     engine: str
+    profile: str
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,8 @@ from __future__ import annotations
 import re
 from typing import Any
 
-from .config import SCHEMA, Key, _toml_value
+from .config import SCHEMA, Key, _toml_value, defaults
+from .profiles import DEFAULT_PROFILE, PROFILES
 
 #: Units read from a key's name suffix.
 SUFFIX_UNITS = {"_mps": "m/s", "_ms": "ms", "_hz": "Hz", "_deg": "deg", "_px": "px",
@@ -57,14 +58,20 @@ def _type_name(key: Key) -> str:
 
 
 def reference_rows() -> list[dict[str, Any]]:
-    """One row per key: ``section, key, type, default, unit, allowed, doc``."""
+    """One row per key: ``section, key, type, default, unit, allowed, doc`` and one
+    default per profile (``default_robust``, ``default_paper``; ``default``: the default
+    profile's)."""
+    per = {p: defaults(p) for p in PROFILES}
     rows = []
     for sec, keys in SCHEMA.items():
         for name, key in keys.items():
-            rows.append({"section": sec, "key": name, "type": _type_name(key),
-                         "default": _toml_value(key.default),
-                         "unit": key_unit(name, key) or "-",
-                         "allowed": key.allowed or "any", "doc": key.doc})
+            row = {"section": sec, "key": name, "type": _type_name(key),
+                   "default": _toml_value(per[DEFAULT_PROFILE][sec][name]),
+                   "unit": key_unit(name, key) or "-",
+                   "allowed": key.allowed or "any", "doc": key.doc}
+            for p in PROFILES:
+                row[f"default_{p}"] = _toml_value(per[p][sec][name])
+            rows.append(row)
     return rows
 
 
@@ -80,17 +87,22 @@ def reference_markdown() -> str:
            "with these sections; any key can be overridden with `--set section.key=value` "
            "(the value in TOML syntax, a bare word is a string). An unknown key, a wrong "
            "type or a value outside the allowed ones is an error naming the key and what "
-           "is allowed (exit code 2), before anything runs.", ""]
+           "is allowed (exit code 2), before anything runs. Two columns of defaults: "
+           "`run.profile = \"robust\"` (the default of `vsasfm run`, `sweep`, `record` "
+           "and `ServoLoop`) and `\"paper\"` (`vsasfm paper`, [P]'s strategy as printed; "
+           "`vsasfm.sim.profiles`).", ""]
     rows = reference_rows()
     for sec in SCHEMA:
         out += [f"## `[{sec}]`", ""]
         if sec in _SECTION_DOC:
             out += [_SECTION_DOC[sec].capitalize() + ".", ""]
-        out += ["| key | type | default | unit | allowed | description |",
-                "|---|---|---|---|---|---|"]
+        heads = " | ".join(f"default ({p})" for p in PROFILES)
+        out += [f"| key | type | {heads} | unit | allowed | description |",
+                "|---|---|" + "---|" * len(PROFILES) + "---|---|---|"]
         for r in rows:
             if r["section"] == sec:
-                out.append(f"| `{sec}.{r['key']}` | {r['type']} | `{_md_cell(r['default'])}` "
+                dflt = " | ".join(f"`{_md_cell(r[f'default_{p}'])}`" for p in PROFILES)
+                out.append(f"| `{sec}.{r['key']}` | {r['type']} | {dflt} "
                            f"| {r['unit']} | {_md_cell(r['allowed'])} | {_md_cell(r['doc'])} |")
         out.append("")
     return "\n".join(out)
@@ -100,7 +112,8 @@ def reference_text() -> str:
     """The reference as plain text (``vsasfm config --list``): one key per block."""
     out = []
     for r in reference_rows():
-        out.append(f"{r['section']}.{r['key']}  ({r['type']}, default {r['default']}, "
+        dflt = ", ".join(f"default ({p}) {r[f'default_{p}']}" for p in PROFILES)
+        out.append(f"{r['section']}.{r['key']}  ({r['type']}, {dflt}, "
                    f"unit {r['unit']}, allowed: {r['allowed']})")
         out.append(f"    {r['doc']}")
     return "\n".join(out) + "\n"

@@ -34,8 +34,9 @@ rejects and redraws it through the same function with the margin.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -152,6 +153,30 @@ def calibration_of(cfg: CfgLike) -> Calibration | None:
                               f"sensing.calibration = {se.calibration!r} (allowed: leave it "
                               f"at its default, the calibration file sets it, or {theirs})")
     return cal
+
+
+def camera_as_used(cfg: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
+    """The configuration as written beside a result (``config.toml``): with
+    ``sensing.calibration`` set, ``sensing.width ... v0`` hold the calibration file's
+    intrinsics (the ones the run used; they agree with the file, so the file loads back
+    the same) and a ``[meta]`` table records the lens's distortion ``(k1, k2, p1, p2, k3)``
+    and the file read (``[meta]`` is ignored when a configuration is loaded). Without a
+    calibration: ``cfg`` unchanged (a copy)."""
+    out = {sec: dict(vals) for sec, vals in cfg.items()}
+    se = out.get("sensing", {})
+    if not str(se.get("calibration", "")).strip():
+        return out
+    cal = calibration_of(cfg)
+    assert cal is not None
+    for k in _INTRINSIC_KEYS:
+        se[k] = getattr(cal.intrinsics, k)
+    from ..vision.calibration import calibration_path
+
+    meta = dict(out.get("meta", {}))
+    meta["calibration_file"] = str(calibration_path(se["calibration"]))
+    meta["distortion_k1_k2_p1_p2_k3"] = [float(x) for x in cal.dist_array]
+    out["meta"] = meta
+    return out
 
 
 def intrinsics_of(cfg: CfgLike) -> CameraIntrinsics:

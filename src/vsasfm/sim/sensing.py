@@ -245,7 +245,7 @@ class ImageSensor(FrameSensor):
     def _tag_target(self, cfg: Any, pts: FloatArray, rng: np.random.Generator,
                     distortion: Any = None) -> tuple[Any, Any]:
         """Renderer and tracker of an AprilTag target (:mod:`vsasfm.vision.apriltag`)."""
-        from ..vision.apriltag import TagTracker, tag_textures, texels_per_cell_for
+        from ..vision.apriltag import TagLens, TagTracker, tag_textures, texels_per_cell_for
         from ..vision.render import TargetRenderer
         from ..vision.tags import TAG_CELLS, board_spacing
 
@@ -257,7 +257,8 @@ class ImageSensor(FrameSensor):
         renderer = TargetRenderer(self.K, self.scene_wMo, points_o=pts, patches=patches,
                                   noise_std=se.image_noise, blur_sigma=se.blur_px, rng=rng,
                                   distortion=distortion)
-        return renderer, TagTracker(sc.tag_ids)
+        lens = None if distortion is None else TagLens(self.K, distortion)
+        return renderer, TagTracker(sc.tag_ids, lens=lens)
 
     def capture(self, frame: int, wMc: FloatArray, s_true: FloatArray) -> FloatArray:
         """Render frame ``frame`` from ``wMc``, track the dots (or detect the tags);

@@ -25,7 +25,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from ..errors import ConfigError, FeatureLost, SensingError
+from ..errors import FeatureLost, SensingError
 from .config import CfgLike, load, typed
 from .engines.setup import intrinsics_of, make_gains, make_loop, make_plant, make_sensor
 from .engines.stepped import simulate_stepped
@@ -66,11 +66,6 @@ def simulate(
     cfg = typed(load() if cfg is None else cfg)
     scene = build_scene(cfg) if scene is None else scene
     engine = engine_for(cfg, scene)
-    if cfg.control.limits == "qp" and engine != "fused":
-        raise ConfigError("control.limits: 'qp' runs on the fused engine only (robot.plant = "
-                          "'kinematic', sensing.mode = 'ideal' or 'camera', run.engine = "
-                          f"'fast'; this configuration runs on {engine!r}; allowed here: "
-                          "'none')")
     if engine == "fused":
         from .engines.fused import simulate_fast
 

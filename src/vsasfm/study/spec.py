@@ -65,6 +65,10 @@ from ..campaign.schema import AXES, DOMAIN_KEYS, PER_RUN_KEYS, flatten_keys
 from ..sim.config import SCHEMA, ConfigError, defaults, merge
 from ..sim.types import CASE_SPECS
 
+#: The profile of a study's runs (:mod:`vsasfm.sim.profiles`): the findings study measures
+#: [P]'s strategy and its variants against the paper as printed.
+STUDY_PROFILE = "paper"
+
 #: Analyses a part can ask for (:mod:`vsasfm.study.analysis`).
 KINDS = ("decomposition", "strategies", "case2_map", "phase2_map", "near_goal", "claims")
 STUDY_KEYS = ("name", "description", "template", "page", "figures", "success_nu_ratio")
@@ -330,15 +334,15 @@ def _parse_part(i: int, raw: Any, names: set[str], reduced: dict[str, Any] | Non
                 where_k = f'{where}.{tab}."{key}"'
                 if tab == "base":
                     try:
-                        merge(defaults(), {plain.partition(".")[0]:
+                        merge(defaults(STUDY_PROFILE), {plain.partition(".")[0]:
                                            {plain.partition(".")[2]: vals}})
                     except ConfigError as exc:
                         raise ConfigError(f"{where}.base.{exc}") from None
                 else:
-                    _parse_dim(where_k, key, vals, defaults())
+                    _parse_dim(where_k, key, vals, defaults(STUDY_PROFILE))
         note = (f"needs {', '.join(missing)}, which this build's configuration schema does "
                 "not have")
-        return Part(name, kind, tuple(cases), tuple(requires), traces, defaults(), (),
+        return Part(name, kind, tuple(cases), tuple(requires), traces, defaults(STUDY_PROFILE), (),
                     starts, desc, skipped=note)
     flat = flatten_keys(base_raw)
     for key in flat:
@@ -352,7 +356,7 @@ def _parse_part(i: int, raw: Any, names: set[str], reduced: dict[str, Any] | Non
         sec, _, k = key.partition(".")
         nested.setdefault(sec, {})[k] = v
     try:
-        base = merge(defaults(), nested)
+        base = merge(defaults(STUDY_PROFILE), nested)
     except ConfigError as exc:
         raise ConfigError(f"{where}.base.{exc}") from None
     dims = [_parse_dim(f'{where}.dims."{key}"', key, vals, base)

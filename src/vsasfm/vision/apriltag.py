@@ -67,7 +67,7 @@ from vsasfm.vision.tags import (
 )
 from vsasfm.vision.tracker import FeatureLostError
 
-__all__ = ["TAG36H11_COUNT", "TagLostError", "TagTracker", "refine_tag_corners",
+__all__ = ["TAG36H11_COUNT", "TagLens", "TagLostError", "TagTracker", "refine_tag_corners",
            "tag_centers", "tag_corners", "tag_textures", "texels_per_cell_for"]
 
 FloatArray = NDArray[np.float64]
@@ -129,9 +129,54 @@ def _bilinear(img: U8Image, x: FloatArray, y: FloatArray) -> FloatArray:
     return a + (b - a) * fy
 
 
+class TagLens:
+    """A distorting lens for :func:`refine_tag_corners`: pinhole pixels <-> image pixels.
+
+    ``intrinsics`` (``px, py, u0, v0``) and ``dc = (k1, k2, p1, p2, k3)`` (the Brown-Conrady
+    model of :func:`vsasfm.core.kernels.distort_pt`, the one used by the renderer and the
+    loop). The refinement works in the *pinhole* image (pixels of the undistorted camera),
+    where a tag's sides are straight lines, and samples the distorted image through
+    :meth:`to_image`."""
+
+    def __init__(self, intrinsics: Any, dc: ArrayLike) -> None:
+        self.px, self.py = float(intrinsics.px), float(intrinsics.py)
+        self.u0, self.v0 = float(intrinsics.u0), float(intrinsics.v0)
+        self.dc = np.ascontiguousarray(dc, dtype=np.float64).reshape(5)
+
+    def to_image(self, uv: FloatArray) -> FloatArray:
+        """Image (distorted) pixels of pinhole pixels ``uv`` (..., 2)."""
+        from vsasfm.core import kernels as K
+
+        flat = np.ascontiguousarray(uv, dtype=np.float64).reshape(-1, 2)
+        x = np.empty_like(flat)
+        x[:, 0] = (flat[:, 0] - self.u0) / self.px
+        x[:, 1] = (flat[:, 1] - self.v0) / self.py
+        xd = np.empty_like(x)
+        K.distort_points_into(x, self.dc, xd)
+        xd[:, 0] = xd[:, 0] * self.px + self.u0
+        xd[:, 1] = xd[:, 1] * self.py + self.v0
+        return xd.reshape(np.shape(uv))
+
+    def to_pinhole(self, uv: FloatArray) -> FloatArray:
+        """Pinhole pixels of image pixels ``uv`` (N, 2); ``ValueError`` outside the lens's
+        valid region."""
+        from vsasfm.core import kernels as K
+
+        flat = np.ascontiguousarray(uv, dtype=np.float64).reshape(-1, 2)
+        x = np.empty_like(flat)
+        x[:, 0] = (flat[:, 0] - self.u0) / self.px
+        x[:, 1] = (flat[:, 1] - self.v0) / self.py
+        out = np.empty_like(x)
+        if K.undistort_points_into(x, self.dc, out):
+            raise ValueError("tag corner outside the lens's valid region")
+        out[:, 0] = out[:, 0] * self.px + self.u0
+        out[:, 1] = out[:, 1] * self.py + self.v0
+        return out
+
+
 def refine_tag_corners(image: U8Image, corners: ArrayLike, *, iterations: int = 2,
                        half_profile: float = 3.0, step: float = 0.25,
-                       stations: int = 40) -> FloatArray:
+                       stations: int = 40, lens: TagLens | None = None) -> FloatArray:
     """Sub-pixel corners ``(4, 2)`` of one tag from rough ones (within ~1 px), by line fits.
 
     For each side (corner ``i`` to ``i + 1``, the black border on its inner side), profiles
@@ -145,11 +190,21 @@ def refine_tag_corners(image: U8Image, corners: ArrayLike, *, iterations: int = 
     ``i`` is the intersection of the lines of sides ``i - 1`` and ``i``. Repeated
     ``iterations`` times from the refined corners; the 4 sides are processed together.
 
+    Behind a lens (``lens``, :class:`TagLens`) the sides are curves: the same is done in
+    the pinhole image, where they are lines. The rough corners are undistorted, the
+    stations and profiles laid out there, and each profile sample read from the image at
+    its distorted position (:meth:`TagLens.to_image`; over a profile of a few pixels the
+    lens is affine, so the coverage integral still gives the edge in the profile's own
+    parameter); the edge points, the lines and their intersections are pinhole pixels,
+    and the corners are distorted back at the end (image pixels, as the detector's).
+
     Raises ``ValueError`` for a tag too small (a side under 8 px), without contrast, or
     degenerate (parallel consecutive sides).
     """
     c = np.asarray(corners, dtype=np.float64).reshape(4, 2).copy()
     img = np.asarray(image)
+    if lens is not None:
+        c = lens.to_pinhole(c)
     centre = c.mean(axis=0)
     t_st = np.linspace(0.15, 0.85, int(stations))
     for _ in range(int(iterations)):
@@ -166,6 +221,8 @@ def refine_tag_corners(image: U8Image, corners: ArrayLike, *, iterations: int = 
         offs = np.arange(-hp, hp + 1e-9, step)                    # (P,)
         base = a[:, None, :] + (t_st[None, :, None] * L[:, None, None]) * t_vec[:, None, :]
         pts = base[:, :, None, :] + offs[None, None, :, None] * n_vec[:, None, None, :]
+        if lens is not None:
+            pts = lens.to_image(pts)                              # samples in the image
         prof = _bilinear(img, pts[..., 0].ravel(), pts[..., 1].ravel()).reshape(
             pts.shape[:3])                                        # (4, S, P)
         k = max(1, offs.size // 6)
@@ -193,6 +250,8 @@ def refine_tag_corners(image: U8Image, corners: ArrayLike, *, iterations: int = 
         r = m - p1
         s1 = (r[:, 0] * (-d[:, 1]) - (-d[:, 0]) * r[:, 1]) / det
         c = p1 + s1[:, None] * d1
+    if lens is not None:
+        c = lens.to_image(c)
     return c
 
 
@@ -223,14 +282,19 @@ class TagTracker:
         half-pixel convention undone) or ``"none"``: the choices measured by the benchmark.
     border_px : a tag with a corner closer than this to the image border is lost ("left
         the image"): its quiet zone is no longer seen.
+    lens : the camera's distorting lens (:class:`TagLens`), for ``refine = "lines"``: the
+        sides are fitted in the pinhole image (:func:`refine_tag_corners`); the corners
+        returned are image (distorted) pixels either way.
     """
 
     REFINE = ("lines", "subpix", "apriltag", "none")
 
     def __init__(self, ids: Sequence[int], *, search_margin: float = 24.0,
                  margin_scale: float = 0.25, crop: bool = True, refine: str = "lines",
-                 border_px: float = 2.0) -> None:
+                 border_px: float = 2.0, lens: TagLens | None = None) -> None:
         import cv2
+
+        self.lens = lens
 
         self.ids = check_tag_ids(ids)
         if refine not in self.REFINE:
@@ -303,7 +367,7 @@ class TagTracker:
                 uv = uv - 0.5  # its corners use the pixel-centre-at-(i + 0.5) convention
             elif self.refine == "lines":
                 try:
-                    uv = refine_tag_corners(img, uv)
+                    uv = refine_tag_corners(img, uv, lens=self.lens)
                 except ValueError:
                     continue  # too small / no contrast: as if not detected
             found[t] = uv

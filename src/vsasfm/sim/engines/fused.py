@@ -189,22 +189,9 @@ class FastRun:
         self.q_lo = np.full(robot.nq, -np.inf) if lim is None else _f64(lim[0])
         self.q_hi = np.full(robot.nq, np.inf) if lim is None else _f64(lim[1])
         self.given = robot_kind(robot) == K.ROBOT_GIVEN
-        #: ``control.limits = "qp"``: law (9) under the joint limits (vsasfm.control.qp),
-        #: solved between the law of a tick and the integration of the next
-        self.qp = None
-        if cfg.control.limits == "qp":
-            from ...control.qp import LimitQP
-            from ...core.pack import acceleration_limits, position_limits, velocity_limits
-
-            lo, hi = position_limits(robot)
-            vm = velocity_limits(robot) if cfg.robot.velocity_limits != "off" else None
-            am = acceleration_limits(robot) if cfg.robot.acceleration_limits != "off" else None
-            self.qp = LimitQP(lo, hi, vm, am, 1.0 / hz, 1.0 / int(run.command_hz),
-                              cfg.control.qp_margin)
-            lw = K.carve_loop(self.wk[:K.loop_workspace_size(N, n)], N, n)
-            st = K.carve_state(self.xs, N, n)
-            self._qpv = {"J": lw[0][2], "diag": lw[11], "qd_cmd": st[3], "qdd_prev": st[4],
-                         "a": np.zeros(n)}
+        #: ``control.limits = "qp"``: law (9) under the joint limits, compiled into the
+        #: loop (vsasfm.core.boxqp; ``st_i[SI_QP]`` counts the ticks a bound was active)
+        self.qp_on = cfg.control.limits == "qp"
         if self.given:
             self._wMc, self._JC, self._JCd = K.fused_given_views(self.wk, N, n)
             self._qd_law = np.zeros(n)
@@ -237,29 +224,14 @@ class FastRun:
             k = int(k_end)
             if code != K.END_NONE:
                 break
-            self._qp_step()
         self.k = k
         self.code = int(code)
         return self.k
 
-    def _qp_step(self) -> None:
-        """After a tick that paused the run for the QP (``st_i[SI_QP]``, ``control.limits =
-        "qp"``): the acceleration it committed (``q_ddot_prev`` of the loop state, which the
-        next tick integrates) replaced by the QP's, :class:`vsasfm.control.qp.LimitQP`
-        (metric ``J^T J`` of law (9) in phase 3, the identity in phases 1-2)."""
-        if self.qp is None or self.st_i[K.SI_QP] == 0:
-            return
-        self.st_i[K.SI_QP] = 0
-        v = self._qpv
-        v["a"][:] = v["qdd_prev"]
-        J = v["J"] if v["diag"][K.D_PHASE] == K.PHASE_CLASSICAL else None
-        self.qp.solve(v["a"], J, self.q, v["qd_cmd"], v["qdd_prev"])
-
     def _advance_given(self, k1: int) -> int:
         """One compiled tick per call, the robot's own kinematics evaluated before each: the
         camera pose at ``q``, ``J_C(q)`` and ``J_C_dot(q, q_dot_law)`` (the velocity the law
-        will use, :func:`vsasfm.core.kernels.law_velocity_into`); the QP after a tick that
-        paused for it (:meth:`_qp_step`)."""
+        will use, :func:`vsasfm.core.kernels.law_velocity_into`)."""
         robot = self.scene.robot
         run, law_velocity = K.run_ticks, K.law_velocity_into
         args = (self.ic, self.fc, self.cst, self.points_w, self.capture_ticks,
@@ -281,7 +253,6 @@ class FastRun:
             k = int(k_end)
             if code != K.END_NONE:
                 break
-            self._qp_step()
         self.k = k
         self.code = int(code)
         return self.k
@@ -314,8 +285,8 @@ class FastRun:
                              _END_REASON.get(self.code, "completed"), self.end_detail(),
                              self.loop.chi_hat0)
         extras: dict[str, Any] = {"engine": "fast+kinematics" if self.given else "fast"}
-        if self.qp is not None:
-            extras["qp_active_ticks"] = self.qp.active
+        if self.qp_on:
+            extras["qp_active_ticks"] = int(self.st_i[K.SI_QP])
         return RunResult(name or run.case, trace, summary, self.cfg.to_dict(), extras=extras)
 
 

@@ -55,7 +55,12 @@ def make_loop(cfg: CfgLike, scene: Scene) -> ServoLoop:
                      velocity_feedback=cfg.run.velocity_feedback,  # type: ignore[arg-type]
                      velocity_limits=cfg.robot.velocity_limits != "off",
                      acceleration_limits=cfg.robot.acceleration_limits != "off",
-                     joint_limit_avoidance=avoidance_of(cfg))
+                     joint_limit_avoidance=avoidance_of(cfg),
+                     hard_limits=cfg.control.limits == "qp",
+                     limit_margin=cfg.control.qp_margin,
+                     control_period=1.0 / cfg.run.control_hz,
+                     command_period=1.0 / cfg.run.command_hz,
+                     profile=cfg.run.profile)  # type: ignore[arg-type]
 
 
 def avoidance_of(cfg: CfgLike) -> JointLimitAvoidance | None:

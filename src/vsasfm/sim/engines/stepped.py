@@ -157,5 +157,7 @@ def simulate_stepped(
                          end_detail, loop.chi_hat0, **sensor_stats)
     if progress is not None:
         progress(n_ticks, n_ticks)
-    return RunResult(name or run.case, trace, summary, cfg.to_dict(),
-                     extras={"engine": "stepped"})
+    extras: dict[str, Any] = {"engine": "stepped"}
+    if getattr(loop, "hard_limits", False):
+        extras["qp_active_ticks"] = int(loop.qp_active_ticks)
+    return RunResult(name or run.case, trace, summary, cfg.to_dict(), extras=extras)

@@ -1,0 +1,86 @@
+"""Profiles (:mod:`vsasfm.sim.profiles`): the two columns of defaults, how a layer that
+names a profile switches the keys left at the defaults, and who defaults to which."""
+
+from __future__ import annotations
+
+import pytest
+
+from vsasfm.sim import profiles as P
+from vsasfm.sim.config import SCHEMA, ConfigError, defaults, load, merge
+from vsasfm.sim.reference import reference_rows, reference_text
+
+
+def test_both_columns_of_defaults() -> None:
+    rob, pap = defaults("robust"), defaults("paper")
+    assert rob["run"]["profile"] == "robust" and pap["run"]["profile"] == "paper"
+    assert defaults() == rob  # the default profile
+    # the paper profile is the schema's values, key for key
+    for sec, keys in SCHEMA.items():
+        for k, key in keys.items():
+            if (sec, k) != ("run", "profile"):
+                assert pap[sec][k] == key.default, f"{sec}.{k}"
+    # the robust profile differs exactly by its declared table
+    diff = {(s, k) for s in rob for k in rob[s] if rob[s][k] != pap[s][k]}
+    assert diff == set(P.PROFILES["robust"]) | {("run", "profile")}
+    assert rob["switching"]["estimation_aware"] is True and rob["control"]["limits"] == "qp"
+    assert pap["switching"]["estimation_aware"] is False and pap["control"]["limits"] == "none"
+    # what every profile keeps on: the singularity guard and the joint-limit avoidance
+    for cfg in (rob, pap):
+        assert cfg["gains"]["mu_guard"] == 2.0 and cfg["control"]["joint_limits"] == "avoid"
+
+
+def test_config_list_shows_both_columns() -> None:
+    rows = {(r["section"], r["key"]): r for r in reference_rows()}
+    r = rows[("control", "limits")]
+    assert (r["default_robust"], r["default_paper"]) == ('"qp"', '"none"')
+    r = rows[("switching", "estimation_aware")]
+    assert (r["default_robust"], r["default_paper"]) == ("true", "false")
+    assert 'control.limits  (string, default (robust) "qp", default (paper) "none"' in \
+        reference_text()
+
+
+def test_a_layer_naming_a_profile_switches_the_keys_left_at_defaults() -> None:
+    cfg = merge(defaults("robust"), {"run": {"profile": "paper"}})
+    assert cfg == defaults("paper")
+    back = merge(cfg, {"run": {"profile": "robust"}})
+    assert back == defaults("robust")
+    # a key the same layer sets stays as set; one set before to a non-default value too
+    cfg = merge(defaults("robust"), {"run": {"profile": "paper"},
+                                     "control": {"limits": "qp"}})
+    assert cfg["control"]["limits"] == "qp" and cfg["switching"]["estimation_aware"] is False
+    cfg = merge(merge(defaults("paper"), {"switching": {"estimation_aware": True}}),
+                {"run": {"profile": "robust"}})
+    assert cfg["switching"]["estimation_aware"] is True and cfg["control"]["limits"] == "qp"
+
+
+def test_load_profile_argument_and_layers() -> None:
+    assert load(None, [])["run"]["profile"] == "robust"
+    assert load(None, [], profile="paper") == defaults("paper")
+    cfg = load(None, ['run.profile="robust"'], profile="paper")
+    assert cfg == defaults("robust")
+
+
+def test_bad_profile_is_a_one_line_error() -> None:
+    with pytest.raises(ConfigError, match=r"run.profile.*'robust', 'paper'"):
+        load(None, ['run.profile="fast"'])
+    with pytest.raises(ConfigError, match="run.profile: unknown profile"):
+        defaults("fast")
+
+
+def test_cli_paper_uses_the_paper_profile_and_run_the_robust_one() -> None:
+    import argparse
+
+    from vsasfm import cli
+
+    ns = argparse.Namespace(sensing=None, robot=None, plant=None, set=[], config=None,
+                            scenario="default")
+    assert cli._base_config(ns, profile="paper")["run"]["profile"] == "paper"
+    assert cli._base_config(ns)["run"]["profile"] == "robust"
+    ns.set = ['run.profile="robust"']
+    assert cli._base_config(ns, profile="paper")["run"]["profile"] == "robust"
+
+
+def test_findings_study_runs_the_paper_profile() -> None:
+    from vsasfm.study import spec
+
+    assert spec.STUDY_PROFILE == "paper"
