@@ -14,7 +14,6 @@ import sys
 import numpy as np
 
 from vsasfm import RunLogger
-from vsasfm.control import Gains, SecondOrderController
 from vsasfm.loop import ServoLoop
 from vsasfm.sim.config import load
 from vsasfm.sim.scene import build_scene
@@ -23,8 +22,10 @@ from vsasfm.sim.scene import build_scene
 def main(duration_s: float = 20.0, out_dir: str | None = None) -> float:
     scene = build_scene(load())  # target, desired features s*, start configuration q0
     robot = scene.robot  # Afma6
-    loop = ServoLoop(robot, scene.s_star, SecondOrderController(Gains(), "three_phase"),
-                     z_hat0=0.2)
+    # the robust profile (the default): the estimation-aware switch, the joint-limit
+    # avoidance and hard limits (law (9) under the robot's limits); profile="paper" and
+    # SecondOrderController(Gains(), "three_phase") give [P]'s strategy as printed
+    loop = ServoLoop(robot, scene.s_star, z_hat0=0.2, command_period=0.01)
     log = RunLogger(loop, every=10, metadata={"example": "own_loop"})  # 100 Hz rows
     q = scene.q0.copy()
     q_dot = np.zeros(6)  # what the robot currently executes (held 10 ms)

@@ -166,7 +166,8 @@ def ideal_sim_scene(robot_name: str):
     from vsasfm.sim.config import load
     from vsasfm.sim.scene import build_scene
 
-    return build_scene(load(None, [f'robot.name="{robot_name}"', 'sensing.mode="ideal"']))
+    return build_scene(load(None, [f'robot.name="{robot_name}"', 'sensing.mode="ideal"'],
+        profile="paper"))
 
 
 def moving_state(scene, rng, chi_scale: tuple[float, float]):

@@ -247,19 +247,19 @@ def test_gather_weight():
 
 def test_config_keys_and_errors():
     cfg = load(None, ['active.strategy="constant_speed"', "active.speed_mps=0.02",
-                      "switching.estimation_aware=true"])
+                      "switching.estimation_aware=true"], profile="paper")
     assert cfg["active"]["strategy"] == "constant_speed"
     assert cfg["switching"]["estimation_aware"] is True
     with pytest.raises(ConfigError, match="active.strategy.*'paper', 'normalized'"):
-        load(None, ['active.strategy="fastest"'])
+        load(None, ['active.strategy="fastest"'], profile="paper")
     with pytest.raises(ConfigError, match="switching.estimation_aware: expected true or false"):
-        load(None, ["switching.estimation_aware=1"])
+        load(None, ["switching.estimation_aware=1"], profile="paper")
     with pytest.raises(ConfigError, match="active.speed_mps"):
-        load(None, ["active.speed_mps=0.0"])
+        load(None, ["active.speed_mps=0.0"], profile="paper")
 
 
 def test_defaults_are_the_paper():
-    cfg = load(None, [])
+    cfg = load(None, [], profile="paper")
     assert cfg["active"]["strategy"] == "paper"
     assert cfg["switching"]["estimation_aware"] is False
 
@@ -276,8 +276,8 @@ def test_estimation_aware_switch_converges_near_the_goal():
     2.7-4.6 % of nu(0) with ||z|| stalled near 2.7 (the active term is blended out on a wrong
     estimate); with the estimation-aware switch it gathers about 8 e-folds of excitation,
     then converges: nu_final < 1 % of nu(0), ||z|| below 1."""
-    paper = simulate(load(None, ['sensing.mode="camera"', *NEAR])).trace
-    aware = simulate(load(None, ['sensing.mode="camera"', *NEAR, *EA])).trace
+    paper = simulate(load(None, ['sensing.mode="camera"', *NEAR], profile="paper")).trace
+    aware = simulate(load(None, ['sensing.mode="camera"', *NEAR, *EA], profile="paper")).trace
     assert paper["nu"][-1] > 0.02 * paper["nu"][0]
     assert paper["z_norm"][-1] > 2.0
     assert aware["nu"][-1] < 0.01 * aware["nu"][0]
@@ -289,9 +289,9 @@ def test_estimation_aware_switch_converges_near_the_goal():
 def test_constant_speed_is_live_on_the_default_scenario():
     """The default scenario with constant_speed (|v| = 5 cm/s): finite, and a different
     sigma^2 from the paper's (the strategy is live)."""
-    a = simulate(load(None, ['sensing.mode="ideal"', "run.duration_s=3.0"])).trace
+    a = simulate(load(None, ['sensing.mode="ideal"', "run.duration_s=3.0"], profile="paper")).trace
     b = simulate(load(None, ['sensing.mode="ideal"', "run.duration_s=3.0",
-                             'active.strategy="constant_speed"'])).trace
+                             'active.strategy="constant_speed"'], profile="paper")).trace
     assert np.all(np.isfinite(b["nu"]))
     k = min(len(a["t"]), len(b["t"]))
     assert np.max(np.abs(a["sigma2"][:k] - b["sigma2"][:k])) > 1e-6
@@ -302,8 +302,8 @@ def test_estimation_aware_switch_leaves_the_default_scenario_unchanged():
     while nu > 0.75 = 1.25 explore_nu): the exploration never acts and the trace is the
     paper's bit for bit (camera sensing, 5 s)."""
     base = ['sensing.mode="camera"', "run.duration_s=5.0"]
-    a = simulate(load(None, base)).trace
-    b = simulate(load(None, [*base, "switching.estimation_aware=true"])).trace
+    a = simulate(load(None, base, profile="paper")).trace
+    b = simulate(load(None, [*base, "switching.estimation_aware=true"], profile="paper")).trace
     assert np.all(b["gather"][b["t"] > 3.2] == 0.0) and b["gather"][0] == 1.0
     for c in a:
         if c not in ("excitation", "gather"):
@@ -334,14 +334,14 @@ def test_no_active_term_is_the_same_norm_law_for_every_strategy() -> None:
     for strat in ("paper", "normalized", "constant_speed"):
         cfg = load(SCENARIO_DIR / "default.toml", ['run.case="case1_no_active"',
                                                    "run.duration_s=1.5", "sensing.mode=ideal",
-                                                   f'active.strategy="{strat}"'])
+                                                   f'active.strategy="{strat}"'], profile="paper")
         traces[strat] = simulate(cfg).trace
     for strat in ("normalized", "constant_speed"):
         for c in ("nu", "z_norm", "px", "py", "pz"):
             np.testing.assert_array_equal(traces[strat][c], traces["paper"][c], err_msg=c)
     # and with k_sigma > 0 the strategies differ (the test can fail)
     cfg = load(SCENARIO_DIR / "default.toml", ["run.duration_s=1.5", "sensing.mode=ideal",
-                                               'active.strategy="constant_speed"'])
+                                               'active.strategy="constant_speed"'], profile="paper")
     assert not np.array_equal(simulate(cfg).trace["pz"], traces["paper"]["pz"])
 
 
@@ -356,9 +356,9 @@ def test_estimation_aware_switch_on_a_redundant_urdf_arm():
     start = ["scene.init_translation_m=[0.02, -0.01, -0.15]",
              "scene.init_rotation_deg=[3.0, -3.0, 25.0]"]
     path = SCENARIO_DIR / "panda.toml"
-    paper = simulate(load(path, start)).summary
+    paper = simulate(load(path, start, profile="paper")).summary
     assert paper["end_reason"] == "feature_out_of_image"
-    r = simulate(load(path, [*start, "switching.estimation_aware=true"]))
+    r = simulate(load(path, [*start, "switching.estimation_aware=true"], profile="paper"))
     assert r.summary["end_reason"] == "completed" and r.summary["singular_switches"] == 0
     assert np.any(r.trace["phase"] == 0.0)
     assert r.trace["nu"][-1] < 0.01 * r.trace["nu"][0]

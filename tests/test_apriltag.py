@@ -49,10 +49,10 @@ def test_family_size_is_opencvs() -> None:
 
 
 def test_one_quarter_metre_tag_is_the_papers_square_bit_for_bit() -> None:
-    cfg = load(overrides=['scene.target="apriltag"'])
+    cfg = load(overrides=['scene.target="apriltag"'], profile="paper")
     P = target_points(typed(cfg).scene)
     assert np.array_equal(P, square_points(0.25))
-    assert np.array_equal(build_scene(cfg).s_star, build_scene(load()).s_star)
+    assert np.array_equal(build_scene(cfg).s_star, build_scene(load(profile="paper")).s_star)
 
 
 def test_board_layout_and_point_order() -> None:
@@ -85,15 +85,15 @@ def test_board_layout_and_point_order() -> None:
 ])
 def test_bad_apriltag_keys_name_the_key(overrides: list[str], key: str) -> None:
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")) as e:
-        load(overrides=['scene.target="apriltag"', *overrides])
+        load(overrides=['scene.target="apriltag"', *overrides], profile="paper")
     assert "\n" not in str(e.value)
 
 
 def test_tag_keys_go_with_the_apriltag_target_only() -> None:
     with pytest.raises(ConfigError, match=r"scene\.tag_ids: goes with scene.target='apriltag'"):
-        load(overrides=["scene.tag_ids=[4]"])
+        load(overrides=["scene.tag_ids=[4]"], profile="paper")
     with pytest.raises(ConfigError, match=r"scene\.tag_size_m"):
-        load(overrides=["scene.tag_size_m=0.2"])
+        load(overrides=["scene.tag_size_m=0.2"], profile="paper")
 
 
 def test_bad_tag_id_exits_2_in_the_cli(tmp_path, capsys) -> None:
@@ -255,7 +255,7 @@ def test_tag_tracker_rejects_bad_ids() -> None:
 # ----------------------------------------------------------------------------- closed loop
 def _img_cfg(dur: float, *extra: str) -> dict:
     return load(overrides=['scene.target="apriltag"', 'sensing.mode="image"', 'run.case="case0"',
-                           f"run.duration_s={dur}", *extra])
+                           f"run.duration_s={dur}", *extra], profile="paper")
 
 
 @needs_render
@@ -310,8 +310,8 @@ def test_resolved_tag_config_round_trips_through_toml() -> None:
     from vsasfm.sim.config import defaults, merge, to_toml
 
     cfg = load(overrides=['scene.target="apriltag"', "scene.tag_ids=[9, 2, 30]",
-                          "scene.tag_size_m=0.08", "scene.tag_spacing_m=0.03"])
-    back = merge(defaults(), tomllib.loads(to_toml(cfg)))
+                          "scene.tag_size_m=0.08", "scene.tag_spacing_m=0.03"], profile="paper")
+    back = merge(defaults("paper"), tomllib.loads(to_toml(cfg)))
     assert back == cfg
     assert back["scene"]["tag_ids"] == [9, 2, 30]
     assert all(type(i) is int for i in back["scene"]["tag_ids"])

@@ -18,7 +18,7 @@ CONFIGS = Path(vsasfm.__file__).resolve().parent / "configs"
 
 
 def _cfg(arm: str, *overrides: str) -> dict:
-    return load(CONFIGS / f"{arm}.toml", overrides=list(overrides))
+    return load(CONFIGS / f"{arm}.toml", overrides=list(overrides), profile="paper")
 
 
 @pytest.mark.parametrize("arm,n", [("panda", 7), ("ur5e", 6)])
@@ -103,7 +103,7 @@ def test_norm_law_property_12_on_the_seven_dof_arm():
     # closed loop, phase 1 only (nu_T tiny), true depths, the command applied every tick
     gl = Gains(nu_T=1e-6, nu_bar_T=2e-6)
     loop = ServoLoop(robot, scene.s_star, SecondOrderController(gl, "three_phase"),
-                     depth_source="true")
+                     depth_source="true", profile="paper")
     q, qd = scene.q0.copy(), np.zeros(7)
     s, chi, _ = scene.features(robot.camera_pose(q))
     loop.reset(0.0, s, q)

@@ -182,7 +182,7 @@ def _summaries(end1: str = "completed") -> dict[str, dict[str, object]]:
 
 
 def test_claims_need_completed_runs() -> None:
-    cfg = load(None, ['sensing.mode="ideal"'])
+    cfg = load(None, ['sensing.mode="ideal"'], profile="paper")
     done = {c["id"]: c for c in evaluate_claims(_summaries(), cfg)}
     assert done[1]["holds"] is True and done[7]["holds"] is True
     cut = {c["id"]: c for c in evaluate_claims(_summaries("joint_limit"), cfg)}

@@ -17,7 +17,8 @@ def test_sections_match_the_schema():
 
 def test_typed_round_trip_and_replace():
     cfg = load(None, ['scene.target="points"',
-                      "scene.points_m=[[0.0,0.0,0.0],[0.1,0.0,0.0],[0.0,0.1,0.02]]"])
+                      "scene.points_m=[[0.0,0.0,0.0],[0.1,0.0,0.0],[0.0,0.1,0.02]]"],
+                          profile="paper")
     c = typed(cfg)
     assert isinstance(c, Config) and typed(c) is c
     assert c.scene.points_m[2] == (0.0, 0.1, 0.02)

@@ -36,7 +36,7 @@ TOL = 1e-12
 
 
 def _cfg(*overrides: str) -> dict:
-    return load(SCENARIO, overrides=list(overrides))
+    return load(SCENARIO, overrides=list(overrides), profile="paper")
 
 
 def _close(a, b, tol: float = TOL) -> None:
@@ -263,7 +263,7 @@ def test_fused_run_matches_numpy_oracle(mode, case):
 def test_phase_switches_match_oracle():
     """Through the 1 -> 2 -> 3 switches (phase2 scenario, ideal sensing)."""
     path = Path(vsasfm.__file__).resolve().parent / "configs" / "phase2.toml"
-    cfg = load(path, ['sensing.mode="ideal"', "run.duration_s=16.0"])
+    cfg = load(path, ['sensing.mode="ideal"', "run.duration_s=16.0"], profile="paper")
     scene = build_scene(cfg)
     fused = simulate(cfg, scene=scene)
     ref = simulate_stepped(cfg, scene=scene, loop=O.loop_from(cfg, scene))
@@ -297,7 +297,8 @@ def test_engines_agree_on_end_reasons(overrides, reason):
     cfg = _cfg('sensing.mode="ideal"', *overrides)
     scene = build_scene(cfg)
     a = simulate(cfg, scene=scene)
-    b = simulate(load(None, base=cfg, overrides=['run.engine="reference"']), scene=scene)
+    b = simulate(load(None, base=cfg, overrides=['run.engine="reference"'],
+        profile="paper"), scene=scene)
     assert b.extras["engine"] == "stepped"
     if reason is not None:
         assert a.summary["end_reason"] == reason

@@ -71,7 +71,8 @@ def test_estimator_matches_servo_loop_estimates():
     cMw = pose_inv(pose_from_tu([0.0, 0.0, -0.6], [0.0, 0.0, 0.0]))
     P = PTS @ cMw[:3, :3].T + cMw[:3, 3]
     s_star = P[:, :2] / P[:, 2:3]
-    loop = ServoLoop(cam, s_star, SecondOrderController(), ActiveSfMObserver(), z_hat0=0.2)
+    loop = ServoLoop(cam, s_star, SecondOrderController(), ActiveSfMObserver(), z_hat0=0.2,
+        profile="paper")
     a = _run(loop, T=2.0)
     b = _run(DepthEstimator(5, z_hat0=0.2), T=2.0)
     np.testing.assert_array_equal(a, b)

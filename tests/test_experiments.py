@@ -34,7 +34,7 @@ def test_settle_time() -> None:
 
 @pytest.fixture(scope="module")
 def default_ideal() -> dict:
-    cfg = load(SCENARIO_DIR / "default.toml", ['sensing.mode="ideal"'])
+    cfg = load(SCENARIO_DIR / "default.toml", ['sensing.mode="ideal"'], profile="paper")
     return run_paper(cfg, None)
 
 
@@ -52,7 +52,7 @@ def test_claims_default_scenario(default_ideal: dict) -> None:
 
 @pytest.mark.slow
 def test_claims_lateral_scenario() -> None:
-    cfg = load(SCENARIO_DIR / "lateral.toml", ['sensing.mode="ideal"'])
+    cfg = load(SCENARIO_DIR / "lateral.toml", ['sensing.mode="ideal"'], profile="paper")
     top = run_paper(cfg, None, runs=("case0", "case1", "case2"))
     r = top["runs"]
     assert r["case1"]["z_settle_s"] is not None
@@ -62,7 +62,8 @@ def test_claims_lateral_scenario() -> None:
 
 
 def test_paper_outputs_written(tmp_path: Path) -> None:
-    cfg = load(SCENARIO_DIR / "default.toml", ['sensing.mode="ideal"', "run.duration_s=1.0"])
+    cfg = load(SCENARIO_DIR / "default.toml", ['sensing.mode="ideal"', "run.duration_s=1.0"],
+        profile="paper")
     out = tmp_path / "paper"
     run_paper(cfg, out)
     top = json.loads((out / "summary.json").read_text())
@@ -86,7 +87,7 @@ def test_paper_outputs_written(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_claim3_phase2_scenario() -> None:
     """Lemma 1.1 / Fig. 5: with phase 2, nu follows (12) after the switch; without, it departs."""
-    cfg = load(SCENARIO_DIR / "phase2.toml", ['sensing.mode="ideal"'])
+    cfg = load(SCENARIO_DIR / "phase2.toml", ['sensing.mode="ideal"'], profile="paper")
     top = run_paper(cfg, None, runs=("case1", "case1_no_phase2"))
     r = top["runs"]
     assert r["case1"]["phase2_duration_s"] > 1.0
@@ -100,7 +101,7 @@ def test_claim3_phase2_scenario() -> None:
 def test_depth_prior_scenario_case2_converges_but_slower() -> None:
     """With Z_hat(0) = 0.5 m (closer to the true ~0.65 m) case 2 converges too; case 1 stays
     faster, by less than the 2x of claim 1 (reported, not hidden)."""
-    cfg = load(SCENARIO_DIR / "depth_prior.toml", ['sensing.mode="ideal"'])
+    cfg = load(SCENARIO_DIR / "depth_prior.toml", ['sensing.mode="ideal"'], profile="paper")
     top = run_paper(cfg, None, runs=("case0", "case1", "case2"))
     r = top["runs"]
     assert r["case2"]["z_settle_s"] is not None

@@ -34,7 +34,7 @@ def _need_backend() -> None:
 
 def _cfg(case: str, mode: str, dur: float = 4.0) -> dict:
     return load(overrides=[f'run.case="{case}"', f'sensing.mode="{mode}"', f"run.duration_s={dur}",
-                           "sensing.noise_px=0.0"])
+                           "sensing.noise_px=0.0"], profile="paper")
 
 
 def test_image_in_the_loop_converges_like_projected_features(tmp_path) -> None:
@@ -76,7 +76,8 @@ def test_lost_dot_ends_the_run_with_feature_lost(monkeypatch) -> None:
 def test_fast_image_path_matches_reference() -> None:
     fast = simulate(_cfg("case1", "image", 1.0))
     ref = simulate(load(overrides=['run.case="case1"', 'sensing.mode="image"', "run.duration_s=1.0",
-                                   "sensing.noise_px=0.0", 'run.engine="reference"']))
+                                   "sensing.noise_px=0.0", 'run.engine="reference"'],
+                                       profile="paper"))
     assert fast.extras.get("engine") == "fast+image"
     for c in ref.trace:
         np.testing.assert_allclose(fast.trace[c], ref.trace[c], rtol=1e-9, atol=1e-9)

@@ -107,7 +107,7 @@ def test_avoidance_is_c1_finite_differences():
 
 
 def _phase1_state():
-    cfg = load(None, ['sensing.mode="ideal"'])
+    cfg = load(None, ['sensing.mode="ideal"'], profile="paper")
     scene = build_scene(cfg)
     robot = scene.robot
     q = np.array(scene.q0, dtype=np.float64)
@@ -211,8 +211,8 @@ def test_qp_matches_law_9_when_no_bound_is_active_and_is_optimal_otherwise():
 
 # ----------------------------------------------------------------------------- runs
 def test_default_run_never_enters_the_avoidance_zone():
-    a = simulate(load(None, ["run.duration_s=8.0"]))
-    b = simulate(load(None, ["run.duration_s=8.0", 'control.joint_limits="off"']))
+    a = simulate(load(None, ["run.duration_s=8.0"], profile="paper"))
+    b = simulate(load(None, ["run.duration_s=8.0", 'control.joint_limits="off"'], profile="paper"))
     assert np.all(a.trace["jl_weight"] == 0.0)
     for c in a.trace:
         np.testing.assert_array_equal(a.trace[c], b.trace[c])
@@ -231,10 +231,10 @@ WIDE_POSE_2 = ["scene.init_translation_m=[-0.13609111330184603, -0.1705934499192
 
 def test_a_start_that_hit_a_joint_limit_converges_under_the_qp():
     pytest.importorskip("proxsuite")
-    before = simulate(load(None, WIDE_POSE_2))
+    before = simulate(load(None, WIDE_POSE_2, profile="paper"))
     assert before.summary["end_reason"] == "joint_limit"
     assert "joint(s) [2]" in before.summary["end_detail"]
-    after = simulate(load(None, [*WIDE_POSE_2, 'control.limits="qp"']))
+    after = simulate(load(None, [*WIDE_POSE_2, 'control.limits="qp"'], profile="paper"))
     assert after.summary["end_reason"] == "converged"
     assert after.extras["qp_active_ticks"] > 0
     robot = Afma6()
@@ -252,11 +252,11 @@ def test_a_poor_depth_prior_completes_within_the_limits():
     gantry's limits it is slower and converges."""
     nolim = ["scene.z_hat0_m=0.05", 'robot.velocity_limits="off"',
              'robot.acceleration_limits="off"']
-    free = simulate(load(None, [*nolim, "gains.mu_guard=0.0"]))
+    free = simulate(load(None, [*nolim, "gains.mu_guard=0.0"], profile="paper"))
     assert free.summary["end_reason"] == "numerical_fault"
-    guarded = simulate(load(None, nolim)).summary
+    guarded = simulate(load(None, nolim, profile="paper")).summary
     assert guarded["end_reason"] == "joint_limit" and guarded["singular_switches"] == 1
-    r = simulate(load(None, ["scene.z_hat0_m=0.05"]))
+    r = simulate(load(None, ["scene.z_hat0_m=0.05"], profile="paper"))
     s = r.summary
     assert s["end_reason"] == "completed"
     assert r.trace["nu"][-1] < 0.01 * s["nu0"]
@@ -267,7 +267,7 @@ def test_a_poor_depth_prior_completes_within_the_limits():
 
 def test_acceleration_limits_bound_the_command():
     amax = np.array([0.05, 0.05, 0.05, 0.1, 0.1, 0.1])
-    cfg = load(None, ["run.duration_s=3.0", 'sensing.mode="ideal"'])
+    cfg = load(None, ["run.duration_s=3.0", 'sensing.mode="ideal"'], profile="paper")
     r = simulate(cfg, scene=build_scene(cfg, robot=Afma6(a_max=amax, v_max=None)))
     assert r.summary["acceleration_saturations"] > 0
     assert np.min(r.trace["acc_scale"]) < 1.0
@@ -275,7 +275,7 @@ def test_acceleration_limits_bound_the_command():
     step = np.abs(np.diff(qd[::10], axis=0))  # the 100 Hz command's increments
     assert np.all(step <= 0.01 * amax * (1 + 1e-9))
     off = simulate(load(None, ["run.duration_s=3.0", 'sensing.mode="ideal"',
-                               'robot.acceleration_limits="off"']),
+                               'robot.acceleration_limits="off"'], profile="paper"),
                    scene=build_scene(cfg, robot=Afma6(a_max=amax, v_max=None)))
     assert off.summary["acceleration_saturations"] == 0
 
@@ -295,7 +295,7 @@ def test_acceleration_limits_bound_the_command():
 ])
 def test_bad_limit_settings_are_config_errors(sets, key):
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
-        load(None, sets)
+        load(None, sets, profile="paper")
 
 
 def test_bad_avoidance_parameters():
@@ -312,7 +312,7 @@ def test_bad_avoidance_parameters():
 def test_qp_needs_the_fused_engine():
     with pytest.raises(ConfigError, match="control.limits"):
         simulate(load(None, ['control.limits="qp"', 'run.engine="reference"',
-                             "run.duration_s=0.1"]))
+                             "run.duration_s=0.1"], profile="paper"))
 
 
 def test_bench_reports_the_qp_step_with_its_baseline():

@@ -220,7 +220,7 @@ def test_config_keys_and_relative_path(tmp_path) -> None:
     (tmp_path / "cam.yaml").write_text(ROS.replace("image_width: 800", "image_width: 640")
                                        .replace("image_height: 600", "image_height: 480"))
     (tmp_path / "run.toml").write_text('[sensing]\ncalibration = "cam.yaml"\nundistort = false\n')
-    cfg = load(tmp_path / "run.toml")
+    cfg = load(tmp_path / "run.toml", profile="paper")
     assert cfg["sensing"]["calibration"] == str((tmp_path / "cam.yaml").resolve())
     assert cfg["sensing"]["undistort"] is False
     from vsasfm.sim.scene import intrinsics_of, lens_of
@@ -229,13 +229,13 @@ def test_config_keys_and_relative_path(tmp_path) -> None:
     dc, und = lens_of(cfg)
     assert und is False and dc[0] == -0.21
     with pytest.raises(ConfigError, match="sensing.undistort: expected true or false"):
-        load(overrides=["sensing.undistort=1"])
+        load(overrides=["sensing.undistort=1"], profile="paper")
     with pytest.raises(ConfigError, match="sensing.undistort: goes with sensing.calibration"):
-        load(overrides=["sensing.undistort=false"])
-    bad = load(tmp_path / "run.toml", ["sensing.px=650"])
+        load(overrides=["sensing.undistort=false"], profile="paper")
+    bad = load(tmp_path / "run.toml", ["sensing.px=650"], profile="paper")
     with pytest.raises(ConfigError, match="sensing.px: 650.0 disagrees with 700.0"):
         intrinsics_of(bad)
-    assert lens_of(load()) is None
+    assert lens_of(load(profile="paper")) is None
 
 
 def test_cli_bad_calibration_exits_2(tmp_path, capsys) -> None:
@@ -258,7 +258,7 @@ def _run(mode: str, over: list[str], engine: str = "fast", dur: float = 2.0):
 
     return simulate(load(Path(__file__).parents[1] / "src/vsasfm/configs/default.toml",
                          [f"sensing.mode={mode}", f"run.engine={engine}",
-                          f"run.duration_s={dur}"] + over))
+                          f"run.duration_s={dur}"] + over, profile="paper"))
 
 
 WIDE_KEY = "sensing.calibration=package:wide_lens.yaml"
@@ -304,12 +304,12 @@ def test_out_of_image_uses_the_distorted_pixels() -> None:
     from vsasfm.sim.engines.setup import FeatureChecks
     from vsasfm.sim.scene import build_scene
 
-    cfg = load(overrides=[WIDE_KEY])
+    cfg = load(overrides=[WIDE_KEY], profile="paper")
     chk = FeatureChecks(cfg, build_scene(cfg))
     # (0.56, 0): pinhole pixel 655.5 (outside); distorted: 0.56 (1 - 0.28 * 0.31 + ...) ~ 0.52
     s = np.array([[0.56, 0.0], [0.0, 0.0]])
     assert chk.outside(s) == []
-    chk0 = FeatureChecks(load(), build_scene(load()))
+    chk0 = FeatureChecks(load(profile="paper"), build_scene(load(profile="paper")))
     assert chk0.outside(s) == [0]
 
 

@@ -52,7 +52,7 @@ class _LoggedLoop(ServoLoop):
 
 def _logged_sim(ground_truth: bool = True, every: int = 1):
     cfg = load(overrides=['sensing.mode="ideal"', "run.duration_s=0.6", "run.log_hz=1000",
-                          'run.engine="reference"'])
+                          'run.engine="reference"'], profile="paper")
     scene = build_scene(cfg)
     loop = _LoggedLoop(scene.robot, scene.s_star,
                        SecondOrderController(Gains(), "three_phase"), z_hat0=0.2)
@@ -104,8 +104,8 @@ def test_logger_folder_without_truth(tmp_path: Path, capsys: pytest.CaptureFixtu
 
 
 def test_logger_rejects_bad_input() -> None:
-    scene = build_scene(load())
-    loop = ServoLoop(scene.robot, scene.s_star)
+    scene = build_scene(load(profile="paper"))
+    loop = ServoLoop(scene.robot, scene.s_star, profile="paper")
     with pytest.raises(ValueError, match="every"):
         RunLogger(loop, every=0)
     with pytest.raises(ValueError, match="intrinsics"):
@@ -247,10 +247,10 @@ def test_logger_config_is_a_valid_partial_configuration() -> None:
     from vsasfm.sim.engines.setup import make_loop
     from vsasfm.sim.scene import build_scene
 
-    cfg = load(SCENARIO_DIR / "default.toml", ['active.strategy="normalized"'])
+    cfg = load(SCENARIO_DIR / "default.toml", ['active.strategy="normalized"'], profile="paper")
     loop = make_loop(cfg, build_scene(cfg))
     part = RunLogger(loop).config()
-    merged = merge(defaults(), part)
+    merged = merge(defaults("paper"), part)
     assert merged["active"]["strategy"] == "normalized"
     assert merged["switching"]["estimation_aware"] is False
     assert merged["gains"]["k_d1"] == cfg["gains"]["k_d1"]

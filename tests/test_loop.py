@@ -53,7 +53,8 @@ def simulate(loop, sc, M0, t_end, frame_every=1, dt=DT):
 
 
 def classical_loop(sc, **kw):
-    return ServoLoop(FREE, sc.s_star, SecondOrderController(strategy="classical"), **kw)
+    return ServoLoop(FREE, sc.s_star, SecondOrderController(strategy="classical"), **kw,
+        profile="paper")
 
 
 # ----------------------------------------------------------------------------- closed loop
@@ -145,7 +146,7 @@ def test_three_phase_loop_phases_are_monotone_and_nu_follows_eq12():
     """Full strategy with true depths: phases only increase and, until phase 3, nu(t)
     follows the ideal norm dynamics (12)."""
     sc = square_scene()
-    loop = ServoLoop(FREE, sc.s_star, SecondOrderController(), depth_source="true")
+    loop = ServoLoop(FREE, sc.s_star, SecondOrderController(), depth_source="true", profile="paper")
     log = simulate(loop, sc, offset_pose(sc, [0.03, -0.03, -0.08], [0.05, -0.05, 0.15]), 5.0)
     t = np.array([r["t"] for r in log])
     nu = np.array([r["out"].diagnostics.nu for r in log])
@@ -204,20 +205,23 @@ def test_repeated_time_is_a_no_op_step():
 def test_bad_constructor_inputs():
     sc = square_scene()
     cases = [
-        (lambda: ServoLoop(FREE, sc.s_star[:, :1]), "s_star"),
-        (lambda: ServoLoop(FREE, np.full((4, 2), np.nan)), "s_star"),
-        (lambda: ServoLoop(FREE, sc.s_star, z_hat0=0.0), "z_hat0"),
-        (lambda: ServoLoop(FREE, sc.s_star, z_hat0=-0.2), "z_hat0"),
-        (lambda: ServoLoop(FREE, sc.s_star, z_hat0=np.nan), "z_hat0"),
-        (lambda: ServoLoop(FREE, sc.s_star, z_hat0=[0.2, 0.3]), "z_hat0"),
-        (lambda: ServoLoop(FREE, sc.s_star, depth_source="oracle"), "depth_source"),
-        (lambda: ServoLoop(FREE, sc.s_star, depth_source="desired"), "chi_star"),
+        (lambda: ServoLoop(FREE, sc.s_star[:, :1], profile="paper"), "s_star"),
+        (lambda: ServoLoop(FREE, np.full((4, 2), np.nan), profile="paper"), "s_star"),
+        (lambda: ServoLoop(FREE, sc.s_star, z_hat0=0.0, profile="paper"), "z_hat0"),
+        (lambda: ServoLoop(FREE, sc.s_star, z_hat0=-0.2, profile="paper"), "z_hat0"),
+        (lambda: ServoLoop(FREE, sc.s_star, z_hat0=np.nan, profile="paper"), "z_hat0"),
+        (lambda: ServoLoop(FREE, sc.s_star, z_hat0=[0.2, 0.3], profile="paper"), "z_hat0"),
+        (lambda: ServoLoop(FREE, sc.s_star, depth_source="oracle",
+            profile="paper"), "depth_source"),
+        (lambda: ServoLoop(FREE, sc.s_star, depth_source="desired", profile="paper"), "chi_star"),
         (
-            lambda: ServoLoop(FREE, sc.s_star, depth_source="desired", chi_star=-sc.chi_star),
+            lambda: ServoLoop(FREE, sc.s_star, depth_source="desired", chi_star=-sc.chi_star,
+                profile="paper"),
             "chi_star",
         ),
-        (lambda: ServoLoop(FREE, sc.s_star, chi_star=sc.chi_star[:3]), "chi_star"),
-        (lambda: ServoLoop(FREE, sc.s_star, velocity_feedback="estimated"), "velocity_feedback"),
+        (lambda: ServoLoop(FREE, sc.s_star, chi_star=sc.chi_star[:3], profile="paper"), "chi_star"),
+        (lambda: ServoLoop(FREE, sc.s_star, velocity_feedback="estimated",
+            profile="paper"), "velocity_feedback"),
     ]
     for call, name in cases:
         with pytest.raises(ValueError, match=rf"^{name}\b"):
@@ -266,7 +270,8 @@ def test_rejected_tick_leaves_the_loop_unchanged():
     qd = np.array([0.02, -0.01, 0.03, 0.05, 0.0, -0.04])
 
     def fresh():
-        lp = ServoLoop(FREE, sc.s_star, SecondOrderController(strategy="classical"), z_hat0=0.3)
+        lp = ServoLoop(FREE, sc.s_star, SecondOrderController(strategy="classical"), z_hat0=0.3,
+            profile="paper")
         lp.tick(0.0, s, q, qd)
         return lp
 
@@ -293,7 +298,7 @@ def test_rejected_tick_leaves_the_loop_unchanged():
 def test_observer_is_configurable():
     sc = square_scene()
     obs = ActiveSfMObserver(alpha=500.0, integrator="rk4")
-    loop = ServoLoop(FREE, sc.s_star, SecondOrderController(), observer=obs)
+    loop = ServoLoop(FREE, sc.s_star, SecondOrderController(), observer=obs, profile="paper")
     assert loop.observer is obs
     assert loop.n_points == 4
 

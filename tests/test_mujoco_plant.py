@@ -202,10 +202,10 @@ def test_closed_loop_case0_matches_kinematic_plant():
     from vsasfm.sim.simulator import make_plant, simulate
 
     base = ['sensing.mode="ideal"', 'run.case="case0"', "run.duration_s=3"]
-    cfg_mj = load(overrides=['robot.plant="mujoco"', *base])
+    cfg_mj = load(overrides=['robot.plant="mujoco"', *base], profile="paper")
     assert isinstance(make_plant(cfg_mj, build_scene(cfg_mj)), MujocoGantryPlant)
     r_mj = simulate(cfg_mj)
-    r_kin = simulate(load(overrides=['robot.plant="kinematic"', *base]))
+    r_kin = simulate(load(overrides=['robot.plant="kinematic"', *base], profile="paper"))
     nu_mj, nu_kin = r_mj.trace["nu"], r_kin.trace["nu"]
     assert r_mj.summary["end_reason"] == "completed" == r_kin.summary["end_reason"]
     assert nu_mj.shape == nu_kin.shape

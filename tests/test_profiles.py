@@ -23,6 +23,7 @@ def test_both_columns_of_defaults() -> None:
     diff = {(s, k) for s in rob for k in rob[s] if rob[s][k] != pap[s][k]}
     assert diff == set(P.PROFILES["robust"]) | {("run", "profile")}
     assert rob["switching"]["estimation_aware"] is True and rob["control"]["limits"] == "qp"
+    assert rob["switching"]["visibility_margin_px"] == 15.0
     assert pap["switching"]["estimation_aware"] is False and pap["control"]["limits"] == "none"
     # what every profile keeps on: the singularity guard and the joint-limit avoidance
     for cfg in (rob, pap):

@@ -26,7 +26,7 @@ SCENARIO = Path(vsasfm.__file__).resolve().parent / "configs" / "default.toml"
 
 
 def _cfg(*overrides: str) -> dict:
-    return load(SCENARIO, overrides=['sensing.mode="ideal"', *overrides])
+    return load(SCENARIO, overrides=['sensing.mode="ideal"', *overrides], profile="paper")
 
 
 def test_telescopic_robot_jacobians_central_differences():
@@ -160,7 +160,8 @@ def test_user_robot_class_on_default_engine_equals_compiled_robot():
     a = simulate(cfg, scene=scene)
     b = simulate(cfg, scene=user)
     assert b.extras["engine"] == "fast+kinematics"
-    c = simulate(load(None, base=cfg, overrides=['run.engine="reference"']), scene=user)
+    c = simulate(load(None, base=cfg, overrides=['run.engine="reference"'],
+        profile="paper"), scene=user)
     assert c.extras["engine"] == "stepped"
     for col in a.trace:
         np.testing.assert_array_equal(c.trace[col], b.trace[col])
@@ -175,4 +176,4 @@ def test_servo_loop_rejects_a_bad_robot():
         nq = 6
 
     with pytest.raises(ValueError, match="robot.n_dof"):
-        ServoLoop(NoDof(), np.zeros((4, 2)))
+        ServoLoop(NoDof(), np.zeros((4, 2)), profile="paper")

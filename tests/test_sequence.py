@@ -36,7 +36,8 @@ def _vision_ok() -> bool:
 @pytest.fixture(scope="module")
 def camera_seq(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("seq") / "cam"
-    record(load(DEFAULT, ["sensing.mode=camera", "run.duration_s=12", WIDE_KEY]), d)
+    record(load(DEFAULT, ["sensing.mode=camera", "run.duration_s=12", WIDE_KEY],
+        profile="paper"), d)
     return d
 
 
@@ -45,7 +46,7 @@ def image_seq(tmp_path_factory) -> Path:
     if not _vision_ok():
         pytest.skip("no vision extra / GL backend")
     d = tmp_path_factory.mktemp("seq") / "img"
-    record(load(DEFAULT, ["sensing.mode=image", "run.duration_s=1", WIDE_KEY]), d)
+    record(load(DEFAULT, ["sensing.mode=image", "run.duration_s=1", WIDE_KEY], profile="paper"), d)
     return d
 
 
@@ -102,7 +103,7 @@ def test_apriltag_image_round_trip(tmp_path) -> None:
         pytest.skip("no vision extra / GL backend")
     d = tmp_path / "tag"
     record(load(DEFAULT, ["sensing.mode=image", "run.duration_s=1", 'scene.target="apriltag"',
-                          "scene.tag_ids=[5]"]), d)
+                          "scene.tag_ids=[5]"], profile="paper"), d)
     tt = (d / "target.toml").read_text()
     assert 'target = "apriltag"' in tt and "tag_ids = [5]" in tt
     tt = tt.split("[first_frame]")[0]  # not needed by the tag tracker
@@ -197,10 +198,11 @@ def test_estimate_refuses_a_foreign_output_folder(camera_seq, tmp_path) -> None:
 def test_record_refuses_a_foreign_folder_and_ideal_sensing(tmp_path) -> None:
     (tmp_path / "mine.txt").write_text("user data")
     with pytest.raises(ConfigError, match="--out: .* exists and is not empty"):
-        record(load(DEFAULT, ["run.duration_s=0.1"]), tmp_path)
+        record(load(DEFAULT, ["run.duration_s=0.1"], profile="paper"), tmp_path)
     assert (tmp_path / "mine.txt").read_text() == "user data"
     with pytest.raises(ConfigError, match="sensing.mode: 'ideal' has no camera frames"):
-        record(load(DEFAULT, ["sensing.mode=ideal", "run.duration_s=0.1"]), tmp_path / "n")
+        record(load(DEFAULT, ["sensing.mode=ideal", "run.duration_s=0.1"],
+            profile="paper"), tmp_path / "n")
 
 
 def test_cli_record_and_estimate(tmp_path, capsys) -> None:

@@ -31,12 +31,12 @@ from vsasfm.vision.intrinsics import CameraIntrinsics
 )
 def test_bad_config_names_the_key(override: str, key: str) -> None:
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
-        load(overrides=[override])
+        load(overrides=[override], profile="paper")
 
 
 def test_allowed_values_are_listed() -> None:
     with pytest.raises(ConfigError, match="'case0'"):
-        load(overrides=['run.case="x"'])
+        load(overrides=['run.case="x"'], profile="paper")
 
 
 def test_parse_override_types() -> None:
@@ -46,7 +46,7 @@ def test_parse_override_types() -> None:
 
 
 def test_unreachable_initial_pose_is_a_config_error() -> None:
-    cfg = load(overrides=["scene.init_translation_m=[0, 0, 0.6]"])
+    cfg = load(overrides=["scene.init_translation_m=[0, 0, 0.6]"], profile="paper")
     with pytest.raises(ConfigError, match="scene"):
         build_scene(cfg)
 
@@ -63,7 +63,7 @@ def test_camera_schedule_is_exact_integer_ticks() -> None:
 def _short(case: str, mode: str = "camera", **kw: str) -> dict:
     over = [f'run.case="{case}"', "run.duration_s=0.6", f'sensing.mode="{mode}"']
     over += [f"{k}={v}" for k, v in kw.items()]
-    return load(overrides=over)
+    return load(overrides=over, profile="paper")
 
 
 def test_same_seed_bit_identical() -> None:
@@ -98,7 +98,8 @@ def test_joint_limit_ends_the_run_cleanly() -> None:
     cfg = load(overrides=['run.case="case1"', "run.duration_s=10", 'sensing.mode="ideal"',
                           "gains.k_sigma=3.0", "gains.k_d1=3.0", 'control.joint_limits="off"',
                           "gains.mu_guard=0.0",
-                          'robot.velocity_limits="off"', 'robot.acceleration_limits="off"'])
+                          'robot.velocity_limits="off"', 'robot.acceleration_limits="off"'],
+                              profile="paper")
     r = simulate(cfg)
     assert r.summary["end_reason"] == "joint_limit"
     assert np.all(np.isfinite(r.trace["nu"]))

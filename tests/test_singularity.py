@@ -159,7 +159,8 @@ def test_issue_start_completes_without_blowing_up(robot_name, mode):
     """The start of issue 15 (without the guard: a numerical fault at 2.42 s on the gantry,
     the points out of the image at 2.36 s on the free camera) completes the 30 s run: one
     hand-over about 2 s in, the command bounded (|q_dot| < 0.1 rad/s or m/s), nu decreasing."""
-    cfg = load(None, [f'robot.name="{robot_name}"', f'sensing.mode="{mode}"', *ISSUE_START])
+    cfg = load(None, [f'robot.name="{robot_name}"', f'sensing.mode="{mode}"', *ISSUE_START],
+        profile="paper")
     r = simulate(cfg)
     sm, tr = r.summary, r.trace
     assert sm["end_reason"] == "completed", sm["end_detail"]
@@ -178,20 +179,21 @@ def test_issue_start_converges_within_30_s(robot_name, mode):
     switch (issue 14). The paper's switch with the guard cannot: after the hand-over (9)
     runs on depths still ~40 % wrong and ends at 2.7-4.6 % of nu(0)."""
     cfg = load(None, [f'robot.name="{robot_name}"', f'sensing.mode="{mode}"', *ISSUE_START,
-                      "switching.estimation_aware=true"])
+                      "switching.estimation_aware=true"], profile="paper")
     tr = simulate(cfg).trace
     assert tr["nu"][-1] < 0.01 * tr["nu"][0]
     paper = simulate(load(None, [f'robot.name="{robot_name}"', f'sensing.mode="{mode}"',
-                                 *ISSUE_START])).trace
+                                 *ISSUE_START], profile="paper")).trace
     assert paper["nu"][-1] > 0.02 * paper["nu"][0]
 
 
 def test_engines_agree_on_the_hand_over():
     """Fused and stepped engines: the same trace (guard columns too) and summary counts."""
-    cfg = load(None, ['sensing.mode="camera"', "run.duration_s=4.0", *ISSUE_START])
+    cfg = load(None, ['sensing.mode="camera"', "run.duration_s=4.0", *ISSUE_START], profile="paper")
     scene = build_scene(cfg)
     a = simulate(cfg, scene=scene)
-    b = simulate(load(None, base=cfg, overrides=['run.engine="reference"']), scene=scene)
+    b = simulate(load(None, base=cfg, overrides=['run.engine="reference"'],
+        profile="paper"), scene=scene)
     assert (a.extras["engine"], b.extras["engine"]) == ("fast", "stepped")
     for c in ("sing_rho", "sing_mu", "handover", "phase", "nu"):
         np.testing.assert_allclose(a.trace[c], b.trace[c], rtol=1e-12, atol=1e-12)
@@ -203,7 +205,8 @@ def test_engines_agree_on_the_hand_over():
 
 def test_paper_run_never_hands_over():
     """The default scenario (case 1): the guard stays exactly inactive (``h = 0``)."""
-    cfg = load(None, ['sensing.mode="camera"', "run.duration_s=12.0", "gains.mu_guard=2.0"])
+    cfg = load(None, ['sensing.mode="camera"', "run.duration_s=12.0", "gains.mu_guard=2.0"],
+        profile="paper")
     sm = simulate(cfg).summary
     assert sm["singular_switches"] == 0 and sm["singular_t_s"] is None
     assert sm["singular_mu_max"] < cfg["gains"]["mu_guard"]
@@ -212,8 +215,8 @@ def test_paper_run_never_hands_over():
 def test_the_guard_is_on_by_default_and_can_be_switched_off():
     """The guard is on by default (``mu_guard = 2``); ``mu_guard = 0``: (10) as printed in the
     paper, no hand-over, no guard columns."""
-    assert load()["gains"]["mu_guard"] == 2.0 and Gains().mu_guard == 2.0
+    assert load(profile="paper")["gains"]["mu_guard"] == 2.0 and Gains().mu_guard == 2.0
     cfg = load(None, ['sensing.mode="ideal"', "run.duration_s=3.0", *ISSUE_START[:3],
-                      "gains.mu_guard=0.0"])
+                      "gains.mu_guard=0.0"], profile="paper")
     tr = simulate(cfg).trace
     assert np.all(tr["handover"] == 0.0) and np.all(tr["sing_mu"] == 0.0)

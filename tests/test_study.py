@@ -152,7 +152,8 @@ def test_fu_difference_is_zrate_times_z(tmp_path):
     from vsasfm.sim.simulator import simulate
     from vsasfm.study.runner import derived_columns
 
-    cfg = load(None, ["run.case=case2", "run.duration_s=1.0", 'sensing.mode="ideal"'])
+    cfg = load(None, ["run.case=case2", "run.duration_s=1.0", 'sensing.mode="ideal"'],
+        profile="paper")
     tr = simulate(cfg).trace
     d = derived_columns({k: v[::50] for k, v in tr.items()}, cfg)
     for i in range(4):

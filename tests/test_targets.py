@@ -58,14 +58,15 @@ TARGETS = {
 def _cfg(target: str, *extra: str) -> dict:
     keys, (t, r) = TARGETS[target]
     return load(overrides=[*keys, f"scene.init_translation_m={t}",
-                           f"scene.init_rotation_deg={r}", 'sensing.mode="ideal"', *extra])
+                           f"scene.init_rotation_deg={r}", 'sensing.mode="ideal"', *extra],
+                               profile="paper")
 
 
 # ----------------------------------------------------------------------------- geometry
 def test_square_points_are_todays_bit_for_bit() -> None:
     today = np.array([[-0.125, -0.125, 0.0], [0.125, -0.125, 0.0], [0.125, 0.125, 0.0],
                       [-0.125, 0.125, 0.0]])
-    cfg = load()
+    cfg = load(profile="paper")
     assert cfg["scene"]["target"] == "square"
     assert np.array_equal(target_points(typed(cfg).scene), today)
     assert np.array_equal(build_scene(cfg).points_o, square_points(0.25))
@@ -148,7 +149,7 @@ _PTS = 'scene.target="points"'
 ])
 def test_config_errors(overrides: list[str], match: str) -> None:
     with pytest.raises(ConfigError, match=match):
-        load(overrides=overrides)
+        load(overrides=overrides, profile="paper")
 
 
 @pytest.mark.parametrize("overrides, match", [
@@ -162,7 +163,7 @@ def test_config_errors(overrides: list[str], match: str) -> None:
     (["scene.init_translation_m=[0, 0, 0.6]"], r"not reachable"),
 ])
 def test_desired_pose_must_see_the_target(overrides: list[str], match: str) -> None:
-    cfg = load(overrides=overrides)
+    cfg = load(overrides=overrides, profile="paper")
     with pytest.raises(PoseInfeasible, match=match):
         build_scene(cfg)
 
@@ -170,24 +171,25 @@ def test_desired_pose_must_see_the_target(overrides: list[str], match: str) -> N
 def test_p3p_singular_desired_pose_is_a_config_error() -> None:
     # a right triangle with its right angle under the camera: the optical centre projects
     # onto the circumcircle of the 3 points, L_s is singular (rank 5) at the desired pose
-    cfg = load(overrides=[_PTS, "scene.points_m=[[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0]]"])
+    cfg = load(overrides=[_PTS, "scene.points_m=[[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0]]"],
+        profile="paper")
     with pytest.raises(ConfigError, match=r"scene.points_m: the interaction matrix.*singular"):
         build_scene(cfg)
 
 
 def test_initial_point_behind_the_camera(tmp_path) -> None:
     cfg = load(overrides=['robot.name="free"', "scene.init_translation_m=[0, 0, 0.6]",
-                          "scene.init_rotation_deg=[0, 0, 0]"])
+                          "scene.init_rotation_deg=[0, 0, 0]"], profile="paper")
     with pytest.raises(PoseInfeasible, match="behind the initial camera") as exc:
         build_scene(cfg)
     assert (exc.value.pose, exc.value.reason) == ("initial", "behind_camera")
     assert pose_infeasibility(cfg) == "behind_camera"
     # an initial pose out of the image is a run that ends at once (not a config error), and a
     # campaign redraws it: the same test, through visibility_issue
-    cfg = load(overrides=["sensing.margin_px=150.0"])
+    cfg = load(overrides=["sensing.margin_px=150.0"], profile="paper")
     build_scene(cfg)
     assert pose_infeasibility(cfg) == "out_of_image"
-    assert pose_infeasibility(load()) is None
+    assert pose_infeasibility(load(profile="paper")) is None
 
 
 def test_collinear_config_exits_2_in_the_cli(tmp_path) -> None:
@@ -201,10 +203,10 @@ def test_collinear_config_exits_2_in_the_cli(tmp_path) -> None:
 def test_resolved_config_rebuilds_the_same_points(target: str) -> None:
     cfg = _cfg(target)
     text = to_toml(cfg)
-    back = merge(defaults(), tomllib.loads(text))
+    back = merge(defaults("paper"), tomllib.loads(text))
     assert back == cfg
     np.testing.assert_array_equal(build_scene(back).points_o, build_scene(cfg).points_o)
-    assert to_toml(load()).count("points_m = []") == 1
+    assert to_toml(load(profile="paper")).count("points_m = []") == 1
 
 
 # ----------------------------------------------------------------------------- robots
@@ -269,14 +271,14 @@ def test_dls_ik_matches_the_afma6_closed_form() -> None:
 
 
 def test_build_scene_with_a_users_robot() -> None:
-    cfg = load()
+    cfg = load(profile="paper")
     ref = build_scene(cfg)  # gantry through the config: closed-form IK
     sc = build_scene(cfg, robot=MyGantry())  # home from scene.home_q (length 6)
     assert sc.robot.name == "my_gantry"
     np.testing.assert_array_equal(sc.q_star, ref.q_star)
     np.testing.assert_allclose(sc.q0, ref.q0, atol=1e-8)
     np.testing.assert_allclose(sc.s_star, ref.s_star, atol=0)
-    sc2 = build_scene(load(overrides=["scene.home_q=[0, 0, 0, 0, 0, 0]"]),
+    sc2 = build_scene(load(overrides=["scene.home_q=[0, 0, 0, 0, 0, 0]"], profile="paper"),
                       robot=MyGantryWithHome())  # default_q() wins over scene.home_q
     np.testing.assert_array_equal(sc2.q_star, MyGantryWithHome().default_q())
 
@@ -287,9 +289,9 @@ def test_users_robot_without_a_home_is_a_config_error() -> None:
         nq: int = 7
 
     with pytest.raises(ConfigError, match=r"scene.home_q: has 6 values.*nq = 7"):
-        build_scene(load(), robot=Seven())
+        build_scene(load(profile="paper"), robot=Seven())
     with pytest.raises(TypeError, match="protocol"):
-        build_scene(load(), robot=object())  # type: ignore[arg-type]
+        build_scene(load(profile="paper"), robot=object())  # type: ignore[arg-type]
 
 
 # ----------------------------------------------------------------------------- images

@@ -39,7 +39,7 @@ def _robot(path: Path) -> UrdfRobot:
 
 
 def _cfg(*overrides: str) -> dict:
-    return load(SCENARIO, overrides=['sensing.mode="ideal"', *overrides])
+    return load(SCENARIO, overrides=['sensing.mode="ideal"', *overrides], profile="paper")
 
 
 def _same_runs(a, b, tol: float = 1e-9) -> None:
@@ -191,10 +191,10 @@ def test_gantry_urdf_whole_run_matches_fused_afma6(gantry_scenes, mode):
     model does not: they are switched off here (``robot.velocity_limits = "off"``)."""
     cfg, scene = gantry_scenes
     cfg = load(None, base=cfg, overrides=[f'sensing.mode="{mode}"',
-                                          'robot.velocity_limits="off"'])
+                                          'robot.velocity_limits="off"'], profile="paper")
     ref_scene = dataclasses.replace(scene, robot=Afma6(coupl_56=0.0))
     ref_cfg = load(None, base=cfg, overrides=['robot.name="gantry"', 'robot.urdf=""',
-                                              'robot.camera_frame=""'])
+                                              'robot.camera_frame=""'], profile="paper")
     assert engine_for(cfg, scene) == "fused"
     assert engine_for(ref_cfg, ref_scene) == "fused"
     a = simulate(cfg, scene=scene)
@@ -332,7 +332,7 @@ def test_config_relative_path_and_emc(tmp_path, monkeypatch):
         f'[robot]\nname = "urdf"\nurdf = "gantry.urdf"\ncamera_frame = "link_c"\n'
         f"eMc = [{e}]\n")
     monkeypatch.chdir(tmp_path)
-    cfg = load(Path("cfg") / "run.toml")
+    cfg = load(Path("cfg") / "run.toml", profile="paper")
     assert Path(cfg["robot"]["urdf"]) == (tmp_path / "cfg" / "gantry.urdf").resolve()
     scene = build_scene(cfg)
     ref = make_robot("urdf", urdf_path="package:afma6.urdf", camera_frame="camera")
@@ -346,7 +346,7 @@ def test_gantry_urdf_velocity_limits_saturate_the_command(gantry_scenes):
     """With its URDF velocity limits (0.2 m/s, 0.7 rad/s) the default start is scaled into
     them: the applied command never exceeds them and the saturations are counted."""
     cfg, scene = gantry_scenes
-    cfg = load(None, base=cfg, overrides=['sensing.mode="ideal"'])
+    cfg = load(None, base=cfg, overrides=['sensing.mode="ideal"'], profile="paper")
     r = simulate(cfg, scene=scene)
     vmax = scene.robot.velocity_limits()
     qd = np.stack([r.trace[f"qd{j}"] for j in range(6)], axis=1)

@@ -70,7 +70,7 @@ def test_velocity_scale_keeps_the_direction():
 
 
 def _cfg(*extra):
-    return load(None, ['sensing.mode="camera"', "run.duration_s=4.0", *extra])
+    return load(None, ['sensing.mode="camera"', "run.duration_s=4.0", *extra], profile="paper")
 
 
 def test_saturated_run_respects_the_limits_on_both_engines():
@@ -122,4 +122,4 @@ def test_bad_limits():
     with pytest.raises(ValueError, match="v_max"):
         Afma6(v_max=[0.1, 0.1, 0.1, 0.1, 0.1, 0.0])
     with pytest.raises(ConfigError, match="robot.velocity_limits"):
-        load(None, ['robot.velocity_limits="loose"'])
+        load(None, ['robot.velocity_limits="loose"'], profile="paper")

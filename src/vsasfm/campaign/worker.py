@@ -47,6 +47,7 @@ def _identity(spec: Mapping[str, Any]) -> dict[str, Any]:
            "grid_index": spec["grid_index"], "case": spec["case"], "seed": spec["seed"],
            "n_redraws": spec["n_redraws"]}
     row.update(spec["grid"])
+    row.setdefault("profile", spec.get("config", {}).get("run", {}).get("profile", ""))
     row.update({"init_tx_m": t[0], "init_ty_m": t[1], "init_tz_m": t[2],
                 "init_rx_deg": r[0], "init_ry_deg": r[1], "init_rz_deg": r[2]})
     return row

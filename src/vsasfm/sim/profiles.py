@@ -5,8 +5,10 @@ Two profiles, one declared table (:data:`PROFILES`), read by
 
 - ``"robust"`` (the default of ``vsasfm run``, ``sweep``, ``record`` and
   :class:`vsasfm.loop.ServoLoop`): the strategy that converges best from wide starts, the
-  estimation-aware switch (``switching.estimation_aware``, docs/near_goal.md) and hard joint
-  limits (law (9) under the joint limits, ``control.limits = "qp"``, docs/joint_limits.md),
+  estimation-aware switch (``switching.estimation_aware``, docs/near_goal.md) with a
+  visibility margin for its gathering circle (``switching.visibility_margin_px``), and hard
+  joint limits (law (9) under the joint limits, ``control.limits = "qp"``,
+  docs/joint_limits.md),
   on top of what every profile has: the joint-limit avoidance in the null space of (10)
   and the singularity guard of (10). Measured: docs/robust.md.
 - ``"paper"`` (``vsasfm paper`` and the findings study): the strategy of [P] as printed,
@@ -32,6 +34,10 @@ PROFILES: dict[str, dict[tuple[str, str], Any]] = {
     "robust": {
         ("switching", "estimation_aware"): True,
         ("control", "limits"): "qp",
+        # the gathering circle slows within 30 px of the border and stops within 15 px:
+        # the three starts around the goal that the switch alone lost out of the image
+        # within 1.1 s (a point a few pixels from the border) converge (docs/robust.md)
+        ("switching", "visibility_margin_px"): 15.0,
     },
     "paper": {},
 }
@@ -39,7 +45,8 @@ PROFILES: dict[str, dict[tuple[str, str], Any]] = {
 #: One line per profile (``vsasfm config --list``, the key's documentation).
 PROFILE_DOCS = {
     "robust": "the strategy that converges best from wide starts: the estimation-aware "
-              "switch and hard joint limits (the QP of law (9)); docs/robust.md",
+              "switch (with a visibility margin) and hard joint limits (the QP of law (9)); "
+              "docs/robust.md",
     "paper": "[P]'s strategy as printed (vsasfm paper, the findings study)",
 }
 
