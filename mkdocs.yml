@@ -81,6 +81,7 @@ nav:
       - Campaigns: api/campaign.md
   - Findings (where it departs from the paper): findings.md
   - Joint limits: joint_limits.md
+  - Robust by default: robust.md
   - Reports:
       - Overview: reports.md
       - Default scenario (AprilTag): report_default_apriltag.md

@@ -85,3 +85,35 @@ def test_findings_study_runs_the_paper_profile() -> None:
     from vsasfm.study import spec
 
     assert spec.STUDY_PROFILE == "paper"
+
+
+SIX = [[-0.12, -0.12, 0.02], [0.12, -0.12, -0.03], [0.12, 0.12, 0.04],
+       [-0.12, 0.12, -0.05], [0.0, -0.06, 0.0], [-0.06, 0.03, 0.0]]
+#: the own-target how-to's start, and a start near the goal (both 6 non-coplanar points)
+STARTS = {"howto": ([-0.05, -0.05, -0.1], [5.0, 5.0, 60.0]),
+          "near_goal": ([0.02, -0.01, -0.15], [3.0, -3.0, 25.0])}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("start", sorted(STARTS))
+def test_the_six_point_starts_converge_with_the_robust_profile(start: str) -> None:
+    """The how-to's 6 points leave the image with the paper's strategy, the start near the
+    goal ends above 1 % of nu(0); the robust profile converges both (docs/robust.md)."""
+    import numpy as np
+
+    from vsasfm.sim.simulator import simulate
+
+    t, r = STARTS[start]
+    over = ['scene.target="points"', f"scene.points_m={SIX}", 'run.case="case1"',
+            f"scene.init_translation_m={t}", f"scene.init_rotation_deg={r}",
+            'sensing.mode="ideal"']
+    rob = simulate(load(None, over))
+    nu = np.asarray(rob.trace["nu"])
+    assert rob.summary["end_reason"] == "completed"
+    assert nu[-1] < 0.005 * nu[0] and np.nanmax(nu) <= 1.001 * nu[0]
+    pap = simulate(load(None, over, profile="paper"))
+    if start == "howto":
+        assert pap.summary["end_reason"] == "feature_out_of_image"
+    else:
+        nu_p = np.asarray(pap.trace["nu"])
+        assert pap.summary["end_reason"] == "completed" and nu_p[-1] > 0.01 * nu_p[0]

@@ -84,12 +84,12 @@ def _config(overrides: list[str]) -> dict[str, Any]:
     return load(path, overrides=overrides)
 
 
-def _median_time(fn, repeat: int) -> float:
+def _median_time(fn, repeat: int, clock=time.perf_counter) -> float:
     ts = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        ts.append(time.perf_counter() - t0)
+        ts.append(clock() - t0)
     return statistics.median(ts)
 
 
@@ -221,6 +221,8 @@ def _bench_qp(repeat: int, n_states: int = 200) -> dict[str, Any]:
     check()
     out: dict[str, Any] = {"qp_step_us": _median_time(solve, repeat) / n_states * 1e6,
                            "qp_check_us": _median_time(check, repeat) / n_states * 1e6}
+    # the same on the thread's CPU clock: what the calls cost, whatever else shares the cores
+    out["qp_step_cpu_us"] = _median_time(solve, repeat, time.thread_time) / n_states * 1e6
     boxes = [tuple(b.copy() for b in qp.bounds(q, v)) for _a, _J, q, v in states]
     Js = np.ascontiguousarray([J for _a, J, _q, _v in states])
     A = np.ascontiguousarray([a for a, _J, _q, _v in states])
@@ -235,6 +237,7 @@ def _bench_qp(repeat: int, n_states: int = 200) -> dict[str, Any]:
 
     solve_compiled()
     out["qp_solve_us"] = _median_time(solve_compiled, repeat) / n_it * 1e6
+    out["qp_solve_cpu_us"] = _median_time(solve_compiled, repeat, time.thread_time) / n_it * 1e6
     try:
         pqp = LimitQP(lo, hi, r.v_max, r.a_max, 1e-3, 1e-2, solver="proxsuite")
 
@@ -244,6 +247,8 @@ def _bench_qp(repeat: int, n_states: int = 200) -> dict[str, Any]:
 
         solve_prox()
         out["qp_proxsuite_us"] = _median_time(solve_prox, repeat) / n_states * 1e6
+        out["qp_proxsuite_cpu_us"] = (_median_time(solve_prox, repeat, time.thread_time)
+                                      / n_states * 1e6)
     except ImportError as exc:  # pragma: no cover - the qp extra is installed in CI
         out["qp_proxsuite_skipped"] = str(exc)
     try:
@@ -677,6 +682,8 @@ def format_table(res: dict[str, Any]) -> str:
         ("qp_solve_us", "the compiled active-set solve alone (in the loops)", "us"),
         ("qp_check_us", "the same call, no bound active (bounds + check)", "us"),
         ("qp_proxsuite_us", "the same calls with ProxSuite's ProxQP", "us"),
+        ("qp_step_cpu_us", "qp_step_us on the thread's CPU clock", "us"),
+        ("qp_proxsuite_cpu_us", "qp_proxsuite_us on the thread's CPU clock", "us"),
         ("qp_osqp_us", "the same QPs with OSQP (solve only)", "us"),
         ("loop_tick_us", "fused loop tick (case 1, ideal, 30 s run / ticks)", "us"),
         ("loop_tick_single_us", "fused loop tick, single-tick calls - empty call", "us"),
