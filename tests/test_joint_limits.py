@@ -143,7 +143,6 @@ def test_norm_dynamics_12_hold_with_the_avoidance():
 
 # ----------------------------------------------------------------------------- the QP
 def _qp(n=6, seed=0):
-    pytest.importorskip("proxsuite")
     rng = np.random.default_rng(seed)
     lo = -rng.uniform(0.3, 1.0, n)
     hi = rng.uniform(0.3, 1.0, n)
@@ -230,7 +229,6 @@ WIDE_POSE_2 = ["scene.init_translation_m=[-0.13609111330184603, -0.1705934499192
 
 
 def test_a_start_that_hit_a_joint_limit_converges_under_the_qp():
-    pytest.importorskip("proxsuite")
     before = simulate(load(None, WIDE_POSE_2, profile="paper"))
     assert before.summary["end_reason"] == "joint_limit"
     assert "joint(s) [2]" in before.summary["end_detail"]
@@ -309,10 +307,12 @@ def test_bad_avoidance_parameters():
         Afma6(a_max=[1.0, 1.0, 1.0, 1.0, 1.0, 0.0])
 
 
-def test_qp_needs_the_fused_engine():
-    with pytest.raises(ConfigError, match="control.limits"):
-        simulate(load(None, ['control.limits="qp"', 'run.engine="reference"',
+def test_qp_runs_on_the_stepped_engine_too():
+    """The QP is in ServoLoop, so every engine has it (bit for bit against the fused loop:
+    tests/test_hard_limits.py)."""
+    r = simulate(load(None, ['control.limits="qp"', 'run.engine="reference"',
                              "run.duration_s=0.1"], profile="paper"))
+    assert r.extras["engine"] == "stepped" and r.extras["qp_active_ticks"] == 0
 
 
 def test_bench_reports_the_qp_step_with_its_baseline():
@@ -321,3 +321,5 @@ def test_bench_reports_the_qp_step_with_its_baseline():
 
     r = _bench_qp(1, n_states=5)
     assert r["qp_step_us"] > 0.0 and r["qp_check_us"] > 0.0
+    assert r["qp_solve_us"] > 0.0 and r["qp_proxsuite_us"] > 0.0
+    assert r["qp_step_cpu_us"] > 0.0 and r["qp_proxsuite_cpu_us"] > 0.0
