@@ -117,3 +117,27 @@ def test_the_six_point_starts_converge_with_the_robust_profile(start: str) -> No
     else:
         nu_p = np.asarray(pap.trace["nu"])
         assert pap.summary["end_reason"] == "completed" and nu_p[-1] > 0.01 * nu_p[0]
+
+
+def test_config_toml_records_the_profile_and_the_camera_used(tmp_path) -> None:
+    """``config.toml`` beside a result: the profile, the calibration file's intrinsics and
+    its distortion (``[meta]``, ignored when loaded back: the same configuration)."""
+    import tomllib
+
+    from vsasfm.sim.config import to_toml
+    from vsasfm.sim.scene import camera_as_used
+    from vsasfm.vision.calibration import load_calibration
+
+    cfg = load(None, ['sensing.calibration="package:wide_lens.yaml"'])
+    text = to_toml(camera_as_used(cfg))
+    back = tomllib.loads(text)
+    cal = load_calibration("package:wide_lens.yaml")
+    assert back["run"]["profile"] == "robust"
+    assert back["meta"]["distortion_k1_k2_p1_p2_k3"] == [float(x) for x in cal.dist_array]
+    for k in ("width", "height", "px", "py", "u0", "v0"):
+        assert back["sensing"][k] == getattr(cal.intrinsics, k)
+    f = tmp_path / "config.toml"
+    f.write_text(text)
+    assert load(f) == cfg  # loads back the same configuration
+    plain = load(None, [], profile="paper")
+    assert tomllib.loads(to_toml(camera_as_used(plain))) == plain
