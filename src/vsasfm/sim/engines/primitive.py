@@ -265,11 +265,15 @@ def _check_supported(cfg: CfgLike) -> None:
         raise ConfigError(f"active.strategy: {cfg.active.strategy!r} with scene.target = "
                           f"{cfg.scene.target!r} (allowed for primitives: 'paper', "
                           "'normalized')")
+    # the robust profile's additions (the estimation-aware switch, the QP) are not built for
+    # primitives: a configuration that gets them from its profile is told to name the paper's
+    hint = (" -- they come from run.profile = 'robust'; primitives run the paper's strategy: "
+            "set run.profile = 'paper'") if cfg.run.profile == "robust" else ""
     if cfg.switching.estimation_aware:
         raise ConfigError("switching.estimation_aware: not available for spheres, cylinders "
-                          "and spherical points (allowed: false)")
+                          f"and spherical points (allowed: false){hint}")
     if cfg.control.limits != "none":
-        raise ConfigError("control.limits: allowed for primitives: 'none'")
+        raise ConfigError(f"control.limits: allowed for primitives: 'none'{hint}")
     if cfg.sensing.calibration.strip():
         raise ConfigError("sensing.calibration: a lens is not modelled for primitives "
                           "(allowed: '')")
