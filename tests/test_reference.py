@@ -123,17 +123,48 @@ def test_sweep_bad_override_exit_2(bad: str, msg: str, tmp_path: Path,
     assert not out.exists()
 
 
-def test_compile_note(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+def test_compile_note(monkeypatch: pytest.MonkeyPatch,
                       capsys: pytest.CaptureFixture[str]) -> None:
-    import vsasfm.core
+    """The CLI's note appears on the first compilation of a vsasfm kernel of the process
+    (numba's compile event fires on a cache miss only), once, with an estimate."""
+    import numba
 
-    monkeypatch.setattr(vsasfm.core, "NUMBA_CACHE_DIR", str(tmp_path))
+    from vsasfm.core import cache
+
+    monkeypatch.setattr(cache, "_noted", False)
+    monkeypatch.setattr(cache, "_notifier", cache._notifier)
     cli._compile_note()
-    assert "compiling kernels (once" in capsys.readouterr().err
-    (tmp_path / "x").mkdir()
-    (tmp_path / "x" / "kernels.loop_tick-1.py311.nbi").write_bytes(b"")
-    cli._compile_note()
+    assert capsys.readouterr().err == ""  # nothing compiled yet
+
+    def probe(x: float) -> float:
+        return x + 1.0
+
+    probe.__module__ = "vsasfm.probe"
+    c0 = cache.compile_seconds()
+    assert numba.njit(probe)(1.0) == 2.0
+    err = capsys.readouterr().err
+    assert "compiling the kernels this command uses (about" in err and err.count("\n") == 1
+    assert cache.compile_seconds() > c0
+    assert numba.njit(probe)(2.0) == 3.0  # a second compilation: no second note
     assert capsys.readouterr().err == ""
+
+
+def test_cache_is_keyed_by_content() -> None:
+    """The kernels' cache folder is named after the content of the core's sources, not
+    after their path: another checkout of the same source finds the same folder."""
+    from vsasfm.core import cache, kernels
+
+    assert cache.NUMBA_CACHE_DIR is not None
+    assert Path(cache.NUMBA_CACHE_DIR).name == cache.source_hash()
+    loc = cache.ContentLocator.from_function(kernels.f_m_pt.py_func,
+                                             kernels.f_m_pt.py_func.__code__.co_filename)
+    assert loc is not None and loc.get_cache_path() == cache.NUMBA_CACHE_DIR
+    assert loc.get_source_stamp() == cache.source_hash()
+    assert cache.ContentLocator.from_function(probe_outside, __file__) is None
+
+
+def probe_outside() -> None:
+    """A function outside :mod:`vsasfm.core` (left to numba's own locators)."""
 
 
 def test_bad_override_text() -> None:

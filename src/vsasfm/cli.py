@@ -54,6 +54,12 @@ class _Progress:
         self.done = 0.0
         self.current: str | None = None
         self._last = 0.0
+        from .core.cache import compile_seconds
+
+        # the ETA leaves the compile out: the bar's clock is moved on by the time compiling
+        self._compile_seconds = compile_seconds
+        self._t0 = self.bar.start_t
+        self._c0 = compile_seconds()
 
     def __call__(self, name: str, k: int, n: int) -> None:
         if name != self.current:
@@ -62,6 +68,7 @@ class _Progress:
             self.current = name
             self.bar.set_description(name)
         self.bar.n = self.done + (k / n if n else 1.0)
+        self.bar.start_t = self._t0 + (self._compile_seconds() - self._c0)
         now = time.monotonic()
         if now - self._last >= 0.25:  # throttle redraws (tqdm's own throttle is bypassed)
             self._last = now
@@ -76,14 +83,11 @@ class _Progress:
 
 
 def _compile_note() -> None:
-    """One line on stderr when the numba cache of this source is cold: the first run
-    compiles the kernels (the cache directory is keyed on a hash of ``vsasfm.core``'s
-    source, so an empty one means nothing is compiled yet)."""
-    from .core import NUMBA_CACHE_DIR
+    """Print the compile note (:mod:`vsasfm.core.cache`) on stderr whenever this command
+    compiles a kernel: the first cache miss of the process, with an estimate."""
+    from .core import cache
 
-    if NUMBA_CACHE_DIR is None or not any(Path(NUMBA_CACHE_DIR).rglob("*.nbi")):
-        print("vsasfm: compiling kernels (once, 1-3 min on 2 cores; cached for the next runs)",
-              file=sys.stderr, flush=True)
+    cache.set_notifier(lambda text: print(text, file=sys.stderr, flush=True))
 
 
 def _base_config(args: argparse.Namespace) -> dict[str, Any]:

@@ -1,0 +1,215 @@
+"""Where the compiled kernels are cached, keyed by content, and the note when compiling.
+
+Why a locator of our own
+------------------------
+numba caches a kernel (``cache=True``) in a folder named after the *path* of its source
+directory and stamps it with a hash of its own source file only. Two consequences: every
+clone and every virtual environment on one machine compiles everything again (a new path),
+and a kernel that calls a kernel of another file keeps a stale copy of the callee after an
+edit of that file. Both are avoided here: :class:`ContentLocator` stores every kernel of
+:mod:`vsasfm.core` in one folder named after a hash of the *content* of all the core's files
+that define kernels (:func:`source_hash`), with that hash as the source stamp. Any edit of
+any of them moves to a new folder (nothing stale); two checkouts of the same source share one folder
+(nothing compiled twice). The path is nowhere in the key.
+
+The folder is ``<base>/<hash>``: ``<base>`` is ``VSASFM_NUMBA_BASE`` or ``NUMBA_CACHE_DIR``
+if the user set one, else ``$XDG_CACHE_HOME/vsasfm/numba`` (``~/.cache/vsasfm/numba``), else
+a per-user folder of the system temporary directory; no writable base: no disk cache (the
+kernels still run, compiled in memory).
+
+The compile note
+----------------
+numba announces a compilation (an event ``numba:compile``) only on a cache miss. The
+listener installed here turns the first miss of a process into one note (through
+:func:`set_notifier`: the CLI prints it on stderr; the library logs it on the ``vsasfm``
+logger) with an estimate of how long, and keeps the total time spent compiling
+(:func:`compile_seconds`), which the progress bar leaves out of its ETA.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import tempfile
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from numba.core import event
+from numba.core.caching import CompileResultCacheImpl, _CacheLocator
+
+_CORE_DIR = Path(__file__).resolve().parent
+#: kernels outside the core cached the same way (the benchmark kernels of ``vsasfm bench``)
+_EXTRA = (_CORE_DIR.parent / "bench_kernels.py",)
+#: files of the core that define no kernel (their edits compile nothing again)
+_NO_KERNELS = ("__init__.py", "cache.py", "kernels.py", "pack.py")
+
+#: measured compile time of the kernels a first command uses, s, on a quiet 2-core machine
+#: (``vsasfm run``, the fused engine: the loop tick and the multi-rate run; ServoLoop alone
+#: compiles about half of it); scaled by the load in :func:`compile_estimate_s`
+COMPILE_QUIET_S = 60.0
+
+
+def source_hash() -> str:
+    """Hash (16 hex digits) of the content of the files that define kernels: those of
+    :mod:`vsasfm.core` (but the re-exports, the packing and this file) and the benchmark
+    kernels."""
+    h = hashlib.sha256()
+    core = [p for p in sorted(_CORE_DIR.glob("*.py")) if p.name not in _NO_KERNELS]
+    for p in [*core, *(e for e in _EXTRA if e.is_file())]:
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _writable_dir(path: Path) -> bool:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return False
+    return os.access(path, os.W_OK | os.X_OK)
+
+
+def _cache_dir(key: str) -> str | None:
+    user = os.environ.get("VSASFM_NUMBA_BASE") or os.environ.get("NUMBA_CACHE_DIR")
+    xdg = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    uid = os.getuid() if hasattr(os, "getuid") else "user"
+    bases = [Path(user)] if user else []
+    bases += [Path(xdg) / "vsasfm" / "numba", Path(tempfile.gettempdir()) / f"vsasfm-numba-{uid}"]
+    for base in bases:
+        cand = base / key
+        if _writable_dir(cand):
+            return str(cand)
+    return None
+
+
+SOURCE_HASH = source_hash()
+#: the folder of the compiled kernels of this source (``None``: no writable place)
+NUMBA_CACHE_DIR = _cache_dir(SOURCE_HASH)
+
+
+class ContentLocator(_CacheLocator):
+    """numba cache locator of the kernels of :mod:`vsasfm.core`: the folder
+    :data:`NUMBA_CACHE_DIR` (keyed by content), the stamp :data:`SOURCE_HASH`; any other
+    function is left to numba's own locators."""
+
+    def __init__(self, py_func: Callable[..., object], py_file: str) -> None:
+        self._lineno = py_func.__code__.co_firstlineno
+
+    def get_cache_path(self) -> str:
+        assert NUMBA_CACHE_DIR is not None
+        return NUMBA_CACHE_DIR
+
+    def get_source_stamp(self) -> str:
+        return SOURCE_HASH
+
+    def get_disambiguator(self) -> str:
+        return str(self._lineno)
+
+    @classmethod
+    def from_function(cls, py_func: Callable[..., object],
+                      py_file: str) -> ContentLocator | None:
+        if NUMBA_CACHE_DIR is None:
+            return None
+        try:
+            f = Path(py_file).resolve()
+            if f.parent != _CORE_DIR and f not in _EXTRA:
+                return None
+        except OSError:
+            return None
+        self = cls(py_func, py_file)
+        try:
+            self.ensure_cache_path()
+        except OSError:
+            return None
+        return self
+
+
+if ContentLocator not in CompileResultCacheImpl._locator_classes:
+    CompileResultCacheImpl._locator_classes = [ContentLocator,
+                                               *CompileResultCacheImpl._locator_classes]
+
+
+# ----------------------------------------------------------------------------- the note
+_log = logging.getLogger("vsasfm")
+
+
+def compile_estimate_s() -> float:
+    """The expected compile time of a first command, s: :data:`COMPILE_QUIET_S` times the
+    load per core (at least 1)."""
+    try:
+        load = os.getloadavg()[0] / (os.cpu_count() or 1)
+    except OSError:
+        load = 1.0
+    return COMPILE_QUIET_S * max(1.0, load + 0.5)
+
+
+def note_text() -> str:
+    """The compile note: what happens, roughly how long, and that it happens once."""
+    est = compile_estimate_s()
+    when = f"about {est:.0f} s" if est < 90 else f"about {est / 60:.0f} min"
+    load = ""
+    try:
+        la = os.getloadavg()[0]
+        if la > (os.cpu_count() or 1):
+            load = f" at the current load {la:.1f}"
+    except OSError:
+        pass
+    return (f"vsasfm: compiling the kernels this command uses ({when}{load}; once per "
+            "machine, cached for every later run)")
+
+
+def _log_note(text: str) -> None:
+    _log.info(text)
+
+
+_notifier: Callable[[str], None] = _log_note
+_lock = threading.Lock()
+_noted = False
+_depth = 0
+_t_start = 0.0
+_total = 0.0
+
+
+def set_notifier(fn: Callable[[str], None] | None) -> None:
+    """Where the compile note goes (``None``: the ``vsasfm`` logger, the default)."""
+    global _notifier
+    _notifier = fn if fn is not None else _log_note
+
+
+def compile_seconds() -> float:
+    """Seconds this process has spent compiling kernels (a compilation under way counted
+    up to now)."""
+    with _lock:
+        return _total + (time.perf_counter() - _t_start if _depth else 0.0)
+
+
+class _CompileListener(event.Listener):
+    def on_start(self, ev: event.Event) -> None:
+        global _depth, _t_start, _noted
+        disp = ev.data.get("dispatcher") if isinstance(ev.data, dict) else None
+        mod = getattr(getattr(disp, "py_func", None), "__module__", "") or ""
+        note = False
+        with _lock:
+            if _depth == 0:
+                _t_start = time.perf_counter()
+            _depth += 1
+            if not _noted and mod.startswith("vsasfm."):
+                _noted = note = True
+        if note:
+            _notifier(note_text())
+
+    def on_end(self, ev: event.Event) -> None:
+        global _depth, _total
+        with _lock:
+            _depth -= 1
+            if _depth == 0:
+                _total += time.perf_counter() - _t_start
+
+
+event.register("numba:compile", _CompileListener())
+
+if NUMBA_CACHE_DIR is not None:  # worker processes settle on the same base
+    os.environ.setdefault("VSASFM_NUMBA_BASE", str(Path(NUMBA_CACHE_DIR).parent))
