@@ -1,4 +1,4 @@
-"""Active strategies (``active.strategy``) and the estimation-aware switch (issue 14):
+"""Active strategies (``active.strategy``) and the estimation-aware switch:
 :func:`vsasfm.core.kernels.active_r_into` and its three strategies, and
 :func:`vsasfm.core.kernels.gather_weight`.
 
@@ -265,7 +265,7 @@ def test_defaults_are_the_paper():
 
 
 # ----------------------------------------------------------------------------- whole runs
-#: the start of issue 15 (nu(0) = 0.35, Z_hat(0) = 0.2 m, true depths about 0.65 m)
+#: the near-goal start (nu(0) = 0.35, Z_hat(0) = 0.2 m, true depths about 0.65 m)
 NEAR = ["scene.init_translation_m=[0.02, -0.01, -0.15]",
         "scene.init_rotation_deg=[3.0, -3.0, 25.0]", 'run.case="case1"', "gains.mu_guard=2.0"]
 EA = ["switching.estimation_aware=true"]
@@ -347,7 +347,7 @@ def test_no_active_term_is_the_same_norm_law_for_every_strategy() -> None:
 
 def test_estimation_aware_switch_on_a_redundant_urdf_arm():
     """The gathering phase on the Panda (7 dof, URDF, Pinocchio per tick: the 5-row task
-    leaves a 2-D null space): from the start of issue 15 the paper's switch leaves the
+    leaves a 2-D null space): from the near-goal start the paper's switch leaves the
     image; with the estimation-aware switch the run gathers in phase 0, hands over without
     the guard, and converges (nu_final < 1 % of nu(0))."""
     pytest.importorskip("pinocchio")

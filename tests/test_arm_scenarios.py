@@ -1,4 +1,4 @@
-"""The shipped arm scenarios (issue 10): the Panda (7 dof) and the UR5e (6 dof) from their
+"""The shipped arm scenarios: the Panda (7 dof) and the UR5e (6 dof) from their
 URDFs, on the kinematic and the MuJoCo plant, with projected and rendered features."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Property (issue 13 item 2): whatever is done to a valid configuration or sweep file
+"""Property: whatever is done to a valid configuration or sweep file
 (types, values, keys, encodings, truncation) or to ``--set``, the command line answers with
 exit 0, or exit 2 with exactly one line on stderr and nothing written; never a traceback.
 

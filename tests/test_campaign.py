@@ -283,7 +283,7 @@ def test_run_batch_measures_nu_match_against_case0_of_the_group(monkeypatch):
     assert [r["case"] for r in rows] == ["case1"] and rows[0]["nu_match_s"] == expect
 
 
-# ----------------------------------------------------------------------------- issue 13
+# ---------------------------------------------------------------- bad input and output folders
 def test_resume_with_a_damaged_store_is_one_clear_error(small_sweep, tmp_path):
     src, _ = small_sweep
     for damage, msg in [

@@ -1,4 +1,4 @@
-"""Issue 13 items 1, 2, 4 at the command line: output folders are checked before simulating,
+"""Safety at the command line: output folders are checked before simulating,
 every bad input is one line and exit 2 with nothing written, a start that ends at tick 0 is
 a clean end, claims are judged only on completed runs."""
 

@@ -1,4 +1,4 @@
-"""Joint limits (issue 11): the avoidance term in the null space of (10), the QP of
+"""Joint limits: the avoidance term in the null space of (10), the QP of
 ``control.limits = "qp"``, the acceleration limits and their configuration."""
 
 from __future__ import annotations

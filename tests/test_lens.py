@@ -1,4 +1,4 @@
-"""Lens distortion (issue 12 item 2): the Brown-Conrady kernels, calibration files, the
+"""Lens distortion: the Brown-Conrady kernels, calibration files, the
 distorting lens in the ideal / camera / image sensing modes."""
 
 from __future__ import annotations

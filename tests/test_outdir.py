@@ -1,4 +1,4 @@
-"""Output folders (vsasfm.outdir, issue 13 item 1): never delete or overwrite what vsasfm did
+"""Output folders (vsasfm.outdir): never delete or overwrite what vsasfm did
 not write; refuse foreign folders before simulating; stage and move into place; --force
 replaces only vsasfm's own files."""
 

@@ -155,12 +155,14 @@ def test_cache_is_keyed_by_content() -> None:
     from vsasfm.core import cache, kernels
 
     assert cache.NUMBA_CACHE_DIR is not None
-    assert Path(cache.NUMBA_CACHE_DIR).name == cache.source_hash()
+    assert Path(cache.NUMBA_CACHE_DIR).name.startswith(cache.source_hash())
     loc = cache.ContentLocator.from_function(kernels.f_m_pt.py_func,
                                              kernels.f_m_pt.py_func.__code__.co_filename)
     assert loc is not None and loc.get_cache_path() == cache.NUMBA_CACHE_DIR
     assert loc.get_source_stamp() == cache.source_hash()
     assert cache.ContentLocator.from_function(probe_outside, __file__) is None
+    # and the kernels use it (the locator is installed before any kernel is decorated)
+    assert isinstance(kernels.velocity_scale._cache._impl.locator, cache.ContentLocator)
 
 
 def probe_outside() -> None:

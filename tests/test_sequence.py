@@ -1,4 +1,4 @@
-"""Recorded sequences (issue 12 item 3): vsasfm record -> vsasfm estimate, and the faults of a
+"""Recorded sequences: vsasfm record -> vsasfm estimate, and the faults of a
 sequence (missing image, non-increasing or gapped timestamps, a short twist file)."""
 
 from __future__ import annotations

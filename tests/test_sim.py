@@ -94,7 +94,7 @@ def test_feature_leaving_the_image_ends_the_run_cleanly() -> None:
 def test_joint_limit_ends_the_run_cleanly() -> None:
     # an unstable gain setting driven into the joint limits: without the avoidance, the
     # guard of (10) and the gantry's velocity/acceleration limits, which would otherwise
-    # slow it down or hand it over (issue 11, 15)
+    # slow it down or hand it over
     cfg = load(overrides=['run.case="case1"', "run.duration_s=10", 'sensing.mode="ideal"',
                           "gains.k_sigma=3.0", "gains.k_d1=3.0", 'control.joint_limits="off"',
                           "gains.mu_guard=0.0",

@@ -1,4 +1,4 @@
-"""The error-norm law (10) near its singularity ``e -> Ker J_hat^T`` (issue 15): the guard of
+"""The error-norm law (10) near its singularity ``e -> Ker J_hat^T``: the guard of
 :func:`vsasfm.core.kernels.norm_singularity` and its hand-over to the classical law (9).
 
 The bound every state must satisfy (derived in the kernel's docstring)::
@@ -24,7 +24,7 @@ hypothesis = pytest.importorskip("hypothesis")
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-#: The start of issue 15: ideal sensing, Z_hat(0) = 0.2 m, nu(0) = 0.35; the guard at its
+#: The near-goal start: ideal sensing, Z_hat(0) = 0.2 m, nu(0) = 0.35; the guard at its
 #: default setting, 2 (explicit here).
 ISSUE_START = ["scene.init_translation_m=[0.02, -0.01, -0.15]",
                "scene.init_rotation_deg=[3.0, -3.0, 25.0]", 'run.case="case1"',
@@ -156,7 +156,7 @@ def test_hand_over_is_continuous_and_exact_outside_the_band():
 @pytest.mark.parametrize("robot_name", ["gantry", "free"])
 @pytest.mark.parametrize("mode", ["ideal", "camera"])
 def test_issue_start_completes_without_blowing_up(robot_name, mode):
-    """The start of issue 15 (without the guard: a numerical fault at 2.42 s on the gantry,
+    """The near-goal start (without the guard: a numerical fault at 2.42 s on the gantry,
     the points out of the image at 2.36 s on the free camera) completes the 30 s run: one
     hand-over about 2 s in, the command bounded (|q_dot| < 0.1 rad/s or m/s), nu decreasing."""
     cfg = load(None, [f'robot.name="{robot_name}"', f'sensing.mode="{mode}"', *ISSUE_START])
@@ -174,8 +174,8 @@ def test_issue_start_completes_without_blowing_up(robot_name, mode):
 @pytest.mark.parametrize("robot_name", ["gantry", "free"])
 @pytest.mark.parametrize("mode", ["ideal", "camera"])
 def test_issue_start_converges_within_30_s(robot_name, mode):
-    """Issue 15's criterion, nu_final < 1 % of nu(0) in 30 s, with the estimation-aware
-    switch (issue 14). The paper's switch with the guard cannot: after the hand-over (9)
+    """The near-goal criterion, nu_final < 1 % of nu(0) in 30 s, with the estimation-aware
+    switch. The paper's switch with the guard cannot: after the hand-over (9)
     runs on depths still ~40 % wrong and ends at 2.7-4.6 % of nu(0)."""
     cfg = load(None, [f'robot.name="{robot_name}"', f'sensing.mode="{mode}"', *ISSUE_START,
                       "switching.estimation_aware=true"])

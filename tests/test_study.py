@@ -146,13 +146,16 @@ def test_motion_metrics_straight_line_and_spiral():
     assert m["phase1_planarity"] == pytest.approx(0.0, abs=1e-12)
 
 
-def test_fu_difference_is_zrate_times_z(tmp_path):
-    """The mechanism of the page: f_u(chi) - f_u(chi_hat) = zrate (chi - chi_hat)."""
+@pytest.mark.parametrize("robot", ["gantry", "free"])
+def test_fu_difference_is_zrate_times_z(tmp_path, robot):
+    """The mechanism of the page: f_u(chi) - f_u(chi_hat) = zrate (chi - chi_hat), on the
+    gantry and on the free camera (whose trace holds its position only)."""
     from vsasfm.sim.config import load
     from vsasfm.sim.simulator import simulate
     from vsasfm.study.runner import derived_columns
 
-    cfg = load(None, ["run.case=case2", "run.duration_s=1.0", 'sensing.mode="ideal"'])
+    cfg = load(None, ["run.case=case2", "run.duration_s=1.0", 'sensing.mode="ideal"',
+                      f'robot.name="{robot}"'])
     tr = simulate(cfg).trace
     d = derived_columns({k: v[::50] for k, v in tr.items()}, cfg)
     for i in range(4):

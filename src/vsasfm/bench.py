@@ -33,7 +33,7 @@ loads or compiles the numba kernels):
   the import and run times beside it;
 - ``cli_help_s``: ``vsasfm --help`` wall time in a subprocess (and whether importing
   ``vsasfm.cli`` pulls numba or matplotlib in);
-- URDF arms (issue #10; skipped, with ``urdf_skipped`` saying why, when Pinocchio is not
+- URDF arms (skipped, with ``urdf_skipped`` saying why, when Pinocchio is not
   installed), all on the gantry URDF (``package:afma6.urdf``, the kinematics of the built-in
   gantry with ``coupl_56 = 0``) so they compare with the figures above:
   ``servo_loop_tick_urdf_us``, the tail of ``ServoLoop.tick`` exactly as
@@ -57,17 +57,17 @@ import time
 from pathlib import Path
 from typing import Any
 
-#: Bars of issue #5 (2-core machine).
+#: The speed bars (2-core machine).
 BARS = {
     "observer_plus_controller_us": 5.0,
     "loop_tick_us": 10.0,
     "paper_ideal_s": 3.0,
     "first_run_overhead_s": 3.0,
     "cli_help_s": 0.5,
-    "loop_tick_urdf_us": 20.0,  # issue #10
+    "loop_tick_urdf_us": 20.0,  # URDF arms
 }
-#: Bars of issue #9 on the tail statistics of ``ServoLoop.tick`` (us), and of issue #10
-#: (URDF arms: 1/50 of the 1 ms budget).
+#: The bars on the tail statistics of ``ServoLoop.tick`` (us), and of the URDF arms (1/50
+#: of the 1 ms budget).
 TAIL_BARS = (("servo_loop_tick_us", "median", 10.0), ("servo_loop_tick_us", "p99.9", 40.0),
              ("servo_loop_tick_urdf_us", "median", 20.0))
 
@@ -125,6 +125,7 @@ def _random_states(K: int, seed: int = 0) -> dict[str, Any]:
 def _bench_kernels(repeat: int, n_iter: int = 20000) -> dict[str, float]:
     import numpy as np
 
+    from .bench_kernels import bench_controller, bench_observer
     from .control.gains import Gains
     from .core import kernels as K
     from .core.pack import pack_gains, pack_observer, pack_robot
@@ -142,19 +143,19 @@ def _bench_kernels(repeat: int, n_iter: int = 20000) -> dict[str, float]:
     out: dict[str, float] = {}
 
     def obs():
-        K.bench_observer(n_iter, st["S_hat"], st["Chi"], st["S"], st["U"], 1e-3, op, h_mode,
+        bench_observer(n_iter, st["S_hat"], st["Chi"], st["S"], st["U"], 1e-3, op, h_mode,
                          integ, s_out, c_out)
 
     obs()  # warm-up (cache load / compilation)
     out["observer_step_us"] = _median_time(obs, repeat) / n_iter * 1e6
-    wk = np.zeros(K.controller_workspace_size(N, 6))
+    wk = np.zeros(K.CONTROLLER_WORK.size(N, 6))
     qdd = np.empty(6)
     diag = np.empty(K.D_SIZE)
     for phase in (1, 2, 3):
         # strategy "classical" keeps the phase given (no transition), as the reference's
         # SecondOrderController(strategy="classical").compute(..., phase=p) does.
         def ctl(phase=phase):
-            K.bench_controller(n_iter, st["S"], st["Chi"], st["Q"], st["Qd"], s_star, phase,
+            bench_controller(n_iter, st["S"], st["Chi"], st["Q"], st["Qd"], s_star, phase,
                                K.STRAT_CLASSICAL, False, g, rp, wk, qdd, diag)
 
         ctl()

@@ -207,23 +207,41 @@ class ServoLoop:
                               velocity_feedback, self.s_star, self.chi_star, self.chi_hat0,
                               velocity_limits, acceleration_limits,
                               joint_limit_avoidance)
-        self._xs = np.zeros(K.loop_state_size(n, nd))
-        self._wk = np.zeros(K.loop_workspace_size(n, nd))
-        self._JC, self._JCd = K.given_kinematics_views(self._wk, n, nd)
-        self._out = np.zeros(K.loop_output_size(n, nd))
-        o = self._out
-        self._o_qdd = o[:nd]
-        self._o_qdc = o[nd:2 * nd]
-        self._o_chi = o[2 * nd:2 * nd + n]
-        self._o_sbar = o[2 * nd + n:2 * nd + 3 * n].reshape(n, 2)
-        self._o_diag = o[2 * nd + 3 * n:]
+        self._xs = np.zeros(K.LOOP_STATE.size(n, nd))
+        self._wk = np.zeros(K.LOOP_WORK.size(n, nd))
+        lw = K.LOOP_WORK.views(self._wk, n, nd)
+        self._JC, self._JCd = lw.J_C, lw.J_C_dot
+        self._out = np.zeros(K.LOOP_OUTPUT.size(n, nd))
+        ov = K.LOOP_OUTPUT.views(self._out, n, nd)
+        self._o_qdd, self._o_qdc, self._o_chi = ov.q_ddot, ov.q_dot_cmd, ov.chi_hat
+        self._o_sbar, self._o_diag = ov.s_bar, ov.diag
         self._view = LoopView(self._o_qdd, self._o_qdc, self._o_chi, self._o_sbar, self._o_diag)
         self._qd_law = np.zeros(nd)
         self._s_none = np.zeros((n, 2))
         self._chi_none = np.ones(n)
-        sh, ch, sb, qc, qp, up, sc = K.carve_state(self._xs, n, nd)
-        self._v_shat, self._v_chi, self._v_sbar, self._v_qdc, self._v_sc = sh, ch, sb, qc, sc
+        st = K.LOOP_STATE.views(self._xs, n, nd)
+        self._v_shat, self._v_chi, self._v_sbar, self._v_qdc = (st.s_hat, st.chi_hat, st.s_bar,
+                                                                 st.q_dot_cmd)
+        self._v_t, self._v_phase = st.t_prev, st.phase
         self._started = False
+        self.warmup()
+
+    def warmup(self) -> None:
+        """Load (or compile) every kernel :meth:`reset` and :meth:`tick` call, on scratch
+        copies of the loop's buffers: the loop's state is unchanged, and the first
+        :meth:`tick` runs at the speed of the next ones (the first call of a kernel in a
+        process loads it from the cache, tens of ms). Called by the constructor; calling it
+        again costs microseconds."""
+        n, nq = self._n, self._nq
+        xs, wk, out = self._xs.copy(), self._wk.copy(), self._out.copy()
+        q, qd = np.zeros(nq), np.zeros(n)
+        if self._compiled:
+            K.camera_jacobian(q, self._cst[K.C_R:K.C_R + K.R_SIZE])
+        K.loop_reset_core(0.0, self._s_none, q, qd, np.zeros((6, n)), self._cst, xs)
+        K.law_velocity_into(0.0, qd, self._cst, xs, np.empty(n))
+        for given in (True, False) if self._compiled else (True,):
+            K.loop_tick(0.0, True, self.s_star, 0.0, q, qd, self._chi_none, given, self._cst,
+                        xs, wk, out)
 
     @property
     def n_points(self) -> int:
@@ -256,7 +274,7 @@ class ServoLoop:
     @property
     def state_vector(self) -> FloatArray:
         """The loop's whole evolving state as one flat array (see
-        :func:`vsasfm.core.kernels.carve_state`); copy it to checkpoint, assign to restore."""
+        :data:`vsasfm.core.layout.LOOP_STATE`); copy it to checkpoint, assign to restore."""
         return self._xs
 
     @property
@@ -273,11 +291,11 @@ class ServoLoop:
 
     @property
     def phase(self) -> Phase:
-        return PHASES[int(self._v_sc[1])]
+        return PHASES[int(self._v_phase[0])]
 
     @property
     def t(self) -> float:
-        return float(self._v_sc[0])
+        return float(self._v_t[0])
 
     @property
     def last_output(self) -> LoopView:

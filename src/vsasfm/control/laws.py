@@ -199,9 +199,14 @@ def active_term(tk: TaskKinematics, gains: Gains) -> tuple[FloatArray, float]:
 
 # ----------------------------------------------------------------------------- r vectors
 def r_active(tk: TaskKinematics, gains: Gains) -> FloatArray:
-    """[P] Eq. (11): ``r = q_ddot_sigma - k_d1 q_dot``."""
-    qs, _ = active_term(tk, gains)
-    return qs - gains.k_d1 * tk.q_dot
+    """[P] Eq. (11): ``r = q_ddot_sigma - k_d1 q_dot``, with the active term of
+    ``gains.active_strategy`` exactly as the compiled controller computes it
+    (:func:`vsasfm.core.terms.active_r_into`): (8) (``"paper"``, :func:`active_term`), the
+    normalized gradient, or the constant-speed strategy's own command."""
+    out = np.empty(tk.q_dot.shape[0])
+    K.active_r(_c(tk.s), _c(tk.u), _c(tk.e_dot), _c(tk.J_C), _c(tk.J_C_dot), _c(tk.q_dot),
+               gains.packed, out)
+    return out
 
 
 def alignment(tk: TaskKinematics) -> tuple[FloatArray, float]:

@@ -37,6 +37,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from numba.core import config as numba_config
 from numba.core import event
 from numba.core.caching import CompileResultCacheImpl, _CacheLocator
 
@@ -86,8 +87,11 @@ def _cache_dir(key: str) -> str | None:
 
 
 SOURCE_HASH = source_hash()
-#: the folder of the compiled kernels of this source (``None``: no writable place)
-NUMBA_CACHE_DIR = _cache_dir(SOURCE_HASH)
+#: the folder of the compiled kernels of this source (``None``: no writable place); kernels
+#: compiled with bounds checking (``NUMBA_BOUNDSCHECK=1``, the core's tests in CI) apart,
+#: since numba's cache key does not tell them from the others
+_BOUNDSCHECK = bool(getattr(numba_config, "BOUNDSCHECK", None))
+NUMBA_CACHE_DIR = _cache_dir(SOURCE_HASH + ("-boundscheck" if _BOUNDSCHECK else ""))
 
 
 class ContentLocator(_CacheLocator):

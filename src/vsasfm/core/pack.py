@@ -145,46 +145,43 @@ def pack_loop(controller: Any, observer: Any, robot: Any, depth_source: str,
               velocity_feedback: str, s_star: np.ndarray, chi_star: np.ndarray | None,
               chi_hat0: np.ndarray, velocity_limits_on: bool = True,
               acceleration_limits_on: bool = True, avoidance: Any = None) -> np.ndarray:
-    """Loop constants ``cst`` of :func:`kernels.loop_tick` (offsets ``C_*``).
+    """Loop constants ``cst`` of :func:`kernels.loop_tick`
+    (:data:`~vsasfm.core.layout.LOOP_CONSTANTS`).
 
     ``avoidance``: ``None`` (no joint-limit avoidance) or an object with ``k_jl``, ``rho``,
     ``rho1`` (:class:`vsasfm.control.limits.JointLimitAvoidance`)."""
     N = s_star.shape[0]
     n = int(robot.n_dof)
-    cst = np.zeros(K.C_VAR + 4 * N + 4 * n)
-    cst[K.C_G:K.C_G + K.G_SIZE] = pack_gains(controller.gains)
+    cst = np.zeros(K.LOOP_CONSTANTS.size(N, n))
+    c = K.LOOP_CONSTANTS.views(cst, N, n)
+    c.g[:] = pack_gains(controller.gains)
     op, h_mode, integ = pack_observer(observer)
-    cst[K.C_O:K.C_O + K.O_SIZE] = op
+    c.op[:] = op
     strat, skip2 = strategy_code(controller)
-    cst[K.C_STRATEGY] = strat
-    cst[K.C_SKIP2] = float(skip2)
-    cst[K.C_HMODE] = h_mode
-    cst[K.C_INTEG] = integ
-    cst[K.C_DEPTH] = _DEPTH[depth_source]
-    cst[K.C_VELFB] = K.VELFB_MEASURED if velocity_feedback == "measured" else K.VELFB_COMMANDED
-    cst[K.C_R:K.C_R + K.R_SIZE] = pack_robot(robot)
-    o = K.C_VAR
-    cst[o:o + 2 * N] = np.asarray(s_star, dtype=np.float64).reshape(-1)
-    o += 2 * N
-    cst[o:o + N] = 1.0 if chi_star is None else chi_star
-    o += N
-    cst[o:o + N] = chi_hat0
-    o += N
+    c.strategy[0] = strat
+    c.skip2[0] = float(skip2)
+    c.h_mode[0] = h_mode
+    c.integrator[0] = integ
+    c.depth[0] = _DEPTH[depth_source]
+    c.velocity_feedback[0] = (K.VELFB_MEASURED if velocity_feedback == "measured"
+                              else K.VELFB_COMMANDED)
+    c.n_points[0] = N
+    c.n_dof[0] = n
+    c.rp[:] = pack_robot(robot)
+    c.s_star[:] = np.asarray(s_star, dtype=np.float64).reshape(N, 2)
+    c.chi_star[:] = 1.0 if chi_star is None else chi_star
+    c.chi_hat0[:] = chi_hat0
     vmax = velocity_limits(robot) if velocity_limits_on else None
-    cst[K.C_VLIM] = 0.0 if vmax is None or not np.any(np.isfinite(vmax)) else 1.0
-    cst[o:o + n] = np.inf if vmax is None else vmax
-    o += n
+    c.velocity_limits[0] = 0.0 if vmax is None or not np.any(np.isfinite(vmax)) else 1.0
+    c.vmax[:] = np.inf if vmax is None else vmax
     amax = acceleration_limits(robot) if acceleration_limits_on else None
-    cst[K.C_ALIM] = 0.0 if amax is None or not np.any(np.isfinite(amax)) else 1.0
-    cst[o:o + n] = np.inf if amax is None else amax
-    o += n
+    c.acceleration_limits[0] = 0.0 if amax is None or not np.any(np.isfinite(amax)) else 1.0
+    c.lims[0] = np.inf if amax is None else amax
     lo, hi = position_limits(robot)
-    cst[o:o + n] = lo
-    cst[o + n:o + 2 * n] = hi
+    c.lims[1] = lo
+    c.lims[2] = hi
     if avoidance is not None and np.any(np.isfinite(lo) & np.isfinite(hi)):
-        cst[K.C_JLK] = float(avoidance.k_jl)
-        cst[K.C_JLRHO] = float(avoidance.rho)
-        cst[K.C_JLRHO1] = float(avoidance.rho1)
+        c.jl[:] = (float(avoidance.k_jl), float(avoidance.rho), float(avoidance.rho1))
     return cst
 
 

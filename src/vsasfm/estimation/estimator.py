@@ -58,7 +58,8 @@ class DepthEstimator:
             raise ValueError("z_hat0: initial depth estimates must be finite and > 0 (m)")
         self.chi_hat0 = 1.0 / z0
         self.predict = bool(predict)
-        self._xs = np.zeros(K.loop_state_size(N, 0))  # the loop's state layout, no joints
+        self._xs = np.zeros(K.LOOP_STATE.size(N, 0))  # the loop's state layout, no joints
+        self._st = K.LOOP_STATE.views(self._xs, N, 0)
         self._none = np.zeros((N, 2))
         self._zero6 = np.zeros(6)
         self._started = False
@@ -68,13 +69,12 @@ class DepthEstimator:
         p = as_points(s, "s", self.n_points)
         if not np.isfinite(t):
             raise ValueError(f"t: must be a finite number, got {t!r}")
-        N = self.n_points
-        xs = self._xs
-        xs[0:2 * N] = p.reshape(-1)
-        xs[2 * N:3 * N] = self.chi_hat0
-        xs[3 * N:5 * N] = p.reshape(-1)
-        xs[5 * N:5 * N + 6] = 0.0
-        xs[5 * N + 6] = float(t)
+        st = self._st
+        st.s_hat[:] = p
+        st.chi_hat[:] = self.chi_hat0
+        st.s_bar[:] = p
+        st.u_prev[:] = 0.0
+        st.t_prev[0] = float(t)
         self._started = True
 
     def update(self, t: float, s_meas: ArrayLike | None, u: ArrayLike,
@@ -107,13 +107,12 @@ class DepthEstimator:
 
     @property
     def t(self) -> float:
-        return float(self._xs[5 * self.n_points + 6])
+        return float(self._st.t_prev[0])
 
     @property
     def chi_hat(self) -> FloatArray:
         """Inverse depths (1/m), (N,)."""
-        N = self.n_points
-        return self._xs[2 * N:3 * N].copy()
+        return self._st.chi_hat.copy()
 
     @property
     def depths(self) -> FloatArray:
@@ -123,11 +122,9 @@ class DepthEstimator:
     @property
     def s_bar(self) -> FloatArray:
         """The predicted (or last measured) features (N, 2)."""
-        N = self.n_points
-        return self._xs[3 * N:5 * N].reshape(N, 2).copy()
+        return self._st.s_bar.copy()
 
     @property
     def s_hat(self) -> FloatArray:
         """The observer's feature estimate (N, 2)."""
-        N = self.n_points
-        return self._xs[0:2 * N].reshape(N, 2).copy()
+        return self._st.s_hat.copy()

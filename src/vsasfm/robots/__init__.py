@@ -38,9 +38,9 @@ def make_robot(name: str, **kw: Any) -> Robot:
     """
     key = name.strip().lower() if isinstance(name, str) else name
     if key == "free":
-        return FreeCamera(**kw)
+        return FreeCamera(**kw)  # type: ignore[return-value]
     if key in ("gantry", "afma6"):
-        return Afma6(**kw)
+        return Afma6(**kw)  # type: ignore[return-value]
     if key == "urdf":
         from vsasfm.robots.urdf import UrdfRobot  # Pinocchio is imported only for it
 

@@ -253,8 +253,8 @@ class UrdfRobot:
         self._rub_v = np.array(rub_v, dtype=np.intp)
         self._q_min = lo
         self._q_max = hi
-        for a in (self._q_min, self._q_max):
-            a.setflags(write=False)
+        for a in (self._q_min, self._q_max):  # type: ignore[assignment]
+            a.setflags(write=False)  # type: ignore[attr-defined]
         self._amax = amax
         self._amax.setflags(write=False)
         self._vmax = None if np.all(np.isinf(vmax)) else vmax

@@ -18,7 +18,10 @@ from typing import Any
 
 import numpy as np
 
+from ..control.gains import Gains
+from ..control.limits import JointLimitAvoidance
 from ..errors import ConfigError  # re-exported: the leaf module owns it
+from ..estimation.observer import ActiveSfMObserver
 from ..vision.tags import TAG36H11_COUNT
 from .types import CASES  # the one case registry
 
@@ -94,6 +97,13 @@ MAX_TICKS = 2_000_000
 MAX_INT = 2**63 - 1
 #: The most points of a ``points`` target.
 MAX_POINTS = 64
+
+#: The defaults of the gains, observer and joint-limit keys are the library's own (one
+#: source: the dataclasses the simulator builds from this configuration; a test compares
+#: every key).
+_G = Gains()
+_OBS = ActiveSfMObserver()
+_JL = JointLimitAvoidance()
 
 SCHEMA: dict[str, dict[str, Key]] = {
     "run": {
@@ -217,66 +227,77 @@ SCHEMA: dict[str, dict[str, Key]] = {
                          allowed="true or false"),
     },
     "gains": {
-        "k_p": Key(float, 0.16, "proportional gain of (9), (10)", _pos, "> 0", unit="1/s^2"),
-        "k_v": Key(float, 0.8, "derivative gain of (9), (10)", _pos, "> 0", unit="1/s"),
-        "k_d1": Key(float, 27.0, "null-space damping of (11)", _pos, "> 0", unit="1/s"),
-        "k_d2": Key(float, 10.0, "alignment gain of (15)", _pos, "> 0"),
-        "k_sigma": Key(float, 0.85, "active-term gain of (8)", _nonneg, ">= 0"),
-        "nu_T": Key(float, 0.12, "phase 1 -> 2 threshold", _pos, "> 0"),
-        "nu_bar_T": Key(float, 0.14, "upper switching value of lambda", _pos, "> 0"),
-        "delta_T": Key(float, 0.02, "phase 2 -> 3 threshold on delta^T delta", _pos, "> 0"),
-        "mu_guard": Key(float, 2.0, "singularity guard of (10) (not in the paper): "
+        "k_p": Key(float, _G.k_p, "proportional gain of (9), (10)", _pos, "> 0", unit="1/s^2"),
+        "k_v": Key(float, _G.k_v, "derivative gain of (9), (10)", _pos, "> 0", unit="1/s"),
+        "k_d1": Key(float, _G.k_d1, "null-space damping of (11)", _pos, "> 0", unit="1/s"),
+        "k_d2": Key(float, _G.k_d2, "alignment gain of (15)", _pos, "> 0"),
+        "k_sigma": Key(float, _G.k_sigma, "active-term gain of (8)", _nonneg, ">= 0"),
+        "nu_T": Key(float, _G.nu_T, "phase 1 -> 2 threshold", _pos, "> 0"),
+        "nu_bar_T": Key(float, _G.nu_bar_T, "upper switching value of lambda", _pos, "> 0"),
+        "delta_T": Key(float, _G.delta_T, "phase 2 -> 3 threshold on delta^T delta", _pos, "> 0"),
+        "mu_guard": Key(float, _G.mu_guard, "singularity guard of (10) (not in the paper): "
                         "hand-over to (9) starts when mu = |J_nu^+ b| / |q_ddot_(9)| exceeds "
                         "this (the paper's runs stay below 1.33, so they are unchanged); 0 "
                         "disables it (the paper's strategy as printed, docs/near_goal.md)",
                         _nonneg, ">= 0"),
-        "mu_guard_width": Key(float, 2.0, "singularity guard of (10): hand-over complete "
+        "mu_guard_width": Key(float, _G.mu_guard_width,
+                              "singularity guard of (10): hand-over complete "
                               "(then phase 3) at mu = mu_guard + mu_guard_width", _pos, "> 0"),
-        "mu_guard_latch": Key(float, 0.0, "singularity guard of (10): phase 3 is latched once "
+        "mu_guard_latch": Key(float, _G.mu_guard_latch,
+                              "singularity guard of (10): phase 3 is latched once "
                               "mu reaches this (with the command already (9)); 0: at "
                               "mu_guard + mu_guard_width; larger: the hand-over stays "
                               "reversible below it (> 1e12: never latched)", _nonneg, ">= 0"),
     },
     "active": {
-        "strategy": Key(str, "paper", "the active term of r in (11): paper = [P] Eq. (8); "
+        "strategy": Key(str, _G.active_strategy,
+                        "the active term of r in (11): paper = [P] Eq. (8); "
                         "normalized = the gradient of sigma^2 normalized (gains.k_sigma an "
                         "acceleration magnitude, m/s^2); constant_speed = |v| held at "
                         "active.speed_mps while its direction climbs sigma^2 (Spica & "
                         "Robuffo Giordano, CDC 2013; gains.k_sigma its turn rate, 1/s)",
                         *_choice("paper", "normalized", "constant_speed")),
-        "speed_mps": Key(float, 0.05, "constant_speed: the set translational speed of the "
+        "speed_mps": Key(float, _G.speed_mps, "constant_speed: the set translational speed of the "
                          "camera (m/s)", _pos, "> 0"),
-        "speed_gain": Key(float, 2.0, "constant_speed: gain of the speed regulation "
+        "speed_gain": Key(float, _G.speed_gain, "constant_speed: gain of the speed regulation "
                           "d|v|/dt = -speed_gain (|v| - speed_mps) (1/s)", _pos, "> 0"),
     },
     "switching": {
-        "estimation_aware": Key(bool, False, "estimation-aware switch (not in the paper): "
+        "estimation_aware": Key(bool, _G.estimation_aware,
+                                "estimation-aware switch (not in the paper): "
                                 "phase 1 and the active term are held until the observer "
                                 "has had switching.excitation_efolds e-folds of excitation "
                                 "(alpha int sigma^2 dt / N), whatever nu",
                                 allowed="true or false"),
-        "excitation_efolds": Key(float, 8.0, "estimation-aware switch: the excitation "
+        "excitation_efolds": Key(float, _G.excitation_efolds,
+                                 "estimation-aware switch: the excitation "
                                  "(e-folds of the estimation error) gathered before the "
                                  "paper's switching resumes", _pos, "> 0"),
-        "excitation_fade": Key(float, 0.5, "estimation-aware switch: the gathering weight "
+        "excitation_fade": Key(float, _G.excitation_fade,
+                               "estimation-aware switch: the gathering weight "
                                "fades from 1 to 0 over this fraction of excitation_efolds "
                                "beyond it", _pos, "> 0"),
-        "fade_time_s": Key(float, 2.0, "estimation-aware switch: once excitation_efolds "
+        "fade_time_s": Key(float, _G.fade_time_s, "estimation-aware switch: once excitation_efolds "
                            "is reached, the gathering weight fades out within this time "
                            "(the excitation measure then advances at least at "
                            "excitation_efolds x excitation_fade / this)", _pos, "> 0",
                            unit="s"),
-        "explore_nu": Key(float, 0.8, "estimation-aware switch: its gathering phase (phase "
+        "explore_nu": Key(float, _G.explore_nu,
+                          "estimation-aware switch: its gathering phase (phase "
                           "0: the image centroid held at the desired one, the camera circling "
                           "at switching.explore_speed_mps) starts when nu <= this before the "
                           "excitation target; farther from the goal the task's own motion "
                           "excites the observer (phase 1 is only held)", _pos, "> 0"),
-        "explore_speed_mps": Key(float, 0.04, "estimation-aware switch: the speed of the "
+        "explore_speed_mps": Key(float, _G.explore_speed_mps,
+                                 "estimation-aware switch: the speed of the "
                                  "gathering phase's circle (m/s)", _pos, "> 0", unit="m/s"),
-        "explore_turn_rate": Key(float, 1.0, "estimation-aware switch: the turn rate of the "
+        "explore_turn_rate": Key(float, _G.explore_turn_rate,
+                                 "estimation-aware switch: the turn rate of the "
                                  "gathering law's circle (rad/s; its radius is "
-                                 "active.speed_mps / this)", _pos, "> 0", unit="rad/s"),
-        "centroid_bandwidth": Key(float, 6.0, "estimation-aware switch: the gathering law "
+                                 "switching.explore_speed_mps / this)", _pos, "> 0",
+                                 unit="rad/s"),
+        "centroid_bandwidth": Key(float, _G.centroid_bandwidth,
+                                  "estimation-aware switch: the gathering law "
                                   "holds the image centroid at the desired one, critically "
                                   "damped at this bandwidth (rad/s)", _pos, "> 0",
                                   unit="rad/s"),
@@ -290,13 +311,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
                             "(phases 1-2 of the three-phase strategy, robots with joint "
                             "limits): avoid = on, off = none (the paper's controller)",
                             *_choice("off", "avoid")),
-        "jl_rho": Key(float, 0.05, "joint-limit avoidance: switches on at jl_rho x the joint "
+        "jl_rho": Key(float, _JL.rho, "joint-limit avoidance: switches on at jl_rho x the joint "
                       "range from a limit (fraction; ViSP's rho)", lambda x: 0.0 < x < 0.5,
                       "0 < x < 0.5"),
-        "jl_rho1": Key(float, 0.025, "joint-limit avoidance: full strength from jl_rho1 x the "
+        "jl_rho1": Key(float, _JL.rho1, "joint-limit avoidance: full strength from jl_rho1 x the "
                        "joint range from a limit on (fraction, < jl_rho)",
                        lambda x: 0.0 <= x < 0.5, "0 <= x < control.jl_rho"),
-        "k_jl": Key(float, 100.0, "joint-limit avoidance: stiffness (1/s^2, acceleration per "
+        "k_jl": Key(float, _JL.k_jl, "joint-limit avoidance: stiffness (1/s^2, acceleration per "
                     "m or rad of penetration)", _pos, "> 0"),
         "limits": Key(str, "none", "law (9) (phase 3, cases 0/2/3): none = as printed (the "
                       "velocity/acceleration limits by uniform scaling); qp = a QP per tick "
@@ -308,11 +329,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
                          lambda x: 0.0 <= x < 0.5, "0 <= x < 0.5"),
     },
     "observer": {
-        "alpha": Key(float, 1500.0, "gain alpha of (2)", _pos, "> 0"),
-        "h_mode": Key(str, "critical", "choice of H", _hm_chk, _hm_allowed),
-        "h_min": Key(float, 2.0, "floor of the critical H (1/s)", _pos, "> 0"),
-        "h_const": Key(float, 10.0, "H when h_mode = constant (1/s)", _pos, "> 0"),
-        "integrator": Key(str, "euler", "discretization of (2)", _int_chk, _int_allowed),
+        "alpha": Key(float, _OBS.alpha, "gain alpha of (2)", _pos, "> 0"),
+        "h_mode": Key(str, _OBS.h_mode, "choice of H", _hm_chk, _hm_allowed),
+        "h_min": Key(float, _OBS.h_min, "floor of the critical H (1/s)", _pos, "> 0"),
+        "h_const": Key(float, _OBS.h_const, "H when h_mode = constant (1/s)", _pos, "> 0"),
+        "integrator": Key(str, _OBS.integrator, "discretization of (2)", _int_chk, _int_allowed),
     },
 }
 

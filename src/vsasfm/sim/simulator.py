@@ -14,7 +14,7 @@ Engines (:mod:`vsasfm.sim.engines`), all built on the same compiled step
   class), and every run with ``run.engine = "reference"``.
 
 ``run.engine = "fast"`` (the default) picks the fastest engine that covers the configuration.
-The two kinds of engines give the same traces (``tests/test_engines.py``).
+The two kinds of engines give the same traces (``tests/test_core.py``).
 
 Schedule (integer ticks ``k``, ``t = k / control_hz``; no float clock accumulates), faults and
 end reasons: see :mod:`vsasfm.sim.engines.stepped` and :mod:`vsasfm.sim.types`.

@@ -69,7 +69,8 @@ def trace_columns(n_points: int, n_dof: int) -> list[str]:
     """The trace schema (one row per control tick), in the order the engines write it:
 
     ``t`` (s); ``nu`` = |s - s*| of the true features; ``nu_meas``, ``nu_dot`` as the
-    controller saw them; ``z_norm`` = |chi - chi_hat|; ``phase`` (1, 2, 3); ``lambda``;
+    controller saw them; ``z_norm`` = |chi - chi_hat|; ``phase`` (0: the estimation-aware
+    switch's gathering phase, 1, 2, 3); ``lambda``;
     ``delta_sq`` = delta^T delta; ``sigma2``; the camera position ``px, py, pz`` (m) and
     optical axis ``ax, ay, az`` in the world frame; ``q0..`` (joint-space robots; the free
     camera logs its position and zeros); ``qd0..`` the applied velocity command; the true

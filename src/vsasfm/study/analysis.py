@@ -20,7 +20,7 @@ import numpy as np
 from ..experiments.io import table_cell
 from .spec import Part
 
-#: Metrics of the decomposition (issue 14 item 2a), in table order.
+#: Metrics of the decomposition, in table order.
 DECOMP_METRICS = ("z_settle_s", "nu_match_s", "path_length_m", "peak_speed_mps",
                   "sigma2_integral")
 #: A case-2 run "converges" when its depth error settles (``z_settle_s`` not None).

@@ -94,14 +94,18 @@ def plan_study(study: Study) -> list[list[dict[str, Any]]]:
 def derived_columns(trace: dict[str, Any], cfg: dict[str, Any]) -> dict[str, Any]:
     """``fu_hat{i}``, ``fu{i}``, ``zrate{i}``, ``obsrate{i}`` of a trace (module docstring)."""
     from ..core.kernels import f_u_pt, omega_pt
+    from ..robots import FreeCamera
     from ..sim.scene import build_scene
 
     robot = build_scene(cfg).robot
     n = sum(1 for k in trace if k.startswith("chi_hat"))
     nq = sum(1 for k in trace if k.startswith("qd"))
-    Q = np.stack([trace[f"q{j}"] for j in range(nq)], axis=1)
     Qd = np.stack([trace[f"qd{j}"] for j in range(nq)], axis=1)
-    U = np.stack([robot.camera_jacobian(q) @ qd for q, qd in zip(Q, Qd, strict=True)])
+    if isinstance(robot, FreeCamera):  # J_C = I; the trace holds its position only
+        U = Qd.copy()
+    else:
+        Q = np.stack([trace[f"q{j}"] for j in range(nq)], axis=1)
+        U = np.stack([robot.camera_jacobian(q) @ qd for q, qd in zip(Q, Qd, strict=True)])
     alpha = float(cfg["observer"]["alpha"])
     out: dict[str, Any] = {}
     for i in range(n):

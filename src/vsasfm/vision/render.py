@@ -580,8 +580,8 @@ class TargetRenderer:
         if self.blur_sigma > 0.0:
             gray = cv2.GaussianBlur(gray, (0, 0), self.blur_sigma)
         if self.noise_std > 0.0:
-            return self._add_noise(gray)
-        return gray.copy()
+            return self._add_noise(gray)  # type: ignore[arg-type]
+        return gray.copy()  # type: ignore[return-value]
 
     def _add_noise(self, gray: NDArray[np.uint8]) -> NDArray[np.uint8]:
         """``clip(round(gray + noise_std * n), 0, 255)``, ``n ~ N(0, 1)`` i.i.d. per pixel.

@@ -34,7 +34,7 @@ def _to_bgr(image: ArrayLike) -> U8Image:
     if img.dtype != np.uint8:
         img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
     if img.ndim == 2:
-        return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+        return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)  # type: ignore[return-value]
     if img.ndim == 3 and img.shape[2] == 3:
         return img.copy()
     raise ValueError(f"image must be (H, W) or (H, W, 3), got {img.shape}")
@@ -163,7 +163,7 @@ class VideoWriter:
     def _open_mp4(self) -> None:
         import imageio.v2 as iio
 
-        self._writer = iio.get_writer(str(self.path), format="FFMPEG", mode="I", fps=self.fps,
+        self._writer = iio.get_writer(str(self.path), format="FFMPEG", mode="I", fps=self.fps,  # type: ignore[assignment]
                                       codec="libx264", quality=self.quality,
                                       pixelformat="yuv420p", macro_block_size=16,
                                       ffmpeg_log_level="error")

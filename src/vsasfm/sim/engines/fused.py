@@ -177,10 +177,10 @@ class FastRun:
         self.fb = np.zeros((F, N, 2))
         self.q = _f64(scene.q0)
         self.qd_app = np.zeros(n)
-        self.xs = np.zeros(K.loop_state_size(N, n))
+        self.xs = np.zeros(K.LOOP_STATE.size(N, n))
         self.last_meas = np.zeros((N, 2))
         self.st_i = np.zeros(K.SI_SIZE, dtype=np.int64)
-        self.wk = np.zeros(K.sim_workspace_size(N, n, robot.nq))
+        self.wk = np.zeros(K.SIM_WORK.size(N, n, robot.nq))
         self.buf = np.full((n_ticks + 1, len(self.columns)), np.nan)
         self.k = 0
         self.code = K.END_NONE
@@ -201,12 +201,13 @@ class FastRun:
             am = acceleration_limits(robot) if cfg.robot.acceleration_limits != "off" else None
             self.qp = LimitQP(lo, hi, vm, am, 1.0 / hz, 1.0 / int(run.command_hz),
                               cfg.control.qp_margin)
-            lw = K.carve_loop(self.wk[:K.loop_workspace_size(N, n)], N, n)
-            st = K.carve_state(self.xs, N, n)
-            self._qpv = {"J": lw[0][2], "diag": lw[11], "qd_cmd": st[3], "qdd_prev": st[4],
-                         "a": np.zeros(n)}
+            lw = K.SIM_WORK.views(self.wk, N, n, robot.nq).loop
+            st = K.LOOP_STATE.views(self.xs, N, n)
+            self._qpv = {"J": lw.ctrl.J, "diag": lw.diag, "qd_cmd": st.q_dot_cmd,
+                         "qdd_prev": st.q_ddot_prev, "a": np.zeros(n)}
         if self.given:
-            self._wMc, self._JC, self._JCd = K.fused_given_views(self.wk, N, n)
+            sw = K.SIM_WORK.views(self.wk, N, n, robot.nq)
+            self._wMc, self._JC, self._JCd = sw.wMc, sw.loop.J_C, sw.loop.J_C_dot
             self._qd_law = np.zeros(n)
             hook = getattr(robot, "camera_kinematics_into", None)
             self._kin_into = hook if callable(hook) else None
@@ -215,7 +216,7 @@ class FastRun:
     def chi_hat(self) -> np.ndarray:
         """The observer's current estimate (a view of the loop state)."""
         N = self.points_w.shape[0]
-        return self.xs[2 * N:3 * N]
+        return K.LOOP_STATE.views(self.xs, N, self.qd_app.shape[0]).chi_hat
 
     @property
     def done(self) -> bool:

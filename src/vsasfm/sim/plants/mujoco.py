@@ -259,7 +259,7 @@ class MujocoGantryPlant(PiServoPlant):
     """
 
     robot: Afma6
-    q0: ArrayLike
+    q0: ArrayLike  # type: ignore[assignment]
     dyn: GantryDynamics = field(default_factory=GantryDynamics)
     model: mujoco.MjModel = field(init=False, repr=False)
     data: mujoco.MjData = field(init=False, repr=False)

@@ -62,7 +62,7 @@ _SUPPORTED = (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE)
 
 
 def _per_joint(v: float | tuple[float, ...], n: int, name: str) -> tuple[float, ...]:
-    t = (float(v),) * n if np.isscalar(v) else tuple(float(x) for x in v)  # type: ignore[union-attr]
+    t = (float(v),) * n if np.isscalar(v) else tuple(float(x) for x in v)  # type: ignore[union-attr, arg-type]
     if len(t) != n or not all(math.isfinite(x) and x >= 0.0 for x in t):
         raise ValueError(f"ArmDynamics.{name} must be one or {n} finite values >= 0")
     return t
@@ -204,7 +204,7 @@ class MujocoUrdfPlant(PiServoPlant):
     """
 
     urdf_path: str | os.PathLike[str]
-    q0: ArrayLike
+    q0: ArrayLike  # type: ignore[assignment]
     dyn: ArmDynamics = field(default_factory=ArmDynamics)
     camera_frame: str = "camera"
     eMc: ArrayLike | None = None

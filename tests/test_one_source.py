@@ -1,0 +1,94 @@
+"""One source per fact: the configuration's defaults of the gains, the observer and the
+joint-limit avoidance are the library's dataclasses' own, key by key; the Python-facing
+``r_active`` is the compiled controller's for every active strategy."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from vsasfm.control.gains import Gains
+from vsasfm.control.limits import JointLimitAvoidance
+from vsasfm.estimation.observer import ActiveSfMObserver
+from vsasfm.sim.config import SCHEMA, defaults
+from vsasfm.sim.engines.setup import avoidance_of, make_gains, make_loop
+from vsasfm.sim.scene import build_scene
+from vsasfm.sim.types import CASE_SPECS
+
+#: every configuration key whose default is a library default: (section, key) -> (object,
+#: attribute)
+DERIVED = {
+    **{("gains", f): (Gains, f) for f in (
+        "k_p", "k_v", "k_d1", "k_d2", "k_sigma", "nu_T", "nu_bar_T", "delta_T", "mu_guard",
+        "mu_guard_width", "mu_guard_latch")},
+    ("active", "strategy"): (Gains, "active_strategy"),
+    ("active", "speed_mps"): (Gains, "speed_mps"),
+    ("active", "speed_gain"): (Gains, "speed_gain"),
+    **{("switching", f): (Gains, f) for f in (
+        "estimation_aware", "excitation_efolds", "excitation_fade", "fade_time_s", "explore_nu",
+        "explore_speed_mps", "explore_turn_rate", "centroid_bandwidth")},
+    ("control", "jl_rho"): (JointLimitAvoidance, "rho"),
+    ("control", "jl_rho1"): (JointLimitAvoidance, "rho1"),
+    ("control", "k_jl"): (JointLimitAvoidance, "k_jl"),
+    **{("observer", f): (ActiveSfMObserver, f) for f in (
+        "alpha", "h_mode", "h_min", "h_const", "integrator")},
+}
+
+
+@pytest.mark.parametrize("sec_key", sorted(DERIVED), ids=lambda k: ".".join(k))
+def test_schema_default_is_the_library_default(sec_key: tuple[str, str]) -> None:
+    cls, attr = DERIVED[sec_key]
+    sec, key = sec_key
+    assert SCHEMA[sec][key].default == getattr(cls(), attr)
+
+
+def test_every_gains_section_key_is_derived() -> None:
+    """No key of the gains, observer or active sections keeps a default of its own."""
+    for sec in ("gains", "observer", "active"):
+        for key in SCHEMA[sec]:
+            assert (sec, key) in DERIVED, f"{sec}.{key}"
+
+
+def test_default_configuration_builds_the_default_objects() -> None:
+    """The objects the simulator builds from the default configuration are the library's
+    defaults in every field the configuration sets."""
+    cfg = defaults()
+    g = make_gains(cfg, CASE_SPECS["case1"])
+    ref = Gains()
+    for f in dataclasses.fields(Gains):
+        if f.name in ("image_bounds",):  # from the camera's intrinsics, not a default
+            continue
+        assert getattr(g, f.name) == getattr(ref, f.name), f.name
+    assert avoidance_of(cfg) == JointLimitAvoidance()
+    loop = make_loop(cfg, build_scene(cfg))
+    for f in dataclasses.fields(ActiveSfMObserver):
+        assert getattr(loop.observer, f.name) == getattr(ActiveSfMObserver(), f.name), f.name
+
+
+@pytest.mark.parametrize("strategy", ["paper", "normalized", "constant_speed"])
+def test_r_active_is_the_kernels_per_strategy(strategy: str) -> None:
+    """``control.laws.r_active`` is the ``r`` of (11) that the compiled controller uses, for
+    every ``active.strategy`` (the constant-speed strategy's command differs from (8))."""
+    from vsasfm.control import laws
+    from vsasfm.core import kernels as K
+    from vsasfm.robots import Afma6
+
+    rng = np.random.default_rng(3)
+    robot = Afma6()
+    q = np.array([0.0, -0.1, 0.4, 0.0, 0.15, 0.0]) + rng.normal(0, 0.02, 6)
+    s = rng.normal(0, 0.1, (4, 2))
+    tk = laws.task_kinematics(s, np.full(4, 2.0), q, rng.normal(0, 0.05, 6), robot,
+                              np.zeros((4, 2)))
+    gains = Gains(active_strategy=strategy)
+    r = laws.r_active(tk, gains)
+    out = np.empty(6)
+    K.active_r(tk.s, tk.u, tk.e_dot, tk.J_C, tk.J_C_dot, tk.q_dot, gains.packed, out)
+    np.testing.assert_array_equal(r, out)
+    qs, _ = laws.active_term(tk, gains)  # (8) as printed
+    paper = qs - gains.k_d1 * tk.q_dot
+    if strategy == "paper":
+        np.testing.assert_allclose(r, paper, rtol=1e-12, atol=1e-12)
+    else:  # the strategy is honoured, not silently (8)
+        assert np.max(np.abs(r - paper)) > 1e-6
