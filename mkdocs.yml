@@ -55,6 +55,7 @@ markdown_extensions:
 nav:
   - Home: index.md
   - Quick start: quickstart.md
+  - Guide: guide.md
   - Concepts: concepts.md
   - How-to:
       - Your own loop on a real robot: howto/own-loop.md

@@ -1,4 +1,4 @@
-"""Campaign benchmarks (issue #6): sweep throughput on 1 vs 2 workers, and the robustness sweep.
+"""Campaign benchmarks: sweep throughput on 1 vs 2 workers, and the robustness sweep.
 
     python3 benchmarks/bench_campaign.py throughput [--n 1000] [--workers 1 2] [--out DIR]
     python3 benchmarks/bench_campaign.py robustness [--n 1000] [--workers 2] [--out DIR]

@@ -1,4 +1,4 @@
-"""The paper's runs through a distorting lens (issue 12): metrics with and without the
+"""The paper's runs through a distorting lens: metrics with and without the
 correction against the distortion-free run, and the record -> estimate round trip.
 
     PYTHONPATH=src MUJOCO_GL=egl nice python3 benchmarks/bench_lens.py [--image] [--out F.json]
