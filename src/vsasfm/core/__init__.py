@@ -17,7 +17,10 @@ compiles nothing.
 
 from __future__ import annotations
 
-from . import kernels as kernels  # noqa: E402,I001
-from .cache import NUMBA_CACHE_DIR, source_hash  # first: the cache locator is installed
+# first: the cache locator is installed before any kernel is decorated
+from .cache import NUMBA_CACHE_DIR, source_hash
+
+# isort: split
+from . import kernels as kernels
 
 __all__ = ["NUMBA_CACHE_DIR", "kernels", "source_hash"]
