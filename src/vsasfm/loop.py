@@ -224,21 +224,22 @@ class ServoLoop:
                                                                  st.q_dot_cmd)
         self._v_t, self._v_phase = st.t_prev, st.phase
         self._started = False
-        self.warmup()
 
     def warmup(self) -> None:
         """Load (or compile) every kernel :meth:`reset` and :meth:`tick` call, on scratch
         copies of the loop's buffers: the loop's state is unchanged, and the first
         :meth:`tick` runs at the speed of the next ones (the first call of a kernel in a
-        process loads it from the cache, tens of ms). Called by the constructor; calling it
-        again costs microseconds."""
+        process loads it from the cache, 40-60 ms). Call it before a real-time loop starts;
+        calling it again costs microseconds. (The constructor does not: the simulator's fused
+        engine builds a loop for its parameters only and never ticks it.)"""
         n, nq = self._n, self._nq
         xs, wk, out = self._xs.copy(), self._wk.copy(), self._out.copy()
         q, qd = np.zeros(nq), np.zeros(n)
         if self._compiled:
             K.camera_jacobian(q, self._cst[K.C_R:K.C_R + K.R_SIZE])
         K.loop_reset_core(0.0, self._s_none, q, qd, np.zeros((6, n)), self._cst, xs)
-        K.law_velocity_into(0.0, qd, self._cst, xs, np.empty(n))
+        if not self._compiled or self._kin_into is not None:
+            K.law_velocity_into(0.0, qd, self._cst, xs, np.empty(n))
         for given in (True, False) if self._compiled else (True,):
             K.loop_tick(0.0, True, self.s_star, 0.0, q, qd, self._chi_none, given, self._cst,
                         xs, wk, out)
