@@ -325,3 +325,24 @@ def test_own_robot_example_runs_and_converges():
     assert out["z_ratio"] < 0.01
     assert out["tick_nu_2s"] < out["nu0"]
     assert out["depth_err_m"] < 5e-3
+
+
+def test_warmup_loads_the_tick_and_changes_nothing():
+    """``warmup()`` leaves the loop's state and output untouched, and every kernel the tick
+    calls is loaded afterwards (nothing left to load or compile at the first tick)."""
+    from vsasfm.core import kernels as K
+    from vsasfm.robots import Afma6
+
+    robot = Afma6()
+    s_star = np.array([[-0.1, -0.1], [0.1, -0.1], [0.1, 0.1], [-0.1, 0.1]])
+    loop = ServoLoop(robot, s_star, SecondOrderController(Gains(), "three_phase"))
+    xs, out = loop.state_vector.copy(), loop.last_output.q_ddot.copy()
+    loop.warmup()
+    np.testing.assert_array_equal(loop.state_vector, xs)
+    np.testing.assert_array_equal(loop.last_output.q_ddot, out)
+    for kern in (K.loop_tick, K.loop_reset_core, K.camera_jacobian):
+        assert kern.signatures, kern
+    q = np.array([0.0, -0.1, 0.4, 0.0, 0.15, 0.0])
+    n_sig = len(K.loop_tick.signatures)
+    loop.tick(0.0, s_star * 1.1, q, np.zeros(6))
+    assert len(K.loop_tick.signatures) == n_sig  # the tick compiled no new specialization
