@@ -298,8 +298,10 @@ def _run_block(key: tuple[str, str], tmp: Path, monkeypatch: pytest.MonkeyPatch)
         import json
 
         s = json.loads((tmp / "out/six_points/summary.json").read_text())
+        # what the page says: completes, nu from 0.75 to 3.3e-4, z settles in 4.2 s
         assert s["end_reason"] in ("completed", "converged"), s["end_reason"]
-        assert s["nu_final"] < 1e-3 * s["nu0"] if "nu0" in s else s["nu_final"] < 1e-3
+        assert s["nu_final"] < 1e-3 * s["nu0"], (s["nu_final"], s["nu0"])
+        assert s["z_settle_s"] is not None and s["z_settle_s"] < 5.0
 
 
 @pytest.mark.parametrize("key", sorted(k for k in RUN if k not in SLOW), ids=lambda k: "|".join(k))
