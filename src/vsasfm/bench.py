@@ -176,10 +176,10 @@ def _qp_states(K: int, seed: int = 0) -> list[tuple[Any, ...]]:
     rng = np.random.default_rng(seed)
     r = Afma6()
     lo, hi = r.joint_limits()
-    out = []
+    out = []  # type: ignore[var-annotated]
     while len(out) < K:
         q = rng.uniform(lo + 0.02 * (hi - lo), hi - 0.02 * (hi - lo))
-        v = rng.uniform(-0.9, 0.9, 6) * r.v_max
+        v = rng.uniform(-0.9, 0.9, 6) * r.v_max  # type: ignore[operator]
         J = rng.standard_normal((8, 6))
         a = rng.standard_normal(6) * 3.0
         out.append((a, J, q, v))
@@ -340,10 +340,10 @@ def _bench_loop(repeat: int, baseline_s: float) -> dict[str, float]:
             rr = simulate_stepped(short, scene=scene, loop=loop)
             ts.append(time.perf_counter() - t0)
         out["baseline_loop_tick_us"] = statistics.median(ts) / rr.summary["n_ticks"] * 1e6
-        out["baseline"] = "NumPy oracle loop (tests/oracle.py) on the stepped schedule"
+        out["baseline"] = "NumPy oracle loop (tests/oracle.py) on the stepped schedule"  # type: ignore[assignment]
     else:
         out["baseline_loop_tick_us"] = out["stepped_loop_tick_us"]
-        out["baseline"] = "stepped engine (tests/oracle.py not found: not a checkout)"
+        out["baseline"] = "stepped engine (tests/oracle.py not found: not a checkout)"  # type: ignore[assignment]
     out["speedup"] = out["baseline_loop_tick_us"] / out["loop_tick_same_window_us"]
     out["baseline_s"] = baseline_s
     return out
@@ -451,7 +451,7 @@ def _bench_servo_loop(n_ticks: int = 30000) -> dict[str, Any]:
     oracle = _oracle()
     if oracle is not None:
         n_o = min(n_ticks, 3000)
-        ora = _tail(_servo_loop_ticks(oracle.loop_from(cfg, scene), scene, n_o, None))
+        ora = _tail(_servo_loop_ticks(oracle.loop_from(cfg, scene), scene, n_o, None))  # type: ignore[arg-type]
         out["baseline_servo_loop_tick_us"] = ora
         out["servo_loop_speedup"] = ora["median"] / res["median"]
     return out
@@ -519,7 +519,7 @@ def _bench_urdf(repeat: int, n_ticks: int = 30000) -> dict[str, Any]:
 
     kin()
     reps = 100
-    out["urdf_kinematics_us"] = _median_time(lambda: [kin() for _ in range(reps)],
+    out["urdf_kinematics_us"] = _median_time(lambda: [kin() for _ in range(reps)],  # type: ignore[func-returns-value]
                                              repeat) / (reps * 64) * 1e6
     return out
 

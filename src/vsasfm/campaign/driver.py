@@ -188,7 +188,7 @@ def run_sweep(
     t_start = time.perf_counter()
     try:
         if todo_groups:
-            _execute(sweep, todo_groups, specs, runs_dir, client, progress, session, n_done)
+            _execute(sweep, todo_groups, specs, runs_dir, client, progress, session, n_done)  # type: ignore[arg-type]
         session["status"] = "finished"
     except BaseException as exc:
         session["status"] = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"

@@ -136,11 +136,11 @@ def _figures(df: Any, spec: dict[str, Any], cases: list[str], fig_dir: Path) -> 
                         q1.append(y)
                         q3.append(y)
                         continue
-                    col = sel[met].to_numpy(dtype=float) if met in sel else np.array([])
+                    col = sel[met].to_numpy(dtype=float) if met in sel else np.array([])  # type: ignore[assignment]
                     col = col[np.isfinite(col)]
-                    ys.append(np.median(col) if len(col) else math.nan)
-                    q1.append(np.percentile(col, 25) if len(col) else math.nan)
-                    q3.append(np.percentile(col, 75) if len(col) else math.nan)
+                    ys.append(np.median(col) if len(col) else math.nan)  # type: ignore[call-overload]
+                    q1.append(np.percentile(col, 25) if len(col) else math.nan)  # type: ignore[call-overload]
+                    q3.append(np.percentile(col, 75) if len(col) else math.nan)  # type: ignore[call-overload]
                 if met == "nu_match_s" and c == "case0":
                     continue
                 color = f"C{cases.index(c) % 10}"
@@ -288,14 +288,14 @@ def write_report(out_dir: str | Path, df: Any = None) -> Path:
         rows = []
         for _, r in fails.iterrows():
             t = [r.get("init_tx_m"), r.get("init_ty_m"), r.get("init_tz_m")]
-            a = [r.get("init_rx_deg"), r.get("init_ry_deg"), r.get("init_rz_deg")]
+            a = [r.get("init_rx_deg"), r.get("init_ry_deg"), r.get("init_rz_deg")]  # type: ignore[assignment]
             rows.append([r["run_id"], r["case"], int(r["pose_index"])]
                         + [r[k] for k in gk]
                         + [int(r["seed"]), r["fail_reason"], r["end_reason"],
                            str(r.get("end_detail", ""))[:160],
                            r.get("t_end_s"), r.get("nu0"), r.get("nu_final"),
                            "[" + ", ".join(_fmt(x, 4) for x in t) + "]",
-                           "[" + ", ".join(_fmt(x, 4) for x in a) + "]"])
+                           "[" + ", ".join(_fmt(x, 4) for x in a) + "]"])  # type: ignore[attr-defined]
         L += [md_table(["run_id", "case", "pose"] + gk
                        + ["seed", "fail_reason", "end_reason", "detail", "t_end_s", "nu0",
                           "nu_final", "init t (m)", "init theta-u (deg)"], rows), ""]

@@ -186,7 +186,7 @@ def open_session(out: Path, sweep: Sweep, redraws: dict[str, int], n_done: int, 
     session: dict[str, Any] = {"started": _now(), "already_done": n_done, "to_run": n_todo,
                                "executed": 0, "task_errors": 0, "status": "running",
                                "scheduler": scheduler or "local", "workers": None}
-    manifest["sessions"].append(session)
+    manifest["sessions"].append(session)  # type: ignore[union-attr]
     _write_json(manifest_path, manifest)
     return manifest, session
 

@@ -176,7 +176,7 @@ def fig4b_features(tr: dict[str, FloatArray], out: Path, intr: dict[str, float] 
     xp = feature_columns(tr) or "x"
     yp = "ym" if xp == "xm" else "y"
     n = sum(1 for c in tr if c.startswith(xp) and c[len(xp):].isdigit())
-    pix = bool(intr) and all(k in intr for k in ("px", "py", "u0", "v0", "width", "height"))
+    pix = bool(intr) and all(k in intr for k in ("px", "py", "u0", "v0", "width", "height"))  # type: ignore[operator]
 
     def to_img(x: Any, y: Any) -> tuple[Any, Any]:
         if pix:

@@ -229,8 +229,8 @@ def read_sequence(seq: str | Path, skip_missing: bool = False) -> dict[str, Any]
         _, data = _read_csv(pth, want, f" ({N} points of {seq / 'target.toml'})")
         _increasing(pth, data[:, 0])
         if not np.all(np.isfinite(data[:, 1:])):
-            r = int(np.flatnonzero(~np.all(np.isfinite(data[:, 1:]), axis=1))[0])
-            raise SequenceError(f"{pth}: line {r + 2}: a point is not seen (NaN)")
+            r = int(np.flatnonzero(~np.all(np.isfinite(data[:, 1:]), axis=1))[0])  # type: ignore[assignment]
+            raise SequenceError(f"{pth}: line {r + 2}: a point is not seen (NaN)")  # type: ignore[operator]
         out.update(kind="points", t_frames=data[:, 0].copy(),
                    uv=data[:, 1:].reshape(-1, N, 2).copy())
     else:

@@ -489,7 +489,7 @@ def analyze_case2_map(ctx: Ctx) -> tuple[dict[str, Any], dict[str, str]]:
     # the mechanism on the reference run
     tr2 = trace_of(ctx, "base", 0, g_ref, "case2")
     tr1 = trace_of(ctx, "base", 0, g_ref, "case1")
-    for k in ("t_zmin", "zmin", "z_end", "frac_growth_wins_after_zmin",
+    for k in ("t_zmin", "zmin", "z_end", "frac_growth_wins_after_zmin",  # type: ignore[assignment]
               "median_zrate_after_zmin", "median_obsrate_after_zmin",
               "median_chi_hat_over_chi_end", "case1_median_obsrate_0_5s",
               "case2_median_obsrate_0_5s"):
@@ -566,13 +566,13 @@ def analyze_phase2_map(ctx: Ctx) -> tuple[dict[str, Any], dict[str, str]]:
         sb = sel(rows, start="starts", point=g, case="case1_no_phase2")
         if sa:
             lasts = [r for r in sa if (num(r.get("phase2_duration_s")) or 0.0) > 0.0]
-            sbody.append(lab + [len(sa), pct(len(lasts) / len(sa)),
-                                median(r.get("phase2_duration_s") for r in sa),
-                                median(r.get("nu_overshoot_after_switch") for r in sb),
-                                max((num(r.get("nu_overshoot_after_switch")) or 0.0
+            sbody.append(lab + [len(sa), pct(len(lasts) / len(sa)),  # type: ignore[arg-type, list-item]
+                                median(r.get("phase2_duration_s") for r in sa),  # type: ignore[list-item]
+                                median(r.get("nu_overshoot_after_switch") for r in sb),  # type: ignore[list-item]
+                                max((num(r.get("nu_overshoot_after_switch")) or 0.0  # type: ignore[list-item]
                                      for r in sb), default=None),
-                                median(r.get("nu_dev_after_switch") for r in sa),
-                                median(r.get("nu_dev_after_switch") for r in sb)])
+                                median(r.get("nu_dev_after_switch") for r in sa),  # type: ignore[list-item]
+                                median(r.get("nu_dev_after_switch") for r in sb)])  # type: ignore[list-item]
     dn = [d.key for d in part.dims]
     tables = {f"{p}.base": md_table(
         dn + ["delta^T delta at nu_T (no phase 2)", "phase 2 lasts (s)",
@@ -623,7 +623,7 @@ def analyze_phase2_map(ctx: Ctx) -> tuple[dict[str, Any], dict[str, str]]:
         jit = np.random.default_rng(0)
         for j, k in enumerate(fkeys):
             kv = dim_values(part, k)
-            for start, mk, lab in (("starts", ".", "starts around it"),
+            for start, mk, lab in (("starts", ".", "starts around it"),  # type: ignore[assignment]
                                    ("base", "o", "default start")):
                 rs = [r for r in sel(rows, start=start, case="case1_no_phase2")
                       if num(r.get("delta_sq_at_switch")) is not None]
@@ -686,9 +686,9 @@ def analyze_near_goal(ctx: Ctx) -> tuple[dict[str, Any], dict[str, str]]:
                     reasons[r.get("fail_reason") or "?"] = reasons.get(
                         r.get("fail_reason") or "?", 0) + 1
             nu0 = [num(r.get("nu0")) for r in st]
-            body.append(lab + [case, len(st), pct(success_rate(st)),
+            body.append(lab + [case, len(st), pct(success_rate(st)),  # type: ignore[arg-type, list-item]
                                ", ".join(f"{k} {v}" for k, v in sorted(reasons.items())) or "—",
-                               median(ratio(r.get("nu_final"), r.get("nu0")) for r in st)])
+                               median(ratio(r.get("nu_final"), r.get("nu0")) for r in st)])  # type: ignore[list-item]
             key = "_".join(fmt(pt[d.key]) for d in part.dims) or "all"
             vals[f"{p}.{key}.{case}.success"] = success_rate(st)
             vals[f"{p}.{key}.{case}.n"] = len(st)
@@ -728,7 +728,7 @@ def analyze_near_goal(ctx: Ctx) -> tuple[dict[str, Any], dict[str, str]]:
                              "estimate", fontsize=9)
             save_fig(ctx, fig, f"{p}_failure")
             ctx.undrawn.pop(f"{p}_failure")
-            k = np.nonzero(t1["phase"] >= 3)[0]
+            k = np.nonzero(t1["phase"] >= 3)[0]  # type: ignore[assignment]
             vals[f"{p}.fail.pose"] = pose
             vals[f"{p}.fail.t_phase3_s"] = float(t1["t"][k[0]]) if len(k) else None
             vals[f"{p}.fail.z_at_phase3"] = float(t1["z_norm"][k[0]]) if len(k) else None
