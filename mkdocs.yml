@@ -55,6 +55,7 @@ markdown_extensions:
 nav:
   - Home: index.md
   - Quick start: quickstart.md
+  - Guide: guide.md
   - Concepts: concepts.md
   - Spheres, cylinders, spherical points: features.md
   - How-to:

@@ -35,7 +35,7 @@ loads or compiles the numba kernels):
   the import and run times beside it;
 - ``cli_help_s``: ``vsasfm --help`` wall time in a subprocess (and whether importing
   ``vsasfm.cli`` pulls numba or matplotlib in);
-- URDF arms (issue #10; skipped, with ``urdf_skipped`` saying why, when Pinocchio is not
+- URDF arms (skipped, with ``urdf_skipped`` saying why, when Pinocchio is not
   installed), all on the gantry URDF (``package:afma6.urdf``, the kinematics of the built-in
   gantry with ``coupl_56 = 0``) so they compare with the figures above:
   ``servo_loop_tick_urdf_us``, the tail of ``ServoLoop.tick`` exactly as
@@ -59,18 +59,18 @@ import time
 from pathlib import Path
 from typing import Any
 
-#: Bars of issue #5 (2-core machine).
+#: The speed bars (2-core machine).
 BARS = {
     "observer_plus_controller_us": 5.0,
     "loop_tick_us": 10.0,
     "paper_ideal_s": 3.0,
     "first_run_overhead_s": 3.0,
     "cli_help_s": 0.5,
-    "loop_tick_urdf_us": 20.0,  # issue #10
+    "loop_tick_urdf_us": 20.0,  # URDF arms
     "qp_step_us": 25.0,  # hard limits in every loop: a QP step with a bound active
 }
-#: Bars of issue #9 on the tail statistics of ``ServoLoop.tick`` (us), and of issue #10
-#: (URDF arms: 1/50 of the 1 ms budget).
+#: The bars on the tail statistics of ``ServoLoop.tick`` (us), and of the URDF arms (1/50
+#: of the 1 ms budget).
 TAIL_BARS = (("servo_loop_tick_us", "median", 10.0), ("servo_loop_tick_us", "p99.9", 40.0),
              ("servo_loop_tick_urdf_us", "median", 20.0))
 
@@ -128,6 +128,7 @@ def _random_states(K: int, seed: int = 0) -> dict[str, Any]:
 def _bench_kernels(repeat: int, n_iter: int = 20000) -> dict[str, float]:
     import numpy as np
 
+    from .bench_kernels import bench_controller, bench_observer
     from .control.gains import Gains
     from .core import kernels as K
     from .core.pack import pack_gains, pack_observer, pack_robot
@@ -145,19 +146,19 @@ def _bench_kernels(repeat: int, n_iter: int = 20000) -> dict[str, float]:
     out: dict[str, float] = {}
 
     def obs():
-        K.bench_observer(n_iter, st["S_hat"], st["Chi"], st["S"], st["U"], 1e-3, op, h_mode,
+        bench_observer(n_iter, st["S_hat"], st["Chi"], st["S"], st["U"], 1e-3, op, h_mode,
                          integ, s_out, c_out)
 
     obs()  # warm-up (cache load / compilation)
     out["observer_step_us"] = _median_time(obs, repeat) / n_iter * 1e6
-    wk = np.zeros(K.controller_workspace_size(N, 6))
+    wk = np.zeros(K.CONTROLLER_WORK.size(N, 6))
     qdd = np.empty(6)
     diag = np.empty(K.D_SIZE)
     for phase in (1, 2, 3):
         # strategy "classical" keeps the phase given (no transition), as the reference's
         # SecondOrderController(strategy="classical").compute(..., phase=p) does.
         def ctl(phase=phase):
-            K.bench_controller(n_iter, st["S"], st["Chi"], st["Q"], st["Qd"], s_star, phase,
+            bench_controller(n_iter, st["S"], st["Chi"], st["Q"], st["Qd"], s_star, phase,
                                K.STRAT_CLASSICAL, False, g, rp, wk, qdd, diag)
 
         ctl()
@@ -178,10 +179,10 @@ def _qp_states(K: int, seed: int = 0) -> list[tuple[Any, ...]]:
     rng = np.random.default_rng(seed)
     r = Afma6()
     lo, hi = r.joint_limits()
-    out = []
+    out = []  # type: ignore[var-annotated]
     while len(out) < K:
         q = rng.uniform(lo + 0.02 * (hi - lo), hi - 0.02 * (hi - lo))
-        v = rng.uniform(-0.9, 0.9, 6) * r.v_max
+        v = rng.uniform(-0.9, 0.9, 6) * r.v_max  # type: ignore[operator]
         J = rng.standard_normal((8, 6))
         a = rng.standard_normal(6) * 3.0
         out.append((a, J, q, v))
@@ -369,10 +370,10 @@ def _bench_loop(repeat: int, baseline_s: float) -> dict[str, float]:
             rr = simulate_stepped(short, scene=scene, loop=loop)
             ts.append(time.perf_counter() - t0)
         out["baseline_loop_tick_us"] = statistics.median(ts) / rr.summary["n_ticks"] * 1e6
-        out["baseline"] = "NumPy oracle loop (tests/oracle.py) on the stepped schedule"
+        out["baseline"] = "NumPy oracle loop (tests/oracle.py) on the stepped schedule"  # type: ignore[assignment]
     else:
         out["baseline_loop_tick_us"] = out["stepped_loop_tick_us"]
-        out["baseline"] = "stepped engine (tests/oracle.py not found: not a checkout)"
+        out["baseline"] = "stepped engine (tests/oracle.py not found: not a checkout)"  # type: ignore[assignment]
     out["speedup"] = out["baseline_loop_tick_us"] / out["loop_tick_same_window_us"]
     out["baseline_s"] = baseline_s
     return out
@@ -480,7 +481,7 @@ def _bench_servo_loop(n_ticks: int = 30000) -> dict[str, Any]:
     oracle = _oracle()
     if oracle is not None:
         n_o = min(n_ticks, 3000)
-        ora = _tail(_servo_loop_ticks(oracle.loop_from(cfg, scene), scene, n_o, None))
+        ora = _tail(_servo_loop_ticks(oracle.loop_from(cfg, scene), scene, n_o, None))  # type: ignore[arg-type]
         out["baseline_servo_loop_tick_us"] = ora
         out["servo_loop_speedup"] = ora["median"] / res["median"]
     return out
@@ -548,7 +549,7 @@ def _bench_urdf(repeat: int, n_ticks: int = 30000) -> dict[str, Any]:
 
     kin()
     reps = 100
-    out["urdf_kinematics_us"] = _median_time(lambda: [kin() for _ in range(reps)],
+    out["urdf_kinematics_us"] = _median_time(lambda: [kin() for _ in range(reps)],  # type: ignore[func-returns-value]
                                              repeat) / (reps * 64) * 1e6
     return out
 

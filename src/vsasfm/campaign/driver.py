@@ -196,7 +196,7 @@ def _run_sweep(sweep: Sweep, out_dir: Path, workers: int | None, scheduler: str 
     t_start = time.perf_counter()
     try:
         if todo_groups:
-            _execute(sweep, todo_groups, specs, runs_dir, client, progress, session, n_done)
+            _execute(sweep, todo_groups, specs, runs_dir, client, progress, session, n_done)  # type: ignore[arg-type]
         session["status"] = "finished"
     except BaseException as exc:
         session["status"] = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"

@@ -18,14 +18,13 @@ from .boxqp import limit_qp_into
 from .kernels import (
     D_PHASE,
     PHASE_CLASSICAL,
-    _jit,
     carve_loop,
     carve_state,
-    cst_views,
-    limit_views,
+    constants_views,
     loop_workspace_size,
     qp_bounds_into,
 )
+from .layout import jit as _jit
 
 
 @_jit
@@ -40,15 +39,14 @@ def loop_limit_step(q, cst, xs, wk, n_points, margin, dt, t_cmd, box, qws):
         if not math.isfinite(q[j]):
             return -1
     st = carve_state(xs, n_points, n)
-    qd_cmd = st[3]
-    qdd_prev = st[4]
-    vmax = cst_views(cst, n_points)[6]
-    amax, lim_lo, lim_hi, _jl, _lims = limit_views(cst, n_points)
+    c = constants_views(cst, n_points)
     lo = box[0]
     up = box[1]
-    qp_bounds_into(q, qd_cmd, lim_lo, lim_hi, vmax, amax, margin, dt, t_cmd, lo, up)
+    qp_bounds_into(q, st.q_dot_cmd, c.lims[1], c.lims[2], c.vmax, c.lims[0], margin, dt,
+                   t_cmd, lo, up)
     lw = carve_loop(wk[:loop_workspace_size(n_points, n)], n_points, n)
-    if limit_qp_into(qdd_prev, lw[11][D_PHASE] == PHASE_CLASSICAL, lw[0][2], lo, up, qws):
+    if limit_qp_into(st.q_ddot_prev, lw.diag[D_PHASE] == PHASE_CLASSICAL, lw.ctrl.J, lo, up,
+                     qws):
         return 1
     return 0
 

@@ -312,7 +312,7 @@ def read_sequence(seq: str | Path, skip_missing: bool = False) -> dict[str, Any]
                             finite=False)
         _increasing(pth, data[:, 0])
         if not np.all(np.isfinite(data[:, 1:])):
-            r = int(np.flatnonzero(~np.all(np.isfinite(data[:, 1:]), axis=1))[0])
+            r = int(np.flatnonzero(~np.all(np.isfinite(data[:, 1:]), axis=1))[0])  # type: ignore[assignment]
             raise SequenceError(f"{pth}: line {_line_of(pth, r)}: a point is not seen "
                                 "(not a finite number)")
         W, H = cal.intrinsics.width, cal.intrinsics.height

@@ -434,7 +434,7 @@ class ServoNode:
             if self._chi_keep is not None:
                 from ..core import kernels as K
 
-                K.carve_state(loop.state_vector, self.N, self.n)[1][:] = self._chi_keep
+                K.carve_state(loop.state_vector, self.N, self.n).chi_hat[:] = self._chi_keep
             self._initialized = True
             self._running_since_m = now
         delay = 0.0
