@@ -15,19 +15,18 @@ from __future__ import annotations
 import math
 
 from .boxqp import limit_qp_into
-from .kernels import (
+from .layout import (
     D_PHASE,
     PHASE_CLASSICAL,
     carve_loop,
     carve_state,
-    constants_views,
+    jit,
     loop_workspace_size,
-    qp_bounds_into,
 )
-from .layout import jit as _jit
+from .tick import constants_views, qp_bounds_into
 
 
-@_jit
+@jit
 def loop_limit_step(q, cst, xs, wk, n_points, margin, dt, t_cmd, box, qws):
     """Keep the loop's committed acceleration (``q_ddot_prev`` of the state ``xs``) inside
     the QP's box at the configuration ``q`` and the velocity command of the state; ``box``
