@@ -84,10 +84,12 @@ def estimate_bag(args: argparse.Namespace, timings: dict[str, float] | None = No
     """``vsasfm estimate BAG``: read the bag, then the estimate of a sequence folder."""
     import time
 
-    from ..experiments.sequence import _check_estimate_out, estimate
+    from ..experiments.sequence import ESTIMATE_FILES, estimate
+    from ..outdir import check_output_folder
     from .reader import read_bag
 
-    _check_estimate_out(Path(args.out))
+    # the output folder checked before the bag is read (estimate() checks it again)
+    check_output_folder(args.out, "estimate", False, entries=ESTIMATE_FILES)
     timings = timings if timings is not None else {}
     sq = read_bag(args.sequence, timings=timings, **_read_kw(args))
     t0 = time.perf_counter()
