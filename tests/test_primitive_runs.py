@@ -47,6 +47,23 @@ def test_sphere_case0_follows_the_closed_form_and_case3_is_case0():
     np.testing.assert_allclose(r3.trace["nu"], r0.trace["nu"], rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["cylinder", "spherical_points"])
+def test_case0_follows_the_closed_form_on_the_task_chart(scenario):
+    """Case 0 follows (13) on the task error ``e = B^T (s - s*)`` of the features' chart
+    (the cylinder's 4 coordinates, 2 per spherical point), which the trace's ``nu`` is the
+    norm of."""
+    r0, _ = _run(scenario, "case0", "run.duration_s=8.0")
+    sc = r0.extras["scene"]
+    cfg = load(SCENARIO_DIR / f"primitive_{scenario}.toml")
+    cols = sc.task_columns()
+    assert len(cols) == {"cylinder": 4, "spherical_points": 8}[scenario]
+    assert closed_form_deviation(r0.trace, [0.0] * len(cols), cfg["gains"], 1, cols) < 0.02
+    s0 = np.array([[r0.trace[f"s0_{k}"][0] for k in range(sc.f_star.shape[1])]])
+    if scenario == "cylinder":
+        assert np.linalg.norm(sc.task_error(s0)) == pytest.approx(r0.trace["nu"][0], rel=1e-12)
+
+
 def test_spherical_points_run_and_match_the_planar_scene():
     """The square under the spherical projection: the same poses, features on the unit
     sphere, a short run that starts, moves and estimates."""

@@ -302,3 +302,44 @@ def test_cylinder_task_error_is_a_chart_with_its_interaction_matrix():
         flip[0, 3:] *= -1.0
         np.testing.assert_allclose(task(flip, chi)[0], 0.0, atol=1e-14)
         assert np.linalg.norm(e) > 1e-3
+
+
+def test_spherical_point_task_error_is_a_chart_with_its_interaction_matrix():
+    """The spherical point's 2-coordinate task error ``e_i = B_i^T (s_i - s*_i)`` (the
+    tangent plane at ``s*_i``): ``L_e u`` and ``L_e_dot`` against central differences,
+    ``B_i`` orthonormal and orthogonal to ``s*_i``, rank 2 per point (6 for the four),
+    ``e = 0`` at the goal."""
+    rng = np.random.default_rng(43)
+    kind = KP.KIND_SPOINT
+    geo = random_geo(kind, rng)
+    s_star, _ = true_features(kind, geo, np.eye(4))
+    N = s_star.shape[0]
+    B = np.zeros((N, 3, KP.TASK_SIZE[kind]))
+    KP.task_basis_into(kind, s_star, B)
+    for i in range(N):
+        np.testing.assert_allclose(B[i].T @ B[i], np.eye(2), atol=1e-14)
+        np.testing.assert_allclose(B[i].T @ s_star[i], 0.0, atol=1e-14)
+
+    def task(s, chi):
+        e = np.empty(2 * N)
+        KP.task_error_into(s, s_star, B, e)
+        Le, Lf = np.empty((2 * N, 6)), np.empty((3 * N, 6))
+        KP.task_interaction_into(kind, s, chi, B, Lf, Le)
+        return e, Le
+
+    M0 = start_pose(rng)
+    u = rng.uniform(-0.3, 0.3, 6)
+    s, chi = along(kind, geo, M0, u, 0.0)
+    e, Le = task(s, chi)
+    h = 1e-5
+    ep, Lp = task(*along(kind, geo, M0, u, h))
+    em, Lm = task(*along(kind, geo, M0, u, -h))
+    np.testing.assert_allclose(Le @ u, (ep - em) / (2 * h), atol=1e-8)
+    for i in range(N):
+        assert np.linalg.matrix_rank(Le[2 * i:2 * i + 2], tol=1e-6) == 2
+    assert np.linalg.matrix_rank(Le, tol=1e-6) == 6
+    sd, cd = rates(kind, s, chi, u)
+    Led, Lfd = np.empty((2 * N, 6)), np.empty((3 * N, 6))
+    KP.task_interaction_dot_into(kind, s, chi, sd, cd, B, Lfd, Led)
+    np.testing.assert_allclose(Led, (Lp - Lm) / (2 * h), atol=1e-6 * max(1.0, abs(Led).max()))
+    np.testing.assert_allclose(task(s_star, chi)[0], 0.0, atol=1e-14)

@@ -118,10 +118,12 @@ def task_basis_cyl(s_star, B):
     """The chart of the task error into ``B`` (6 x 4): ``e = B^T (s - s*)``.
 
     With ``u1 = h* / |h*|`` and ``u2 = a* x u1`` (an orthonormal basis of the plane
-    orthogonal to ``a*``), ``e = (u1 . (h - h*), u2 . (h - h*), u1 . a, u2 . a)``: the
-    projection of ``(h, a)`` on that plane, a chart of the 4-dof manifold ``|a| = 1``,
-    ``h . a = 0`` over ``a . a* > 0`` (``e = 0`` iff the axis is the goal's, either sign of
-    ``a``; ``B^T L_s`` has rank 4 iff ``a . a* != 0``; derivation in ``docs/features.md``).
+    orthogonal to ``a*``), ``e = (u1 . (h - h*) / |h*|, u2 . (h - h*) / |h*|, u1 . a, u2 .
+    a)``: the projection of ``(h, a)`` on that plane, ``h`` in units of the goal's distance
+    ``|h*| = d* / R`` (as a planar point's ``x`` is in units of its depth), a chart of the
+    4-dof manifold ``|a| = 1``, ``h . a = 0`` over ``a . a* > 0`` (``e = 0`` iff the axis is
+    the goal's, either sign of ``a``; ``B^T L_s`` has rank 4 iff ``a . a* != 0``; the
+    derivation in ``docs/features.md``).
     """
     n = math.sqrt(s_star[0] * s_star[0] + s_star[1] * s_star[1] + s_star[2] * s_star[2])
     u1x = s_star[0] / n
@@ -136,12 +138,12 @@ def task_basis_cyl(s_star, B):
     for k in range(6):
         for j in range(4):
             B[k, j] = 0.0
-    B[0, 0] = u1x
-    B[1, 0] = u1y
-    B[2, 0] = u1z
-    B[0, 1] = u2x
-    B[1, 1] = u2y
-    B[2, 1] = u2z
+    B[0, 0] = u1x / n
+    B[1, 0] = u1y / n
+    B[2, 0] = u1z / n
+    B[0, 1] = u2x / n
+    B[1, 1] = u2y / n
+    B[2, 1] = u2z / n
     B[3, 2] = u1x
     B[4, 2] = u1y
     B[5, 2] = u1z

@@ -65,12 +65,14 @@ from .sphere import (
 )
 from .spoint import (
     M_SPOINT,
+    M_TASK_SPOINT,
     dot_rows_spt,
     f_m_spt,
     f_u_spt,
     omega_spt,
     rows_spt,
     sigma2_spt,
+    task_basis_spt,
 )
 
 _jit = njit(cache=True, error_model="numpy", nogil=True)
@@ -81,7 +83,7 @@ KIND_SPHERE, KIND_SPOINT, KIND_CYLINDER = 0, 1, 2
 #: features per block of each kind
 BLOCK_SIZE = (M_SPHERE, M_SPOINT, M_CYL)
 #: coordinates of each kind's task error per block (the chart of :func:`task_basis_into`)
-TASK_SIZE = (M_SPHERE, M_SPOINT, M_TASK_CYL)
+TASK_SIZE = (M_SPHERE, M_TASK_SPOINT, M_TASK_CYL)
 
 #: end codes of :func:`run_segment` (beside ``kernels.END_*``): the camera inside the
 #: primitive (or a point behind it) reuses ``END_BEHIND``
@@ -317,12 +319,15 @@ def task_vec_into(B, x, y, out, t0):
 @_jit
 def task_basis_into(kind, s_star, B):
     """The chart of the task error of each block into ``B`` (N, m_b, m_t): ``e_i = B_i^T
-    (s_i - s*_i)``. The identity for the sphere and the spherical point (``e = s - s*``);
-    the cylinder's 4 coordinates of :func:`vsasfm.core.cylinder.task_basis_cyl`."""
+    (s_i - s*_i)``: the identity for the sphere (``e = s - s*``, 3 features of 3 dof); the
+    cylinder's 4 coordinates of :func:`vsasfm.core.cylinder.task_basis_cyl` (6 features of
+    4 dof); a spherical point's 2 of :func:`vsasfm.core.spoint.task_basis_spt` (3 of 2)."""
     N, mb, mt = B.shape
     for i in range(N):
         if kind == KIND_CYLINDER:
             task_basis_cyl(s_star[i], B[i])
+        elif kind == KIND_SPOINT:
+            task_basis_spt(s_star[i], B[i])
         else:
             for k in range(mb):
                 for j in range(mt):

@@ -22,6 +22,8 @@ planar ones need ``Z > 0``). ``sigma^2 = 0`` iff ``v`` is parallel to the line o
 
 from __future__ import annotations
 
+import math
+
 from numba import njit
 
 from .sphere import cross_into, skew_rows
@@ -30,6 +32,8 @@ _jit_inline = njit(cache=True, error_model="numpy", nogil=True, inline="always")
 
 #: features per point under the spherical projection
 M_SPOINT = 3
+#: coordinates of a point's task error (the chart of ``docs/features.md``)
+M_TASK_SPOINT = 2
 
 
 @_jit_inline
@@ -91,3 +95,23 @@ def sigma2_spt(s, u, sd, jv):
         pi = p0 if i == 0 else (p1 if i == 1 else p2)
         js_sd += -2.0 * (sv * pi + ps * u[i]) * sd[i]
     return p0 * p0 + p1 * p1 + p2 * p2, js_sd
+
+
+@_jit_inline
+def task_basis_spt(s_star, B):
+    """The chart of a point's task error into ``B`` (3 x 2): ``e = B^T (s - s*) = B^T s``.
+
+    ``t1 = (s*_z, 0, -s*_x) / |.|`` and ``t2 = s* x t1``, an orthonormal basis of the plane
+    tangent to the unit sphere at ``s*`` (defined for ``s*_z > 0``): ``e`` is the projection
+    of ``s`` on that plane, a chart of the sphere over ``s . s* > 0`` (``e = 0`` iff
+    ``s = s*`` there; ``B^T L_s`` has rank 2 iff ``s . s* != 0``; ``docs/features.md``).
+    """
+    n = math.sqrt(s_star[0] * s_star[0] + s_star[2] * s_star[2])
+    t1x = s_star[2] / n
+    t1z = -s_star[0] / n
+    B[0, 0] = t1x
+    B[1, 0] = 0.0
+    B[2, 0] = t1z
+    B[0, 1] = s_star[1] * t1z
+    B[1, 1] = s_star[2] * t1x - s_star[0] * t1z
+    B[2, 1] = -s_star[1] * t1x
