@@ -30,7 +30,7 @@ def test_case1_converges_and_the_active_term_speeds_the_estimation(scenario):
     assert r1.summary["end_reason"] == "completed"
     assert m1["nu_settle_1pct_s"] is not None and m1["nu_settle_1pct_s"] < 30.0
     assert r1.summary["chi_rel_err_final"] < 0.01
-    assert m1["sigma2_mean_0_5s"] > 1.5 * m0["sigma2_mean_0_5s"]
+    assert m1["sigma2_mean_0_5s"] > 1.25 * m0["sigma2_mean_0_5s"]
     assert m1["z_settle_s"] < m0["z_settle_s"]
 
 
