@@ -29,6 +29,10 @@ coupling far from the principal point, no degeneracy of a limb through the princ
 and it stays defined when a limb line leaves the image plane. Singular configurations:
 ``d <= R`` (the camera inside the cylinder: no limbs), and ``sigma^2 = 0`` iff ``v`` is
 parallel to the axis.
+
+The servo runs on a 4-coordinate task error, a chart of the features' manifold
+(:func:`task_basis_cyl`): ``e = B^T (s - s*)``, ``L_e = B^T L_s`` of full row rank 4, so
+that law (9) makes all of ``e`` follow (13) and law (10) is singular only at ``e = 0``.
 """
 
 from __future__ import annotations
