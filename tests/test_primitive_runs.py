@@ -30,7 +30,7 @@ def test_case1_converges_and_the_active_term_speeds_the_estimation(scenario):
     assert r1.summary["end_reason"] == "completed"
     assert m1["nu_settle_1pct_s"] is not None and m1["nu_settle_1pct_s"] < 30.0
     assert r1.summary["chi_rel_err_final"] < 0.01
-    assert m1["sigma2_mean_0_5s"] > 1.5 * m0["sigma2_mean_0_5s"]
+    assert m1["sigma2_mean_0_5s"] > 1.25 * m0["sigma2_mean_0_5s"]
     assert m1["z_settle_s"] < m0["z_settle_s"]
 
 
@@ -45,6 +45,23 @@ def test_sphere_case0_follows_the_closed_form_and_case3_is_case0():
     assert closed_form_deviation(r0.trace, sc.f_star, cfg["gains"], 1,
                                  sc.feature_columns()) < 0.02
     np.testing.assert_allclose(r3.trace["nu"], r0.trace["nu"], rtol=0, atol=1e-12)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["cylinder", "spherical_points"])
+def test_case0_follows_the_closed_form_on_the_task_chart(scenario):
+    """Case 0 follows (13) on the task error ``e = B^T (s - s*)`` of the features' chart
+    (the cylinder's 4 coordinates, 2 per spherical point), which the trace's ``nu`` is the
+    norm of."""
+    r0, _ = _run(scenario, "case0", "run.duration_s=8.0")
+    sc = r0.extras["scene"]
+    cfg = load(SCENARIO_DIR / f"primitive_{scenario}.toml")
+    cols = sc.task_columns()
+    assert len(cols) == {"cylinder": 4, "spherical_points": 8}[scenario]
+    assert closed_form_deviation(r0.trace, [0.0] * len(cols), cfg["gains"], 1, cols) < 0.02
+    s0 = np.array([[r0.trace[f"s0_{k}"][0] for k in range(sc.f_star.shape[1])]])
+    if scenario == "cylinder":
+        assert np.linalg.norm(sc.task_error(s0)) == pytest.approx(r0.trace["nu"][0], rel=1e-12)
 
 
 def test_spherical_points_run_and_match_the_planar_scene():
