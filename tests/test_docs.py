@@ -40,6 +40,19 @@ NOT_RUN = {
     ("docs/howto/dask.md", "dask scheduler"): "a Dask cluster on other hosts",
     ("docs/robustness/report.md", "{"): "a record of the sweep's output (data, not a command)",
     ("README.md", 'python3 -m pytest -q -m "not slow"'): "the test suite itself",
+    ("docs/howto/ros2.md", "pip install 'vsasfm[ros]'"): "installs the package",
+    ("docs/bags.md", "vsasfm estimate run.bag"): "a user's ROS 1 bag (tests/test_bags.py "
+                                                 "writes and estimates one)",
+    ("docs/howto/own-robot.md", "vsasfm run my_arm.toml"): "a user's arm (the [robot] block "
+        "above is loaded; tests/test_urdf_ros.py runs the arms of example-robot-data)",
+    ("docs/howto/ros2.md", "vsasfm track my_camera.toml"): "a user's video and twists "
+        "(tests/test_track.py tracks a recorded MP4 and compares with estimate)",
+    ("docs/output_folders.md", "from vsasfm.outdir import output_folder"): "the pattern of a "
+        "command's body (tests/test_fault_injection.py exercises the API)",
+    ("docs/viewing.md", "python3 examples/mcap_snapshot.py"): "reads the MCAP of the block "
+        "above (tests/test_viewer.py reads an export back)",
+    ("docs/viewing.md", "vsasfm run --scenario default --set sensing.mode=image --out out/run "
+                        "--rrd"): "the rerun extra (not in all)",
 }
 
 
@@ -224,12 +237,17 @@ RUN: dict[tuple[str, str], dict[str, Any]] = {
     ("docs/quickstart.md", "vsasfm run --scenario default"): {"short": True},
     ("docs/quickstart.md", "from vsasfm.sim.config import load"): {},
     ("README.md", 'pip install -e ".[all]"'): {"short": True},  # its vsasfm lines
+    ("docs/features.md", "[scene]"): {"file": "sphere.toml"},
+    ("docs/viewing.md", "vsasfm run --scenario default --set sensing.mode=image --out out/run "
+                        "--mcap"): {"short": True},
 }
 SLOW = {("docs/guide.md", "vsasfm paper --sensing image"),
         ("docs/lens.md", "vsasfm paper --sensing camera"),
         ("docs/sequences.md", "vsasfm record --scenario default"),
         ("docs/quickstart.md", "vsasfm paper --out out/paper"),
-        ("README.md", 'pip install -e ".[all]"')}
+        ("README.md", 'pip install -e ".[all]"'),
+        ("docs/viewing.md", "vsasfm run --scenario default --set sensing.mode=image --out out/run "
+                            "--mcap")}
 
 
 def test_every_block_is_planned() -> None:
