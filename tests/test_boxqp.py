@@ -96,3 +96,14 @@ def test_inside_box_is_untouched_and_identity_metric_clips() -> None:
     a = np.linspace(-3.0, 3.0, n)
     assert B.limit_qp_into(a, True, J, lo, up, qws)
     np.testing.assert_allclose(a, _proxqp(J, np.linspace(-3.0, 3.0, n), lo, up), atol=1e-9)
+
+
+def test_the_fused_workspace_holds_the_qp_workspace() -> None:
+    """The fused run's ``qp_ws`` field (vsasfm.core.layout.SIM_WORK) is the size the solver
+    asks for, for every number of joints."""
+    from vsasfm.core.boxqp import limit_qp_workspace_size
+    from vsasfm.core.layout import SIM_WORK
+
+    for n in range(1, 10):
+        buf = np.zeros(SIM_WORK.size(4, n, n))
+        assert SIM_WORK.views(buf, 4, n, n).qp_ws.shape == (limit_qp_workspace_size(n),)

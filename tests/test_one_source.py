@@ -53,8 +53,9 @@ def test_every_gains_section_key_is_derived() -> None:
 
 def test_default_configuration_builds_the_default_objects() -> None:
     """The objects the simulator builds from the default configuration are the library's
-    defaults in every field the configuration sets."""
-    cfg = defaults()
+    defaults in every field the configuration sets (the paper profile: the schema's column;
+    the robust profile's differences are tests/test_profiles.py's)."""
+    cfg = defaults(profile="paper")
     g = make_gains(cfg, CASE_SPECS["case1"])
     ref = Gains()
     for f in dataclasses.fields(Gains):

@@ -305,7 +305,7 @@ class ServoLoop:
         st = K.LOOP_STATE.views(self._xs, n, nd)
         self._v_shat, self._v_chi, self._v_sbar, self._v_qdc = (st.s_hat, st.chi_hat, st.s_bar,
                                                                  st.q_dot_cmd)
-        self._v_t, self._v_phase = st.t_prev, st.phase
+        self._v_t, self._v_phase, self._v_started = st.t_prev, st.phase, st.started
         self._started = False
         #: hard limits (the QP): on, its box (2 x n), workspace, margin, periods, and the
         #: number of ticks where a bound was active
@@ -492,10 +492,10 @@ class ServoLoop:
         given = J_C is not None or J_C_dot is not None or not self._compiled
         if given:
             self._given_kinematics(t, qv, qd, J_C, J_C_dot)
-        if self.hard_limits and self._v_sc[2] != 0.0 and t > self._v_sc[0]:
+        if self.hard_limits and self._v_started[0] != 0.0 and t > self._v_t[0]:
             # the acceleration this tick integrates, kept inside the QP's box at q (as the
             # fused loop does after its plant step)
-            dt = t - self._v_sc[0] if self._qp_dt is None else self._qp_dt
+            dt = t - self._v_t[0] if self._qp_dt is None else self._qp_dt
             if loop_limit_step(qv, self._cst, self._xs, self._wk, N, self._qp_margin, dt,
                                self._qp_tcmd, self._qp_box, self._qp_ws) == 1:
                 self.qp_active_ticks += 1

@@ -307,7 +307,8 @@ SIM_WORK = declare(Layout("SimWork", "N n nq", [
     ("q_new", "nq", "next configuration"),
     ("qp_lo", "n", "the QP's lower bounds"),
     ("qp_up", "n", "the QP's upper bounds"),
-    ("qp_ws", "limit_qp_workspace_size(n)", "the QP's workspace (warm working set first)"),
+    # vsasfm.core.boxqp.limit_qp_workspace_size(n) (tests/test_boxqp.py checks the two agree)
+    ("qp_ws", "2 * n * n + 6 * n", "the QP's workspace (warm working set first)"),
 ], "sim_workspace_size", "carve_sim"), globals())
 
 #: the loop constants ``cst`` (built by :func:`vsasfm.core.pack.pack_loop`): gains,
