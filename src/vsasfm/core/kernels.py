@@ -108,7 +108,8 @@ from .terms import (
     top_direction,
 )
 from .tick import (
-    QP_BIG, estimator_propagate_into, estimator_step, inside_box, integrate_command_into,
+    QP_BIG, constants_views, cst_views, estimator_propagate_into, given_kinematics_views,
+    limit_views, estimator_step, inside_box, integrate_command_into,
     law_velocity_into, loop_reset_core, loop_tick, loop_tick_core, measurement_into, qp_bounds,
     qp_bounds_into, scale_into_limits, velocity_scale,
 )
