@@ -20,6 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from vsasfm.robots.afma6 import AFMA6_JOINT_NAMES
+
 pytest.importorskip("cyclonedds")
 try:  # the third-party rclpy wheels (and their message packages)
     import rclpy
@@ -83,7 +85,7 @@ def test_rclpy_node_drives_vsasfm_node(tmp_path: Path):
         k = 0
         while time.time() < t_end:
             now = rn.get_clock().now().to_msg()
-            js = JointState(name=[f"joint{j}" for j in range(1, 7)],
+            js = JointState(name=list(AFMA6_JOINT_NAMES),
                             position=[float(x) for x in q0], velocity=[0.0] * 6)
             js.header.stamp = now
             pub_js.publish(js)

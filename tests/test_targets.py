@@ -288,7 +288,8 @@ def test_users_robot_without_a_home_is_a_config_error() -> None:
     class Seven(MyGantry):
         nq: int = 7
 
-    with pytest.raises(ConfigError, match=r"scene.home_q: has 6 values.*nq = 7"):
+    with pytest.raises(ConfigError,
+                       match=r"scene.home_q: has 6 values but robot .* has 7 active joints"):
         build_scene(load(profile="paper"), robot=Seven())
     with pytest.raises(TypeError, match="protocol"):
         build_scene(load(profile="paper"), robot=object())  # type: ignore[arg-type]
