@@ -100,7 +100,8 @@ from .point import (
     predict_features_into, project_into, s_dot_pt, sfm_terms_into, sigma2_grads_pt,
 )
 from .task import (
-    alignment_into, error_products, task_kinematics_into,
+    alignment_into, camera_twist_into, error_products, task_jacobians_into,
+    task_kinematics_into,
 )
 from .terms import (
     active_constant_speed_into, active_normalized_into, active_r, active_r_into, active_term_into,

@@ -372,14 +372,9 @@ def task_kinematics_into(kind, s, chi, qd, s_star, JC, JCd, is_free, ws):
     L, Ld, J, Jd, QA, Vm, chid, u, Vn, P, Rinv, V, sdb, Lf, Lfd, B, om = ws
     N, mb = s.shape
     mt = B.shape[2]
-    n = qd.shape[0]
     e = Vm[0]
     ed = Vm[1]
-    for i in range(6):
-        acc = 0.0
-        for j in range(n):
-            acc += JC[i, j] * qd[j]
-        u[i] = acc
+    K.camera_twist_into(JC, qd, u)
     feature_rates_into(kind, s, chi, u, sdb, chid, om)
     for i in range(N):
         block_rows(kind, s[i], chi[i], Lf, i * mb)
@@ -393,23 +388,7 @@ def task_kinematics_into(kind, s, chi, qd, s_star, JC, JCd, is_free, ws):
                 acc += B[i, k, j] * sdb[i, k]
             ed[i * mt + j] = acc
     m = N * mt
-    if is_free:
-        for i in range(m):
-            for j in range(n):
-                J[i, j] = L[i, j]
-                Jd[i, j] = Ld[i, j]
-    else:
-        for i in range(m):
-            for j in range(n):
-                a1 = 0.0
-                a2 = 0.0
-                a3 = 0.0
-                for k in range(6):
-                    a1 += L[i, k] * JC[k, j]
-                    a2 += Ld[i, k] * JC[k, j]
-                    a3 += L[i, k] * JCd[k, j]
-                J[i, j] = a1
-                Jd[i, j] = a2 + a3
+    K.task_jacobians_into(L, Ld, JC, JCd, is_free, m, J, Jd)
 
 
 @_jit_inline
