@@ -1,22 +1,27 @@
-"""``vsasfm node`` in real time: image -> command latency, 1 kHz tick jitter, command rate.
+"""``vsasfm node`` in real time: image -> command latency, 1 kHz tick lateness, command rate.
 
-The node runs in this process (so that its probes see every tick and every frame) against a
-``vsasfm sim-node`` process (rendered 640x480 images at 30 fps, joint states at 250 Hz) on a
-DDS domain of its own, loopback only. Measured over ``--seconds`` (default 30) of servoing:
+The node runs in this process (so that its probes see every tick and every frame; its
+camera process is a child, as in ``vsasfm node``) against a ``vsasfm sim-node`` process
+(rendered 640x480 images at 30 fps, joint states at 125 Hz) on a DDS domain of its own,
+loopback only. Measured over ``--seconds`` (default 30) of servoing:
 
-- image -> command: from the image's arrival in the node (the sample taken from DDS) to
-  (a) the end of the loop tick that used it (its command computed: decode + track + tick) and
-  (b) the publication of that command, which waits for the next slot of the
-  ``node.command_hz`` schedule (up to 10 ms at 100 Hz by design);
-- the tick lateness: how late each 1 kHz tick started after its deadline (p50/p99/max);
+- image -> command: from the image's arrival in the node (the instant the camera process's
+  DDS wait set woke with the sample, before it was taken and deserialized) to the first
+  command published that used its features: (a) the end of the loop tick that used them
+  (decode + track + hand-over + the wait for the next 1 kHz tick + the tick) and (b) the
+  write of that command (the tick that first uses a frame publishes the next command slot
+  at once; every slot of the 100 Hz schedule still carries one command);
+- the tick lateness: how late each 1 kHz tick started after its absolute deadline;
 - the command rate held: commands published per second of wall time;
-- the machine-noise baseline, measured in the same run: a bare Python thread sleeping to the
-  same 1 kHz deadlines for the same duration, alone (nothing else in this process), so that
-  the node's jitter can be told apart from the machine's.
+- the machine-noise baseline, measured at the same time: a bare loop in a process of its
+  own sleeping to the same 1 kHz deadlines by the same scheme as the node's tick (sleep to
+  just before, then spin: :func:`vsasfm.ros2.clock.sleep_until`), doing nothing else, so
+  that the node's lateness can be told apart from the machine's.
 
 Bars (docs): latency p99 <= 5 ms, 100 Hz within 1 %, no tick later than 2 ms on a quiet
-machine. The load average is printed with the results: the machine this was written on is
-shared (7 concurrent sessions), and the scheduler's noise shows in the baseline.
+machine. The load average (``os.getloadavg``, as ``uptime`` prints it) is printed before and
+after: the machine this was written on is shared, and the scheduler's noise shows in the
+baseline.
 
     PYTHONPATH=src python3 benchmarks/bench_node.py [--seconds 30] [--json out.json]
 """
@@ -25,12 +30,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing as mp
 import os
 import random
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -47,35 +52,54 @@ def _pct(a: list[float]) -> dict[str, float]:
             "p99_ms": float(np.percentile(x, 99)), "max_ms": float(x.max())}
 
 
-def baseline(seconds: float, hz: int = 1000) -> dict[str, float]:
-    """Lateness of a bare thread sleeping to ``hz`` deadlines (the machine's noise)."""
+def _baseline_run(t_start: float, seconds: float, hz: int, rt_priority: int, conn) -> None:
+    sys.path.insert(0, str(SRC))
+    from vsasfm.ros2.clock import fine_timer, realtime, sleep_until  # standard library
+
+    fine_timer()
+    realtime(rt_priority)
+
     late: list[float] = []
+    dt = 1.0 / hz
+    # started late (a loaded machine): from the next deadline, not a burst of missed ones
+    k = max(0, int((time.monotonic() - t_start) / dt) + 1)
+    while True:
+        d = t_start + k * dt
+        now = sleep_until(d)
+        late.append(now - d)
+        k += 1
+        if now - t_start > seconds:
+            break
+    conn.send(late)
+    conn.close()
 
-    def run() -> None:
-        dt = 1.0 / hz
-        t0 = time.monotonic()
-        k = 0
-        while True:
-            d = t0 + k * dt
-            now = time.monotonic()
-            if now < d:
-                time.sleep(d - now)
-                now = time.monotonic()
-            late.append(now - d)
-            k += 1
-            if now - t0 > seconds:
-                return
 
-    th = threading.Thread(target=run)
-    th.start()
-    th.join()
-    return _pct(late)
+def start_baseline(t_start: float, seconds: float, hz: int = 1000, rt_priority: int = 0):
+    """The machine-noise baseline (see the module docstring) in a process of its own, from
+    ``t_start`` (``time.monotonic()``) for ``seconds``; ``.result()`` gives its lateness."""
+    ctx = mp.get_context("spawn")
+    rd, wr = ctx.Pipe(duplex=False)
+    p = ctx.Process(target=_baseline_run, args=(t_start, seconds, hz, rt_priority, wr),
+                    daemon=True)
+    p.start()
+
+    class _B:
+        def result(self) -> list[float]:
+            out = rd.recv() if rd.poll(seconds + 60) else []
+            p.join(timeout=5)
+            return out
+
+    return _B()
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a configuration override for the node and the sim-node")
+    ap.add_argument("--rt-priority", type=int, default=0, help="node.rt_priority (and the "
+                    "baseline's): SCHED_FIFO priority of the tick thread, 0 = normal")
     a = ap.parse_args()
     sys.path.insert(0, str(SRC))
     from vsasfm.ros2.dds import LOOPBACK_URI
@@ -87,17 +111,18 @@ def main() -> int:
     domain = random.Random(time.time_ns()).randrange(20, 230)
     # timeouts of 1 s: a stall of the shared machine must not stop the node mid-measurement
     sets = [f"node.domain_id={domain}", 'sensing.mode="image"', "run.duration_s=1000",
-            "node.image_timeout_s=1.0", "node.joint_timeout_s=1.0"]
+            "node.image_timeout_s=1.0", "node.joint_timeout_s=1.0",
+            f"node.rt_priority={a.rt_priority}"] + a.set
     cfg = load(None, sets)
-    load0 = os.getloadavg()
-    base = baseline(a.seconds)
+    lat_t: list[float] = []
     lat_c: list[float] = []
     lat_p: list[float] = []
     late: list[float] = []
     rec = {"on": False}
 
-    def on_latency(recv: float, computed: float, published: float) -> None:
+    def on_latency(recv: float, sent: float, computed: float, published: float) -> None:
         if rec["on"]:
+            lat_t.append(sent - recv)
             lat_c.append(computed - recv)
             lat_p.append(published - recv)
 
@@ -120,15 +145,21 @@ def main() -> int:
         if node.state_text()[0] != 0:
             print(f"the node did not start servoing: {node.state_text()[1]}", file=sys.stderr)
             return 1
-        time.sleep(0.5)
+        # the baseline runs over the same window as the node's measurement
+        t0 = time.monotonic() + 2.0
+        base_proc = start_baseline(t0, a.seconds, rt_priority=a.rt_priority)
+        time.sleep(max(0.0, t0 - time.monotonic()))
+        load0 = os.getloadavg()
         c0, f0 = node.stats.commands, node.stats.frames
-        b0, k0 = node.stats.busy_s, node.stats.ticks
-        t0 = time.monotonic()
+        b0, k0, p0 = node.stats.busy_s, node.stats.ticks, node.stats.pulled
         rec["on"] = True
         time.sleep(a.seconds)
         rec["on"] = False
         el = time.monotonic() - t0
+        load1 = os.getloadavg()
         n_cmd, n_frames = node.stats.commands - c0, node.stats.frames - f0
+        n_pulled = node.stats.pulled - p0
+        base_late = base_proc.result()
         cost_us = (node.stats.busy_s - b0) / max(1, node.stats.ticks - k0) * 1e6
         stopped = node.fault
     finally:
@@ -138,10 +169,11 @@ def main() -> int:
             sim.wait(timeout=10)
         except subprocess.TimeoutExpired:
             sim.kill()
-    load1 = os.getloadavg()
     ticks = _pct(late)
+    base = _pct(base_late)
     res = {
         "seconds": el, "frames": n_frames, "fps": n_frames / el,
+        "latency_to_features_sent": _pct(lat_t),
         "latency_to_command_computed": _pct(lat_c),
         "latency_to_command_published": _pct(lat_p),
         "tick_lateness": ticks, "ticks_over_2ms": int(np.count_nonzero(np.asarray(late) > 2e-3)),
@@ -149,24 +181,33 @@ def main() -> int:
         "command_rate_hz": n_cmd / el,
         "command_rate_error": abs(n_cmd / el - cfg["node"]["command_hz"])
         / cfg["node"]["command_hz"],
+        "commands_on_frame": n_pulled,
         "baseline_tick_lateness": base,
+        "baseline_ticks_over_2ms": int(np.count_nonzero(np.asarray(base_late) > 2e-3)),
+        "rt_priority": a.rt_priority,
         "loadavg_before": load0, "loadavg_after": load1, "cpus": os.cpu_count(),
         "stopped": stopped,
     }
     lc, lp, b = res["latency_to_command_computed"], res["latency_to_command_published"], base
-    print(f"load average {load0[0]:.1f} -> {load1[0]:.1f} on {os.cpu_count()} cores "
-          "(a shared machine)")
+    print(f"load average (1 min) {load0[0]:.2f} -> {load1[0]:.2f} on {os.cpu_count()} cores "
+          "(a shared machine); tick thread "
+          + (f"SCHED_FIFO {a.rt_priority}" if a.rt_priority else "at normal priority"))
     print(f"frames {n_frames} in {el:.1f} s ({res['fps']:.1f} fps); the node stayed "
           f"{'up, servoing' if stopped is None else 'up, stopped: ' + stopped}")
+    lt = res["latency_to_features_sent"]
+    print(f"image -> features sent    : p50 {lt['p50_ms']:.2f}  p99 {lt['p99_ms']:.2f}  "
+          f"max {lt['max_ms']:.2f} ms   (the camera process: take, decode, track)")
     print(f"image -> command computed : p50 {lc['p50_ms']:.2f}  p99 {lc['p99_ms']:.2f}  "
-          f"max {lc['max_ms']:.2f} ms   (bar p99 <= 5 ms)")
+          f"max {lc['max_ms']:.2f} ms")
     print(f"image -> command published: p50 {lp['p50_ms']:.2f}  p99 {lp['p99_ms']:.2f}  "
-          f"max {lp['max_ms']:.2f} ms   (includes the wait for the 100 Hz slot)")
+          f"max {lp['max_ms']:.2f} ms   (bar p99 <= 5 ms; {n_pulled} commands sent at "
+          "the tick that first used a frame)")
     print(f"1 kHz tick lateness       : p50 {ticks['p50_ms']:.3f}  p99 {ticks['p99_ms']:.3f}  "
           f"max {ticks['max_ms']:.3f} ms, {res['ticks_over_2ms']} ticks > 2 ms of "
           f"{ticks['n']} ({res['ticks_per_s']:.1f} ticks/s, {cost_us:.0f} us of work per tick)")
-    print(f"  baseline (bare thread)  : p50 {b['p50_ms']:.3f}  p99 {b['p99_ms']:.3f}  "
-          f"max {b['max_ms']:.3f} ms")
+    print(f"  baseline (bare process) : p50 {b['p50_ms']:.3f}  p99 {b['p99_ms']:.3f}  "
+          f"max {b['max_ms']:.3f} ms, {res['baseline_ticks_over_2ms']} ticks > 2 ms of "
+          f"{b['n']}")
     print(f"command rate              : {res['command_rate_hz']:.2f} Hz "
           f"({res['command_rate_error']:.2%} off {cfg['node']['command_hz']} Hz; bar 1 %)")
     if a.json is not None:

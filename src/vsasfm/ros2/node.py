@@ -8,21 +8,33 @@ the joint velocity command (``std_msgs/Float64MultiArray``, ros2_control's forwa
 controller) or the camera twist (``geometry_msgs/TwistStamped``, MoveIt Servo) at
 ``node.command_hz``, and its state on ``~/status`` and ``~/state``.
 
-Threads (the 1 kHz loop is in-process: DDS round trips from Python cost milliseconds):
+Two processes (image-sized work and the 1 kHz loop do not share an interpreter lock:
+decoding and tracking in the tick's process delayed ticks by tens of milliseconds):
 
-- the *tick* thread, at ``run.control_hz``: takes the joint states and ``~/enable``, picks
-  up the latest tracked frame, checks the stops, ticks the loop (between frames the loop
+- the *camera process* (:mod:`vsasfm.ros2.camera_proc`): its own DDS participant with the
+  image and camera_info readers; takes the newest image (older ones queued behind it are
+  dropped and counted), decodes and tracks it, converts the pixels to normalized
+  (undistorted) coordinates with the camera_info intrinsics, and sends the features over a
+  pipe;
+- this process, the *tick* thread at ``run.control_hz`` on absolute deadlines (it sleeps to
+  just before each one, then spins the rest): takes the joint states, ``~/enable`` and the
+  camera process's features, checks the stops, ticks the loop (between frames the loop
   predicts the features, [P] Sec. IV; a frame is moved forward over its age, the time from
-  its header stamp to the tick that uses it) and publishes the current command every
-  ``1 / command_hz`` seconds of its clock (not every N ticks: a late tick does not lower the
-  rate; a slot missed by up to two periods is caught up by the next tick, beyond that slots
-  are skipped rather than sent in a burst);
-- the *image* thread: takes the newest image (older ones queued behind it are dropped and
-  counted), decodes and tracks it, converts the pixels to normalized (undistorted)
-  coordinates with the camera_info intrinsics, and hands the features to the tick thread;
-- the *status* thread, at ``node.status_hz``: camera_info, ``~/status``, ``~/state``, and
-  a watch of the discovered publishers: one of another type on a subscribed topic (DDS
-  does not deliver its messages) is reported.
+  its header stamp to the tick that uses it) and publishes the command. Commands follow a
+  ``1 / command_hz`` schedule of its clock with one command per slot (a late tick does not
+  lower the rate; a slot missed by up to two periods is caught up by the next tick, beyond
+  that slots are skipped rather than sent in a burst); the tick that first uses a new
+  frame publishes the next slot's command at once instead of at its slot (the slot after
+  it keeps its time), so that a frame's features reach the robot within a tick while every
+  slot still carries exactly one command;
+- the *supervisor* thread: a look at the camera process once a second (restarted if it
+  ends). Nothing else runs Python in this process: any thread that holds the interpreter
+  lock when the scheduler preempts it delays the tick until it runs again (measured: the
+  status publication in a thread of its own made ticks 16 ms late on a loaded machine).
+
+``~/status`` and ``~/state`` (at ``node.status_hz``) are assembled by the tick thread and
+published by the camera process, which also watches the discovered publishers: one of
+another type on a subscribed topic, whose messages DDS does not deliver, is reported.
 
 Stops (:mod:`vsasfm.ros2.safety`): no valid image for ``node.image_timeout_s``, no joint
 state for ``node.joint_timeout_s``, an image stamp that is not a time or is older than
@@ -38,7 +50,9 @@ count as a message for the timeouts.
 
 from __future__ import annotations
 
+import gc
 import math
+import select
 import sys
 import threading
 import time
@@ -52,10 +66,16 @@ from ..errors import ConfigError, NumericalFault
 from ..features.points import FloatArray
 from ..sim.config import CfgLike, typed
 from . import msgs as M
-from .dds import Bus, dds_topic
+from .camera_proc import CameraProcess
+from .clock import fine_timer, realtime, sleep_until
+from .dds import Bus
 from .safety import BrakeRamp, JointMatcher, clip_to_limits, default_joint_names, limit_ahead
 
 __all__ = ["NodeStats", "ServoNode", "check_node_config"]
+
+#: how long :meth:`ServoNode.start` waits for the camera process to be warm (first imports
+#: and numba cache loads on a loaded machine)
+CAMERA_START_S = 600.0
 
 
 def check_node_config(cfg: CfgLike) -> None:
@@ -83,18 +103,18 @@ class NodeStats:
     busy_s: float = 0.0  # time spent in the ticks (their work, not the sleeps)
     cost_max_s: float = 0.0
     commands: int = 0
-    images: int = 0  # images taken from DDS
+    images: int = 0  # images taken from DDS (by the camera process)
     frames: int = 0  # images tracked and handed to the loop
+    pulled: int = 0  # commands published at the tick that first used a frame
     frames_dropped: int = 0
     rejected: int = 0
 
 
 class _Frame:
-    __slots__ = ("s", "stamp", "recv_m", "recv_wall", "uv")
+    __slots__ = ("s", "stamp", "recv_m", "sent_m")
 
-    def __init__(self, s: FloatArray, stamp: float, recv_m: float, recv_wall: float,
-                 uv: FloatArray) -> None:
-        self.s, self.stamp, self.recv_m, self.recv_wall, self.uv = s, stamp, recv_m, recv_wall, uv
+    def __init__(self, s: FloatArray, stamp: float, recv_m: float, sent_m: float) -> None:
+        self.s, self.stamp, self.recv_m, self.sent_m = s, stamp, recv_m, sent_m
 
 
 class ServoNode:
@@ -102,17 +122,20 @@ class ServoNode:
 
     ``cfg``: a resolved configuration (``node.*`` and the run's robot, target, gains).
     ``log``: where stops and rejected messages are written (one line each; stderr).
-    ``latency_probe``: ``f(recv_wall, computed_wall, publish_wall)`` called at the first
-    command published after each frame: when the image was received, when the loop tick
-    that used it ended (its command computed), when that command was published (the
-    benchmark's image -> command latency). ``tick_probe``: ``f(late_s)`` every tick.
+    ``latency_probe``: ``f(recv, sent, computed, published)`` (``time.monotonic()``, one
+    clock for both processes) at the first command published that used each frame's
+    features: when the camera process's reader woke with the image (before it was taken
+    from DDS), when that process sent its features, when the loop tick that used them
+    ended (its command computed), when that command was written (the benchmark's
+    image -> command latency). ``tick_probe``:
+    ``f(late_s)`` every tick.
     """
 
     def __init__(self, cfg: CfgLike, log: Callable[[str], None] | None = None,
-                 latency_probe: Callable[[float, float, float], None] | None = None,
+                 latency_probe: Callable[[float, float, float, float], None] | None = None,
                  tick_probe: Callable[[float], None] | None = None) -> None:
         from ..sim.engines.setup import make_loop
-        from ..sim.scene import build_scene, intrinsics_of, lens_of
+        from ..sim.scene import build_scene
 
         cfg = typed(cfg)
         check_node_config(cfg)
@@ -150,13 +173,7 @@ class ServoNode:
         lim = self.robot.joint_limits()
         self.q_lo = None if lim is None else np.asarray(lim[0], dtype=np.float64)
         self.q_hi = None if lim is None else np.asarray(lim[1], dtype=np.float64)
-        # camera: from [sensing] or, with node.camera_info = "topic", from camera_info
-        self.K = intrinsics_of(cfg) if self.nd.camera_info == "config" else None
-        lens = lens_of(cfg)
-        self.dist = None if (lens is None or self.nd.camera_info != "config") else lens[0]
-        self.margin = float(cfg.sensing.margin_px)
-        self.tags = cfg.scene.target == "apriltag"
-        self.tracker = self._new_tracker()
+        self._have_info = self.nd.camera_info == "config"
         self._warm_up()
         self.loop = self._make_loop()
         self._loop_started = False
@@ -167,8 +184,12 @@ class ServoNode:
         self.stats = NodeStats()
         self.last_reject = ""
         self._frame: _Frame | None = None
-        self._img_fault: str | None = None
-        self._reinit = threading.Event()
+        self._cam: CameraProcess | None = None
+        self._cam_gen = 0  # numbers the camera process's runs (its stale messages dropped)
+        self._cam_seen: CameraProcess | None = None
+        self._cam_poll: Any = None
+        self._cam_dead = False
+        self._pending_fault: str | None = None
         self._q: FloatArray | None = None
         self._qd = np.zeros(self.n)
         self._q_m = -math.inf
@@ -196,68 +217,31 @@ class ServoNode:
         loop.tick(1e-3, None, q0, np.zeros(nd), reuse=True)
         loop.tick(2e-3, sc.s_star, q0, np.zeros(nd), meas_delay=1e-3, reuse=True)
         self.robot.camera_pose(q0)
-        # the tracker's first call imports and compiles too (OpenCV, SciPy's assignment)
-        import cv2
-
-        from ..sim.scene import intrinsics_of
-
-        K = intrinsics_of(self.cfg)
-        s, _, _ = sc.features(self.robot.camera_pose(q0))
-        uv = K.normalized_to_pixel(s)
-        img = np.full((K.height, K.width), 200, np.uint8)
-        for u, v in uv:
-            cv2.circle(img, (int(u), int(v)), 8, 30, -1)
-        tr = self._new_tracker()
-        try:
-            if self.tags:
-                tr.detect(img)
-            else:
-                tr.initialize(img, uv)
-                tr.track(img)
-        except (ValueError, RuntimeError):
-            pass  # a target drawn off the image: only the warm-up is lost
-
-    def _new_tracker(self) -> Any:
-        if self.tags:
-            from ..vision.apriltag import TagTracker
-
-            return TagTracker(list(self.cfg.scene.tag_ids))
-        from ..vision.tracker import DotTracker
-
-        return DotTracker(self.N)
 
     def _open(self) -> None:
         nd = self.nd
         bus = self.bus = Bus(nd.domain_id, nd.name)
-        if nd.compressed:
-            self._img_rd = bus.reader(nd.image_topic + "/compressed", M.CompressedImage,
-                                      nd.image_qos)
-        else:
-            self._img_rd = bus.reader(nd.image_topic, M.Image, nd.image_qos)
-        self._info_rd = bus.reader(nd.camera_info_topic, M.CameraInfo, "sensor_data")
         self._js_rd = bus.reader(nd.joint_states_topic, M.JointState, "sensor_data")
         self._en_rd = bus.reader(nd.enable_topic, M.Bool, "reliable")
         if self.twist:
             self._cmd_wr = bus.writer(nd.twist_topic, M.TwistStamped, nd.command_qos)
         else:
             self._cmd_wr = bus.writer(nd.command_topic, M.Float64MultiArray, nd.command_qos)
-        self._status_wr = bus.writer(nd.status_topic, M.DiagnosticArray, "reliable")
-        self._state_wr = bus.writer(nd.state_topic, M.Float64MultiArray, "reliable")
-        img_type = "CompressedImage" if nd.compressed else "Image"
-        img_topic = nd.image_topic + ("/compressed" if nd.compressed else "")
-        self._expected = {
-            dds_topic(img_topic, nd.name): f"sensor_msgs::msg::dds_::{img_type}_",
-            dds_topic(nd.camera_info_topic, nd.name): "sensor_msgs::msg::dds_::CameraInfo_",
-            dds_topic(nd.joint_states_topic, nd.name): "sensor_msgs::msg::dds_::JointState_",
-            dds_topic(nd.enable_topic, nd.name): "std_msgs::msg::dds_::Bool_",
-        }
+
+    def _start_camera(self) -> CameraProcess:
+        cam = CameraProcess(self.cfg.to_dict(), self.n)
+        cam.start(CAMERA_START_S)
+        return cam
 
     def start(self) -> None:
-        """Open the DDS endpoints and start the three threads."""
+        """Start the camera process (waits until it is warm), open the DDS endpoints and
+        start the tick and status threads."""
+        self._cam = self._start_camera()
         self._open()
         sys.setswitchinterval(2e-4)  # the tick thread gets the GIL back within ~0.2 ms
-        for name, fn in (("tick", self._tick_loop), ("image", self._image_loop),
-                         ("status", self._status_loop)):
+        gc.collect()
+        gc.freeze()  # what setup allocated is never scanned again (no long collections)
+        for name, fn in (("tick", self._tick_loop), ("status", self._status_loop)):
             th = threading.Thread(target=fn, name=f"vsasfm-{name}", daemon=True)
             th.start()
             self._threads.append(th)
@@ -279,6 +263,9 @@ class ServoNode:
                 pass
             self.bus.close()
             self.bus = None
+        if self._cam is not None:
+            self._cam.close()
+            self._cam = None
 
     def spin(self) -> None:
         """Run until Ctrl-C (``vsasfm node``)."""
@@ -306,24 +293,86 @@ class ServoNode:
             self.fault = reason
             self.fault_wall = time.time()
             T = self.ramp.start(time.monotonic(), self._cmd)
+            self._camera_order("pause")
             self.log(f"safety stop: {reason} (braking to zero in {T * 1e3:.0f} ms); publish "
                      f"true on {self.nd.enable_topic} to resume")
 
+    # ------------------------------------------------------------------ the camera process
+    def _camera_order(self, kind: str) -> None:
+        """``run`` (track, re-identifying the target) or ``pause`` the camera process, as
+        a new run: its messages of earlier runs are dropped from now on."""
+        self._cam_gen += 1
+        cam = self._cam
+        if cam is None:
+            return
+        try:
+            cam.conn.send((kind, self._cam_gen))
+        except (OSError, ValueError):
+            self._cam_dead = True
+
+    def _take_camera(self, now: float) -> None:
+        cam = self._cam
+        if cam is None:
+            return
+        if cam is not self._cam_seen:  # started, or restarted by the status thread
+            self._cam_seen = cam
+            self._cam_poll = select.poll()
+            self._cam_poll.register(cam.conn.fileno(), select.POLLIN)
+            self._cam_dead = False
+            self._camera_order("run" if self.enabled and self.fault is None else "pause")
+        if self._cam_dead:
+            return
+        try:
+            while self._cam_poll.poll(0):
+                self._on_camera(cam.conn.recv())
+        except (EOFError, OSError):
+            self._cam_dead = True
+            self._set_fault(f"camera process ended (exit code {cam.proc.exitcode})")
+
+    def _on_camera(self, msg: tuple) -> None:
+        kind, gen = msg[0], msg[1]
+        if kind == "reject":
+            self._reject(msg[2], msg[3])
+            return
+        if kind == "log":
+            self.log(msg[2])
+            return
+        if kind == "camera_info":
+            self._have_info = True
+            self.log(msg[2])
+            return
+        if gen != self._cam_gen:
+            return  # of a run before the last stop or resume
+        st = self.stats
+        if kind == "frame":
+            _, _, s, stamp, recv_m, sent_m, st.images, st.frames_dropped = msg
+            st.frames += 1
+            self._frame = _Frame(s, stamp, recv_m, sent_m)
+            self._img_m = recv_m  # a valid image arrived (what the image timeout watches)
+        elif kind == "image":
+            _, _, recv_m, st.images, st.frames_dropped = msg
+            self._img_m = max(self._img_m, recv_m)
+        elif kind == "fault":
+            self._set_fault(msg[2])
+
     # ------------------------------------------------------------------ the tick thread
     def _tick_loop(self) -> None:
+        fine_timer()
+        why = realtime(self.nd.rt_priority)
+        if why is not None:
+            self.log(f"node.rt_priority: {why}; the tick runs at normal priority")
         dt = 1.0 / self.hz
+        period = self.cmd_period
+        status_every = max(1, int(round(self.hz / self.nd.status_hz)))
         t0 = time.monotonic()
         k = 0
         st = self.stats
-        # commands on their own clock (every cmd_period of wall time, not every N ticks):
-        # the rate holds when ticks are late or dropped, as long as one tick runs per period
+        # the command slots (every cmd_period of wall time, not every N ticks): the rate
+        # holds when ticks are late or dropped, as long as one tick runs per period
         next_cmd = t0
         while not self._stop.is_set():
             deadline = t0 + k * dt
-            now = time.monotonic()
-            if now < deadline:
-                time.sleep(deadline - now)
-                now = time.monotonic()
+            now = sleep_until(deadline)
             late = now - deadline
             if late > 0.05:  # a stall (suspended process): re-anchor, do not burst
                 t0, k, deadline = now, 0, now
@@ -331,15 +380,20 @@ class ServoNode:
                 st.late_max_s = late
             if self.tick_probe is not None:
                 self.tick_probe(late)
-            send = now >= next_cmd
-            if send:
-                next_cmd += self.cmd_period
-                if next_cmd + self.cmd_period <= now:  # > 2 periods behind: skip, no burst
-                    next_cmd = now + self.cmd_period
+            due = now >= next_cmd
+            # a new frame may take the next slot now: at most one period ahead of it
+            may_pull = not due and next_cmd - now <= period
             try:
-                self._tick(now, send, k)
+                sent = self._tick(now, due, may_pull, k)
+                if k % status_every == status_every // 2:  # between command slots
+                    self._send_status()
             except Exception as exc:  # noqa: BLE001  (the node stays up: a stop, reported)
                 self._set_fault(f"internal error: {type(exc).__name__}: {exc}")
+                sent = False
+            if sent:
+                next_cmd += period
+                if next_cmd + period <= now:  # > 2 periods behind: skip, no burst
+                    next_cmd = now + period
             cost = time.monotonic() - now
             st.busy_s += cost
             if cost > st.cost_max_s:
@@ -348,13 +402,17 @@ class ServoNode:
             k += 1
 
     def _take_inputs(self, now: float, k: int) -> None:
+        if self._pending_fault is not None:
+            reason, self._pending_fault = self._pending_fault, None
+            self._set_fault(reason)
         for m in (self._en_rd.take(N=10) if k % 10 == 0 else ()):  # ~/enable at 100 Hz
             if not isinstance(m, M.Bool):
                 continue
             if m.data and not (self.enabled and self.fault is None):
                 self.enabled, self.fault = True, None
                 self._initialized = False
-                self._reinit.set()
+                self._frame = None
+                self._camera_order("run")
                 self._running_since_m = now
                 self._img_m = -math.inf
                 self.log("enabled: tracking and servoing")
@@ -376,14 +434,16 @@ class ServoNode:
             self._q = q
             self._qd = np.where(np.isfinite(qd), qd, self._cmd)
             self._q_m = now
+        if self._q is not None and self._cam is not None:
+            self._cam.q_view[:] = self._q  # where the camera process identifies the dots
+        self._take_camera(now)
 
-    def _tick(self, now: float, send: bool, k: int = 0) -> None:
+    def _tick(self, now: float, due: bool, may_pull: bool = False, k: int = 0) -> bool:
+        """One tick; ``due``: a command slot has come; ``may_pull``: the next slot may be
+        taken now by a new frame. True when a command was published."""
         self._take_inputs(now, k)
         wall = time.time()
         frame, self._frame = self._frame, None
-        if self._img_fault is not None:
-            reason, self._img_fault = self._img_fault, None
-            self._set_fault(reason)
         running = self.enabled and self.fault is None
         if running and now - self._running_since_m > 0.0:
             started = self._initialized
@@ -394,8 +454,13 @@ class ServoNode:
                 self._set_fault(f"no joint state for {now - self._q_m:.3f} s "
                                 f"(node.joint_timeout_s = {self.nd.joint_timeout_s})")
             running = self.fault is None
+        send = due
         if running:
+            pull = may_pull and frame is not None and self._initialized
+            send = due or pull
             cmd = self._servo(now, wall, frame, send)  # the limit look-ahead per command
+            if pull and not due:
+                self.stats.pulled += 1
         elif self.fault is not None:
             cmd = self.ramp.command(now)
             self._initialized = False
@@ -405,9 +470,10 @@ class ServoNode:
         if send:
             self._publish(cmd, wall)
             if self._pending_latency is not None and self.latency_probe is not None:
-                self.latency_probe(*self._pending_latency, time.time())
+                self.latency_probe(*self._pending_latency, time.monotonic())
             self._pending_latency = None
             self.stats.commands += 1
+        return send
 
     def _servo(self, now: float, wall: float, frame: _Frame | None,
                check_limits: bool = True) -> FloatArray:
@@ -448,7 +514,7 @@ class ServoNode:
             self._set_fault(f"numerical fault: {exc}")
             return self.ramp.command(now)
         if frame is not None:
-            self._pending_latency = (frame.recv_wall, time.time())
+            self._pending_latency = (frame.recv_m, frame.sent_m, time.monotonic())
         self._chi_keep = out.chi_hat.copy()
         self._out_diag = out.diag_vector
         cmd = clip_to_limits(np.array(out.q_dot_cmd), self.v_max)
@@ -474,176 +540,27 @@ class ServoNode:
             msg = M.Float64MultiArray(data=[float(x) for x in cmd])
         self._cmd_wr.write(msg)
 
-    # ------------------------------------------------------------------ the image thread
-    def _image_loop(self) -> None:
-        from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState, WaitSet
-        from cyclonedds.util import duration
-
-        ws = WaitSet(self.bus.participant)
-        ws.attach(ReadCondition(self._img_rd, SampleState.Any | ViewState.Any
-                                | InstanceState.Any))
-        while not self._stop.is_set():
-            ws.wait(duration(milliseconds=50))
-            # samples that only say a writer left (InvalidSample, no data) are skipped
-            got = [m for m in self._img_rd.take(N=10)
-                   if isinstance(m, (M.Image, M.CompressedImage))]
-            if not got:
-                continue
-            self.stats.images += len(got)
-            self.stats.frames_dropped += len(got) - 1
-            try:
-                self._on_image(got[-1])
-            except Exception as exc:  # noqa: BLE001  (a bad frame must not end the thread)
-                self._img_fault = f"image processing: {type(exc).__name__}: {exc}"
-
-    def _decode(self, msg: Any) -> np.ndarray:
-        if isinstance(msg, M.CompressedImage):
-            import cv2
-
-            img = cv2.imdecode(np.frombuffer(msg.data, dtype=np.uint8), cv2.IMREAD_GRAYSCALE)
-            if img is None:
-                raise ValueError(f"data: not a decodable {msg.format!r} image")
-            return img
-        return M.image_array(msg)
-
-    def _on_image(self, msg: Any) -> None:
-        from ..vision.tracker import FeatureLostError
-
-        recv_m, recv_wall = time.monotonic(), time.time()
-        topic = self.nd.image_topic
-        if not (self.enabled and self.fault is None):
-            return
-        if self._reinit.is_set():
-            self._reinit.clear()
-            self.tracker = self._new_tracker()
-        stamp = M.time_of(msg.header.stamp)
-        if not math.isfinite(stamp):
-            self._img_fault = (f"image stamp: not a valid time (sec={msg.header.stamp.sec}, "
-                               f"nanosec={msg.header.stamp.nanosec})")
-            return
-        age = recv_wall - stamp
-        if abs(age) > self.nd.max_image_age_s:
-            self._img_fault = (f"image stamp: {age:+.3f} s from now (allowed: within "
-                               f"node.max_image_age_s = {self.nd.max_image_age_s} s)")
-            return
-        try:
-            img = self._decode(msg)
-        except ValueError as exc:
-            self._reject(topic, str(exc))
-            return
-        self._img_m = recv_m  # a valid image arrived (what the image timeout watches)
-        K = self.K
-        if K is None:
-            return  # no camera_info yet
-        if img.shape != (K.height, K.width):
-            self._reject(topic, f"height, width: {img.shape[0]} x {img.shape[1]} (camera_info "
-                         f"says {K.height} x {K.width})")
-            return
-        tr = self.tracker
-        try:
-            if not tr.initialized:
-                uv = tr.initialize(img) if self.tags else tr.initialize(img, self._expected_uv())
-            else:
-                uv = tr.track(img)
-        except FeatureLostError as exc:
-            if tr.initialized:
-                self._img_fault = f"feature lost: {exc}"
-            else:
-                self._tracker_wait(str(exc))
-            return
-        except ValueError as exc:  # the first image: no dots, or not the right number
-            self._tracker_wait(str(exc))
-            return
-        u, v = uv[:, 0], uv[:, 1]
-        m = self.margin
-        out = np.flatnonzero((u < m) | (v < m) | (u > K.width - 1 - m) | (v > K.height - 1 - m))
-        if out.size:
-            self._img_fault = f"feature out of the image: point(s) {out.tolist()}"
-            return
-        if self.dist is not None:
-            from ..vision.calibration import undistort_pixels
-
-            s = undistort_pixels(uv, K, self.dist)
-        else:
-            s = K.pixel_to_normalized(uv)
-        if not np.all(np.isfinite(s)):
-            self._img_fault = "features: non-finite after undistortion"
-            return
-        self.stats.frames += 1
-        self._frame = _Frame(np.ascontiguousarray(s), stamp, recv_m, recv_wall, uv)
-
-    def _tracker_wait(self, why: str) -> None:
-        self.tracker = self._new_tracker()
-        key = f"tracker: {why[:40]}"
-        if key not in self._reported:
-            self._reported.add(key)
-            self.log(f"waiting for the target: cannot identify it in the image ({why})")
-
-    def _expected_uv(self) -> FloatArray:
-        """Where the target's points should be in the image: the configured target seen from
-        the camera pose of the measured joints (the dots are identified by this geometry)."""
-        q = self.scene.q0 if self._q is None else self._q
-        if self.twist:
-            q = self.scene.q0
-        s, _, _ = self.scene.features(self.robot.camera_pose(q))
-        if self.dist is not None:
-            from ..core import kernels as K
-
-            sd = np.empty_like(s)
-            K.distort_points_into(np.ascontiguousarray(s), self.dist, sd)
-            s = sd
-        return self.K.normalized_to_pixel(s)  # type: ignore[union-attr]
-
     # ------------------------------------------------------------------ the status thread
-    def _on_camera_info(self, msg: Any) -> None:
-        from ..vision.intrinsics import CameraIntrinsics
-
-        k = list(msg.k)
-        try:
-            K = CameraIntrinsics(px=float(k[0]), py=float(k[4]), u0=float(k[2]),
-                                 v0=float(k[5]), width=int(msg.width), height=int(msg.height))
-        except (ValueError, TypeError) as exc:
-            self._reject(self.nd.camera_info_topic, f"k, width, height: {exc}")
-            return
-        d = [float(x) for x in msg.d]
-        dist = None
-        if any(x != 0.0 for x in d):
-            if msg.distortion_model not in ("plumb_bob", "rational_polynomial") or len(d) < 5:
-                self._reject(self.nd.camera_info_topic, f"distortion_model: "
-                             f"{msg.distortion_model!r} with {len(d)} coefficients (allowed: "
-                             "plumb_bob k1, k2, p1, p2, k3)")
-                return
-            dist = np.array(d[:5])
-        if self.K is None:
-            self.log(f"camera_info: {K.width}x{K.height}, px={K.px:g}, py={K.py:g}"
-                     + ("" if dist is None else f", distortion {np.round(dist, 4).tolist()}"))
-        self.dist = dist
-        self.K = K
-
     def _status_loop(self) -> None:
-        period = 1.0 / self.nd.status_hz
-        n_watch = 0
-        while not self._stop.wait(period):
-            if self.nd.camera_info == "topic":
-                infos = [m for m in self._info_rd.take(N=5) if isinstance(m, M.CameraInfo)]
-                for m in infos[-1:]:
-                    self._on_camera_info(m)
-            n_watch += 1
-            if n_watch % max(1, int(self.nd.status_hz)) == 1:
-                self._watch_types()
-            try:
-                self._publish_status()
-            except Exception as exc:  # noqa: BLE001
-                self.log(f"status: {type(exc).__name__}: {exc}")
+        """The supervisor: nothing but a check of the camera process once a second (any
+        Python work here would hold the interpreter lock the tick thread needs)."""
+        while not self._stop.wait(1.0):
+            self._watch_camera()
 
-    def _watch_types(self) -> None:
-        assert self.bus is not None
-        for topic, tname in self.bus.publications():
-            want = self._expected.get(topic)
-            if want is not None and tname != want:
-                ros_topic = "/" + topic[3:]
-                self._reject(ros_topic, f"a publisher of type {tname} (expected {want}): its "
-                             "messages are not received")
+    def _watch_camera(self) -> None:
+        """A camera process that ended (killed, out of memory) is a stop (the tick thread
+        reads its end) and is started again; ``~/enable`` then resumes."""
+        cam = self._cam
+        if cam is None or cam.alive() or self._stop.is_set():
+            return
+        if self.fault is None and self.enabled:
+            self._pending_fault = f"camera process ended (exit code {cam.proc.exitcode})"
+        self.log(f"the camera process ended (exit code {cam.proc.exitcode}): starting it "
+                 "again")
+        try:
+            self._cam = self._start_camera()
+        except RuntimeError as exc:
+            self.log(str(exc))
 
     def state_text(self) -> tuple[int, str]:
         """``(diagnostic level, message)`` of the node's current state."""
@@ -651,7 +568,7 @@ class ServoNode:
             return 2, f"stopped: {self.fault}"
         if not self.enabled:
             return 1, "disabled"
-        if self.K is None:
+        if not self._have_info:
             return 1, "waiting for camera_info"
         if not self._initialized:
             return 1, "waiting for the first tracked image" + (
@@ -674,26 +591,26 @@ class ServoNode:
                 1.0 if self.enabled else 0.0, 0.0 if self.fault is None else 1.0,
                 self.fault_wall if self.fault is not None else math.nan] + z
 
-    def _publish_status(self) -> None:
+    def _send_status(self) -> None:
+        """Hand ``~/status`` and ``~/state`` to the camera process, which publishes them
+        (their serialization stays out of this process)."""
+        cam = self._cam
+        if cam is None or self._cam_dead:
+            return
         level, text = self.state_text()
         sv = self.state_vector()
         st = self.stats
-        values = [M.KeyValue("nu", f"{sv[1]:.6g}"), M.KeyValue("phase", f"{sv[2]:.0f}"),
-                  M.KeyValue("lambda", f"{sv[3]:.6g}"), M.KeyValue("sigma2", f"{sv[4]:.6g}"),
-                  M.KeyValue("depths_m", ", ".join(f"{z:.4f}" for z in sv[8:])),
-                  M.KeyValue("tracker", "tracking" if self._initialized else "searching"),
-                  M.KeyValue("ticks", str(st.ticks)),
-                  M.KeyValue("images", str(st.images)), M.KeyValue("frames", str(st.frames)),
-                  M.KeyValue("frames_dropped", str(st.frames_dropped)),
-                  M.KeyValue("rejected", str(st.rejected)),
-                  M.KeyValue("last_rejected", self.last_reject),
-                  M.KeyValue("tick_late_max_ms", f"{st.late_max_s * 1e3:.3f}"),
-                  M.KeyValue("tick_cost_mean_us",
-                             f"{st.busy_s / max(st.ticks, 1) * 1e6:.1f}")]
-        status = M.DiagnosticStatus(level=level, name=f"{self.nd.name}: servo", message=text,
-                                    hardware_id=self.cfg.robot.name, values=values)
-        self._status_wr.write(M.DiagnosticArray(header=M.Header(stamp=M.stamp_of(sv[0])),
-                                                status=[status]))
-        self._state_wr.write(M.Float64MultiArray(
-            layout=M.MultiArrayLayout(dim=[M.MultiArrayDimension("state", len(sv), 1)]),
-            data=sv))
+        values = [("nu", f"{sv[1]:.6g}"), ("phase", f"{sv[2]:.0f}"),
+                  ("lambda", f"{sv[3]:.6g}"), ("sigma2", f"{sv[4]:.6g}"),
+                  ("depths_m", ", ".join(f"{z:.4f}" for z in sv[8:])),
+                  ("tracker", "tracking" if self._initialized else "searching"),
+                  ("ticks", str(st.ticks)), ("images", str(st.images)),
+                  ("frames", str(st.frames)), ("frames_dropped", str(st.frames_dropped)),
+                  ("commands", str(st.commands)), ("commands_on_frame", str(st.pulled)),
+                  ("rejected", str(st.rejected)), ("last_rejected", self.last_reject),
+                  ("tick_late_max_ms", f"{st.late_max_s * 1e3:.3f}"),
+                  ("tick_cost_mean_us", f"{st.busy_s / max(st.ticks, 1) * 1e6:.1f}")]
+        try:
+            cam.conn.send(("status", level, text, values, sv))
+        except (OSError, ValueError):
+            self._cam_dead = True

@@ -452,6 +452,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                          *_range(0.1, 100.0)),
         "sim_joint_hz": Key(float, 125.0, "vsasfm sim-node: rate of joint_states (Hz)",
                             *_range(1.0, 250.0)),
+        "rt_priority": Key(int, 0, "real-time priority (SCHED_FIFO, 1-99) of the node's tick "
+                           "thread, the camera process one below; 0: normal scheduling (a "
+                           "priority the system refuses is logged and not used)",
+                           *_range(0, 99)),
     },
 }
 
@@ -1036,6 +1040,7 @@ class NodeSection:
     enabled: bool
     status_hz: float
     sim_joint_hz: float
+    rt_priority: int
 
 
 @dataclass(frozen=True)
