@@ -1,7 +1,8 @@
 """``vsasfm sim-node``: the simulator as the robot and the camera, on the topics of a real one.
 
 It publishes what a camera driver and a ros2_control arm publish: rendered images
-(``sensor_msgs/Image`` mono8 at ``sensing.fps``, stamped at capture and sent
+(``sensor_msgs/Image`` mono8 at ``sensing.fps``, or with ``node.compressed`` JPEG
+``CompressedImage`` on ``image_topic/compressed``, stamped at capture and sent
 ``sensing.latency_ms`` later, as a driver's exposure-to-publish delay), ``camera_info``
 with each image, and ``joint_states`` at ``node.sim_joint_hz``; and it integrates the
 commands it receives (``Float64MultiArray`` joint velocities, or with ``node.output =
@@ -125,7 +126,11 @@ class SimNode:
     def start(self) -> None:
         nd = self.nd
         self.bus = bus = Bus(nd.domain_id, "vsasfm_sim")
-        self._img_wr = bus.writer(nd.image_topic, M.Image, nd.image_qos)
+        if nd.compressed:  # as image_transport's compressed publisher: JPEG
+            self._img_wr = bus.writer(nd.image_topic + "/compressed", M.CompressedImage,
+                                      nd.image_qos)
+        else:
+            self._img_wr = bus.writer(nd.image_topic, M.Image, nd.image_qos)
         self._info_wr = bus.writer(nd.camera_info_topic, M.CameraInfo, "sensor_data")
         self._js_wr = bus.writer(nd.joint_states_topic, M.JointState, "sensor_data")
         if self.twist:
@@ -322,10 +327,24 @@ class SimNode:
                 msg.data = msg.data[:-K.width]
             info.header = M.Header(stamp=msg.header.stamp, frame_id="camera")
             self._info_wr.write(info)
-            self._img_wr.write(msg)
+            self._img_wr.write(self._compress(msg, img) if self.nd.compressed else msg)
             self.frames += 1
             if self.on_frame is not None:
                 self.on_frame(stamp)
+
+
+    @staticmethod
+    def _compress(msg: M.Image, img: np.ndarray) -> M.CompressedImage:
+        """``msg`` as a JPEG ``CompressedImage`` (quality 95; a ``badsize`` fault's short
+        data stays short: an undecodable payload)."""
+        import cv2
+
+        ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 95])
+        data = buf.tobytes()
+        if len(msg.data) != img.size:
+            data = data[:len(data) // 4]
+        return M.CompressedImage(header=msg.header, format="mono8; jpeg compressed mono8",
+                                 data=data)
 
 
 def run_sim_node(cfg: Any, faults: list[Fault], duration: float | None) -> int:

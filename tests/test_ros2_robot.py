@@ -1,0 +1,268 @@
+"""``vsasfm node`` against a robot and a camera played by this test over DDS (loopback).
+
+The test process is the robot and the camera (:class:`FakeRobot`: a static image of the
+target's four dots as the camera sees them from the home pose, ``camera_info``, joint
+states at 125 Hz, and, when asked, the received commands integrated as a forward command
+controller would), while ``vsasfm node`` runs as its own process; a
+:class:`vsasfm.ros2.watch.NodeWatch` records the node's commands, state and status.
+
+- ``CompressedImage`` input: JPEG, then PNG frames are decoded and tracked (the servo runs,
+  the same error from both), a payload that decodes to nothing is ignored and reported;
+- a NaN in a joint state and a joint driven toward its limit, end to end: the command
+  brakes at once (the first command after the stop) to zero within the acceleration
+  limits (zero within one command period of the ramp's end), the reason is published,
+  ``~/enable`` resumes, and the driven joint never crosses its limit.
+
+DDS stays on the loopback interface (``CYCLONEDDS_URI``: ``lo``, 127.0.0.1, multicast off),
+on a random domain per run.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("cyclonedds")
+
+from test_ros2_loop import (  # noqa: E402
+    CMD_PERIOD,
+    SMALL,
+    STARTUP_S,
+    TIMEOUTS,
+    _check_stop,
+    _domain,
+    _spawn,
+    _stop,
+    _watch,
+)
+from vsasfm.ros2 import msgs as M  # noqa: E402
+from vsasfm.ros2.dds import Bus  # noqa: E402
+
+
+def _dots_image(cfg) -> tuple[np.ndarray, np.ndarray, object]:
+    """The target's dots as the camera sees them from the home pose (anti-aliased)."""
+    import cv2
+
+    from vsasfm.sim.scene import build_scene, intrinsics_of
+
+    sc = build_scene(cfg)
+    K = intrinsics_of(cfg)
+    s, _, _ = sc.features(sc.robot.camera_pose(sc.q0))
+    uv = K.normalized_to_pixel(s)
+    img = np.full((K.height, K.width), 200, np.uint8)
+    for u, v in uv:
+        cv2.circle(img, (int(round(u * 16)), int(round(v * 16))), 6 * 16, 30, -1,
+                   lineType=cv2.LINE_AA, shift=4)
+    return img, np.asarray(sc.q0, dtype=np.float64), sc.robot
+
+
+class FakeRobot:
+    """The camera and the arm on DDS, from a thread of this process (see the module
+    docstring). ``fmt``: ``None`` (``sensor_msgs/Image`` mono8), ``"jpeg"`` or ``"png"``
+    (``CompressedImage`` on ``/camera/image_raw/compressed``; may be switched live)."""
+
+    HZ = 250.0
+
+    def __init__(self, domain: int, cfg, fmt: str | None = None) -> None:
+        from vsasfm.robots.afma6 import AFMA6_JOINT_NAMES
+        from vsasfm.sim.scene import intrinsics_of
+
+        self.img, self.q, self.robot = _dots_image(cfg)
+        self.K = intrinsics_of(cfg)
+        self.names = list(AFMA6_JOINT_NAMES)
+        self.fmt = fmt
+        self.bus = Bus(domain, "fake_robot")
+        if fmt is None:
+            self.img_wr = self.bus.writer("/camera/image_raw", M.Image, "sensor_data")
+        else:
+            self.img_wr = self.bus.writer("/camera/image_raw/compressed", M.CompressedImage,
+                                          "sensor_data")
+        self.info_wr = self.bus.writer("/camera/camera_info", M.CameraInfo, "sensor_data")
+        self.js_wr = self.bus.writer("/joint_states", M.JointState, "sensor_data")
+        self.cmd_rd = self.bus.reader("/forward_velocity_controller/commands",
+                                      M.Float64MultiArray)
+        self.v = np.zeros(6)
+        self.integrate = False
+        self.nan_once = False
+        self.corrupt_once = False
+        self.q_min = self.q.copy()
+        self.q_max = self.q.copy()
+        self.lock = threading.Lock()
+        self._stop = threading.Event()
+        self._enc: dict[str, bytes] = {}
+        self._th = threading.Thread(target=self._run, daemon=True)
+        self._th.start()
+
+    def _payload(self) -> M.CompressedImage | M.Image:
+        import cv2
+
+        stamp = M.stamp_of(time.time())
+        if self.fmt is None:
+            msg = M.image_message(self.img, 0.0)
+            msg.header.stamp = stamp
+            return msg
+        if self.fmt not in self._enc:
+            ext = ".jpg" if self.fmt == "jpeg" else ".png"
+            params = [cv2.IMWRITE_JPEG_QUALITY, 95] if self.fmt == "jpeg" else []
+            ok, buf = cv2.imencode(ext, self.img, params)
+            assert ok
+            self._enc[self.fmt] = buf.tobytes()
+        data = self._enc[self.fmt]
+        if self.corrupt_once:
+            self.corrupt_once = False
+            data = b"\x00not an image"
+        return M.CompressedImage(header=M.Header(stamp=stamp, frame_id="camera"),
+                                 format=f"mono8; {self.fmt} compressed mono8", data=data)
+
+    def _run(self) -> None:
+        K = self.K
+        info = M.CameraInfo(height=K.height, width=K.width, distortion_model="plumb_bob",
+                            d=[0.0] * 5, k=[K.px, 0.0, K.u0, 0.0, K.py, K.v0, 0.0, 0.0, 1.0])
+        dt = 1.0 / self.HZ
+        t0 = time.monotonic()
+        last = t0
+        k = 0
+        while not self._stop.is_set():
+            time.sleep(max(0.0, t0 + k * dt - time.monotonic()))
+            now = time.monotonic()
+            for m in self.cmd_rd.take(N=20):
+                if isinstance(m, M.Float64MultiArray) and len(m.data) == 6:
+                    self.v = np.asarray(m.data, dtype=np.float64)
+            with self.lock:
+                if self.integrate:
+                    self.q = self.q + self.v * (now - last)
+                    self.q_min = np.minimum(self.q_min, self.q)
+                    self.q_max = np.maximum(self.q_max, self.q)
+                q = self.q.copy()
+            last = now
+            if k % 2 == 0:  # joint states at 125 Hz
+                pos = [float(x) for x in q]
+                if self.nan_once:
+                    self.nan_once = False
+                    pos[2] = float("nan")
+                self.js_wr.write(M.JointState(
+                    header=M.Header(stamp=M.stamp_of(time.time())), name=self.names,
+                    position=pos, velocity=[float(x) for x in self.v] if self.integrate
+                    else [0.0] * 6, effort=[]))
+            if k % 8 == 0:  # the camera at ~31 fps
+                msg = self._payload()
+                info.header = msg.header
+                self.info_wr.write(info)
+                self.img_wr.write(msg)
+            k += 1
+
+    def set_joint(self, j: int, value: float) -> None:
+        with self.lock:
+            self.q = self.q.copy()
+            self.q[j] = value
+            self.q_min = np.minimum(self.q_min, self.q)
+            self.q_max = np.maximum(self.q_max, self.q)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._th.join(timeout=2.0)
+        self.bus.close()
+
+
+def _start(tmp_path: Path, sets: list[str], fmt: str | None):
+    from vsasfm.sim.config import load
+
+    domain = int(sets[0].split("=")[1])
+    w = _watch(domain)
+    node = _spawn("node", sets, tmp_path / "node.log")
+    assert w.wait_for(lambda: bool(w.rec.status), STARTUP_S), \
+        (tmp_path / "node.log").read_text()[-2000:]
+    robot = FakeRobot(domain, load(None, sets), fmt)
+    return w, node, robot
+
+
+def _nonzero_commands(w, since: float) -> list[np.ndarray]:
+    return [np.array(c) for t, c in w.rec.commands if t > since and np.any(c)]
+
+
+@pytest.mark.slow
+def test_compressed_images_jpeg_and_png(tmp_path):
+    sets = [f"node.domain_id={_domain()}", 'sensing.mode="image"', "node.compressed=true"]
+    sets += TIMEOUTS + SMALL
+    w, node, robot = _start(tmp_path, sets, "jpeg")
+    try:
+        assert w.wait_for(w.servoing, 60.0), w.status_message()
+        t1 = time.time()
+        assert w.wait_for(lambda: len(_nonzero_commands(w, t1)) >= 30, 10.0)
+        f1 = int(w.status_value("frames"))
+        nu_jpeg = w.last_state()[1]
+        robot.fmt = "png"
+        time.sleep(1.5)
+        t2 = time.time()
+        assert w.wait_for(lambda: len(_nonzero_commands(w, t2)) >= 30, 10.0)
+        f2 = int(w.status_value("frames"))
+        nu_png = w.last_state()[1]
+        robot.corrupt_once = True
+        assert w.wait_for(lambda: int(w.status_value("rejected") or 0) >= 1, 5.0)
+        last_rejected = w.status_value("last_rejected")
+        time.sleep(0.5)
+        servoing = w.servoing()
+        f3 = int(w.status_value("frames"))
+    finally:
+        robot.close()
+        _stop(node)
+        w.close()
+    log = (tmp_path / "node.log").read_text()
+    assert "safety stop" not in log, log[-2000:]
+    assert servoing, log[-2000:]
+    assert f2 - f1 >= 20 and f3 > f2, (f1, f2, f3)  # both formats tracked, frame by frame
+    assert np.isfinite(nu_jpeg) and nu_jpeg > 0
+    assert nu_png == pytest.approx(nu_jpeg, rel=0.02)  # the same features from both
+    assert "/camera/image_raw/compressed" in last_rejected
+    assert "data: not a decodable image" in last_rejected, last_rejected
+    assert "ignored a message on /camera/image_raw/compressed: data: not a decodable" in log
+
+
+@pytest.mark.slow
+def test_nan_joint_state_and_joint_limit_over_dds(tmp_path):
+    sets = [f"node.domain_id={_domain()}", 'sensing.mode="image"'] + TIMEOUTS + SMALL
+    w, node, robot = _start(tmp_path, sets, None)
+    out = []
+    try:
+        assert w.wait_for(w.servoing, 60.0), w.status_message()
+        t1 = time.time()
+        assert w.wait_for(lambda: len(_nonzero_commands(w, t1)) >= 20, 10.0)
+        # a NaN in one joint state: a stop, braking from the last command
+        robot.nan_once = True
+        out.append(_check_stop(w, "joint_states: position: non-finite value", time.time(),
+                               0.0))
+        w.enable()
+        assert w.wait_for(w.servoing, 5.0), w.status_message()
+        t2 = time.time()
+        assert w.wait_for(lambda: len(_nonzero_commands(w, t2)) >= 20, 10.0)
+        # the robot follows the commands; the translation joint commanded fastest is put
+        # just short of its limit, in the commanded direction
+        v = np.mean(_nonzero_commands(w, t2)[-10:], axis=0)
+        j = int(np.argmax(np.abs(v[:3])))
+        lo, hi = (np.asarray(a) for a in robot.robot.joint_limits())
+        lim = hi[j] if v[j] > 0 else lo[j]
+        gap = max(0.003, 0.4 * abs(v[j]))  # about 0.4 s away
+        robot.integrate = True
+        robot.set_joint(j, lim - np.sign(v[j]) * gap)
+        name = robot.names[j]
+        out.append(_check_stop(w, f"joint limit: joint(s) ['{name}'] would be crossed",
+                               time.time(), out[-1]["fw"], timeout=6.0))
+        time.sleep(0.3)  # the robot has stopped
+        q_min, q_max = robot.q_min.copy(), robot.q_max.copy()
+    finally:
+        robot.close()
+        _stop(node)
+        w.close()
+    log = (tmp_path / "node.log").read_text()
+    assert log.count("safety stop") == 2, log[-3000:]
+    assert "safety stop: joint_states: position: non-finite value" in log
+    assert abs(v[j]) > 1e-3, v  # the joint was really driven
+    assert lo[j] <= q_min[j] and q_max[j] <= hi[j], (q_min[j], q_max[j], lo[j], hi[j])
+    for o in out:
+        # the ramp begins with the first command after the stop and ends at zero within one
+        # command period of its end (_check_stop), here well within a second
+        assert o["zero_after_s"] <= o["ramp_s"] + CMD_PERIOD + 0.1, o
