@@ -8,10 +8,11 @@ controller would), while ``vsasfm node`` runs as its own process; a
 
 - ``CompressedImage`` input: JPEG, then PNG frames are decoded and tracked (the servo runs,
   the same error from both), a payload that decodes to nothing is ignored and reported;
-- a NaN in a joint state and a joint driven toward its limit, end to end: the command
-  brakes at once (the first command after the stop) to zero within the acceleration
-  limits (zero within one command period of the ramp's end), the reason is published,
-  ``~/enable`` resumes, and the driven joint never crosses its limit.
+- a NaN in a joint state and a joint driven toward its limit (it moves on its own, on top
+  of the commands), end to end: the command brakes at once (the first command after the
+  stop) to zero within the acceleration limits (zero within one command period of the
+  ramp's end), the reason is published, ``~/enable`` resumes, and the limit stop comes
+  before the joint reaches its limit.
 
 DDS stays on the loopback interface (``CYCLONEDDS_URI``: ``lo``, 127.0.0.1, multicast off),
 on a random domain per run.
@@ -87,10 +88,10 @@ class FakeRobot:
                                       M.Float64MultiArray)
         self.v = np.zeros(6)
         self.integrate = False
+        self.drift: tuple[int, float] | None = None  # (joint, velocity): moves on its own
+        self.hist: list[tuple[float, np.ndarray]] = []  # (wall time, q)
         self.nan_once = False
         self.corrupt_once = False
-        self.q_min = self.q.copy()
-        self.q_max = self.q.copy()
         self.lock = threading.Lock()
         self._stop = threading.Event()
         self._enc: dict[str, bytes] = {}
@@ -132,11 +133,13 @@ class FakeRobot:
             for m in self.cmd_rd.take(N=20):
                 if isinstance(m, M.Float64MultiArray) and len(m.data) == 6:
                     self.v = np.asarray(m.data, dtype=np.float64)
+            qd = self.v.copy() if self.integrate else np.zeros(6)
+            if self.drift is not None:
+                qd[self.drift[0]] += self.drift[1]
             with self.lock:
                 if self.integrate:
-                    self.q = self.q + self.v * (now - last)
-                    self.q_min = np.minimum(self.q_min, self.q)
-                    self.q_max = np.maximum(self.q_max, self.q)
+                    self.q = self.q + qd * (now - last)
+                    self.hist.append((time.time(), self.q.copy()))
                 q = self.q.copy()
             last = now
             if k % 2 == 0:  # joint states at 125 Hz
@@ -146,8 +149,7 @@ class FakeRobot:
                     pos[2] = float("nan")
                 self.js_wr.write(M.JointState(
                     header=M.Header(stamp=M.stamp_of(time.time())), name=self.names,
-                    position=pos, velocity=[float(x) for x in self.v] if self.integrate
-                    else [0.0] * 6, effort=[]))
+                    position=pos, velocity=[float(x) for x in qd], effort=[]))
             if k % 8 == 0:  # the camera at ~31 fps
                 msg = self._payload()
                 info.header = msg.header
@@ -159,8 +161,12 @@ class FakeRobot:
         with self.lock:
             self.q = self.q.copy()
             self.q[j] = value
-            self.q_min = np.minimum(self.q_min, self.q)
-            self.q_max = np.maximum(self.q_max, self.q)
+
+    def q_at(self, wall: float) -> np.ndarray:
+        """The joint positions at the wall time ``wall`` (the last integrated before it)."""
+        with self.lock:
+            before = [q for t, q in self.hist if t <= wall]
+        return before[-1] if before else self.q.copy()
 
     def close(self) -> None:
         self._stop.set()
@@ -239,20 +245,18 @@ def test_nan_joint_state_and_joint_limit_over_dds(tmp_path):
         assert w.wait_for(w.servoing, 5.0), w.status_message()
         t2 = time.time()
         assert w.wait_for(lambda: len(_nonzero_commands(w, t2)) >= 20, 10.0)
-        # the robot follows the commands; the translation joint commanded fastest is put
-        # just short of its limit, in the commanded direction
-        v = np.mean(_nonzero_commands(w, t2)[-10:], axis=0)
-        j = int(np.argmax(np.abs(v[:3])))
+        # the robot follows the commands, and one translation joint also moves on its
+        # own toward its limit (a lagging driver, a push): from 2 cm short of it at 5 cm/s
+        j = 1
         lo, hi = (np.asarray(a) for a in robot.robot.joint_limits())
-        lim = hi[j] if v[j] > 0 else lo[j]
-        gap = max(0.003, 0.4 * abs(v[j]))  # about 0.4 s away
+        robot.set_joint(j, hi[j] - 0.02)
+        robot.drift = (j, 0.05)
         robot.integrate = True
-        robot.set_joint(j, lim - np.sign(v[j]) * gap)
         name = robot.names[j]
         out.append(_check_stop(w, f"joint limit: joint(s) ['{name}'] would be crossed",
                                time.time(), out[-1]["fw"], timeout=6.0))
-        time.sleep(0.3)  # the robot has stopped
-        q_min, q_max = robot.q_min.copy(), robot.q_max.copy()
+        q_at_stop = robot.q_at(out[-1]["fw"])[j]
+        rec = w.rec
     finally:
         robot.close()
         _stop(node)
@@ -260,9 +264,12 @@ def test_nan_joint_state_and_joint_limit_over_dds(tmp_path):
     log = (tmp_path / "node.log").read_text()
     assert log.count("safety stop") == 2, log[-3000:]
     assert "safety stop: joint_states: position: non-finite value" in log
-    assert abs(v[j]) > 1e-3, v  # the joint was really driven
-    assert lo[j] <= q_min[j] and q_max[j] <= hi[j], (q_min[j], q_max[j], lo[j], hi[j])
+    # detected before the joint reached its limit (the ramp is then what braking needs)
+    assert hi[j] - 0.02 < q_at_stop < hi[j], (q_at_stop, hi[j])
     for o in out:
-        # the ramp begins with the first command after the stop and ends at zero within one
-        # command period of its end (_check_stop), here well within a second
+        # the ramp begins with the next command slot after the stop (two periods at most,
+        # a slot taken early by a frame; + the delivery on a loaded machine) and ends at
+        # zero within one command period of its end (_check_stop)
+        first = min(t for t, _ in rec.commands if t > o["fw"])
+        assert first - o["fw"] <= 2 * CMD_PERIOD + 0.05, (first - o["fw"], o)
         assert o["zero_after_s"] <= o["ramp_s"] + CMD_PERIOD + 0.1, o

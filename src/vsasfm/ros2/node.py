@@ -522,7 +522,11 @@ class ServoNode:
             self._set_fault("numerical fault: non-finite command")
             return self.ramp.command(now)
         if self.q_lo is not None and not self.twist and check_limits:
-            bad = limit_ahead(q, cmd, self.decel, 2.0 * self.cmd_period, self.q_lo, self.q_hi)
+            # at the commanded velocity, and at the measured one (a joint that moves on its
+            # own: a lagging driver, an external push)
+            h = 2.0 * self.cmd_period
+            bad = sorted(set(limit_ahead(q, cmd, self.decel, h, self.q_lo, self.q_hi))
+                         | set(limit_ahead(q, self._qd, self.decel, h, self.q_lo, self.q_hi)))
             if bad:
                 self._cmd = cmd
                 self._set_fault(f"joint limit: joint(s) {[self.names[j] for j in bad]} would "
