@@ -8,6 +8,8 @@ controller would), while ``vsasfm node`` runs as its own process; a
 
 - ``CompressedImage`` input: JPEG, then PNG frames are decoded and tracked (the servo runs,
   the same error from both), a payload that decodes to nothing is ignored and reported;
+- the camera process killed: a stop, published; it is started again and ``~/enable``
+  resumes;
 - a NaN in a joint state and a joint driven toward its limit (it moves on its own, on top
   of the commands), end to end: the command brakes at once (the first command after the
   stop) to zero within the acceleration limits (zero within one command period of the
@@ -20,6 +22,8 @@ on a random domain per run.
 
 from __future__ import annotations
 
+import os
+import signal
 import threading
 import time
 from pathlib import Path
@@ -186,6 +190,23 @@ def _start(tmp_path: Path, sets: list[str], fmt: str | None):
     return w, node, robot
 
 
+def _camera_pid(node_pid: int) -> int | None:
+    """The pid of the node's camera process (its child started by multiprocessing's
+    spawn, not the resource tracker)."""
+    try:
+        kids = Path(f"/proc/{node_pid}/task/{node_pid}/children").read_text().split()
+    except OSError:
+        return None
+    for k in kids:
+        try:
+            cmd = Path(f"/proc/{k}/cmdline").read_bytes().replace(b"\0", b" ")
+        except OSError:
+            continue
+        if b"spawn_main" in cmd and b"resource_tracker" not in cmd:
+            return int(k)
+    return None
+
+
 def _nonzero_commands(w, since: float) -> list[np.ndarray]:
     return [np.array(c) for t, c in w.rec.commands if t > since and np.any(c)]
 
@@ -229,7 +250,9 @@ def test_compressed_images_jpeg_and_png(tmp_path):
 
 
 @pytest.mark.slow
-def test_nan_joint_state_and_joint_limit_over_dds(tmp_path):
+def test_nan_joint_state_joint_limit_camera_process_over_dds(tmp_path):
+    from vsasfm.sim.config import load
+
     sets = [f"node.domain_id={_domain()}", 'sensing.mode="image"'] + TIMEOUTS + SMALL
     w, node, robot = _start(tmp_path, sets, None)
     out = []
@@ -256,13 +279,28 @@ def test_nan_joint_state_and_joint_limit_over_dds(tmp_path):
         out.append(_check_stop(w, f"joint limit: joint(s) ['{name}'] would be crossed",
                                time.time(), out[-1]["fw"], timeout=6.0))
         q_at_stop = robot.q_at(out[-1]["fw"])[j]
+        # the camera process killed: a stop, it is started again, ~/enable resumes
+        robot.drift, robot.integrate = None, False
+        robot.set_joint(j, float(_dots_image(load(None, sets))[1][j]))
+        time.sleep(0.3)
+        w.enable()
+        assert w.wait_for(w.servoing, 5.0), w.status_message()
+        cam = _camera_pid(node.pid)
+        os.kill(cam, signal.SIGKILL)
+        out.append(_check_stop(w, "camera process ended", time.time(), out[-1]["fw"],
+                               timeout=5.0))
+        assert w.wait_for(lambda: _camera_pid(node.pid) not in (None, cam), STARTUP_S)
+        up = (tmp_path / "node.log")
+        assert w.wait_for(lambda: "camera process is up again" in up.read_text(), STARTUP_S)
+        w.enable()
+        assert w.wait_for(w.servoing, 10.0), w.status_message()
         rec = w.rec
     finally:
         robot.close()
         _stop(node)
         w.close()
     log = (tmp_path / "node.log").read_text()
-    assert log.count("safety stop") == 2, log[-3000:]
+    assert log.count("safety stop") == 3, log[-3000:]
     assert "safety stop: joint_states: position: non-finite value" in log
     # detected before the joint reached its limit (the ramp is then what braking needs)
     assert hi[j] - 0.02 < q_at_stop < hi[j], (q_at_stop, hi[j])

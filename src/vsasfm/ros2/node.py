@@ -190,6 +190,8 @@ class ServoNode:
         self._cam_poll: Any = None
         self._cam_dead = False
         self._pending_fault: str | None = None
+        self._status_wr: Any = None
+        self._state_wr: Any = None
         self._q: FloatArray | None = None
         self._qd = np.zeros(self.n)
         self._q_m = -math.inf
@@ -327,7 +329,7 @@ class ServoNode:
                 self._on_camera(cam.conn.recv())
         except (EOFError, OSError):
             self._cam_dead = True
-            self._set_fault(f"camera process ended (exit code {cam.proc.exitcode})")
+            self._set_fault("camera process ended")
 
     def _on_camera(self, msg: tuple) -> None:
         kind, gen = msg[0], msg[1]
@@ -553,18 +555,51 @@ class ServoNode:
 
     def _watch_camera(self) -> None:
         """A camera process that ended (killed, out of memory) is a stop (the tick thread
-        reads its end) and is started again; ``~/enable`` then resumes."""
+        reads the end of its pipe) and is started again; ``~/enable`` then resumes. While
+        it is down, this thread publishes the status itself."""
         cam = self._cam
         if cam is None or cam.alive() or self._stop.is_set():
             return
         if self.fault is None and self.enabled:
-            self._pending_fault = f"camera process ended (exit code {cam.proc.exitcode})"
+            self._pending_fault = "camera process ended"
         self.log(f"the camera process ended (exit code {cam.proc.exitcode}): starting it "
                  "again")
+        done = threading.Event()
+        restart = threading.Thread(target=self._restart_camera, args=(done,), daemon=True)
+        restart.start()
+        while not done.wait(1.0 / self.nd.status_hz) and not self._stop.is_set():
+            try:
+                level, text, values, sv = self._status_payload()
+                self._status_here(level, text, values, sv)
+            except Exception as exc:  # noqa: BLE001
+                self.log(f"status: {type(exc).__name__}: {exc}")
+
+    def _restart_camera(self, done: threading.Event) -> None:
+        old = self._cam
         try:
             self._cam = self._start_camera()
+            self.log("the camera process is up again: publish true on "
+                     f"{self.nd.enable_topic} to resume")
         except RuntimeError as exc:
             self.log(str(exc))
+        finally:
+            done.set()
+        if old is not None and old is not self._cam:
+            old.close()
+
+    def _status_here(self, level: int, text: str, values: list[tuple[str, str]],
+                     sv: list[float]) -> None:
+        if self._status_wr is None:
+            self._status_wr = self.bus.writer(self.nd.status_topic, M.DiagnosticArray)
+            self._state_wr = self.bus.writer(self.nd.state_topic, M.Float64MultiArray)
+        status = M.DiagnosticStatus(level=level, name=f"{self.nd.name}: servo", message=text,
+                                    hardware_id=self.cfg.robot.name,
+                                    values=[M.KeyValue(k, v) for k, v in values])
+        self._status_wr.write(M.DiagnosticArray(header=M.Header(stamp=M.stamp_of(sv[0])),
+                                                status=[status]))
+        self._state_wr.write(M.Float64MultiArray(
+            layout=M.MultiArrayLayout(dim=[M.MultiArrayDimension("state", len(sv), 1)]),
+            data=sv))
 
     def state_text(self) -> tuple[int, str]:
         """``(diagnostic level, message)`` of the node's current state."""
@@ -601,6 +636,12 @@ class ServoNode:
         cam = self._cam
         if cam is None or self._cam_dead:
             return
+        try:
+            cam.conn.send(("status", *self._status_payload()))
+        except (OSError, ValueError):
+            self._cam_dead = True
+
+    def _status_payload(self) -> tuple[int, str, list[tuple[str, str]], list[float]]:
         level, text = self.state_text()
         sv = self.state_vector()
         st = self.stats
@@ -614,7 +655,4 @@ class ServoNode:
                   ("rejected", str(st.rejected)), ("last_rejected", self.last_reject),
                   ("tick_late_max_ms", f"{st.late_max_s * 1e3:.3f}"),
                   ("tick_cost_mean_us", f"{st.busy_s / max(st.ticks, 1) * 1e6:.1f}")]
-        try:
-            cam.conn.send(("status", level, text, values, sv))
-        except (OSError, ValueError):
-            self._cam_dead = True
+        return level, text, values, sv
