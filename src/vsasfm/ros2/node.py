@@ -17,7 +17,8 @@ decoding and tracking in the tick's process delayed ticks by tens of millisecond
   (undistorted) coordinates with the camera_info intrinsics, and sends the features over a
   pipe;
 - this process, the *tick* thread at ``run.control_hz`` on absolute deadlines (it sleeps to
-  just before each one, then spins the rest): takes the joint states, ``~/enable`` and the
+  just before each one, then spins the rest; under ``SCHED_FIFO`` with ``node.rt_priority``,
+  the camera process one priority below): takes the joint states, ``~/enable`` and the
   camera process's features, checks the stops, ticks the loop (between frames the loop
   predicts the features, [P] Sec. IV; a frame is moved forward over its age, the time from
   its header stamp to the tick that uses it) and publishes the command. Commands follow a
@@ -40,7 +41,8 @@ Stops (:mod:`vsasfm.ros2.safety`): no valid image for ``node.image_timeout_s``, 
 state for ``node.joint_timeout_s``, an image stamp that is not a time or is older than
 ``node.max_image_age_s``, a feature lost or leaving the image (``sensing.margin_px``), a
 non-finite value (joint state, loop output), a joint limit that braking could no longer
-avoid, ``~/enable`` false. The command then ramps to zero within the acceleration limits,
+avoid (at the commanded or the measured velocity), the camera process ended, ``~/enable``
+false. The command then ramps to zero within the acceleration limits,
 the reason is published and logged, the node stays up, and ``true`` on ``~/enable``
 resumes: the tracker re-identifies the target and the loop restarts from rest with the
 depth estimate it had. A message that cannot be used (wrong size, missing joints, an
@@ -237,13 +239,15 @@ class ServoNode:
 
     def start(self) -> None:
         """Start the camera process (waits until it is warm), open the DDS endpoints and
-        start the tick and status threads."""
+        start the tick and supervisor threads. The camera process is started by
+        multiprocessing's ``spawn``: a script that makes a node at its top level must do so
+        under ``if __name__ == "__main__":``."""
         self._cam = self._start_camera()
         self._open()
         sys.setswitchinterval(2e-4)  # the tick thread gets the GIL back within ~0.2 ms
         gc.collect()
         gc.freeze()  # what setup allocated is never scanned again (no long collections)
-        for name, fn in (("tick", self._tick_loop), ("status", self._status_loop)):
+        for name, fn in (("tick", self._tick_loop), ("supervisor", self._status_loop)):
             th = threading.Thread(target=fn, name=f"vsasfm-{name}", daemon=True)
             th.start()
             self._threads.append(th)
