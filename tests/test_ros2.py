@@ -211,3 +211,65 @@ def test_commands_fail_in_one_line(capsys):
     assert len(err) == 1 and "--fault" in err[0] and "images" in err[0]
     assert main(["node", "--scenario", "default", "--duration", "0"]) == 2
     assert "--duration" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------- command slots
+def _run_slots(ticks, frames, period=0.01):
+    """Drive :class:`CommandSlots` as the node's tick does: at each tick time, a command is
+    sent when a slot is due, or early when a frame arrived since the last tick and the
+    next slot may be pulled. Returns the send times and, per frame, its send delay."""
+    from vsasfm.ros2.clock import CommandSlots
+
+    slots = CommandSlots(ticks[0], period)
+    sent, delays = [], []
+    fi = 0
+    pending = None
+    for now in ticks:
+        while fi < len(frames) and frames[fi] <= now:
+            pending, fi = frames[fi], fi + 1
+        fresh = pending is not None
+        if slots.due(now) or (fresh and slots.may_pull(now)):
+            slots.sent(now)
+            sent.append(now)
+            if fresh:
+                delays.append(now - pending)
+                pending = None
+    return np.array(sent), np.array(delays)
+
+
+def test_command_slots_one_per_period_and_frames_at_once():
+    ticks = np.arange(0.0, 10.0, 1e-3)  # 1 kHz for 10 s
+    frames = np.arange(0.0123, 10.0, 1 / 30)  # a 30 fps camera, out of phase
+    sent, delays = _run_slots(ticks, frames)
+    assert abs(len(sent) - 1000) <= 1  # 100 Hz exactly: one command per slot
+    assert np.all(delays <= 1e-3 + 1e-12)  # every frame sent by the tick that first has it
+    gaps = np.diff(sent)
+    assert gaps.min() >= 0 and gaps.max() <= 0.02 + 1e-9  # between 0 and two periods
+    # without frames: the plain schedule
+    sent0, _ = _run_slots(ticks, [])
+    np.testing.assert_allclose(np.diff(sent0), 0.01, atol=1.5e-3)
+    # a camera faster than the commands takes slots early but never more than one ahead
+    sent2, _ = _run_slots(ticks, np.arange(0.0, 10.0, 1 / 200))
+    assert abs(len(sent2) - 1000) <= 2
+    assert np.all(sent2 >= np.arange(len(sent2)) * 0.01 - 0.01 - 1e-9)
+
+
+def test_command_slots_late_ticks_catch_up_or_skip():
+    from vsasfm.ros2.clock import CommandSlots
+
+    s = CommandSlots(0.0, 0.01)
+    assert s.due(0.0)
+    s.sent(0.0)
+    assert not s.due(0.005) and s.may_pull(0.005)
+    s.sent(0.005)  # the slot of 0.01 taken early
+    assert not s.may_pull(0.006)  # the slot of 0.02 is more than one period ahead
+    assert s.due(0.035)  # a late tick: the slot of 0.02 sent late ...
+    s.sent(0.035)
+    assert s.due(0.036)  # ... and the one of 0.03 caught up by the next tick
+    s.sent(0.036)
+    assert s.next == pytest.approx(0.04)
+    assert s.due(0.1)  # a stall of 6 periods: one command, then the missed slots skipped
+    s.sent(0.1)
+    assert s.next == pytest.approx(0.11) and not s.due(0.101)
+    with pytest.raises(ValueError, match="period"):
+        CommandSlots(0.0, 0.0)

@@ -16,7 +16,7 @@ import os
 import sys
 import time
 
-__all__ = ["TICK_SPIN_S", "fine_timer", "realtime", "sleep_until"]
+__all__ = ["TICK_SPIN_S", "CommandSlots", "fine_timer", "realtime", "sleep_until"]
 
 #: the spin before each deadline (s); it costs about this fraction of a core at 1 kHz
 TICK_SPIN_S = 5e-5
@@ -60,3 +60,36 @@ def sleep_until(deadline: float, spin: float = TICK_SPIN_S) -> float:
     while now < deadline:
         now = time.monotonic()
     return now
+
+
+class CommandSlots:
+    """The command schedule of the node: one command per slot of ``period`` seconds.
+
+    Slots are on the clock (``t0 + i period``), not every N ticks: the rate holds when ticks
+    are late or dropped, as long as one tick runs per period. A slot missed by up to two
+    periods is caught up by the next tick; beyond that, slots are skipped (never a burst).
+    A tick that has something new to send (the first use of a frame's features) may take
+    the next slot early (:meth:`may_pull`), at most one period before its time; the slot
+    after it keeps its own time. So every slot carries exactly one command, and the
+    interval between two commands lies between 0 and two periods.
+    """
+
+    def __init__(self, t0: float, period: float) -> None:
+        if not period > 0:
+            raise ValueError(f"period: {period} (allowed: > 0 seconds)")
+        self.next = float(t0)
+        self.period = float(period)
+
+    def due(self, now: float) -> bool:
+        """The next slot has come."""
+        return now >= self.next
+
+    def may_pull(self, now: float) -> bool:
+        """The next slot may be taken now: not yet due, and at most one period ahead."""
+        return now < self.next and self.next - now <= self.period
+
+    def sent(self, now: float) -> None:
+        """A command was sent at ``now`` (the next slot's)."""
+        self.next += self.period
+        if self.next + self.period <= now:  # > 2 periods behind: skip, no burst
+            self.next = now + self.period

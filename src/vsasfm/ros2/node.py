@@ -69,7 +69,7 @@ from ..features.points import FloatArray
 from ..sim.config import CfgLike, typed
 from . import msgs as M
 from .camera_proc import CameraProcess
-from .clock import fine_timer, realtime, sleep_until
+from .clock import CommandSlots, fine_timer, realtime, sleep_until
 from .dds import Bus
 from .safety import BrakeRamp, JointMatcher, clip_to_limits, default_joint_names, limit_ahead
 
@@ -373,9 +373,7 @@ class ServoNode:
         t0 = time.monotonic()
         k = 0
         st = self.stats
-        # the command slots (every cmd_period of wall time, not every N ticks): the rate
-        # holds when ticks are late or dropped, as long as one tick runs per period
-        next_cmd = t0
+        slots = CommandSlots(t0, period)
         while not self._stop.is_set():
             deadline = t0 + k * dt
             now = sleep_until(deadline)
@@ -386,20 +384,15 @@ class ServoNode:
                 st.late_max_s = late
             if self.tick_probe is not None:
                 self.tick_probe(late)
-            due = now >= next_cmd
-            # a new frame may take the next slot now: at most one period ahead of it
-            may_pull = not due and next_cmd - now <= period
             try:
-                sent = self._tick(now, due, may_pull, k)
+                sent = self._tick(now, slots.due(now), slots.may_pull(now), k)
                 if k % status_every == status_every // 2:  # between command slots
                     self._send_status()
             except Exception as exc:  # noqa: BLE001  (the node stays up: a stop, reported)
                 self._set_fault(f"internal error: {type(exc).__name__}: {exc}")
                 sent = False
             if sent:
-                next_cmd += period
-                if next_cmd + period <= now:  # > 2 periods behind: skip, no burst
-                    next_cmd = now + period
+                slots.sent(now)
             cost = time.monotonic() - now
             st.busy_s += cost
             if cost > st.cost_max_s:
