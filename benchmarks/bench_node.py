@@ -200,8 +200,8 @@ def main() -> int:
     print(f"image -> command computed : p50 {lc['p50_ms']:.2f}  p99 {lc['p99_ms']:.2f}  "
           f"max {lc['max_ms']:.2f} ms")
     print(f"image -> command published: p50 {lp['p50_ms']:.2f}  p99 {lp['p99_ms']:.2f}  "
-          f"max {lp['max_ms']:.2f} ms   (bar p99 <= 5 ms; {n_pulled} commands sent at "
-          "the tick that first used a frame)")
+          f"max {lp['max_ms']:.2f} ms   (bar p99 <= 5 ms; {lp['n']} frames, {n_pulled} "
+          "commands sent early by the tick that first used a frame)")
     print(f"1 kHz tick lateness       : p50 {ticks['p50_ms']:.3f}  p99 {ticks['p99_ms']:.3f}  "
           f"max {ticks['max_ms']:.3f} ms, {res['ticks_over_2ms']} ticks > 2 ms of "
           f"{ticks['n']} ({res['ticks_per_s']:.1f} ticks/s, {cost_us:.0f} us of work per tick)")
