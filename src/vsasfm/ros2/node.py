@@ -277,7 +277,7 @@ class ServoNode:
         """Run until Ctrl-C (``vsasfm node``)."""
         self.start()
         try:
-            while not self._stop.wait(0.5):
+            while not self._stop.wait(5.0):  # (Ctrl-C interrupts the wait)
                 pass
         except KeyboardInterrupt:
             self.log("interrupted: stopping (zero command sent)")
@@ -546,7 +546,10 @@ class ServoNode:
     # ------------------------------------------------------------------ the status thread
     def _status_loop(self) -> None:
         """The supervisor: nothing but a check of the camera process once a second (any
-        Python work here would hold the interpreter lock the tick thread needs)."""
+        Python work here would hold the interpreter lock the tick thread needs; under
+        ``node.rt_priority`` it runs at the tick's priority, so that it is never preempted
+        while it holds the lock)."""
+        realtime(self.nd.rt_priority)  # refused: the tick thread has said so
         while not self._stop.wait(1.0):
             self._watch_camera()
 
