@@ -406,10 +406,17 @@ def camera_main(cfg_dict: dict[str, Any], conn: Any, q_shared: Any) -> None:
     except Exception as exc:  # noqa: BLE001  (reported to the node, which fails to start)
         conn.send(("error", 0, f"{type(exc).__name__}: {exc}"))
         return
+    code = 0
     try:
         cam.run()
     except (EOFError, BrokenPipeError):
         pass  # the node went away
+    except Exception as exc:  # noqa: BLE001  (said to the node, which starts us again)
+        code = 1
+        try:
+            conn.send(("log", 0, f"camera process: {type(exc).__name__}: {exc}"))
+        except OSError:
+            pass
     finally:
         conn.close()
-        os._exit(0)  # no DDS teardown races at exit (the participant dies with us)
+        os._exit(code)  # no DDS teardown races at exit (the participant dies with us)
