@@ -254,14 +254,10 @@ class _Camera:
                         sv: list[float]) -> None:
         from . import msgs as M
 
-        status = M.DiagnosticStatus(level=level, name=f"{self.nd.name}: servo", message=text,
-                                    hardware_id=self.cfg.robot.name,
-                                    values=[M.KeyValue(k, v) for k, v in values])
-        self._status_wr.write(M.DiagnosticArray(header=M.Header(stamp=M.stamp_of(sv[0])),
-                                                status=[status]))
-        self._state_wr.write(M.Float64MultiArray(
-            layout=M.MultiArrayLayout(dim=[M.MultiArrayDimension("state", len(sv), 1)]),
-            data=sv))
+        status, state = M.status_messages(self.nd.name, self.cfg.robot.name, level, text,
+                                          values, sv)
+        self._status_wr.write(status)
+        self._state_wr.write(state)
 
     def _watch_types(self) -> None:
         """A discovered publisher of another type on a subscribed topic (DDS does not

@@ -34,7 +34,7 @@ __all__ = ["Bool", "CameraInfo", "CompressedImage", "DiagnosticArray", "Diagnost
            "Float64MultiArray", "Header", "Image", "JointState", "KeyValue",
            "MultiArrayDimension", "MultiArrayLayout", "RegionOfInterest", "Time", "Twist",
            "TwistStamped", "Vector3", "ROS_TYPES", "image_array", "image_message", "stamp_of",
-           "time_of"]
+           "status_messages", "time_of"]
 
 
 def _dds(pkg: str, name: str) -> str:
@@ -275,3 +275,16 @@ def as_vector(values: object, n: int | None = None) -> FloatArray:
     if a.ndim != 1 or (n is not None and a.shape[0] != n):
         raise ValueError(f"expected {n} values, got {a.shape}")
     return a
+
+
+def status_messages(node: str, hardware_id: str, level: int, text: str,
+                    values: list[tuple[str, str]], state: list[float]
+                    ) -> tuple[DiagnosticArray, Float64MultiArray]:
+    """The node's ``~/status`` (one ``DiagnosticStatus`` named ``"<node>: servo"``, stamped
+    ``state[0]``) and ``~/state`` messages."""
+    status = DiagnosticStatus(level=level, name=f"{node}: servo", message=text,
+                              hardware_id=hardware_id,
+                              values=[KeyValue(k, v) for k, v in values])
+    return (DiagnosticArray(header=Header(stamp=stamp_of(state[0])), status=[status]),
+            Float64MultiArray(layout=MultiArrayLayout(
+                dim=[MultiArrayDimension("state", len(state), 1)]), data=state))

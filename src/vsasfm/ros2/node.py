@@ -592,14 +592,10 @@ class ServoNode:
         if self._status_wr is None:
             self._status_wr = self.bus.writer(self.nd.status_topic, M.DiagnosticArray)
             self._state_wr = self.bus.writer(self.nd.state_topic, M.Float64MultiArray)
-        status = M.DiagnosticStatus(level=level, name=f"{self.nd.name}: servo", message=text,
-                                    hardware_id=self.cfg.robot.name,
-                                    values=[M.KeyValue(k, v) for k, v in values])
-        self._status_wr.write(M.DiagnosticArray(header=M.Header(stamp=M.stamp_of(sv[0])),
-                                                status=[status]))
-        self._state_wr.write(M.Float64MultiArray(
-            layout=M.MultiArrayLayout(dim=[M.MultiArrayDimension("state", len(sv), 1)]),
-            data=sv))
+        status, state = M.status_messages(self.nd.name, self.cfg.robot.name, level, text,
+                                          values, sv)
+        self._status_wr.write(status)
+        self._state_wr.write(state)
 
     def state_text(self) -> tuple[int, str]:
         """``(diagnostic level, message)`` of the node's current state."""
