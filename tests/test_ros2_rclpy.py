@@ -33,23 +33,7 @@ except Exception as exc:  # noqa: BLE001  (ImportError, or a missing shared libr
                 allow_module_level=True)
 
 from test_ros2_loop import STARTUP_S, _spawn, _stop  # noqa: E402
-
-
-def _dots_image(cfg) -> tuple[np.ndarray, np.ndarray]:
-    """The target's four dots as the gantry's camera sees them at its initial pose."""
-    import cv2
-
-    from vsasfm.sim.scene import build_scene, intrinsics_of
-
-    sc = build_scene(cfg)
-    K = intrinsics_of(cfg)
-    s, _, _ = sc.features(sc.robot.camera_pose(sc.q0))
-    uv = K.normalized_to_pixel(s)
-    img = np.full((K.height, K.width), 200, np.uint8)
-    for u, v in uv:
-        cv2.circle(img, (int(round(u * 16)), int(round(v * 16))), 9 * 16, 30, -1,
-                   lineType=cv2.LINE_AA, shift=4)
-    return img, np.asarray(sc.q0)
+from test_ros2_robot import _dots_image  # noqa: E402
 
 
 @pytest.mark.slow
@@ -62,7 +46,7 @@ def test_rclpy_node_drives_vsasfm_node(tmp_path: Path):
     os.environ["ROS_LOCALHOST_ONLY"] = "1"
     sets = [f"node.domain_id={domain}", 'sensing.mode="image"']
     cfg = load(None, sets)
-    img, q0 = _dots_image(cfg)
+    img, q0, _ = _dots_image(cfg, radius=9)
     node_proc = _spawn("node", sets, tmp_path / "node.log")
     rclpy.init()
     rn = rclpy.create_node("fake_robot")

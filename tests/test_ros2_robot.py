@@ -48,8 +48,9 @@ from vsasfm.ros2 import msgs as M  # noqa: E402
 from vsasfm.ros2.dds import Bus  # noqa: E402
 
 
-def _dots_image(cfg) -> tuple[np.ndarray, np.ndarray, object]:
-    """The target's dots as the camera sees them from the home pose (anti-aliased)."""
+def _dots_image(cfg, radius: int = 6) -> tuple[np.ndarray, np.ndarray, object]:
+    """The target's dots (``radius`` px) as the camera sees them from the home pose
+    (anti-aliased); the image, the home joints, the robot."""
     import cv2
 
     from vsasfm.sim.scene import build_scene, intrinsics_of
@@ -60,7 +61,7 @@ def _dots_image(cfg) -> tuple[np.ndarray, np.ndarray, object]:
     uv = K.normalized_to_pixel(s)
     img = np.full((K.height, K.width), 200, np.uint8)
     for u, v in uv:
-        cv2.circle(img, (int(round(u * 16)), int(round(v * 16))), 6 * 16, 30, -1,
+        cv2.circle(img, (int(round(u * 16)), int(round(v * 16))), radius * 16, 30, -1,
                    lineType=cv2.LINE_AA, shift=4)
     return img, np.asarray(sc.q0, dtype=np.float64), sc.robot
 
