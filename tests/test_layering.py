@@ -388,3 +388,18 @@ def test_cycles_are_reported_as_a_path_through_every_member():
         "a -> b (line 1 of a) -> c (line 2 of b) -> a (line 3 of c)",
         "d -> d (line 5 of d)"]
     assert import_cycles([Import("a", "b", 1, True), Import("b", "a", 2, False)]) == []
+
+
+def test_production_never_loads_the_tests():
+    """The package reaches nothing of ``tests/`` (the oracle is the tests' reference, not a
+    dependency): no module builds a path to the tests folder or the oracle's file, or loads a
+    module from a file path. The benchmark that times the oracle
+    (``benchmarks/bench_oracle.py``) passes it in from outside."""
+    offenders = []
+    for f in sorted((SRC / PACKAGE).rglob("*.py")):
+        for node in ast.walk(ast.parse(f.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Constant) and node.value in ("tests", "oracle", "oracle.py"):
+                offenders.append(f"{f.relative_to(SRC)}:{node.lineno}: {node.value!r}")
+            if isinstance(node, ast.Attribute) and node.attr == "spec_from_file_location":
+                offenders.append(f"{f.relative_to(SRC)}:{node.lineno}: {node.attr}")
+    assert not offenders, offenders

@@ -285,7 +285,7 @@ def _bench_qp(repeat: int, n_states: int = 200) -> dict[str, Any]:
     return out
 
 
-def _bench_loop(repeat: int, baseline_s: float) -> dict[str, float]:
+def _bench_loop(repeat: int, baseline_s: float, oracle: Any = None) -> dict[str, float]:
     from .sim.engines.fused import FastRun
     from .sim.scene import build_scene
     from .sim.simulator import simulate
@@ -345,8 +345,9 @@ def _bench_loop(repeat: int, baseline_s: float) -> dict[str, float]:
 
     out["paper_ideal_s"] = _median_time(paper, repeat)
     # baselines over the first baseline_s seconds: the stepped engine (Python schedule around
-    # the compiled ServoLoop) and, from a repository checkout, the NumPy oracle loop of
-    # tests/oracle.py (the straightforward NumPy implementation vsasfm had before the core)
+    # the compiled ServoLoop) and, when given (``benchmarks/bench_oracle.py`` passes the
+    # repository's tests/oracle.py: production never imports the tests), the NumPy oracle
+    # loop (the straightforward NumPy implementation vsasfm had before the core)
     short = {k: dict(v) for k, v in cfg.items()}
     short["run"]["duration_s"] = baseline_s
     ref = {k: dict(v) for k, v in short.items()}
@@ -359,7 +360,6 @@ def _bench_loop(repeat: int, baseline_s: float) -> dict[str, float]:
     out["stepped_loop_tick_us"] = statistics.median(ts) / rr.summary["n_ticks"] * 1e6
     t, n = fused(short)
     out["loop_tick_same_window_us"] = t / n * 1e6
-    oracle = _oracle()
     if oracle is not None:
         from .sim.engines.stepped import simulate_stepped
 
@@ -373,33 +373,12 @@ def _bench_loop(repeat: int, baseline_s: float) -> dict[str, float]:
         out["baseline"] = "NumPy oracle loop (tests/oracle.py) on the stepped schedule"  # type: ignore[assignment]
     else:
         out["baseline_loop_tick_us"] = out["stepped_loop_tick_us"]
-        out["baseline"] = "stepped engine (tests/oracle.py not found: not a checkout)"  # type: ignore[assignment]
+        out["baseline"] = "stepped engine (the NumPy oracle: benchmarks/bench_oracle.py)"  # type: ignore[assignment]
     out["speedup"] = out["baseline_loop_tick_us"] / out["loop_tick_same_window_us"]
     out["baseline_s"] = baseline_s
     return out
 
 
-def _oracle() -> Any:
-    """``tests/oracle.py`` of a repository checkout (the NumPy forms), or ``None``."""
-    import importlib.util
-
-    path = Path(__file__).resolve().parents[2] / "tests" / "oracle.py"
-    if not path.is_file():
-        return None
-    spec = importlib.util.spec_from_file_location("vsasfm_bench_oracle", path)
-    if spec is None or spec.loader is None:
-        return None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod  # dataclasses look their module up there
-    try:
-        spec.loader.exec_module(mod)
-    except Exception:  # an unrelated tests/ folder: no baseline
-        sys.modules.pop(spec.name, None)
-        return None
-    return mod
-
-
-# ----------------------------------------------------------------------------- ServoLoop
 def _tail(ts: Any) -> dict[str, float]:
     import numpy as np
 
@@ -462,7 +441,7 @@ def _noise_baseline(n: int, target_us: float) -> list[float]:
     return ts
 
 
-def _bench_servo_loop(n_ticks: int = 30000) -> dict[str, Any]:
+def _bench_servo_loop(n_ticks: int = 30000, oracle: Any = None) -> dict[str, Any]:
     import gc
 
     from .sim.engines.setup import make_loop
@@ -478,7 +457,6 @@ def _bench_servo_loop(n_ticks: int = 30000) -> dict[str, Any]:
     out["servo_loop_tick_copy_us"] = _tail(_servo_loop_ticks(make_loop(cfg, scene), scene,
                                                              n_ticks, False))
     out["machine_noise_us"] = _tail(_noise_baseline(n_ticks, res["median"]))
-    oracle = _oracle()
     if oracle is not None:
         n_o = min(n_ticks, 3000)
         ora = _tail(_servo_loop_ticks(oracle.loop_from(cfg, scene), scene, n_o, None))  # type: ignore[arg-type]
@@ -625,7 +603,7 @@ def _bench_processes(repeat: int) -> dict[str, Any]:
 
 # ----------------------------------------------------------------------------- entry points
 def run_bench(json_out: bool = False, repeat: int = 5, baseline_s: float = 2.0,
-              processes: bool = True) -> dict[str, Any]:
+              processes: bool = True, oracle: Any = None) -> dict[str, Any]:
     """Run the benchmark, print a table (or JSON with ``json_out``), return the numbers.
 
     Parameters
@@ -638,6 +616,10 @@ def run_bench(json_out: bool = False, repeat: int = 5, baseline_s: float = 2.0,
         Simulated seconds of the NumPy reference run used as the baseline.
     processes : bool
         Also time a fresh process and ``vsasfm --help`` (subprocesses).
+    oracle : module, optional
+        The NumPy oracle (``tests/oracle.py`` of a checkout, ``loop_from(cfg, scene)``) as the
+        baseline of the loop ticks; ``None``: the stepped engine is the baseline.
+        ``benchmarks/bench_oracle.py`` passes it (production never imports the tests).
     """
     import os
     import platform
@@ -646,8 +628,8 @@ def run_bench(json_out: bool = False, repeat: int = 5, baseline_s: float = 2.0,
     res: dict[str, Any] = {}
     res.update(_bench_kernels(repeat))
     res.update(_bench_qp(repeat))
-    res.update(_bench_loop(repeat, baseline_s))
-    res.update(_bench_servo_loop())
+    res.update(_bench_loop(repeat, baseline_s, oracle))
+    res.update(_bench_servo_loop(oracle=oracle))
     res.update(_bench_urdf(repeat))
     if processes:
         res.update(_bench_processes(repeat))
