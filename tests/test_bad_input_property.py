@@ -168,6 +168,7 @@ SETTINGS = settings(max_examples=100, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.too_slow])
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(data=mutated(CONFIG, KEYS))
 def test_mutated_config_file(data: bytes) -> None:
@@ -181,6 +182,7 @@ def test_mutated_config_file(data: bytes) -> None:
             assert (out / ".vsasfm.json").is_file() and (out / "summary.json").is_file()
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(key=KEYS, value=VALUES, junk=st.text(max_size=12))
 def test_mutated_set(key: str, value: str, junk: str) -> None:

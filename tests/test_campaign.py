@@ -145,6 +145,7 @@ def test_cli_bad_sweep_file_exit_code_2(tmp_path, capsys):
 
 
 # ----------------------------------------------------------------------------- execution
+@pytest.mark.slow
 def test_small_sweep_on_local_cluster(small_sweep):
     out, df = small_sweep
     assert list(df["run_id"]) == ["p00000_g000_case1", "p00000_g000_case0",
@@ -173,6 +174,7 @@ def test_small_sweep_on_local_cluster(small_sweep):
         assert (out / "figures" / f).stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_replay_reproduces_the_run(small_sweep, tmp_path):
     out, df = small_sweep
     row = df.iloc[2]
@@ -192,6 +194,7 @@ def test_replay_reproduces_the_run(small_sweep, tmp_path):
     assert (tm is None and np.isnan(row["nu_match_s"])) or tm == row["nu_match_s"]
 
 
+@pytest.mark.slow
 def test_resume_runs_only_the_missing_runs(small_sweep, tmp_path):
     src, df0 = small_sweep
     out = tmp_path / "out"
@@ -284,6 +287,7 @@ def test_run_batch_measures_nu_match_against_case0_of_the_group(monkeypatch):
 
 
 # ---------------------------------------------------------------- bad input and output folders
+@pytest.mark.slow
 def test_resume_with_a_damaged_store_is_one_clear_error(small_sweep, tmp_path):
     src, _ = small_sweep
     for damage, msg in [
@@ -305,6 +309,7 @@ def test_resume_with_a_damaged_store_is_one_clear_error(small_sweep, tmp_path):
         assert {p.name: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
 
 
+@pytest.mark.slow
 def test_resume_smaller_n_runs_drops_rows_keeps_records_ignores_strays(small_sweep, tmp_path):
     src, df0 = small_sweep
     out = tmp_path / "out"

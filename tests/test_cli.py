@@ -42,6 +42,7 @@ def test_bad_config_exit_2_nothing_written(tmp_path: Path, capsys: pytest.Captur
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_run_then_plot(tmp_path: Path) -> None:
     cfg = tmp_path / "c.toml"
     cfg.write_text('[run]\ncase = "case1"\nduration_s = 0.5\n[sensing]\nmode = "ideal"\n')

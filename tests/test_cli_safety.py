@@ -62,6 +62,7 @@ def test_out_is_a_file_refused_before_simulating(tmp_path: Path, no_simulation: 
     assert f.read_text() == "x" and sorted(os.listdir(tmp_path)) == ["c.toml", "file"]
 
 
+@pytest.mark.slow
 def test_run_into_paper_folder_refused_then_forced(tmp_path: Path,
                                                     capsys: pytest.CaptureFixture[str]) -> None:
     cfg = tmp_path / "c.toml"

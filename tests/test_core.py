@@ -260,6 +260,7 @@ def test_fused_run_matches_numpy_oracle(mode, case):
     _same_runs(fused, ref)
 
 
+@pytest.mark.slow
 def test_phase_switches_match_oracle():
     """Through the 1 -> 2 -> 3 switches (phase2 scenario, ideal sensing)."""
     path = Path(vsasfm.__file__).resolve().parent / "configs" / "phase2.toml"

@@ -37,6 +37,7 @@ def _cfg(case: str, mode: str, dur: float = 4.0) -> dict:
                            "sensing.noise_px=0.0"], profile="paper")
 
 
+@pytest.mark.slow
 def test_image_in_the_loop_converges_like_projected_features(tmp_path) -> None:
     img = simulate(_cfg("case1", "image"), video_path=tmp_path / "cam.mp4")
     cam = simulate(_cfg("case1", "camera"))
@@ -94,6 +95,7 @@ def test_no_dots_in_the_first_image_is_a_clear_error(monkeypatch) -> None:
         simulate(_cfg("case0", "image", 0.5))
 
 
+@pytest.mark.slow
 def test_cli_run_with_image_sensing_writes_the_camera_video(tmp_path) -> None:
     pytest.importorskip("imageio_ffmpeg")
     from vsasfm.cli import SCENARIO_DIR, main

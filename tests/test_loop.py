@@ -315,6 +315,7 @@ def test_readme_own_loop_example_runs_and_converges():
     assert mod.main(duration_s=12.0) < 0.1
 
 
+@pytest.mark.slow
 def test_own_robot_example_runs_and_converges():
     """examples/own_robot.py: a user's robot class, a 6-point target, given kinematics and
     the standalone estimator, all converging."""

@@ -55,6 +55,7 @@ def scene7():
     return cfg, build_scene(cfg, robot=TelescopicAfma6())
 
 
+@pytest.mark.slow
 def test_seven_dof_three_phase_converges_on_default_engine(scene7):
     cfg, scene = scene7
     assert engine_for(cfg, scene) == "fused"  # a Python robot: its kinematics per tick
