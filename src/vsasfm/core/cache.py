@@ -47,10 +47,12 @@ _EXTRA = (_CORE_DIR.parent / "bench_kernels.py",)
 #: files of the core that define no kernel (their edits compile nothing again)
 _NO_KERNELS = ("__init__.py", "cache.py", "kernels.py", "pack.py")
 
-#: measured compile time of the kernels a first command uses, s, on a quiet 2-core machine
-#: (``vsasfm run``, the fused engine: the loop tick and the multi-rate run; ServoLoop alone
-#: compiles about half of it); scaled by the load in :func:`compile_estimate_s`
-COMPILE_QUIET_S = 60.0
+#: measured compile time of the kernels a first command uses, s: ``vsasfm run`` (default
+#: scenario, ideal sensing: the fused engine's multi-rate run with the loop tick inlined, the
+#: box QP, the layouts' carves) took 274 s of CPU in a fresh cache (of which 265 s for the
+#: run kernel and what it calls; 285 s wall at a load of 1-4 on the 2-core machine);
+#: ServoLoop alone compiles about half of it. Scaled by the load in :func:`compile_estimate_s`
+COMPILE_QUIET_S = 270.0
 
 
 def source_hash() -> str:
