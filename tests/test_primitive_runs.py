@@ -103,13 +103,6 @@ def test_bad_primitive_configurations_name_the_key(over, key):
         simulate(load(None, over + ["run.duration_s=0.01"], profile="paper"))
 
 
-def test_the_robust_profile_on_a_primitive_names_the_profile():
-    """The robust profile's switch and QP are built for points: a primitive run that gets
-    them from its profile is told to set run.profile = 'paper' (one line)."""
-    with pytest.raises(ConfigError, match=r"switching\.estimation_aware.*run\.profile = 'paper'"):
-        simulate(load(None, ['scene.target="sphere"', "run.duration_s=0.01"]))
-
-
 def test_cli_run_writes_a_sphere_run(tmp_path):
     """`vsasfm run --scenario primitive_sphere` writes its trace, summary and figures (the
     desired image points of Fig. 4b: the ellipse's centre)."""

@@ -32,8 +32,13 @@ exactly whenever ``v`` is constant (``sigma^2 = |v|^2`` for a sphere), which
 ``tests/test_primitives.py`` checks. The components of ``xi`` orthogonal to ``Omega^T``
 decay at the rate ``h`` and do not reach ``z``.
 
-Only ``active.strategy = "paper"`` ([P] Eq. (8)) and ``"normalized"``, and the paper's
-switching (no estimation-aware gathering) are compiled for primitives.
+Only ``active.strategy = "paper"`` ([P] Eq. (8)) and ``"normalized"`` are compiled for
+primitives. The robust profile's additions run here too: the estimation-aware switch's
+excitation measure and its hold of phase 1 (:func:`excitation_rate_blocks`,
+:func:`controller_core`; the points' gathering law, which regulates the image centroid of
+point features, is not used) and the QP of law (9) under the joint limits
+(``control.limits = "qp"``, :func:`vsasfm.core.boxqp.limit_qp_into` on the task's ``J``,
+after each plant step as in the fused loop).
 """
 
 from __future__ import annotations
@@ -43,6 +48,7 @@ import math
 from numba import njit
 
 from . import kernels as K
+from .boxqp import limit_qp_into
 from .cylinder import (
     M_CYL,
     M_TASK_CYL,
@@ -199,6 +205,22 @@ def sigma2_into(kind, s, u, sd, jv):
         sig2 += a
         bs += b
     return sig2, bs
+
+
+@_jit_inline
+def excitation_rate_blocks(kind, s, u, alpha, om):
+    """The rate of the estimation-aware switch's excitation measure on a primitive,
+    ``alpha sum_i sigma_i^2 / N`` (1/s), as :func:`vsasfm.core.gathering.excitation_rate`
+    for the points: with ``sigma_i^2 = Omega_i Omega_i^T`` held the block's error obeys the
+    reference system of the module docstring, ``omega_n^2 = alpha sigma_i^2``, so ``alpha
+    int sigma_i^2 dt`` counts its e-folds. ``om`` (m_b) is scratch."""
+    N, mb = s.shape
+    acc = 0.0
+    for i in range(N):
+        block_omega(kind, s[i], u, om, 0)
+        for k in range(mb):
+            acc += om[k] * om[k]
+    return alpha * acc / N
 
 
 # ----------------------------------------------------------------------------- observer
@@ -442,13 +464,17 @@ def classical_into(J, Jd, e, ed, qd, g, QA, rhs, qb, qv, Rinv, V, r, tmp, out):
 
 @_jit_inline
 def controller_core(kind, s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, is_free,
-                    ws, qdd, diag, q, jl, lims):
+                    ws, qdd, diag, q, jl, lims, excite):
     """The controller of [P] Sec. III-C on a primitive: the phase machine, then (9) in phase
     3, or (10) with ``r`` of (16) (of (11) alone with ``skip2``) in phases 1-2, with the
     guard of (10) (``gains.mu_guard``) and the joint-limit avoidance in ``r``, exactly as
     :func:`vsasfm.core.kernels.controller_core` does for the points (whose docstring gives
-    the details), without the estimation-aware gathering phase. Writes ``q_ddot`` into
-    ``qdd`` and the ``D_*`` diagnostics into ``diag``; returns the phase."""
+    the details). With the estimation-aware switch (``g[G_EAW]``) the accumulated
+    excitation ``excite`` (:func:`excitation_rate_blocks`) holds phase 1 while the
+    gathering weight of :func:`vsasfm.core.kernels.gather_weight` is positive (the phase
+    machine does not move to (9) before the estimate has had ``switching.excitation_efolds``
+    e-folds); the points' gathering phase 0 is not entered. Writes ``q_ddot`` into ``qdd``
+    and the ``D_*`` diagnostics into ``diag``; returns the phase."""
     n = qd.shape[0]
     L, Ld, J, Jd, QA, Vm, chid, u, Vn, P, Rinv, V, sdb, Lf, Lfd, B, om = ws
     e = Vm[0]
@@ -470,7 +496,8 @@ def controller_core(kind, s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, 
     nu_dot = eed / nu if nu > g[K.G_EPSNU] else 0.0
     dsq = K.alignment_into(e, ed, ee, eed, delta)
     ph = phase_in
-    if strategy == K.STRAT_THREE_PHASE:
+    w = K.gather_weight(excite, g) if strategy == K.STRAT_THREE_PHASE else 0.0
+    if strategy == K.STRAT_THREE_PHASE and not (w > 0.0 and ph <= K.PHASE_NORM_ACTIVE):
         ph = K.next_phase(ph, nu, dsq, g, skip2)
     lam = K.switching_lambda(nu, g)
     rho = 0.0
@@ -516,17 +543,17 @@ def controller_core(kind, s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, 
     diag[K.D_MU] = mu
     diag[K.D_HANDOVER] = h
     diag[K.D_JLW] = jlw
-    diag[K.D_EXCITE] = 0.0
-    diag[K.D_GATHER] = 0.0
+    diag[K.D_EXCITE] = excite
+    diag[K.D_GATHER] = w
     return ph
 
 
 @_jit
 def controller_eval(kind, s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, is_free,
-                    ws, q, jl, lims, qdd, diag):
+                    ws, q, jl, lims, qdd, diag, excite=0.0):
     """:func:`controller_core` as a callable kernel (tests, the Python API)."""
     return controller_core(kind, s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd,
-                           is_free, ws, qdd, diag, q, jl, lims)
+                           is_free, ws, qdd, diag, q, jl, lims, excite)
 
 
 # ----------------------------------------------------------------------------- geometry
@@ -662,10 +689,15 @@ def outside_image_blocks(img, u0, v0, px, py, margin, wlim, hlim):
 
 # ----------------------------------------------------------------------------- the run
 #: integer parameters ``ip`` of :func:`run_segment`
+#: (``P_QP``: ``control.limits = "qp"``)
 (P_KIND, P_STRATEGY, P_SKIP2, P_HMODE, P_INTEG, P_DEPTH, P_VELFB, P_VLIM, P_ALIM, P_CMD_EVERY,
- P_NTICKS, P_IDEAL, P_SIZE) = range(13)
-#: float parameters ``fp``
-FP_DT, FP_U0, FP_V0, FP_PX, FP_PY, FP_MARGIN, FP_WLIM, FP_HLIM, FP_STOPNU, FP_SIZE = range(10)
+ P_NTICKS, P_IDEAL, P_QP, P_SIZE) = range(14)
+#: float parameters ``fp`` (``FP_QPMARGIN``: ``control.qp_margin``; ``FP_TCMD``: the
+#: command period, s)
+(FP_DT, FP_U0, FP_V0, FP_PX, FP_PY, FP_MARGIN, FP_WLIM, FP_HLIM, FP_STOPNU, FP_QPMARGIN,
+ FP_TCMD, FP_SIZE) = range(12)
+#: the slots of the scalar state ``sc`` of :func:`run_segment`
+SC_TPREV, SC_PHASE, SC_STARTED, SC_EXCITE, SC_QP, SC_SIZE = range(6)
 
 
 @_jit
@@ -679,13 +711,19 @@ def run_segment(k0, k1, have0, meas, delay0, ip, fp, g, op, rp, geo, s_star, chi
     the previous tick, the command integrated, the controller, the acceleration limits),
     the 100 Hz zero-order hold of the command, the trace row ``buf[k]`` and the plant step.
 
+    With ``control.limits = "qp"`` (``ip[P_QP]``, not on the free camera) the acceleration
+    the next tick integrates is kept inside the QP's box after each plant step, as in
+    :func:`vsasfm.core.kernels.run_ticks` (:func:`vsasfm.core.kernels.qp_bounds_into`,
+    :func:`vsasfm.core.boxqp.limit_qp_into` on the task's ``J``).
+
     State (updated in place): ``q``, ``qd_app``; ``st = (s_hat, chi_hat, s_bar, qd_cmd,
-    qdd_prev, u_prev)``; ``sc = (t_prev, phase, started)``. Returns ``(k_end, code)``:
+    qdd_prev, u_prev, last)``; ``sc`` (``SC_*``: ``t_prev``, the phase, started, the
+    estimation-aware switch's excitation, the ticks the QP was active). Returns ``(k_end, code)``:
     ``END_SEGMENT`` when ``k1`` was reached, else a ``kernels.END_*`` code.
     """
     kind = ip[P_KIND]
     s_hat, chi_hat, s_bar, qd_cmd, qdd_prev, u_prev, last = st
-    wMc, M44, T66, JC, JCd, s, chi, img, qdd, diag, qd1, qlaw, unow, ow, qnew, imgm = tw
+    wMc, M44, T66, JC, JCd, s, chi, img, qdd, diag, qd1, qlaw, unow, ow, qnew, imgm, qpb, qws = tw
     N, mb = s.shape
     n = qd_app.shape[0]
     nq = q.shape[0]
@@ -723,13 +761,18 @@ def run_segment(k0, k1, have0, meas, delay0, ip, fp, g, op, rp, geo, s_star, chi
                 for j in range(n):
                     acc += JC[i, j] * qd_app[j]
                 u_prev[i] = acc
-            sc[0] = t
-            sc[1] = (K.PHASE_CLASSICAL if ip[P_STRATEGY] == K.STRAT_CLASSICAL
-                     else K.PHASE_NORM_ACTIVE)
-            sc[2] = 1.0
-        dtt = t - sc[0]
+            sc[SC_TPREV] = t
+            sc[SC_PHASE] = (K.PHASE_CLASSICAL if ip[P_STRATEGY] == K.STRAT_CLASSICAL
+                            else K.PHASE_NORM_ACTIVE)
+            sc[SC_STARTED] = 1.0
+            sc[SC_EXCITE] = 0.0
+        dtt = t - sc[SC_TPREV]
+        excite = sc[SC_EXCITE]
         # 1. the observer (2) on the predicted features, then the predictor, over dtt
         if dtt > 0.0:
+            # the excitation the observer received since the previous tick
+            excite += dtt * K.excitation_clock(
+                excitation_rate_blocks(kind, s_bar, u_prev, op[K.O_ALPHA], ow[0]), excite, g)
             observer_step_into(kind, s_hat, chi_hat, s_bar, u_prev, dtt, op, ip[P_HMODE],
                                ip[P_INTEG], ow)
             predict_into(kind, s_bar, chi_hat, u_prev, dtt, ow[0], ow[1])
@@ -762,9 +805,9 @@ def run_segment(k0, k1, have0, meas, delay0, ip, fp, g, op, rp, geo, s_star, chi
                     return k, K.END_NONFINITE_S
         K.camera_jacobian_dot_into(q, qlaw, rp, T66, JCd)
         # 3. the controller
-        ph = controller_core(kind, s_bar, chi_ctrl, qlaw, s_star, int(sc[1]), ip[P_STRATEGY],
-                             ip[P_SKIP2] != 0, g, JC, JCd, is_free, ws, qdd, diag, q, jl,
-                             lims)
+        ph = controller_core(kind, s_bar, chi_ctrl, qlaw, s_star, int(sc[SC_PHASE]),
+                             ip[P_STRATEGY], ip[P_SKIP2] != 0, g, JC, JCd, is_free, ws, qdd,
+                             diag, q, jl, lims, excite)
         for j in range(n):
             if not math.isfinite(qdd[j]):
                 return k, K.END_NONFINITE_QDD
@@ -775,8 +818,9 @@ def run_segment(k0, k1, have0, meas, delay0, ip, fp, g, op, rp, geo, s_star, chi
             qdd_prev[j] = qdd[j]
         for i in range(6):
             u_prev[i] = unow[i]
-        sc[0] = t
-        sc[1] = ph
+        sc[SC_TPREV] = t
+        sc[SC_PHASE] = ph
+        sc[SC_EXCITE] = excite
         if k % ip[P_CMD_EVERY] == 0:
             for j in range(n):
                 qd_app[j] = qd_cmd[j]
@@ -793,6 +837,14 @@ def run_segment(k0, k1, have0, meas, delay0, ip, fp, g, op, rp, geo, s_star, chi
                 return k + 1, K.END_NONFINITE_Q
         if not is_free and K.outside_limits(q, q_lo, q_hi):
             return k + 1, K.END_JOINT_LIMIT
+        if ip[P_QP] != 0 and not is_free:
+            # control.limits = "qp": the acceleration the next tick integrates kept inside
+            # the QP's box (the fused loop's step, on the primitive's task J)
+            K.qp_bounds_into(q, qd_cmd, lims[1], lims[2], vmax, lims[0], fp[FP_QPMARGIN], dt,
+                             fp[FP_TCMD], qpb[0], qpb[1])
+            if limit_qp_into(qdd_prev, diag[K.D_PHASE] == K.PHASE_CLASSICAL, ws[2], qpb[0],
+                             qpb[1], qws):
+                sc[SC_QP] += 1.0
     return k1, END_SEGMENT
 
 
@@ -883,8 +935,8 @@ def trace_row_into(row, t, kind, s, s_star, chi, chi_hat, diag, wMc, q, qd, last
     row[o + 3] = diag[K.D_VSCALE]
     row[o + 4] = diag[K.D_ASCALE]
     row[o + 5] = diag[K.D_JLW]
-    row[o + 6] = 0.0
-    row[o + 7] = 0.0
+    row[o + 6] = diag[K.D_EXCITE]
+    row[o + 7] = diag[K.D_GATHER]
     o += 8
     for i in range(N):
         for c in range(mb):

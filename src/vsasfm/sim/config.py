@@ -24,7 +24,8 @@ from ..control.limits import JointLimitAvoidance
 from ..errors import ConfigError  # re-exported: the leaf module owns it
 from ..estimation.observer import ActiveSfMObserver
 from ..vision.tags import TAG36H11_COUNT
-from .profiles import DEFAULT_PROFILE, PROFILES, apply_profile, rebase
+from .profiles import DEFAULT_PROFILE, PROFILES, apply_profile, profile_value, rebase
+from .target_defaults import retarget
 from .types import CASES  # the one case registry
 
 
@@ -605,6 +606,13 @@ def merge(base: Mapping[str, Mapping[str, Any]], update: Mapping[str, Any]) -> d
     old_p = base.get("run", {}).get("profile", DEFAULT_PROFILE)
     if "run" in out and out["run"].get("profile", old_p) != old_p:
         rebase(out, old_p, out["run"]["profile"], update, schema_defaults())
+    old_t = base.get("scene", {}).get("target", "square")
+    new_t = out.get("scene", {}).get("target", old_t)
+    if new_t != old_t:  # a primitive's own start and gains (vsasfm.sim.target_defaults)
+        sd = schema_defaults()
+        prof = out.get("run", {}).get("profile", DEFAULT_PROFILE)
+        retarget(out, old_t, new_t, update,
+                 lambda sec, key: profile_value(prof, sec, key, sd[sec][key]))
     check_consistency(out)
     return out
 

@@ -20,8 +20,14 @@ Sensing: ``ideal`` (the exact features every tick) and ``camera``: at the frame 
 the latency, with ``sensing.noise_px`` of pixel noise on what is measured in the image:
 for the sphere, 32 points of its contour, through which a conic is fitted
 (:func:`vsasfm.features.sphere.fit_conic`) and inverted; for a point, its pixel. Camera
-sensing of the cylinder and image sensing of the primitives are not implemented (a
-:class:`ConfigError` names the key).
+sensing of the cylinder: each limb the line through two noisy pixels; ``image``: the frame
+rendered and measured (:class:`_Image`).
+
+Both profiles run here: the paper's strategy, and the robust profile's estimation-aware
+switch (its hold of phase 1 until the estimate has had its e-folds of excitation) and the QP
+of law (9) under the joint limits (``control.limits = "qp"``, ``extras["qp_active_ticks"]``);
+the start and the gains of a sphere or a cylinder come from
+:mod:`vsasfm.sim.target_defaults` where the configuration leaves them at their defaults.
 """
 
 from __future__ import annotations
@@ -35,6 +41,7 @@ import numpy as np
 from ...control.controller import SecondOrderController
 from ...core import kernels as K
 from ...core import primitive as KP
+from ...core.boxqp import limit_qp_workspace_size
 from ...core.pack import pack_loop
 from ...errors import ConfigError
 from ...estimation.observer import ActiveSfMObserver
@@ -265,15 +272,6 @@ def _check_supported(cfg: CfgLike) -> None:
         raise ConfigError(f"active.strategy: {cfg.active.strategy!r} with scene.target = "
                           f"{cfg.scene.target!r} (allowed for primitives: 'paper', "
                           "'normalized')")
-    # the robust profile's additions (the estimation-aware switch, the QP) are not built for
-    # primitives: a configuration that gets them from its profile is told to name the paper's
-    hint = (" -- they come from run.profile = 'robust'; primitives run the paper's strategy: "
-            "set run.profile = 'paper'") if cfg.run.profile == "robust" else ""
-    if cfg.switching.estimation_aware:
-        raise ConfigError("switching.estimation_aware: not available for spheres, cylinders "
-                          f"and spherical points (allowed: false){hint}")
-    if cfg.control.limits != "none":
-        raise ConfigError(f"control.limits: allowed for primitives: 'none'{hint}")
     if cfg.sensing.calibration.strip():
         raise ConfigError("sensing.calibration: a lens is not modelled for primitives "
                           "(allowed: '')")
@@ -414,6 +412,8 @@ def simulate_primitive(cfg: CfgLike, name: str | None = None,
     ip[KP.P_CMD_EVERY] = hz // cfg.run.command_hz
     ip[KP.P_NTICKS] = n_ticks
     ip[KP.P_IDEAL] = int(cfg.sensing.mode == "ideal")
+    qp_on = cfg.control.limits == "qp" and robot.name != "free"
+    ip[KP.P_QP] = int(qp_on)
     Kc = intrinsics_of(cfg)
     se = cfg.sensing
     fp = np.zeros(KP.FP_SIZE)
@@ -423,18 +423,21 @@ def simulate_primitive(cfg: CfgLike, name: str | None = None,
     fp[KP.FP_WLIM] = Kc.width - 1.0 - se.margin_px
     fp[KP.FP_HLIM] = Kc.height - 1.0 - se.margin_px
     fp[KP.FP_STOPNU] = cfg.run.stop_nu
+    fp[KP.FP_QPMARGIN] = cfg.control.qp_margin
+    fp[KP.FP_TCMD] = 1.0 / int(cfg.run.command_hz)
     q = np.array(sc.q0, dtype=np.float64)
     qd_app = np.zeros(n)
     s0, _chi0, _img0 = sc.features(sc.wMc0)  # type: ignore[misc]
     chi_hat0 = chi_hat0_of(kind, s0, cfg.scene.z_hat0_m)
     st = (np.zeros((N, mb)), chi_hat0.copy(), np.zeros((N, mb)), np.zeros(n), np.zeros(n),
           np.zeros(6), np.zeros((N, mb)))
-    scs = np.zeros(3)
+    scs = np.zeros(KP.SC_SIZE)
     ws = controller_workspace(sc.basis, n)
     tw = (np.zeros((4, 4)), np.zeros((4, 4)), np.zeros((6, 6)), np.zeros((6, n)),
           np.zeros((6, n)), np.zeros((N, mb)), np.zeros(N), np.zeros((N, 4)), np.zeros(n),
           np.zeros(K.D_SIZE), np.zeros(n), np.zeros(n), np.zeros(6), np.zeros((7, mb)),
-          np.zeros(robot.nq), np.zeros((N, 2)))
+          np.zeros(robot.nq), np.zeros((N, 2)), np.zeros((2, n)),
+          np.zeros(limit_qp_workspace_size(n)))
     cols = trace_columns(N, n, mb, sc.basis.shape[2])
     buf = np.zeros((n_ticks + 1, len(cols)))
     meas = np.ascontiguousarray(s0.copy())
@@ -502,8 +505,10 @@ def simulate_primitive(cfg: CfgLike, name: str | None = None,
                          chi_true=chi_star.tolist(),
                          chi_hat_final=(trace[f"chi_hat{0}"][-1:].tolist() if n_rows else []),
                          chi_rel_err_final=_rel_err(trace, N))
-    return RunResult(name or cfg.run.case, trace, summary, cfg.to_dict(),
-                     {"scene": sc, "engine": "primitive"})
+    extras: dict[str, Any] = {"scene": sc, "engine": "primitive"}
+    if qp_on:
+        extras["qp_active_ticks"] = int(scs[KP.SC_QP])
+    return RunResult(name or cfg.run.case, trace, summary, cfg.to_dict(), extras)
 
 
 _KIND_NAME = {KP.KIND_SPHERE: "sphere", KP.KIND_SPOINT: "spherical_point",
