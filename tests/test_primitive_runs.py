@@ -48,6 +48,24 @@ def test_sphere_case0_follows_the_closed_form_and_case3_is_case0():
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["sphere", "cylinder"])
+def test_cases_2_and_3_on_each_primitive(scenario):
+    """Case 2 (law (9) on the estimate from the start) converges on a primitive, with its
+    ``z`` settling later than case 1's (claim 1's ratio, 2x); case 3 (``chi_hat = chi*``)
+    is case 0 on both, whose unknown ``1/R`` is constant (the sphere's: above)."""
+    r2, m2 = _run(scenario, "case2")
+    _r1, m1 = _run(scenario, "case1", "run.duration_s=8.0")
+    assert r2.summary["end_reason"] == "completed"
+    assert m2["nu_settle_1pct_s"] is not None and m2["nu_settle_1pct_s"] < 30.0
+    assert r2.summary["chi_rel_err_final"] < 0.01
+    assert m2["z_settle_s"] > 2.0 * m1["z_settle_s"]
+    if scenario == "cylinder":
+        r3, _ = _run(scenario, "case3", "run.duration_s=8.0")
+        r0, _ = _run(scenario, "case0", "run.duration_s=8.0")
+        np.testing.assert_allclose(r3.trace["nu"], r0.trace["nu"], rtol=0, atol=1e-12)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["cylinder", "spherical_points"])
 def test_case0_follows_the_closed_form_on_the_task_chart(scenario):
     """Case 0 follows (13) on the task error ``e = B^T (s - s*)`` of the features' chart

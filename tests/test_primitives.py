@@ -255,6 +255,33 @@ def test_sphere_observer_follows_the_reference_system(integ):
     assert abs(z[-1]) < 0.01 * abs(z0)
 
 
+@pytest.mark.parametrize("integ", [0, 1])
+def test_cylinder_observer_follows_the_reference_system(integ):
+    """A pure translation (``w = 0``) keeps the cylinder's axis direction ``a`` and
+    ``sigma^2 = |(I - a a^T) v|^2``: the estimation error of (2) is again the reference
+    system's, ``omega_n = sqrt(alpha) |(I - a a^T) v|``; the component of ``v`` along the
+    axis carries no information and does not enter ``omega_n``."""
+    kind = KP.KIND_CYLINDER
+    a = np.array([1.0, 0.2, 0.1]) / np.linalg.norm([1.0, 0.2, 0.1])
+    geo = np.array([0.02, -0.03, 0.7, *a, 0.05, 0.3])
+    u = np.array([0.04, -0.02, 0.015, 0.0, 0.0, 0.0])
+    dt, T = 1e-3, 5000
+    S = np.stack([along(kind, geo, np.eye(4), u, k * dt)[0] for k in range(T + 1)])
+    U = np.tile(u, (T + 1, 1))
+    alpha = 5000.0
+    chi, z0 = 20.0, -15.0
+    log = _observer(kind, S[:-1], U[:-1], chi - z0, alpha, integ, dt)
+    z = chi - log[:, 0]
+    v_perp = u[:3] - (u[:3] @ a) * a
+    wn = math.sqrt(alpha) * np.linalg.norm(v_perp)
+    t = (np.arange(T) + 1) * dt
+    ref = z0 * (1 + wn * t) * np.exp(-wn * t)
+    assert np.max(np.abs(z - ref)) < 2e-3 * abs(z0)
+    assert abs(z[-1]) < 0.01 * abs(z0)
+    # the axis' direction in the camera frame is held by the pure translation
+    np.testing.assert_allclose(S[-1, 0, 3:], S[0, 0, 3:], atol=1e-12)
+
+
 def _cylinder_chart(rng):
     """A cylinder, a goal pose and a start: the goal's features, its chart, the start's."""
     geo = random_geo(KP.KIND_CYLINDER, rng)
