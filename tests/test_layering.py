@@ -43,7 +43,7 @@ CONTRACT: list[tuple[str, tuple[str, ...]]] = [
     ("L6 vision", ("vsasfm.vision",)),
     # sim: types < config < scene < sensing < plants < engines < the dispatcher; a sim
     # module not listed is at the dispatcher's sub-layer.
-    ("L7.0 sim.types", ("vsasfm.sim.types", "vsasfm.sim.profiles")),
+    ("L7.0 sim.types", ("vsasfm.sim.types", "vsasfm.sim.profiles", "vsasfm.sim.target_defaults")),
     ("L7.1 sim.config", ("vsasfm.sim.config", "vsasfm.sim.reference")),
     ("L7.2 sim.scene", ("vsasfm.sim.scene",)),
     ("L7.3 sim.sensing", ("vsasfm.sim.sensing", "vsasfm.sim.sensors*")),
