@@ -36,6 +36,14 @@ def test_a_primitive_target_brings_its_own_start_and_gains(target):
     # the shipped scenario (default.toml: the schema's start) then the target
     paper = _cfg(f'scene.target="{target}"', path=SCENARIO_DIR / "default.toml")
     assert paper["scene"]["init_rotation_deg"] == cfg["scene"]["init_rotation_deg"]
+    # a later layer that names the robust profile keeps the target's values (and the
+    # profile's own keys change)
+    rob = load(None, ['run.profile="robust"'], base=cfg, profile="paper")
+    for (sec, key), v in TARGET_DEFAULTS[target].items():
+        assert rob[sec][key] == v, (sec, key)
+    assert rob["control"]["limits"] == "qp"
+    both = _cfg('run.profile="robust"', f'scene.target="{target}"')
+    assert both == rob
     # back to a point target: the schema's values again
     back = load(None, ['scene.target="square"'], base=cfg, profile="paper")
     sd = schema_defaults()
@@ -99,8 +107,10 @@ def test_the_estimation_aware_switch_holds_phase_1_on_a_primitive():
     """Near the goal (nu < nu_T): the paper's switching leaves phase 1; with the switch and
     less excitation than switching.excitation_efolds it stays; past the fade it leaves."""
     paper = _cfg('scene.target="sphere"')
-    robust = _cfg('scene.target="sphere"', profile="robust")
-    assert robust["switching"]["estimation_aware"]
+    # off by default on a primitive (sim.target_defaults: without the gathering law the hold
+    # stalls law (10) near the goal); the robust profile's value when asked for
+    assert not _cfg('scene.target="sphere"', profile="robust")["switching"]["estimation_aware"]
+    robust = _cfg('scene.target="sphere"', "switching.estimation_aware=true", profile="robust")
     ph, _ = _controller(paper, 0.0)
     assert ph != K.PHASE_NORM_ACTIVE
     ph, diag = _controller(robust, 0.0)

@@ -25,7 +25,7 @@ from ..errors import ConfigError  # re-exported: the leaf module owns it
 from ..estimation.observer import ActiveSfMObserver
 from ..vision.tags import TAG36H11_COUNT
 from .profiles import DEFAULT_PROFILE, PROFILES, apply_profile, profile_value, rebase
-from .target_defaults import retarget
+from .target_defaults import keep_target, retarget, target_held
 from .types import CASES  # the one case registry
 
 
@@ -604,9 +604,11 @@ def merge(base: Mapping[str, Mapping[str, Any]], update: Mapping[str, Any]) -> d
                                   f"{', '.join(SCHEMA[sec])})")
             out[sec][name] = _coerce(sec, name, SCHEMA[sec][name], value)
     old_p = base.get("run", {}).get("profile", DEFAULT_PROFILE)
-    if "run" in out and out["run"].get("profile", old_p) != old_p:
-        rebase(out, old_p, out["run"]["profile"], update, schema_defaults())
     old_t = base.get("scene", {}).get("target", "square")
+    if "run" in out and out["run"].get("profile", old_p) != old_p:
+        held = target_held(out, old_t) if "scene" in out else {}
+        rebase(out, old_p, out["run"]["profile"], update, schema_defaults())
+        keep_target(out, held, update)
     new_t = out.get("scene", {}).get("target", old_t)
     if new_t != old_t:  # a primitive's own start and gains (vsasfm.sim.target_defaults)
         sd = schema_defaults()

@@ -30,6 +30,14 @@ Why these values (measured, docs/features.md "Per-target defaults"):
   at the points' speeds, and ``alpha = 2e4`` with the normalized term amplifies the limbs'
   pixel noise (``chi_hat`` 1.7 % off at 30 s under camera sensing, 0.26 % with the paper's
   gains).
+- ``switching.estimation_aware = false`` (both, the robust profile's ``true`` otherwise):
+  on a primitive the switch can only hold phase 1 (the points' gathering law, which
+  regulates the image centroid of point features, is not ported), and near the goal that
+  hold keeps law (10) running at small ``nu`` without gathering more excitation: from two
+  starts 5-6 cm and 10-25 deg from the goal the cylinder ended at 1.8 % and 3.1 % of
+  ``nu(0)`` at 30 s with it against 0.08 % and 0.23 % without, its estimate no better (52 %
+  and 122 % off both ways); from the default starts it changes nothing (8 e-folds within
+  1.4 s). ``--set switching.estimation_aware=true`` turns it on.
 """
 
 from __future__ import annotations
@@ -43,9 +51,11 @@ TARGET_DEFAULTS: dict[str, dict[tuple[str, str], Any]] = {
     "sphere": {
         ("observer", "alpha"): 20000.0,
         ("active", "strategy"): "normalized",
+        ("switching", "estimation_aware"): False,
     },
     "cylinder": {
         ("scene", "init_rotation_deg"): [10.0, 10.0, 70.0],
+        ("switching", "estimation_aware"): False,
     },
 }
 
@@ -72,4 +82,21 @@ def retarget(out: dict[str, dict[str, Any]], old: str, new: str, update: Mapping
             out[sec][key] = list(v) if isinstance(v, list) else v
 
 
-__all__ = ["TARGET_DEFAULTS", "retarget", "target_value"]
+def target_held(out: Mapping[str, Mapping[str, Any]], target: str) -> dict[tuple[str, str], Any]:
+    """The keys of ``target``'s row that ``out`` holds at the target's values (taken
+    before a profile's rebase, given back to :func:`keep_target`)."""
+    return {k: v for k, v in TARGET_DEFAULTS.get(target, {}).items()
+            if out[k[0]][k[1]] == v}
+
+
+def keep_target(out: dict[str, dict[str, Any]], held: Mapping[tuple[str, str], Any],
+                update: Mapping[str, Any]) -> None:
+    """After a profile's rebase: the keys ``held`` at the target's values that ``update``
+    does not set keep them (a profile's default does not replace a target's)."""
+    for (sec, key), v in held.items():
+        given = update.get(sec)
+        if not (isinstance(given, Mapping) and key in given):
+            out[sec][key] = list(v) if isinstance(v, list) else v
+
+
+__all__ = ["TARGET_DEFAULTS", "keep_target", "retarget", "target_held", "target_value"]
