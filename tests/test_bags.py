@@ -482,9 +482,10 @@ def test_cli_refusals(work, capsys, tmp_path):
     (tmp_path / "full").mkdir()
     (tmp_path / "full" / "mine.txt").write_text("a user's file")
     _fails(capsys, ["convert", str(work["dir"] / "bag_vsasfm"), str(tmp_path / "full")],
-           "DST:", "not an empty folder")
+           "DST:", "not empty and not a vsasfm output")
     assert (tmp_path / "full" / "mine.txt").read_text() == "a user's file"
-    _fails(capsys, ["convert", str(seq), str(work["dir"] / "bag_vsasfm")], "--out:", "exists")
+    _fails(capsys, ["convert", str(seq), str(tmp_path / "full")], "DST:",
+           "not empty and not a vsasfm output")
     _fails(capsys, ["convert", str(tmp_path), str(tmp_path / "b")], "SRC:", "neither a bag")
     _fails(capsys, ["convert", str(work["dir"] / "bag_vsasfm"), str(tmp_path / "s"),
                     "--storage", "sqlite3"], "--storage:")

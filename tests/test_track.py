@@ -112,5 +112,5 @@ def test_track_errors_are_one_line(tmp_path, capsys):
     video.write_bytes(b"")
     assert main(["track", "--scenario", "default", "--video", str(video),
                  "--out", str(tmp_path / "mine")]) == 2
-    assert "exists and is not empty" in capsys.readouterr().err
+    assert "is not empty and not a vsasfm output" in capsys.readouterr().err
     assert (tmp_path / "mine" / "notes.txt").read_text() == "a user's file"

@@ -78,8 +78,15 @@ def test_export_writes_a_new_file_and_refuses_to_overwrite(run_dir, tmp_path, ca
     a = _summary(out)[0]
     b = _summary(run_dir / "run.mcap")[0]
     assert a == b
-    assert main(["export", str(run_dir), "--mcap", str(out)]) == 2
-    assert "exists" in capsys.readouterr().err
+    assert main(["export", str(run_dir), "--mcap", str(out)]) == 0  # its own: replaced
+    assert _summary(out)[0] == b
+    mine = tmp_path / "mine.mcap"
+    mine.write_text("a user's file")
+    capsys.readouterr()
+    assert main(["export", str(run_dir), "--mcap", str(mine)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"--mcap: {mine} exists and was not written by vsasfm" in err[0]
+    assert mine.read_text() == "a user's file"
     assert main(["export", str(tmp_path), "--mcap", str(tmp_path / "x.mcap")]) == 2
     assert not (tmp_path / "x.mcap").exists()
 
@@ -98,8 +105,12 @@ def test_export_rrd(run_dir, tmp_path):
         assert e in r["entities"]
     from vsasfm.errors import ConfigError
 
-    with pytest.raises(ConfigError, match="exists"):
-        export_rrd(run_dir, out)
+    export_rrd(run_dir, out)  # its own export: replaced
+    mine = tmp_path / "mine.rrd"
+    mine.write_bytes(b"a user's recording")
+    with pytest.raises(ConfigError, match="exists and was not written by vsasfm"):
+        export_rrd(run_dir, mine)
+    assert mine.read_bytes() == b"a user's recording"
 
 
 def test_run_without_images(tmp_path):

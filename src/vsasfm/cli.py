@@ -216,7 +216,7 @@ def _viewer_files(args: argparse.Namespace, stage: Path) -> None:
         from .viewer.cli import export_run_files
 
         export_run_files(stage, stage / "run.mcap" if args.mcap else None,
-                         stage / "run.rrd" if args.rrd else None)
+                         stage / "run.rrd" if args.rrd else None, staged=False)
 
 
 def _run_config(args: argparse.Namespace) -> dict[str, Any]:

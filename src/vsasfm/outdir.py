@@ -66,7 +66,7 @@ import shutil
 import signal
 import tempfile
 import threading
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -104,7 +104,7 @@ class Target:
 def _internal(name: str) -> bool:
     """Names vsasfm uses for its own bookkeeping (never a result, never a user's file)."""
     return name in (MARKER, _JOURNAL) or _TMP_TAG in name or name.endswith(_LOCK_TAG) \
-        or _partial(name)
+        or _partial(name) or (name.startswith(".") and name.endswith(MARKER))
 
 
 def _partial(name: str) -> bool:
@@ -152,6 +152,13 @@ def _legacy(p: Path) -> tuple[str | None, list[str]]:
                               "images", "points.csv", "twists.csv", "joints.csv",
                               "ground_truth.csv", "live_estimates.csv", "config.toml",
                               "summary.json"]
+    with contextlib.suppress(OSError):
+        if seq.is_file() and "written by vsasfm track" in seq.read_text(errors="replace"):
+            return "track", ["sequence.toml", "calibration.yaml", "target.toml", "images.csv",
+                             "images", "twists.csv", "tracked.mp4", "estimates.csv",
+                             "config.toml", "summary.json"]
+    if (p / ".vsasfm-study").is_file():  # a study's published figures folder
+        return "study-figures", sorted(n for n in os.listdir(p) if not _internal(n))
     with contextlib.suppress(OSError):
         est = p / "estimates.csv"
         if est.is_file() and est.read_text(errors="replace")[:8] == "t,Z_hat0":
@@ -241,13 +248,14 @@ def _inside(p: Path) -> bool:
 
 def check_output_folder(path: str | Path, kind: str, force: bool = False,
                         existing: str = "replace", entries: Iterable[str] = (),
-                        arg: str = "--out") -> Target:
+                        arg: str = "--out", force_opt: str | None = "--force") -> Target:
     """Check that ``path`` may receive a vsasfm output of ``kind``; nothing is written.
 
     ``existing`` says what to do with a vsasfm output of the same kind: ``"replace"``,
     ``"refuse"`` (unless ``force``) or ``"keep"`` (resume). ``entries``: top-level names the
     command will write, checked against files vsasfm did not write. ``arg`` names the
-    option in the messages. Raises :class:`ConfigError` (one line).
+    option in the messages, ``force_opt`` the command's option that sets ``force`` (``None``:
+    it has none, the messages do not offer it). Raises :class:`ConfigError` (one line).
     """
     p, parents = _usable(arg, Path(path))
     if not p.exists():
@@ -289,8 +297,9 @@ def check_output_folder(path: str | Path, kind: str, force: bool = False,
         what = (f"a vsasfm {have} output, not a {kind} output" if have
                 else f"not empty and not a vsasfm output ({len(names)} entries, e.g. "
                      f"{names[0]!r})")
-        raise ConfigError(f"{arg}: {p} is {what}; choose a new or empty folder (or --force "
-                          f"to write into it: vsasfm replaces only its own files)")
+        hint = (f" (or {force_opt} to write into it: vsasfm replaces only its own files)"
+                if force_opt else "")
+        raise ConfigError(f"{arg}: {p} is {what}; choose a new or empty folder{hint}")
     clash = sorted(set(entries) & set(foreign_files))
     if clash:
         raise ConfigError(f"{arg}: {p / clash[0]} exists and was not written by vsasfm; "
@@ -699,7 +708,8 @@ def _staged(t: Target, arg: str) -> Iterator[tuple[Path, _Lock]]:
 
 @contextmanager
 def output_folder(path: str | Path, kind: str, force: bool = False,
-                  entries: Iterable[str] = (), arg: str = "--out") -> Iterator[Path]:
+                  entries: Iterable[str] = (), arg: str = "--out",
+                  force_opt: str | None = "--force") -> Iterator[Path]:
     """Check ``path`` (:func:`check_output_folder`), take its lock, yield an empty staging
     folder to write the whole output into, and swap it into place when the block completes.
 
@@ -707,7 +717,7 @@ def output_folder(path: str | Path, kind: str, force: bool = False,
     :class:`~vsasfm.errors.OutputError`) the staging folder, the parent folders created for
     it and the lock are removed, and ``path`` is left as it was.
     """
-    t = check_output_folder(path, kind, force, "replace", entries, arg)
+    t = check_output_folder(path, kind, force, "replace", entries, arg, force_opt)
     with _staged(t, arg) as (stage, _lk):
         yield stage
         try:
@@ -768,6 +778,104 @@ def update_folder(path: str | Path, kinds: Iterable[str], under: str,
         _COMMITTED.append(p)
 
 
+# ----------------------------------------------------------------------------- one file
+def _sidecar(p: Path) -> Path:
+    """The record of a single file vsasfm wrote: ``.NAME.vsasfm.json`` beside it."""
+    return p.with_name(f".{p.name}{MARKER}")
+
+
+def _stat_of(p: Path) -> list[int]:
+    st = os.stat(p)
+    return [st.st_size, st.st_mtime_ns, st.st_ino]
+
+
+def file_is_ours(path: str | Path, legacy: Callable[[Path], bool] | None = None) -> bool:
+    """Whether the file ``path`` is one vsasfm wrote and nobody changed since: its sidecar
+    (``.NAME.vsasfm.json``) records its size, modification time and inode (a file a user
+    edited or copied over it is the user's), or ``legacy(path)`` recognizes an older
+    vsasfm file by its content."""
+    p = Path(path)
+    try:
+        data = json.loads(_sidecar(p).read_text(encoding="utf-8"))
+        if isinstance(data, dict) and data.get("file") == p.name and _stat_of(p) in data.get(
+                "stats", []):
+            return True
+    except (OSError, ValueError, TypeError):
+        pass
+    if legacy is None:
+        return False
+    try:
+        return bool(legacy(p))
+    except (OSError, ValueError):
+        return False
+
+
+def check_output_file(path: str | Path, arg: str = "--out",
+                      legacy: Callable[[Path], bool] | None = None) -> Target:
+    """Check that the file ``path`` may be written: a new path (missing parents are created
+    at the end), or a file vsasfm wrote (:func:`file_is_ours`). A file vsasfm did not
+    write, a folder, a symbolic link: refused with one line (:class:`ConfigError`)."""
+    p = Path(os.path.abspath(path))
+    if p.is_symlink():
+        raise ConfigError(f"{arg}: {p} is a symbolic link; vsasfm never writes through one "
+                          "(allowed: a new file path, or a file vsasfm wrote)")
+    if p.is_dir():
+        raise ConfigError(f"{arg}: {p} is a folder (allowed: a file path)")
+    if p.exists() and not file_is_ours(p, legacy):
+        raise ConfigError(f"{arg}: {p} exists and was not written by vsasfm; vsasfm never "
+                          "overwrites it (move it away or choose another path)")
+    parent, parents = _usable(arg, p.parent)
+    return Target(parent / p.name, "file", "new", created_parents=(
+        [*parents, parent] if not parent.exists() else []))
+
+
+@contextmanager
+def output_file(path: str | Path, arg: str = "--out",
+                legacy: Callable[[Path], bool] | None = None) -> Iterator[Path]:
+    """The single-file form of :func:`output_folder` (an ``.mcap``, an ``.rrd``, a page):
+    ``path`` is checked (:func:`check_output_file`) and locked, the block writes the file
+    at the path it is given (in a staging folder beside ``path``), and the complete file is
+    renamed into place (its sidecar records it as vsasfm's). On any exception, a signal
+    or a full disk nothing at ``path`` changes and no staging folder is left."""
+    t = check_output_file(path, arg, legacy)
+    with _staged(t, arg) as (stage, _lk):
+        tmp = stage / t.path.name
+        yield tmp
+        if not tmp.is_file():
+            raise OutputError(f"{arg}: {t.path}: nothing was written")
+        if (t.path.exists() or t.path.is_symlink()) and not file_is_ours(t.path, legacy):
+            raise ConfigError(f"{arg}: {t.path} appeared meanwhile and was not written by "
+                              "vsasfm; not overwritten (move it away and run again)")
+        old = [_stat_of(t.path)] if t.path.is_file() else []
+        with _signals_held():
+            try:
+                for d in t.created_parents:  # the parents of a new file: only now
+                    d.mkdir(exist_ok=True)
+                new = _stat_of(tmp)  # a rename keeps size, time and inode
+                _write_sidecar(t.path, [new, *old])  # the old file or the new one: ours
+                os.replace(tmp, t.path)
+                _write_sidecar(t.path, [new])
+                shutil.rmtree(stage, ignore_errors=True)  # empty now
+            except OSError as exc:
+                if exc.errno in _DISK_ERRNOS:
+                    raise _disk_error(exc, t, stage) from None
+                raise
+        _COMMITTED.append(t.path)
+
+
+def _write_sidecar(f: Path, stats: list[list[int]]) -> None:
+    """Write the sidecar of ``f`` atomically (its temporary is debris :func:`recover` of
+    ``f`` removes)."""
+    tmp = f.with_name(f".{f.name}{_TMP_TAG}side-{os.getpid()}")
+    data = {"file": f.name, "kind": "file", "stats": stats}
+    try:
+        tmp.write_text(json.dumps(data) + "\n", encoding="utf-8")
+        os.replace(tmp, _sidecar(f))
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
 def committed() -> list[Path]:
     """The outputs this process has put in place (complete) so far."""
     return list(_COMMITTED)
@@ -813,6 +921,7 @@ def discard_created(t: Target) -> None:
     _remove_created_parents(t.created_parents)
 
 
-__all__ = ["MARKER", "Target", "adopt", "check_output_folder", "committed", "discard_created",
-           "locked", "output_folder", "prepare_in_place", "read_marker", "recover",
-           "update_folder", "write_marker", "written_in_place"]
+__all__ = ["MARKER", "Target", "adopt", "check_output_file", "check_output_folder", "committed",
+           "discard_created", "file_is_ours", "locked", "output_file", "output_folder",
+           "prepare_in_place", "read_marker", "recover", "update_folder", "write_marker",
+           "written_in_place"]

@@ -89,7 +89,8 @@ def estimate_bag(args: argparse.Namespace, timings: dict[str, float] | None = No
     from .reader import read_bag
 
     # the output folder checked before the bag is read (estimate() checks it again)
-    check_output_folder(args.out, "estimate", False, entries=ESTIMATE_FILES)
+    check_output_folder(args.out, "estimate", False, entries=ESTIMATE_FILES,
+                        force_opt=None)
     timings = timings if timings is not None else {}
     sq = read_bag(args.sequence, timings=timings, **_read_kw(args))
     t0 = time.perf_counter()

@@ -24,14 +24,14 @@ topic                       type                             content
 
 Stamps are the sequence's clock (a simulated run starts at 0 s); the receive time of every
 message is its stamp. ``metadata.yaml`` carries the type hashes (``RIHS01_...``) of the
-Humble-and-later type store, so ``ros2 bag info`` and Foxglove open the bag. The bag is
-written into a temporary sibling folder and renamed when complete: nothing half-written.
+Humble-and-later type store, so ``ros2 bag info`` and Foxglove open the bag. The bag folder is
+a vsasfm output (:mod:`vsasfm.outdir`, kind ``bag``): staged and swapped into place complete,
+locked while written; a rerun replaces only the files vsasfm wrote there.
 """
 
 from __future__ import annotations
 
 import shutil
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -42,7 +42,8 @@ from ..features.points import FloatArray
 from .joints import AFMA6_JOINT_NAMES
 from .reader import VSASFM_TOPICS, BagError
 
-__all__ = ["STORAGES", "write_sequence_bag"]
+__all__ = ["BAG_KIND", "STORAGES", "bag_entries", "bag_into", "check_bag_out",
+           "write_sequence_bag"]
 
 #: ``--storage`` values.
 STORAGES = ("mcap", "sqlite3")
@@ -61,13 +62,23 @@ def _ns(t: float) -> int:
     return int(round(float(t) * 1e9))
 
 
-def check_bag_out(out: Path) -> None:
-    """``out`` must not exist (a bag is a new folder); a :class:`ConfigError` otherwise."""
-    if out.exists():
-        raise ConfigError(f"--out: {out} exists (allowed: a new path for the bag folder; "
-                          "vsasfm never overwrites a bag)")
-    if not out.parent.is_dir():
-        raise ConfigError(f"--out: {out.parent} is not a folder")
+#: The output kind of a bag folder vsasfm writes (:mod:`vsasfm.outdir`).
+BAG_KIND = "bag"
+
+
+def bag_entries(out: Path, storage: str) -> tuple[str, str]:
+    """The top-level files of the rosbag2 folder ``out``."""
+    return ("metadata.yaml", f"{out.name}_0.{'mcap' if storage == 'mcap' else 'db3'}")
+
+
+def check_bag_out(out: Path, storage: str = "mcap", arg: str = "--out") -> None:
+    """``out`` may receive a bag: a new path, an empty folder or a bag vsasfm wrote (its
+    files are replaced, a user's file in it is kept); a :class:`ConfigError` otherwise
+    (:func:`vsasfm.outdir.check_output_folder`). Nothing is written."""
+    from ..outdir import check_output_folder
+
+    check_output_folder(out, BAG_KIND, False, entries=bag_entries(out, storage), arg=arg,
+                        force_opt=None)
 
 
 def camera_poses(seq: Path, sq: dict[str, Any], t: FloatArray) -> FloatArray | None:
@@ -110,18 +121,32 @@ def camera_poses(seq: Path, sq: dict[str, Any], t: FloatArray) -> FloatArray | N
     return out
 
 
-def write_sequence_bag(seq: str | Path, out: str | Path, storage: str = "mcap") -> dict[str, Any]:
+def write_sequence_bag(seq: str | Path, out: str | Path, storage: str = "mcap",
+                       arg: str = "--out") -> dict[str, Any]:
     """Write the sequence folder ``seq`` (an ``images`` sequence) as a rosbag2 bag ``out``
-    (a new path). Returns ``{"bag", "topics": {topic: count}, "storage"}``."""
+    (:func:`check_bag_out`; staged and swapped into place complete,
+    :func:`vsasfm.outdir.output_folder`). Returns ``{"bag", "topics": {topic: count},
+    "storage"}``."""
+    from ..outdir import output_folder
+
+    seq, out = Path(seq), Path(out)
+    if storage not in STORAGES:
+        raise ConfigError(f"--storage: {storage!r} (allowed: {', '.join(STORAGES)})")
+    with output_folder(out, BAG_KIND, entries=bag_entries(out, storage), arg=arg,
+                       force_opt=None) as stage:
+        counts = bag_into(seq, stage, out.name, storage)
+    return {"bag": str(out), "topics": counts, "storage": storage}
+
+
+def bag_into(seq: Path, stage: Path, name: str, storage: str) -> dict[str, int]:
+    """Write the bag of the sequence folder ``seq`` into the (empty) folder ``stage`` as the
+    rosbag2 bag named ``name`` (its storage file ``NAME_0.mcap``); the message count of
+    each topic."""
     import cv2
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     from ..experiments.sequence import read_sequence
 
-    seq, out = Path(seq), Path(out)
-    if storage not in STORAGES:
-        raise ConfigError(f"--storage: {storage!r} (allowed: {', '.join(STORAGES)})")
-    check_bag_out(out)
     sq = read_sequence(seq)
     if sq["kind"] != "images":
         raise ConfigError(f"{seq}: features.kind = {sq['kind']!r}: a bag carries images "
@@ -219,23 +244,25 @@ def write_sequence_bag(seq: str | Path, out: str | Path, storage: str = "mcap") 
                 put(t, VSASFM_TOPICS[key], F64(layout=Layout(dim=[], data_offset=0),
                                                data=np.asarray(z, dtype=np.float64)))
     msgs.sort(key=lambda m: (m[0], m[1]))
-    # rosbags names the storage file after the folder: write OUT's name in a hidden sibling
-    tmp_parent = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
-    tmp = tmp_parent / out.name
+    # rosbags makes the bag's folder itself and names the storage file after it: the bag
+    # named NAME is written below the stage, then its files are moved up into the stage
+    tmp = stage / ".bag" / name
+    tmp.parent.mkdir()
+    w = Writer(tmp, version=9, storage_plugin=plugin)
+    w.open()
     try:
-        w = Writer(tmp, version=9, storage_plugin=plugin)
-        w.open()
         used = {m[2] for m in msgs}
         conns = {tp: w.add_connection(tp, types[tp], typestore=ts) for tp in types if tp in used}
         ser = ts.serialize_cdr
         for t_ns, _, topic, msg in msgs:
             w.write(conns[topic], t_ns, ser(msg, types[topic]))
             counts[topic] = counts.get(topic, 0) + 1
-        w.close()
-        tmp.rename(out)
     finally:
-        shutil.rmtree(tmp_parent, ignore_errors=True)
-    return {"bag": str(out), "topics": counts, "storage": storage}
+        w.close()
+    for f in tmp.iterdir():
+        f.rename(stage / f.name)
+    shutil.rmtree(tmp.parent)
+    return counts
 
 
 def _manifest(seq: Path, sq: dict[str, Any]) -> str:

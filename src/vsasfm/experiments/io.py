@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
@@ -39,6 +40,15 @@ def write_text_atomic(path: Path, text: str) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text)
     os.replace(tmp, path)
+
+
+def write_image(path: Path, img: Any) -> None:
+    """Write the image ``img`` (PNG, OpenCV); an :class:`OSError` naming ``path`` when
+    OpenCV cannot (a full disk: OpenCV says only that it failed)."""
+    import cv2
+
+    if not cv2.imwrite(str(path), img):
+        raise OSError(errno.EIO, "cannot write the image (a full disk?)", str(path))
 
 
 def write_json(path: Path, data: Any) -> None:

@@ -48,10 +48,11 @@ from ..estimation.estimator import DepthEstimator
 from ..estimation.observer import ActiveSfMObserver
 from ..features.points import FloatArray
 from ..sim.config import CfgLike, defaults, merge, to_toml, typed
-from .io import write_json, write_text_atomic
+from .io import write_image, write_json, write_text_atomic
 
 __all__ = ["FORMAT", "SequenceError", "check_sequence", "estimate", "read_sequence",
-           "record"]
+           "record", "record_into", "write_image_index", "write_manifest",
+           "write_sequence_files"]
 
 FORMAT = "vsasfm-sequence"
 VERSION = 1
@@ -501,7 +502,8 @@ def estimate(seq: str | Path | dict[str, Any], out: str | Path, every: int = 10,
 
     warn = warn if warn is not None else (lambda msg: print(f"vsasfm: warning: {msg}",
                                                              file=sys.stderr))
-    check_output_folder(out, "estimate", force, entries=ESTIMATE_FILES)  # before reading
+    check_output_folder(out, "estimate", force, entries=ESTIMATE_FILES,
+                        force_opt=None)  # before reading
     if isinstance(seq, dict):  # an in-memory sequence (another reader's)
         sq = seq
         check_sequence(sq)
@@ -557,7 +559,8 @@ def estimate(seq: str | Path | dict[str, Any], out: str | Path, every: int = 10,
         raise SequenceError(f"{sq['dir']}: the depth estimate is not finite from t = "
                             f"{t_bad:.6g} s (the frames and the motion disagree: check the "
                             "pixels, the twists, their units and the calibration)")
-    with output_folder(out, "estimate", force, entries=ESTIMATE_FILES) as stage:
+    with output_folder(out, "estimate", force, entries=ESTIMATE_FILES,
+                       force_opt=None) as stage:
         return _write_estimate(stage, R, N, sq, tf, keep, n_out, gaps, max_gap, lat, figure)
 
 
@@ -640,24 +643,33 @@ def record(cfg: CfgLike, out: str | Path, progress: Callable[[int, int], None] |
     output_folder`): an interrupted recording leaves the old sequence (or nothing), and a
     re-recording replaces every file of the old one (no stale frames).
     """
-    from ..outdir import check_output_folder, output_folder
+    from ..outdir import output_folder
 
     cfg = typed(cfg)
-    mode = cfg.sensing.mode
+    _record_mode(cfg)
+    with output_folder(out, "record", force, entries=RECORD_FILES, force_opt=None) as outd:
+        return record_into(outd, cfg, progress)
+
+
+def _record_mode(cfg: Any) -> str:
+    mode = str(cfg.sensing.mode)
     if mode not in ("image", "camera"):
         raise ConfigError(f"sensing.mode: {mode!r} has no camera frames to record (allowed for "
                           "vsasfm record: 'image', 'camera')")
-    check_output_folder(out, "record", force, entries=RECORD_FILES)
-    with output_folder(out, "record", force, entries=RECORD_FILES) as outd:
-        return _record_into(outd, cfg, mode, progress)
+    return mode
 
 
-def _record_into(outd: Path, cfg: Any, mode: str,
-                 progress: Callable[[int, int], None] | None) -> dict[str, Any]:
+def record_into(outd: Path, cfg: CfgLike, progress: Callable[[int, int], None] | None = None
+                ) -> dict[str, Any]:
+    """Simulate ``cfg`` and write its sequence into the folder ``outd`` as it is (no output
+    discipline: ``outd`` is a stage, :func:`record` and ``vsasfm record --format rosbag2``
+    give it); returns the run's summary."""
     from ..core import kernels as K
     from ..sim.scene import build_scene, calibration_of
     from ..vision.calibration import Calibration, write_opencv_yaml
 
+    cfg = typed(cfg)
+    mode = _record_mode(cfg)
     scene = build_scene(cfg)
     robot = scene.robot
     cal = calibration_of(cfg)
@@ -669,7 +681,6 @@ def _record_into(outd: Path, cfg: Any, mode: str,
     hz = int(cfg.run.control_hz)
     frames: list[tuple[float, str]] = []
     if mode == "image":
-        import cv2
 
         from ..sim.simulator import simulate
 
@@ -677,7 +688,7 @@ def _record_into(outd: Path, cfg: Any, mode: str,
 
         def hook(frame: int, tick: int, img: Any) -> None:
             name = f"images/{frame:06d}.png"
-            cv2.imwrite(str(outd / name), img)
+            write_image(outd / name, img)
             frames.append((tick / hz, name))
 
         res = simulate(cfg, progress=progress, scene=scene, frame_hook=hook)
@@ -736,75 +747,77 @@ def _record_into(outd: Path, cfg: Any, mode: str,
     _write_csv(outd / "live_estimates.csv", ["t"] + [f"Z_hat{i}" for i in range(N)],
                np.column_stack([T[idx], 1.0 / chih[idx]]))
     if mode == "image":
-        with open(outd / "images.csv.tmp", "w") as fh:
-            fh.write("t,file\n")
-            for t, name in frames:
-                fh.write(f"{t!r},{name}\n")
-        (outd / "images.csv.tmp").replace(outd / "images.csv")
+        write_image_index(outd, frames)
     write_opencv_yaml(outd / "calibration.yaml", cal)
-    # the target and where its points are in the first image (identifies the dots)
-    sc = cfg.to_dict()["scene"]
-    keys = {"target": sc["target"]}
-    from ..sim.config import TARGET_KEYS
-
-    keys[TARGET_KEYS.get(sc["target"], "side_m")] = sc[TARGET_KEYS.get(sc["target"], "side_m")]
-    if sc["target"] == "apriltag":
-        from ..sim.config import TAG_KEYS
-
-        keys.update({k: sc[k] for k in TAG_KEYS})
+    # where the target's points are in the first image (identifies the dots)
     s0, _, _ = scene.features(robot.camera_pose(scene.q0))
     sd0 = np.empty_like(s0)
     K.distort_points_into(np.ascontiguousarray(s0), cal.dist_array, sd0)
-    uv0 = Ki.normalized_to_pixel(sd0)
-    tt = to_toml({"scene": keys})
-    tt += "\n[first_frame]\n# approximate pixels of the target's points in the first image, " \
-          "in the target's order\nuv_px = [" + ", ".join(
-              f"[{u:.3f}, {v:.3f}]" for u, v in uv0) + "]\n"
-    write_text_atomic(outd / "target.toml", tt)
-    ob = cfg.observer
-    lat = round(cfg.sensing.latency_ms * 1e-3 * hz) / hz
-    man = f"""# A vsasfm sequence (docs/sequences.md), written by {_WRITTEN_BY} (simulated).
-[sequence]
-format = "{FORMAT}"
-version = {VERSION}
-written_by = "{_WRITTEN_BY}"
-description = "simulated run {res.summary.get('run', cfg.run.case)}, sensing.mode = {mode}"
-latency_s = {lat!r}
-
-[camera]
-calibration = "calibration.yaml"
-undistort = {'true' if cfg.sensing.undistort else 'false'}
-
-[features]
-kind = "{'images' if mode == 'image' else 'points'}"
-{'index = "images.csv"' if mode == 'image' else 'points = "points.csv"'}
-
-[motion]
-kind = "{motion['kind']}"
-file = "{motion['file']}"
-# joints.csv (t, q, q_dot) with robot = "gantry" is the same motion: kind = "joints",
-# file = "joints.csv", robot = "gantry"
-
-[target]
-file = "target.toml"
-
-[ground_truth]
-file = "ground_truth.csv"
-
-[live]
-file = "live_estimates.csv"
-
-[estimator]
-alpha = {ob.alpha!r}
-h_mode = "{ob.h_mode}"
-h_min = {ob.h_min!r}
-h_const = {ob.h_const!r}
-integrator = "{ob.integrator}"
-z_hat0_m = {cfg.scene.z_hat0_m!r}
-"""
+    tables: dict[str, dict[str, Any]] = {
+        "sequence": {"description": f"simulated run {res.summary.get('run', cfg.run.case)}, "
+                                    f"sensing.mode = {mode}",
+                     "latency_s": round(cfg.sensing.latency_ms * 1e-3 * hz) / hz},
+        "features": ({"kind": "images", "index": "images.csv"} if mode == "image"
+                     else {"kind": "points", "points": "points.csv"}),
+        "motion": motion, "ground_truth": {"file": "ground_truth.csv"},
+        "live": {"file": "live_estimates.csv"}}
+    write_sequence_files(outd, cfg, Ki.normalized_to_pixel(sd0), tables, _WRITTEN_BY,
+                         "(simulated)", "approximate pixels")
     from ..sim.scene import camera_as_used  # the intrinsics and the lens actually used
 
     write_text_atomic(outd / "config.toml", to_toml(camera_as_used(cfg.to_dict())))
     write_json(outd / "summary.json", res.summary)
-    write_text_atomic(outd / "sequence.toml", man)
     return res.summary
+
+
+# ----------------------------------------------------------------------------- writing
+def write_image_index(outd: Path, frames: list[tuple[float, str]]) -> None:
+    """``outd/images.csv``: ``t,file`` of every frame (capture time, path below ``outd``)."""
+    write_text_atomic(outd / "images.csv",
+                      "t,file\n" + "".join(f"{float(t)!r},{name}\n" for t, name in frames))
+
+
+def write_manifest(outd: Path, tables: dict[str, dict[str, Any]], written_by: str,
+                   origin: str) -> None:
+    """Write ``outd/sequence.toml`` (the one writer of every vsasfm-written sequence:
+    ``record``, ``track``, ``convert``): ``[sequence]`` with the format, version and
+    ``written_by``, then ``tables`` (``[sequence]`` keys merged), the camera's table
+    defaulting to ``calibration.yaml`` and ``target`` to ``target.toml``. ``origin``: the
+    header comment's end (where the data came from)."""
+    man: dict[str, dict[str, Any]] = {
+        "sequence": {"format": FORMAT, "version": VERSION, "written_by": written_by,
+                     **tables.get("sequence", {})},
+        "camera": {"calibration": "calibration.yaml", **tables.get("camera", {})},
+        "target": {"file": "target.toml"}}
+    man.update((k, v) for k, v in tables.items() if k not in ("sequence", "camera"))
+    write_text_atomic(outd / "sequence.toml", f"# A vsasfm sequence (docs/sequences.md), "
+                      f"written by {written_by} {origin}.\n" + to_toml(man))
+
+
+def write_sequence_files(outd: Path, cfg: CfgLike, uv_first: FloatArray,
+                         tables: dict[str, dict[str, Any]], written_by: str, origin: str,
+                         uv_what: str) -> None:
+    """``target.toml`` (the target keys of ``cfg``'s ``[scene]`` and ``[first_frame] uv_px``,
+    the pixels ``uv_first`` of its points in the first image, ``uv_what`` in its comment) and
+    ``sequence.toml`` (:func:`write_manifest`; the camera's ``undistort`` and the
+    ``[estimator]`` from ``cfg``) of a sequence made from a configuration (``record``,
+    ``track``)."""
+    from ..sim.config import TAG_KEYS, TARGET_KEYS
+
+    cfg = typed(cfg)
+    sc = cfg.to_dict()["scene"]
+    keys = {"target": sc["target"]}
+    gk = TARGET_KEYS.get(sc["target"], "side_m")
+    keys[gk] = sc[gk]
+    if sc["target"] == "apriltag":
+        keys.update({k: sc[k] for k in TAG_KEYS})
+    write_text_atomic(outd / "target.toml", to_toml({"scene": keys}) + (
+        f"\n[first_frame]\n# {uv_what} of the target's points in the first image, in the "
+        "target's order\nuv_px = [" + ", ".join(f"[{u:.3f}, {v:.3f}]" for u, v in uv_first)
+        + "]\n"))
+    ob = cfg.observer
+    write_manifest(outd, {
+        **tables, "camera": {"undistort": bool(cfg.sensing.undistort)},
+        "estimator": {"alpha": ob.alpha, "h_mode": ob.h_mode, "h_min": ob.h_min,
+                      "h_const": ob.h_const, "integrator": ob.integrator,
+                      "z_hat0_m": cfg.scene.z_hat0_m}}, written_by, origin)

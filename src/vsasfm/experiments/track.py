@@ -40,7 +40,8 @@ import numpy as np
 from ..errors import ConfigError
 from ..features.points import FloatArray
 from ..sim.config import CfgLike, to_toml, typed
-from .io import write_json, write_text_atomic
+from .io import write_image, write_json, write_text_atomic
+from .sequence import _write_csv, write_image_index, write_sequence_files
 
 __all__ = ["cmd_track", "track"]
 
@@ -143,21 +144,30 @@ class _LiveEstimator:
             self._step_to(self.tm.shape[0])
 
 
-def _check_out(out: Path) -> None:
-    if out.exists() and any(out.iterdir()):
-        man = out / "sequence.toml"
-        ok = man.is_file() and _WRITTEN_BY in man.read_text(errors="replace")
-        if not ok:
-            raise ConfigError(f"--out: {out} exists and is not empty (and not a sequence "
-                              "written by vsasfm track); allowed: a new or empty folder")
+#: The top-level entries of a ``vsasfm track`` output (a sequence folder and the estimates).
+TRACK_FILES = ("sequence.toml", "calibration.yaml", "target.toml", "images.csv", "images",
+               "twists.csv", "tracked.mp4", "estimates.csv", "config.toml", "summary.json")
 
 
 def track(cfg: CfgLike, out: Path, video: Path | None = None, camera: int | None = None,
           twists: Path | None = None, frame_times: Path | None = None,
           max_frames: int | None = None, every: int = 10,
           warn: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Track (and estimate) live on ``video`` or ``camera``; write the sequence ``out``.
-    Returns the summary (also ``out/summary.json``)."""
+    """Track (and estimate) live on ``video`` or ``camera``; write the sequence ``out`` (a
+    vsasfm output, kind ``track``: staged and swapped into place complete,
+    :func:`vsasfm.outdir.output_folder`; Ctrl-C during the capture ends it and what was
+    tracked is written, a second one leaves ``out`` as it was). Returns the summary (also
+    ``out/summary.json``)."""
+    from ..outdir import output_folder
+
+    with output_folder(out, "track", entries=TRACK_FILES, force_opt=None) as stage:
+        return _track_into(stage, cfg, video, camera, twists, frame_times, max_frames, every,
+                           warn)
+
+
+def _track_into(out: Path, cfg: CfgLike, video: Path | None, camera: int | None,
+                twists: Path | None, frame_times: Path | None, max_frames: int | None,
+                every: int, warn: Callable[[str], None] | None) -> dict[str, Any]:
     import cv2
 
     from ..estimation.estimator import DepthEstimator
@@ -174,7 +184,6 @@ def track(cfg: CfgLike, out: Path, video: Path | None = None, camera: int | None
         raise ConfigError("--video, --camera: give exactly one")
     if video is not None and not Path(video).is_file():
         raise ConfigError(f"--video: no such file {str(video)!r}")
-    _check_out(out)
     tm = U = None
     if twists is not None:
         tm, U = _read_twists(Path(twists))
@@ -223,8 +232,7 @@ def track(cfg: CfgLike, out: Path, video: Path | None = None, camera: int | None
     if tm is not None:
         live = _LiveEstimator(DepthEstimator(N, observer, z_hat0=cfg.scene.z_hat0_m), tm, U,
                               latency, every)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "images").mkdir(exist_ok=True)
+    (out / "images").mkdir()
     rows: list[tuple[float, str]] = []
     first_uv: FloatArray | None = None
     writer = VideoWriter(out / "tracked.mp4", fps=fps if fps > 0 else 30.0)
@@ -264,7 +272,7 @@ def track(cfg: CfgLike, out: Path, video: Path | None = None, camera: int | None
                 raise ConfigError(f"frame {f}: cannot identify the {N} points of the target "
                                   f"({exc})") from None
             name = f"images/{f:06d}.png"
-            cv2.imwrite(str(out / name), img)
+            write_image(out / name, img)
             rows.append((t, name))
             s = (undistort_pixels(uv, Ki, dist) if undistort
                  else Ki.pixel_to_normalized(uv))
@@ -283,64 +291,22 @@ def track(cfg: CfgLike, out: Path, video: Path | None = None, camera: int | None
     if f == 0:
         raise ConfigError(f"{'--video' if video is not None else '--camera'}: no frame could "
                           "be read")
-    with open(out / "images.csv.tmp", "w") as fh:
-        fh.write("t,file\n")
-        for t, name in rows:
-            fh.write(f"{t!r},{name}\n")
-    (out / "images.csv.tmp").replace(out / "images.csv")
+    write_image_index(out, rows)
     write_opencv_yaml(out / "calibration.yaml",
                       cal if cal is not None else Calibration(Ki, (0.0, 0.0, 0.0, 0.0, 0.0)))
-    sc = cfg.to_dict()["scene"]
-    from ..sim.config import TAG_KEYS, TARGET_KEYS
-
-    keys = {"target": sc["target"]}
-    gk = TARGET_KEYS.get(sc["target"], "side_m")
-    keys[gk] = sc[gk]
-    if sc["target"] == "apriltag":
-        keys.update({k: sc[k] for k in TAG_KEYS})
     assert first_uv is not None
-    tt = to_toml({"scene": keys}) + "\n[first_frame]\n# the tracked points in the first " \
-        "image, in the target's order\nuv_px = [" + ", ".join(
-            f"[{u:.3f}, {v:.3f}]" for u, v in first_uv) + "]\n"
-    write_text_atomic(out / "target.toml", tt)
-    motion = ""
+    tables: dict[str, dict[str, Any]] = {"sequence": {"latency_s": latency},
+                                         "features": {"kind": "images", "index": "images.csv"}}
+    src = f"video {video}" if video is not None else f"camera {camera}"
+    origin = f"from {src}"
     if tm is not None:
-        from .sequence import _write_csv
-
         _write_csv(out / "twists.csv", ["t", "vx", "vy", "vz", "wx", "wy", "wz"],
                    np.column_stack([tm, U]))
-        motion = '[motion]\nkind = "twists"\nfile = "twists.csv"\n'
+        tables["motion"] = {"kind": "twists", "file": "twists.csv"}
     else:
-        motion = ("# no camera motion was given (--twists): add [motion] and its file to run "
-                  "vsasfm estimate\n")
-    src = f"video {video}" if video is not None else f"camera {camera}"
-    man = f"""# A vsasfm sequence (docs/sequences.md), written by {_WRITTEN_BY} from {src}.
-[sequence]
-format = "vsasfm-sequence"
-version = 1
-written_by = "{_WRITTEN_BY}"
-latency_s = {latency!r}
-
-[camera]
-calibration = "calibration.yaml"
-undistort = {'true' if cfg.sensing.undistort else 'false'}
-
-[features]
-kind = "images"
-index = "images.csv"
-
-{motion}
-[target]
-file = "target.toml"
-
-[estimator]
-alpha = {ob.alpha!r}
-h_mode = "{ob.h_mode}"
-h_min = {ob.h_min!r}
-h_const = {ob.h_const!r}
-integrator = "{ob.integrator}"
-z_hat0_m = {cfg.scene.z_hat0_m!r}
-"""
+        origin += ("; no camera motion was given (--twists): add [motion] and its file to run "
+                   "vsasfm estimate")
+    write_sequence_files(out, cfg, first_uv, tables, _WRITTEN_BY, origin, "the tracked points")
     summ: dict[str, Any] = {"source": src, "frames": f, "n_points": N,
                             "t_first": rows[0][0], "t_last": rows[-1][0]}
     if live is not None:
@@ -349,15 +315,12 @@ z_hat0_m = {cfg.scene.z_hat0_m!r}
         if live.outside:
             warn(f"{live.outside} frame(s) outside the motion's time span were not used")
         if live.rows:
-            from .sequence import _write_csv
-
             R = np.array(live.rows)
             _write_csv(out / "estimates.csv", ["t"] + [f"Z_hat{i}" for i in range(N)]
                        + [f"chi_hat{i}" for i in range(N)], R, fmt="%.12g")
             summ.update(t_end=float(R[-1, 0]), Z_hat_end=R[-1, 1:1 + N].tolist())
     write_text_atomic(out / "config.toml", to_toml(cfg.to_dict()))
     write_json(out / "summary.json", summ)
-    write_text_atomic(out / "sequence.toml", man)
     if not math.isfinite(summ.get("t_end", 0.0)):
         raise ConfigError("track: the estimate became non-finite")
     return summ

@@ -60,38 +60,45 @@ def check_out(out: Path) -> None:
     (:func:`vsasfm.outdir.check_output_folder`)."""
     from ..outdir import check_output_folder
 
-    check_output_folder(out, "study")
+    check_output_folder(out, "study", force_opt=None)
+
+
+#: The output kind of a study's published figures folder (:mod:`vsasfm.outdir`).
+FIGURES_KIND = "study-figures"
+
+
+def _page_of(study: Study) -> Callable[[Path], bool]:
+    """Whether a page is one ``vsasfm study NAME`` generated (its first line: the marker):
+    a page published before its sidecar, or checked out of a repository."""
+    head = PAGE_MARKER.format(name=study.name)
+
+    def ours(p: Path) -> bool:
+        with open(p, encoding="utf-8", errors="replace") as fh:
+            return fh.readline().rstrip("\n") == head
+    return ours
 
 
 def check_publish(study: Study) -> None:
-    """The page and figures folder of ``study`` may be (over)written."""
-    if study.page is not None and study.page.exists():
-        first = study.page.read_text().split("\n", 1)[0] if study.page.is_file() else ""
-        if first != PAGE_MARKER.format(name=study.name):
-            raise ConfigError(f"study.page: {study.page} exists and was not written by "
-                              f"`vsasfm study {study.name}` (move it away, or set another "
-                              "study.page)")
-    f = study.figures
-    if f is not None and f.exists() and not (f.is_dir() and (
-            not any(f.iterdir()) or (f / FIG_MARKER).is_file())):
-        raise ConfigError(f"study.figures: {f} exists and was not written by `vsasfm study` "
-                          "(allowed: a new or empty folder, or one it wrote)")
+    """The page and figures folder of ``study`` may be (over)written: the page is new or
+    one vsasfm generated (:func:`vsasfm.outdir.check_output_file`), the figures folder new,
+    empty or one vsasfm wrote (:func:`vsasfm.outdir.check_output_folder`; a user's file
+    in it is kept). Nothing is written."""
+    from ..outdir import check_output_file, check_output_folder
 
-
-def _replace_dir(stage: Path, dest: Path) -> None:
-    """Move the complete ``stage`` to ``dest`` (an old ``dest`` of ours removed after)."""
-    old = None
-    if dest.exists():
-        old = dest.with_name(f"{dest.name}.old-{os.getpid()}")
-        dest.rename(old)
-    stage.rename(dest)
-    if old is not None:
-        shutil.rmtree(old)
+    if study.page is not None:
+        check_output_file(study.page, "study.page", _page_of(study))
+    if study.figures is not None:
+        check_output_folder(study.figures, FIGURES_KIND, arg="study.figures",
+                            force_opt=None)
 
 
 def publish(study: Study, out: Path) -> list[Path]:
     """Copy the page of a finished study directory and its figures to ``study.page`` /
-    ``study.figures`` (checked by :func:`check_publish`)."""
+    ``study.figures`` (checked by :func:`check_publish`), each staged and swapped into
+    place complete (:func:`vsasfm.outdir.output_folder`, :func:`vsasfm.outdir.output_file`):
+    a file vsasfm did not write is never overwritten."""
+    from ..outdir import output_file, output_folder
+
     if study.page is None:
         return []
     check_publish(study)
@@ -99,17 +106,13 @@ def publish(study: Study, out: Path) -> list[Path]:
     written = []
     fig_src = out / "figures"
     page_dir = study.page.parent
-    page_dir.mkdir(parents=True, exist_ok=True)
     figs = sorted(p.stem for p in fig_src.glob("*.png"))
     if study.figures is not None:
-        stage = study.figures.with_name(study.figures.name + ".partial")
-        if stage.exists():
-            shutil.rmtree(stage)
-        stage.mkdir(parents=True)
-        for name in figs:
-            shutil.copy2(fig_src / f"{name}.png", stage / f"{name}.png")
-        (stage / FIG_MARKER).write_text(f"written by vsasfm study {study.name}\n")
-        _replace_dir(stage, study.figures)
+        with output_folder(study.figures, FIGURES_KIND, arg="study.figures",
+                           force_opt=None) as stage:
+            for name in figs:
+                shutil.copy2(fig_src / f"{name}.png", stage / f"{name}.png")
+            (stage / FIG_MARKER).write_text(f"written by vsasfm study {study.name}\n")
         written.append(study.figures)
         prefix = os.path.relpath(study.figures, page_dir)
     else:
@@ -119,8 +122,9 @@ def publish(study: Study, out: Path) -> list[Path]:
     lines = json.loads((out / "data" / "statements.json").read_text())
     undrawn = json.loads((out / "data" / "undrawn.json").read_text())
     tpl = (out / "template.md.in").read_text()
-    _write_text(study.page, page_text(st, tpl, values, tables, figs, meta.get("skipped", {}),
-                                      lines, prefix, undrawn))
+    with output_file(study.page, "study.page", _page_of(study)) as tmp:
+        tmp.write_text(page_text(st, tpl, values, tables, figs, meta.get("skipped", {}),
+                                 lines, prefix, undrawn))
     written.append(study.page)
     return written
 
@@ -166,7 +170,7 @@ def run_study(name_or_path: str | Path, out: str | Path | None = None, reduced: 
     from ..outdir import output_folder
 
     report_error: ConfigError | None = None
-    with output_folder(out_dir, "study") as stage:
+    with output_folder(out_dir, "study", force_opt=None) as stage:
         (stage / "data").mkdir(parents=True)
         meta = {"generator": GENERATOR, "name": study.name, "reduced": reduced,
                 "study_file": str(path), "spec": study.spec, "skipped": skipped,

@@ -27,14 +27,13 @@ Times: the run's clock (0 at the start) as log and publish times. The camera pos
 robot's forward kinematics of the logged joints (``q``); the free camera logs only its
 position and optical axis, so its roll about that axis is not shown (the frame is built from
 the axis with the world's ``z`` as up). Annotations and transforms are at the trace's rate
-(``run.log_hz``); images at the camera's. The file is written beside its destination and
-renamed when complete.
+(``run.log_hz``); images at the camera's. The file is staged and renamed into place when
+complete (:func:`vsasfm.viewer.run_data.export_file`).
 """
 
 from __future__ import annotations
 
 import json
-import os
 import time
 from pathlib import Path
 from typing import Any
@@ -42,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
-from .run_data import RunView, check_new_file, load_run_view
+from .run_data import RunView, export_file, load_run_view
 
 __all__ = ["TOPICS", "export_mcap"]
 
@@ -83,10 +82,23 @@ def series_row(v: RunView, k: int) -> dict[str, Any]:
             "q": [_f(x) for x in v.q[k]], "qd": [_f(x) for x in v.qd[k]]}
 
 
-def export_mcap(run_dir: str | Path, out: str | Path, timings: dict[str, float] | None = None
-                ) -> dict[str, Any]:
+def export_mcap(run_dir: str | Path, out: str | Path, timings: dict[str, float] | None = None,
+                staged: bool = True) -> dict[str, Any]:
     """Write the run folder ``run_dir`` (``vsasfm run``'s output) as the MCAP file ``out``
-    (a new path). Returns ``{"mcap", "messages": {topic: count}, "seconds"}``."""
+    (a new path or one vsasfm wrote; ``staged``: see
+    :func:`~vsasfm.viewer.run_data.export_file`). Returns ``{"mcap", "messages": {topic:
+    count}, "seconds"}``."""
+    t_start = time.perf_counter()
+    with export_file(out, "--mcap", staged) as tmp:
+        counts = _write_mcap(load_run_view(Path(run_dir)), tmp)
+    secs = time.perf_counter() - t_start
+    if timings is not None:
+        timings["export_s"] = secs
+    return {"mcap": str(out), "messages": counts, "seconds": secs}
+
+
+def _write_mcap(v: RunView, path: Path) -> dict[str, int]:
+    """Write the MCAP file ``path`` of ``v``; the message count of each topic."""
     import cv2
     import foxglove
     from foxglove.channels import (
@@ -113,10 +125,6 @@ def export_mcap(run_dir: str | Path, out: str | Path, timings: dict[str, float] 
 
     from ..geometry import rot_to_quat
 
-    t_start = time.perf_counter()
-    run_dir, out = Path(run_dir), Path(out)
-    v = load_run_view(run_dir)
-    check_new_file(out, "--mcap")
     Ki = v.intrinsics
 
     def stamp(ts: float) -> Timestamp:
@@ -124,12 +132,9 @@ def export_mcap(run_dir: str | Path, out: str | Path, timings: dict[str, float] 
         return Timestamp(sec=n // 1_000_000_000, nsec=n % 1_000_000_000)
 
     counts: dict[str, int] = {}
-    tmp = out.with_name(f".{out.name}.partial")
-    if tmp.exists():
-        tmp.unlink()  # vsasfm's own leftover of an interrupted export
+    ctx = foxglove.Context()
+    writer = foxglove.open_mcap(str(path), context=ctx)
     try:
-        ctx = foxglove.Context()
-        writer = foxglove.open_mcap(str(tmp), context=ctx)
         ch_img = CompressedImageChannel("/camera/image", context=ctx)
         ch_cal = CameraCalibrationChannel("/camera/calibration", context=ctx)
         ch_ann = ImageAnnotationsChannel("/camera/features", context=ctx)
@@ -198,13 +203,6 @@ def export_mcap(run_dir: str | Path, out: str | Path, timings: dict[str, float] 
                 PointsAnnotation(timestamp=stamp(tk), type=PointsAnnotationType.Points,
                                  points=star_pts, outline_color=red, thickness=8.0)]), tk)
             log(ch_ser, "/vsasfm/series", series_row(v, k), tk)
+    finally:
         writer.close()
-        os.replace(tmp, out)
-    except BaseException:
-        if tmp.exists():
-            tmp.unlink()
-        raise
-    secs = time.perf_counter() - t_start
-    if timings is not None:
-        timings["export_s"] = secs
-    return {"mcap": str(out), "messages": counts, "seconds": secs}
+    return counts

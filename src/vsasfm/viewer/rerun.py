@@ -14,13 +14,12 @@ The entities (timeline ``time``: the run's clock, s):
   ``send_columns``).
 
 The same data as the MCAP export (:mod:`vsasfm.viewer.mcap`), read by
-:func:`vsasfm.viewer.run_data.load_run_view`. Written under a hidden name and renamed when
-complete.
+:func:`vsasfm.viewer.run_data.load_run_view`. Staged and renamed into place when complete
+(:func:`vsasfm.viewer.run_data.export_file`).
 """
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 from typing import Any
@@ -28,36 +27,41 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
-from .run_data import check_new_file, load_run_view
+from .run_data import RunView, export_file, load_run_view
 
 __all__ = ["export_rrd"]
 
 
-def export_rrd(run_dir: str | Path, out: str | Path, timings: dict[str, float] | None = None
-               ) -> dict[str, Any]:
-    """Write the run folder ``run_dir`` as the Rerun recording ``out`` (a new path).
-    Returns ``{"rrd", "entities", "frames", "seconds"}``."""
+def export_rrd(run_dir: str | Path, out: str | Path, timings: dict[str, float] | None = None,
+               staged: bool = True) -> dict[str, Any]:
+    """Write the run folder ``run_dir`` as the Rerun recording ``out`` (a new path or one
+    vsasfm wrote; ``staged``: see :func:`~vsasfm.viewer.run_data.export_file`). Returns
+    ``{"rrd", "entities", "frames", "seconds"}``."""
     try:
         import rerun as rr
     except ImportError:
         raise ConfigError("--rrd: needs the rerun extra (pip install vsasfm[rerun]: "
                           "rerun-sdk)") from None
+    t_start = time.perf_counter()
+    with export_file(out, "--rrd", staged) as tmp:
+        entities, n_frames = _write_rrd(rr, load_run_view(run_dir), tmp)
+    secs = time.perf_counter() - t_start
+    if timings is not None:
+        timings["export_s"] = secs
+    return {"rrd": str(out), "entities": entities, "frames": n_frames, "seconds": secs}
+
+
+def _write_rrd(rr: Any, v: RunView, path: Path) -> tuple[list[str], int]:
+    """Write the recording ``path`` of ``v``; its entities and its number of frames."""
     import cv2
 
     from ..geometry import rot_to_quat
 
-    t_start = time.perf_counter()
-    out = Path(out)
-    v = load_run_view(run_dir)
-    check_new_file(out, "--rrd")
-    tmp = out.with_name(f".{out.name}.partial")
-    if tmp.exists():
-        tmp.unlink()  # vsasfm's own leftover of an interrupted export
     Ki = v.intrinsics
     entities: list[str] = []
+    rec = rr.RecordingStream("vsasfm", recording_id=f"vsasfm-{v.run_dir.name}")
     try:
-        rec = rr.RecordingStream("vsasfm", recording_id=f"vsasfm-{v.run_dir.name}")
-        rec.save(tmp)
+        rec.save(path)
         qo = rot_to_quat(v.wMo[:3, :3])
         rec.log("world/target", rr.Transform3D(translation=v.wMo[:3, 3],
                                                quaternion=[qo[1], qo[2], qo[3], qo[0]]),
@@ -108,13 +112,6 @@ def export_rrd(run_dir: str | Path, out: str | Path, timings: dict[str, float] |
                             columns=rr.Scalars.columns(scalars=y), recording=rec)
             entities.append(f"series/{name}")
         rec.flush()
+    finally:
         rec.disconnect()
-        os.replace(tmp, out)
-    except BaseException:
-        if tmp.exists():
-            tmp.unlink()
-        raise
-    secs = time.perf_counter() - t_start
-    if timings is not None:
-        timings["export_s"] = secs
-    return {"rrd": str(out), "entities": entities, "frames": n_frames, "seconds": secs}
+    return entities, n_frames

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import tomllib
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -20,7 +21,7 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["RunView", "check_new_file", "load_run_view"]
+__all__ = ["RunView", "export_file", "load_run_view"]
 
 
 @dataclass(frozen=True)
@@ -66,13 +67,21 @@ class RunView:
             rd.close()
 
 
-def check_new_file(out: Path, opt: str) -> None:
-    """``out`` must be a new file in an existing folder (vsasfm never overwrites a file)."""
-    if out.exists():
-        raise ConfigError(f"{opt}: {out} exists (allowed: a new file; vsasfm never "
-                          "overwrites a file)")
-    if not out.parent.is_dir():
-        raise ConfigError(f"{opt}: {out.parent} is not a folder")
+@contextmanager
+def export_file(out: str | Path, opt: str, staged: bool = True) -> Iterator[Path]:
+    """The path an exporter writes ``out`` at (the one staging tail of every exporter):
+    with ``staged``, through :func:`vsasfm.outdir.output_file` (checked and locked first,
+    written in a staging folder, renamed into place complete; a file vsasfm did not write
+    is never overwritten; on any failure or signal nothing at ``out`` changes); without,
+    ``out`` itself (a path inside an output that is itself being staged: ``vsasfm run
+    --mcap``)."""
+    if not staged:
+        yield Path(out)
+        return
+    from ..outdir import output_file
+
+    with output_file(out, opt) as tmp:
+        yield tmp
 
 
 def _rot_from_axis(z: np.ndarray) -> np.ndarray:
