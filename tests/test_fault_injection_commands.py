@@ -82,12 +82,13 @@ def test_convert_rerun_keeps_the_users_files(seqs: dict[str, Path], tmp_path: Pa
     # a bag to a sequence folder, twice: a user's file inside its images/ is kept
     seq = tmp_path / "seq"
     assert main(["convert", str(bag), str(seq)]) == 0
-    n_frames = len(list((seq / "images").glob("*.png")))
-    assert n_frames == 45 and read_marker(seq)["kind"] == "convert"
+    n_a, n_b = (len(list((seqs[k] / "images").glob("*.png"))) for k in "ab")
+    assert len(list((seq / "images").glob("*.png"))) == n_b > n_a
+    assert read_marker(seq)["kind"] == "convert"
     (seq / "images" / "my_frame.png").write_text("mine")
     assert main(["convert", str(seqs["ref_a"]), str(seq)]) == 0
     assert (seq / "images" / "my_frame.png").read_text() == "mine"
-    assert len(list((seq / "images").glob("0*.png"))) == 30  # the old frames are gone
+    assert len(list((seq / "images").glob("0*.png"))) == n_a  # the old frames are gone
     assert _debris(seq) == []
     # a folder vsasfm did not write is refused, naming it, and left as it was
     capsys.readouterr()
@@ -145,8 +146,10 @@ def test_track_rerun_keeps_the_users_files(tmp_path: Path) -> None:
 # ----------------------------------------------------------------------------- Ctrl-C
 def _interrupt(argv: list[str], delay: float) -> tuple[int, str]:
     env = {**os.environ, "PYTHONPATH": SRC}
-    code = ("import sys\nprint('start', flush=True)\nfrom vsasfm.cli import main\n"
-            "try:\n    rc = main(sys.argv[1:])\nexcept KeyboardInterrupt:\n"
+    # an interrupt before main's first line (the import) is not vsasfm's code yet
+    code = ("import sys\nprint('start', flush=True)\ntry:\n"
+            "    from vsasfm.cli import main\n    rc = main(sys.argv[1:])\n"
+            "except KeyboardInterrupt:\n"
             "    print('vsasfm: interrupted; no output was changed', file=sys.stderr)\n"
             "    rc = 130\nsys.exit(rc)\n")
     p = subprocess.Popen([sys.executable, "-c", code, *argv], env=env, text=True,
@@ -233,6 +236,8 @@ def _size_kb(d: Path) -> int:
 def test_a_full_disk_during_convert_is_one_line_and_leaves_nothing(
         seqs: dict[str, Path], tmp_path: Path, capsys) -> None:
     kb_a, kb_b = _size_kb(seqs["ref_a"]), _size_kb(seqs["ref_b"])
+    (tmp_path / "d1").mkdir()
+    (tmp_path / "d2").mkdir()
     with _small_disk(tmp_path / "d1", kb_b // 2) as disk:  # a new bag that does not fit
         capsys.readouterr()
         assert main(["convert", str(seqs["b"]), str(disk / "bag")]) == 1

@@ -20,6 +20,7 @@ The same data as the MCAP export (:mod:`vsasfm.viewer.mcap`), read by
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -37,6 +38,8 @@ def export_rrd(run_dir: str | Path, out: str | Path, timings: dict[str, float] |
     """Write the run folder ``run_dir`` as the Rerun recording ``out`` (a new path or one
     vsasfm wrote; ``staged``: see :func:`~vsasfm.viewer.run_data.export_file`). Returns
     ``{"rrd", "entities", "frames", "seconds"}``."""
+    # the SDK's own log lines on a failed write (a full disk): vsasfm says it in one line
+    os.environ.setdefault("RUST_LOG", "re_log_encoding=off,re_sdk=off")
     try:
         import rerun as rr
     except ImportError:

@@ -8,6 +8,7 @@ world's ``z`` as up (its roll about the axis is not logged). Pixels are those of
 
 from __future__ import annotations
 
+import errno
 import json
 import tomllib
 from collections.abc import Iterator
@@ -76,12 +77,27 @@ def export_file(out: str | Path, opt: str, staged: bool = True) -> Iterator[Path
     ``out`` itself (a path inside an output that is itself being staged: ``vsasfm run
     --mcap``)."""
     if not staged:
-        yield Path(out)
+        with _writer_errors(Path(out), opt):
+            yield Path(out)
         return
     from ..outdir import output_file
 
-    with output_file(out, opt) as tmp:
+    with output_file(out, opt) as tmp, _writer_errors(tmp, opt):
         yield tmp
+
+
+@contextmanager
+def _writer_errors(path: Path, opt: str) -> Iterator[None]:
+    """A writer library's failure (the Foxglove SDK and Rerun raise a plain ``RuntimeError``
+    on a full disk) as the :class:`OSError` of ``path`` it is: the output is not written
+    (:mod:`vsasfm.outdir` makes it one line, nothing changed)."""
+    try:
+        yield
+    except RuntimeError as exc:
+        if type(exc) is not RuntimeError:  # vsasfm's own (OutputError, SensingError...)
+            raise
+        raise OSError(errno.EIO, f"the {opt.lstrip('-')} writer failed ({exc})",
+                      str(path)) from None
 
 
 def _rot_from_axis(z: np.ndarray) -> np.ndarray:
