@@ -316,7 +316,13 @@ def test_publish_writes_the_page_and_figures_and_respects_foreign_files(reduced_
     page = st.page.read_text()
     links = [line.split("](")[1].split(")")[0] for line in page.splitlines() if "![" in line]
     assert links and all((st.page.parent / link).is_file() for link in links)
-    publish(st, out)  # ours: replaced
+    (st.figures / "my_sketch.png").write_text("a user's figure")
+    publish(st, out)  # ours: replaced (a user's file among the figures kept)
+    assert (st.figures / "my_sketch.png").read_text() == "a user's figure"
+    (st.page.parent / f".{st.page.name}.vsasfm.json").unlink()  # as checked out of git:
+    publish(st, out)  # the page is recognized by its first line
+    assert not [p.name for p in st.page.parent.rglob("*") if "vsasfm-tmp" in p.name
+                or "vsasfm-lock" in p.name]
     st.page.write_text("# my own page\n")
     with pytest.raises(ConfigError, match="study.page"):
         publish(st, out)

@@ -86,6 +86,8 @@ class _Progress:
         if ok:
             self.bar.n = self.bar.total
             self.bar.refresh()
+        if self._last:  # drawn by refresh(), which tqdm's close does not count: end its line
+            self.bar.last_print_t = self.bar.start_t + self.bar.delay
         self.bar.close()
 
 

@@ -107,7 +107,8 @@ def add_convert_parser(sub: Any) -> None:
                         ".mcap, .db3, ROS 1 .bag): DST a new or empty sequence folder "
                         "(docs/bags.md).")
     pc.add_argument("src", help="a sequence folder or a bag")
-    pc.add_argument("dst", help="the bag (a new path) or the sequence folder (new or empty)")
+    pc.add_argument("dst", help="the bag or the sequence folder: a new path, an empty folder or "
+                    "one vsasfm convert wrote (its files replaced, yours kept)")
     pc.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap",
                     help="the bag's storage (folder -> bag; default mcap)")
     add_bag_options(pc)

@@ -114,7 +114,8 @@ def add_track_parser(sub: Any, config_of: ConfigOf) -> None:
                    "(a camera: default until Ctrl-C)")
     p.add_argument("--every", type=int, default=10, help="write every N-th motion sample to "
                    "estimates.csv (default 10)")
-    p.add_argument("--out", required=True, help="the sequence folder (new or empty)")
+    p.add_argument("--out", required=True, help="the sequence folder (new, empty, or one "
+                   "vsasfm track wrote: its files are replaced, yours kept)")
     p.set_defaults(func=lambda a: _cmd_track(a, config_of))
 
 
