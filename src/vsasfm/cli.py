@@ -357,8 +357,10 @@ def cmd_record(args: argparse.Namespace) -> int:
         else:
             summ = record(cfg, Path(args.out),
                           progress=lambda k, n: prog(cfg["run"]["case"], k, n))
-    finally:
-        prog.close()
+    except BaseException:  # an interrupt or an error: the bar as it was, not complete
+        prog.close(ok=False)
+        raise
+    prog.close()
     what = "rosbag2 bag" if args.format == "rosbag2" else "sequence"
     print(f"{summ['run']}: end_reason={summ['end_reason']}  {what} -> {args.out}/")
     return 0
