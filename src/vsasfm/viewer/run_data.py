@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import errno
 import json
-import tomllib
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -112,14 +111,17 @@ def load_run_view(run_dir: str | Path) -> RunView:
     """The :class:`RunView` of a ``vsasfm run`` folder (checked as ``vsasfm plot`` does)."""
     from ..core import kernels as K
     from ..experiments.io import check_results_folder, read_trace_csv
-    from ..sim.config import typed
+    from ..sim.config import load, typed
     from ..sim.scene import build_scene, calibration_of, intrinsics_of
 
     run_dir = Path(run_dir)
     if check_results_folder(run_dir) != "run":
         raise ConfigError(f"RUN_DIR: {run_dir} is a paper folder (allowed: a `vsasfm run` "
                           "output folder; export one of its runs, e.g. RUN_DIR/case1)")
-    cfg = typed(tomllib.loads((run_dir / "config.toml").read_text()))
+    try:  # the keys a run written by an older vsasfm does not have: their defaults
+        cfg = typed(load(run_dir / "config.toml"))
+    except ConfigError as exc:
+        raise ConfigError(f"RUN_DIR: {run_dir / 'config.toml'}: {exc}") from None
     summary = json.loads((run_dir / "summary.json").read_text())
     tr = read_trace_csv(run_dir / "trace.csv")
     scene = build_scene(cfg)
