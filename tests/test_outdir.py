@@ -202,3 +202,38 @@ def test_outputs_from_before_markers_are_recognized(tmp_path: Path) -> None:
                                                           "summary.json"]
     with pytest.raises(ConfigError, match="vsasfm paper output, not a run output"):
         check_output_folder(paper, "run")
+
+
+def test_output_file_replaces_its_own_file_and_never_a_users(tmp_path: Path) -> None:
+    from vsasfm.errors import OutputError
+    from vsasfm.outdir import output_file
+
+    f = tmp_path / "new" / "x.bin"  # its parent is made at the rename
+    with output_file(f) as tmp:
+        assert not (tmp_path / "new").exists()
+        tmp.write_bytes(b"one")
+    with output_file(f) as tmp:  # vsasfm's: replaced
+        tmp.write_bytes(b"two")
+    assert f.read_bytes() == b"two"
+    assert sorted(p.name for p in f.parent.iterdir()) == [".x.bin.vsasfm.json", "x.bin"]
+    f.write_bytes(b"edited")  # changed since: the user's now
+    with pytest.raises(ConfigError, match="exists and was not written by vsasfm"):
+        with output_file(f):
+            pass
+    assert f.read_bytes() == b"edited"
+    (tmp_path / "link").symlink_to(f)
+    with pytest.raises(ConfigError, match="symbolic link"):
+        with output_file(tmp_path / "link"):
+            pass
+    with pytest.raises(ConfigError, match="is a folder"):
+        with output_file(tmp_path / "new"):
+            pass
+    y = tmp_path / "y.bin"
+    with pytest.raises(RuntimeError):  # a failing writer: nothing at y, nothing beside it
+        with output_file(y) as tmp:
+            tmp.write_bytes(b"half")
+            raise RuntimeError("the writer failed")
+    with pytest.raises(OutputError, match="nothing was written"):
+        with output_file(y):
+            pass
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link", "new"]

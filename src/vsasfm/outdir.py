@@ -1,7 +1,8 @@
 """Output folders that never lose a user's files (one module for every command that writes).
 
 The discipline, for every command (``run``, ``paper``, ``record``, ``estimate``, ``plot``,
-``sweep``, ``study``, and any command added later):
+``sweep``, ``study`` and its published page, ``convert``, ``track``, ``export``, and any
+command added later; a single file, an ``.mcap`` or a page, by :func:`output_file`):
 
 - **A manifest.** A folder written by vsasfm carries a marker, :data:`MARKER`
   (``.vsasfm.json``), naming its ``kind`` (``"paper"``, ``"run"``, ...), its top-level
@@ -47,6 +48,10 @@ The API for a command that writes a whole output (all it needs)::
         ...  # validate inputs, compute, then write every file into ``stage`` (a Path)
     # here the output is in place and complete
 
+A command that writes one file (``vsasfm export``) uses :func:`output_file` the same way
+(the block writes the file at the path it is given); the file is recorded as vsasfm's in a
+sidecar ``.NAME.vsasfm.json`` (its size, time and inode: a file changed since is the
+user's), and a file vsasfm did not write is never overwritten.
 A command that adds files to an existing output (``vsasfm plot`` adds ``figures/``) uses
 :func:`update_folder`; an output that grows in place and resumes (a sweep) uses
 :func:`prepare_in_place` inside :func:`locked`. The command line (:func:`vsasfm.cli.main`)
