@@ -55,7 +55,8 @@ def _tree(d: Path) -> dict[str, bytes]:
 #: A command's output written into the stage file by file, slowly (stands for any command):
 #: ``figures/a.txt, figures/b.txt, top.txt, sub/c.txt``, each holding its ``tag``.
 _WRITER = r"""
-import sys, time
+import signal, sys, time
+signal.signal(signal.SIGINT, signal.default_int_handler)  # even if the test runs in the background
 from pathlib import Path
 import vsasfm.cli as cli
 from vsasfm.outdir import output_folder

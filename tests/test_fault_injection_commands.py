@@ -146,8 +146,10 @@ def test_track_rerun_keeps_the_users_files(tmp_path: Path) -> None:
 # ----------------------------------------------------------------------------- Ctrl-C
 def _interrupt(argv: list[str], delay: float) -> tuple[int, str]:
     env = {**os.environ, "PYTHONPATH": SRC}
-    # an interrupt before main's first line (the import) is not vsasfm's code yet
-    code = ("import sys\nprint('start', flush=True)\ntry:\n"
+    # Ctrl-C acted on even when this test runs with SIGINT ignored (a background job); an
+    # interrupt before main's first line (the import) is not vsasfm's code yet
+    code = ("import signal, sys\nsignal.signal(signal.SIGINT, signal.default_int_handler)\n"
+            "print('start', flush=True)\ntry:\n"
             "    from vsasfm.cli import main\n    rc = main(sys.argv[1:])\n"
             "except KeyboardInterrupt:\n"
             "    print('vsasfm: interrupted; no output was changed', file=sys.stderr)\n"
