@@ -284,6 +284,8 @@ def _track_into(out: Path, cfg: CfgLike, video: Path | None, camera: int | None,
             writer.add(img, tracked_uv=uv, desired_uv=desired, text=text)
             f += 1
     except KeyboardInterrupt:
+        if f == 0:  # nothing tracked yet: an interrupt, the old output stays
+            raise
         warn("interrupted: writing what was tracked")
     finally:
         cap.release()
