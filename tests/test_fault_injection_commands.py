@@ -297,3 +297,23 @@ def test_a_second_writer_is_refused_at_once(seqs: dict[str, Path], tmp_path: Pat
         assert main(["export", str(tmp_path), "--mcap", str(out)]) == 2
         assert "being written by another vsasfm process" in _one_line(capsys.readouterr().err)
     assert out.read_bytes() == b"x" and _debris(out) == []
+
+
+def test_ctrl_c_between_two_exports_says_which_file_was_written(tmp_path: Path, capsys,
+                                                                monkeypatch) -> None:
+    pytest.importorskip("foxglove")
+    import vsasfm.viewer.rerun as vr
+
+    run = tmp_path / "run"
+    assert main(["run", "--scenario", "default", "--set", 'sensing.mode="ideal"', "--set",
+                 "run.duration_s=0.3", "--out", str(run)]) == 0
+
+    def interrupted(*a: object, **k: object) -> None:
+        raise KeyboardInterrupt
+    monkeypatch.setattr(vr, "export_rrd", interrupted)
+    capsys.readouterr()
+    a, b = tmp_path / "a.mcap", tmp_path / "b.rrd"
+    assert main(["export", str(run), "--mcap", str(a), "--rrd", str(b)]) == 130
+    line = _one_line(capsys.readouterr().err)
+    assert line == f"vsasfm: interrupted; {a} written, {b} not (left as it was)"
+    assert a.read_bytes()[:5] == b"\x89MCAP" and not b.exists() and _debris(b) == []

@@ -4,6 +4,7 @@ lines)."""
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -61,6 +62,18 @@ def cmd_export(args: argparse.Namespace) -> int:
         raise ConfigError(f"--mcap, --rrd: the same file {paths[0]} (allowed: two paths)")
     if Path(args.run_dir).is_dir():
         recover(args.run_dir)  # a swap a killed vsasfm run left half done is finished first
-    for line in export_run_files(Path(args.run_dir), args.mcap, args.rrd):
-        print(line)
+    done: list[Path] = []
+    try:
+        for (o, p), path in zip(outs, paths, strict=True):  # each file whole, in turn
+            for line in export_run_files(Path(args.run_dir), p if o == "--mcap" else None,
+                                         p if o == "--rrd" else None):
+                print(line, flush=True)
+            done.append(path)
+    except KeyboardInterrupt:
+        if not done:
+            raise  # nothing written: the command line's "interrupted; no output was changed"
+        left = [str(q) for q in paths if q not in done]
+        print(f"vsasfm: interrupted; {', '.join(map(str, done))} written, {', '.join(left)} "
+              "not (left as it was)", file=sys.stderr)
+        return 130
     return 0
