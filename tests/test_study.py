@@ -327,3 +327,17 @@ def test_publish_writes_the_page_and_figures_and_respects_foreign_files(reduced_
     with pytest.raises(ConfigError, match="study.page"):
         publish(st, out)
     assert st.page.read_text() == "# my own page\n"
+
+
+def test_ctrl_c_while_publishing_is_one_line_and_exit_130(tmp_path, monkeypatch):
+    import vsasfm.study.driver as drv
+
+    st = load_study(find_study("findings"))
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(drv, "publish", interrupted)
+    said = []
+    assert drv._publish(st, tmp_path / "o", said.append) == ([], True)
+    assert len(said) == 1 and said[0].startswith("vsasfm: interrupted while publishing; the "
+                                                 f"study is complete in {tmp_path / 'o'}")

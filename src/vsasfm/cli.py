@@ -426,7 +426,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     print(f"data: {res['out']}/data/  figures: {res['out']}/figures/  page: {res['page']}")
     for p in res["published"]:
         print(f"published: {p}")
-    return 0
+    return 130 if res.get("interrupted") else 0  # Ctrl-C while publishing (one line said)
 
 
 _FORCE_HELP = ("write into a non-empty folder that is not a vsasfm output of this kind (or "

@@ -194,8 +194,9 @@ def run_study(name_or_path: str | Path, out: str | Path | None = None, reduced: 
         raise ConfigError(f"{report_error} -- the runs' data are in {out_dir} (fix the "
                           f"template or analysis, then: vsasfm study {study.name} "
                           f"--report-only --out {out_dir})") from None
-    published = publish(study, out_dir) if do_publish else []
+    published, stopped = _publish(study, out_dir, say) if do_publish else ([], False)
     return {"out": out_dir, "page": out_dir / f"{study.name}.md", "published": published,
+            "interrupted": stopped,
             "n_runs": len(rows), "skipped": skipped, "wall_s": time.perf_counter() - t0}
 
 
@@ -218,10 +219,22 @@ def report_only(out: str | Path, study: Study | None = None,
         if study is not None and study.template is not None:
             shutil.copy2(study.template, out / "template.md.in")
         page = write_report(out)
-    published = []
+    published, stopped = [], False
     if publish_page and study is not None and not study.reduced and study.page is not None:
-        published = publish(study, out)
-    return {"out": out, "page": page, "published": published}
+        published, stopped = _publish(study, out, lambda m: print(m, file=sys.stderr))
+    return {"out": out, "page": page, "published": published, "interrupted": stopped}
+
+
+def _publish(study: Study, out: Path, say: Callable[[str], None]) -> tuple[list[Path], bool]:
+    """:func:`publish`; Ctrl-C during it (the study's own output already complete in
+    ``out``) is said in one line: ``(published, interrupted)``."""
+    try:
+        return publish(study, out), False
+    except KeyboardInterrupt:
+        say(f"vsasfm: interrupted while publishing; the study is complete in {out}, its page "
+            f"{study.page} was not (re)written (vsasfm study {study.name} --report-only "
+            f"--out {out} publishes it)")
+        return [], True
 
 
 __all__ = ["analyze", "check_out", "check_publish", "publish", "report_only", "run_study"]
