@@ -86,6 +86,8 @@ class _Progress:
         if ok:
             self.bar.n = self.bar.total
             self.bar.refresh()
+        if self._last:  # drawn by refresh(), which tqdm's close does not count: end its line
+            self.bar.last_print_t = self.bar.start_t + self.bar.delay
         self.bar.close()
 
 
@@ -216,7 +218,7 @@ def _viewer_files(args: argparse.Namespace, stage: Path) -> None:
         from .viewer.cli import export_run_files
 
         export_run_files(stage, stage / "run.mcap" if args.mcap else None,
-                         stage / "run.rrd" if args.rrd else None)
+                         stage / "run.rrd" if args.rrd else None, staged=False)
 
 
 def _run_config(args: argparse.Namespace) -> dict[str, Any]:
@@ -355,8 +357,10 @@ def cmd_record(args: argparse.Namespace) -> int:
         else:
             summ = record(cfg, Path(args.out),
                           progress=lambda k, n: prog(cfg["run"]["case"], k, n))
-    finally:
-        prog.close()
+    except BaseException:  # an interrupt or an error: the bar as it was, not complete
+        prog.close(ok=False)
+        raise
+    prog.close()
     what = "rosbag2 bag" if args.format == "rosbag2" else "sequence"
     print(f"{summ['run']}: end_reason={summ['end_reason']}  {what} -> {args.out}/")
     return 0
@@ -422,7 +426,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     print(f"data: {res['out']}/data/  figures: {res['out']}/figures/  page: {res['page']}")
     for p in res["published"]:
         print(f"published: {p}")
-    return 0
+    return 130 if res.get("interrupted") else 0  # Ctrl-C while publishing (one line said)
 
 
 _FORCE_HELP = ("write into a non-empty folder that is not a vsasfm output of this kind (or "

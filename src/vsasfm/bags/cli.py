@@ -89,7 +89,8 @@ def estimate_bag(args: argparse.Namespace, timings: dict[str, float] | None = No
     from .reader import read_bag
 
     # the output folder checked before the bag is read (estimate() checks it again)
-    check_output_folder(args.out, "estimate", False, entries=ESTIMATE_FILES)
+    check_output_folder(args.out, "estimate", False, entries=ESTIMATE_FILES,
+                        force_opt=None)
     timings = timings if timings is not None else {}
     sq = read_bag(args.sequence, timings=timings, **_read_kw(args))
     t0 = time.perf_counter()
@@ -106,7 +107,8 @@ def add_convert_parser(sub: Any) -> None:
                         ".mcap, .db3, ROS 1 .bag): DST a new or empty sequence folder "
                         "(docs/bags.md).")
     pc.add_argument("src", help="a sequence folder or a bag")
-    pc.add_argument("dst", help="the bag (a new path) or the sequence folder (new or empty)")
+    pc.add_argument("dst", help="the bag or the sequence folder: a new path, an empty folder or "
+                    "one vsasfm convert wrote (its files replaced, yours kept)")
     pc.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap",
                     help="the bag's storage (folder -> bag; default mcap)")
     add_bag_options(pc)

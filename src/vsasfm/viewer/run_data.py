@@ -8,9 +8,10 @@ world's ``z`` as up (its roll about the axis is not logged). Pixels are those of
 
 from __future__ import annotations
 
+import errno
 import json
-import tomllib
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -20,7 +21,7 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["RunView", "check_new_file", "load_run_view"]
+__all__ = ["RunView", "export_file", "load_run_view"]
 
 
 @dataclass(frozen=True)
@@ -66,13 +67,36 @@ class RunView:
             rd.close()
 
 
-def check_new_file(out: Path, opt: str) -> None:
-    """``out`` must be a new file in an existing folder (vsasfm never overwrites a file)."""
-    if out.exists():
-        raise ConfigError(f"{opt}: {out} exists (allowed: a new file; vsasfm never "
-                          "overwrites a file)")
-    if not out.parent.is_dir():
-        raise ConfigError(f"{opt}: {out.parent} is not a folder")
+@contextmanager
+def export_file(out: str | Path, opt: str, staged: bool = True) -> Iterator[Path]:
+    """The path an exporter writes ``out`` at (the one staging tail of every exporter):
+    with ``staged``, through :func:`vsasfm.outdir.output_file` (checked and locked first,
+    written in a staging folder, renamed into place complete; a file vsasfm did not write
+    is never overwritten; on any failure or signal nothing at ``out`` changes); without,
+    ``out`` itself (a path inside an output that is itself being staged: ``vsasfm run
+    --mcap``)."""
+    if not staged:
+        with _writer_errors(Path(out), opt):
+            yield Path(out)
+        return
+    from ..outdir import output_file
+
+    with output_file(out, opt) as tmp, _writer_errors(tmp, opt):
+        yield tmp
+
+
+@contextmanager
+def _writer_errors(path: Path, opt: str) -> Iterator[None]:
+    """A writer library's failure (the Foxglove SDK and Rerun raise a plain ``RuntimeError``
+    on a full disk) as the :class:`OSError` of ``path`` it is: the output is not written
+    (:mod:`vsasfm.outdir` makes it one line, nothing changed)."""
+    try:
+        yield
+    except RuntimeError as exc:
+        if type(exc) is not RuntimeError:  # vsasfm's own (OutputError, SensingError...)
+            raise
+        raise OSError(errno.EIO, f"the {opt.lstrip('-')} writer failed ({exc})",
+                      str(path)) from None
 
 
 def _rot_from_axis(z: np.ndarray) -> np.ndarray:
@@ -87,14 +111,17 @@ def load_run_view(run_dir: str | Path) -> RunView:
     """The :class:`RunView` of a ``vsasfm run`` folder (checked as ``vsasfm plot`` does)."""
     from ..core import kernels as K
     from ..experiments.io import check_results_folder, read_trace_csv
-    from ..sim.config import typed
+    from ..sim.config import load, typed
     from ..sim.scene import build_scene, calibration_of, intrinsics_of
 
     run_dir = Path(run_dir)
     if check_results_folder(run_dir) != "run":
         raise ConfigError(f"RUN_DIR: {run_dir} is a paper folder (allowed: a `vsasfm run` "
                           "output folder; export one of its runs, e.g. RUN_DIR/case1)")
-    cfg = typed(tomllib.loads((run_dir / "config.toml").read_text()))
+    try:  # the keys a run written by an older vsasfm does not have: their defaults
+        cfg = typed(load(run_dir / "config.toml"))
+    except ConfigError as exc:
+        raise ConfigError(f"RUN_DIR: {run_dir / 'config.toml'}: {exc}") from None
     summary = json.loads((run_dir / "summary.json").read_text())
     tr = read_trace_csv(run_dir / "trace.csv")
     scene = build_scene(cfg)
