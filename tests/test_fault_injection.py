@@ -113,6 +113,7 @@ def _check_after(out: Path) -> str:
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(delay=st.floats(0.0, 0.5), sig=st.sampled_from([signal.SIGINT, signal.SIGTERM,
                                                        signal.SIGKILL]))
+@pytest.mark.slow
 def test_a_signal_at_any_moment_leaves_the_old_output_or_the_new_one(
         tmp_path_factory: pytest.TempPathFactory, delay: float, sig: int) -> None:
     out = tmp_path_factory.mktemp("sig") / "out"
@@ -228,6 +229,7 @@ def test_full_disk_run_is_one_line_and_keeps_the_old_output(tmp_path: Path, caps
 
 
 # ----------------------------------------------------------------------------- real commands
+@pytest.mark.slow
 def test_run_rerun_keeps_a_users_file_in_figures(tmp_path: Path, capsys) -> None:
     out = tmp_path / "run"
     assert cli.main(["run", "--scenario", "default", *SHORT, "--out", str(out)]) == 0
@@ -318,6 +320,7 @@ def test_record_interrupted_or_repeated_never_mixes_sequences(tmp_path: Path, ca
     capsys.readouterr()
 
 
+@pytest.mark.slow
 def test_plot_on_nan_rows_changes_nothing_or_everything(tmp_path: Path, capsys) -> None:
     out = tmp_path / "run"
     assert cli.main(["run", "--scenario", "default", *SHORT, "--out", str(out)]) == 0

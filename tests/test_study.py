@@ -173,6 +173,7 @@ def reduced_out(tmp_path_factory):
     return out, res
 
 
+@pytest.mark.slow
 def test_reduced_study_end_to_end(reduced_out):
     out, res = reduced_out
     assert res["published"] == []  # a reduced study is never published
@@ -196,6 +197,7 @@ def test_reduced_study_end_to_end(reduced_out):
     assert [p.name for p in out.parent.iterdir() if "vsasfm-" in p.name] == []  # no stage
 
 
+@pytest.mark.slow
 def test_page_numbers_come_from_the_data(reduced_out, tmp_path):
     """Change one number in runs.csv: the regenerated page shows it, and its verdict."""
     out0, _ = reduced_out
@@ -302,6 +304,7 @@ def test_never_overwrites_a_folder_it_did_not_write(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mine"]
 
 
+@pytest.mark.slow
 def test_publish_writes_the_page_and_figures_and_respects_foreign_files(reduced_out,
                                                                          tmp_path):
     out0, _ = reduced_out
