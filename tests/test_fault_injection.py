@@ -439,3 +439,26 @@ def test_a_crash_into_a_new_nested_folder_creates_no_parent(tmp_path: Path) -> N
     with output_folder(out, "run") as st:  # and the retry is not blocked
         (st / "x.txt").write_text("x")
     assert (out / "x.txt").is_file() and _debris(out) == []
+
+
+def test_a_full_disk_in_a_sweep_says_the_runs_done_are_kept(tmp_path: Path, capsys,
+                                                            monkeypatch) -> None:
+    """A writer library that keeps only the errno's text (pyarrow's ``Error writing bytes to
+    file. Detail: [errno 28] ...``) is a full disk too: one line that says the finished runs
+    stay and ``--resume`` continues."""
+    import vsasfm.campaign.driver as driver
+
+    out = tmp_path / "sw"
+
+    def full(spec: object, out_dir: Path, **k: object) -> None:
+        (Path(out_dir) / "runs").mkdir(parents=True)
+        for i in range(3):
+            (Path(out_dir) / "runs" / f"r{i}.json").write_text("{}")
+        raise OSError("Error writing bytes to file. Detail: [errno 28] No space left on device")
+
+    monkeypatch.setattr(driver, "run_sweep", full)
+    rc = cli.main(["sweep", str(Path(__file__).parents[1] / "configs" / "sweeps" / "wide.toml"),
+                   "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 1 and "Traceback" not in err and err.count("\n") == 1, err
+    assert "the 3 runs done are kept" in err and "--resume" in err

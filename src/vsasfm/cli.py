@@ -322,15 +322,37 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         run_sweep(spec, Path(args.out), workers=args.workers, scheduler=args.scheduler,
                   resume=args.resume, progress=True, force=args.force)
     except KeyboardInterrupt:  # a sweep grows in place: what is done is kept
-        runs = Path(args.out) / "runs"
-        n = sum(1 for _ in runs.glob("*.json")) if runs.is_dir() else 0
+        n = _sweep_runs_done(Path(args.out))
         if not n:
             raise
         print(f"vsasfm: interrupted; the {n} runs done are kept in {args.out} (--resume "
               "continues the sweep)", file=sys.stderr)
         return 130
+    except OSError as exc:
+        if not _disk_full(exc):
+            raise
+        n = _sweep_runs_done(Path(args.out))
+        print(f"vsasfm: error: cannot write the sweep's output in {args.out}: no space left "
+              f"on the device ({_one_line(exc)}); the {n} runs done are kept (free space, then "
+              "--resume continues the sweep)", file=sys.stderr)
+        return 1
     print(f"results: {args.out}/  report: {args.out}/report.md")
     return 0
+
+
+def _sweep_runs_done(out: Path) -> int:
+    """The runs a sweep folder holds (each run's record, ``runs/*.json``)."""
+    runs = out / "runs"
+    return sum(1 for _ in runs.glob("*.json")) if runs.is_dir() else 0
+
+
+def _disk_full(exc: OSError) -> bool:
+    """A full disk or quota, also from a writer library that keeps only the text of the
+    errno (pyarrow: ``Error writing bytes to file. Detail: [errno 28] ...``)."""
+    import errno
+
+    codes = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
+    return exc.errno in codes or any(f"[errno {c}]" in str(exc) for c in codes)
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
@@ -663,8 +685,7 @@ def _dispatch(argv: list[str] | None) -> int:
             return 1
         import errno
 
-        if isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT,
-                                                      errno.EFBIG, errno.EROFS):
+        if isinstance(exc, OSError) and (_disk_full(exc) or exc.errno == errno.EROFS):
             print(f"vsasfm: error: cannot write {exc.filename or 'the output'}: "
                   f"{exc.strerror}", file=sys.stderr)
             return 1
