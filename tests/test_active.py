@@ -245,6 +245,21 @@ def test_gather_weight():
     assert K.gather_weight(0.0, Gains().packed) == 0.0  # off by default
 
 
+def test_gather_needed_compares_the_excitation_rate_with_the_circle():
+    """The gathering phase starts (with ``switching.explore_rate_fraction = f > 0``) only
+    while ``sigma^2 / N < f V^2``: with ``v_z = 0``, ``sigma^2 / N = |v_xy|^2``."""
+    g = Gains(estimation_aware=True, explore_speed_mps=0.04,
+              explore_rate_fraction=0.5).packed
+    s = np.array([[0.1, -0.05], [-0.1, 0.08], [0.02, 0.1], [-0.03, -0.1]])
+    u = np.zeros(6)
+    assert K.gather_needed(s, u, g)  # at rest
+    u[0] = 0.5 * 0.04  # |v|^2 = 0.25 V^2 < 0.5 V^2
+    assert K.gather_needed(s, u, g)
+    u[0] = 0.04  # the circle's own speed: |v|^2 = V^2 > 0.5 V^2
+    assert not K.gather_needed(s, u, g)
+    assert K.gather_needed(s, u, Gains(estimation_aware=True).packed)  # f = 0: always
+
+
 def test_config_keys_and_errors():
     cfg = load(None, ['active.strategy="constant_speed"', "active.speed_mps=0.02",
                       "switching.estimation_aware=true"], profile="paper")

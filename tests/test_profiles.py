@@ -24,6 +24,10 @@ def test_both_columns_of_defaults() -> None:
     assert diff == set(P.PROFILES["robust"]) | {("run", "profile")}
     assert rob["switching"]["estimation_aware"] is True and rob["control"]["limits"] == "qp"
     assert rob["switching"]["visibility_margin_px"] == 15.0
+    assert rob["switching"]["explore_rate_fraction"] == 0.5
+    assert pap["switching"]["explore_rate_fraction"] == 0.0
+    assert (rob["gains"]["k_p"], rob["gains"]["k_v"]) == (0.25, 1.0)
+    assert (pap["gains"]["k_p"], pap["gains"]["k_v"]) == (0.16, 0.8)  # [P]'s
     assert pap["switching"]["estimation_aware"] is False and pap["control"]["limits"] == "none"
     # what every profile keeps on: the singularity guard and the joint-limit avoidance
     for cfg in (rob, pap):

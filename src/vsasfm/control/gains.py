@@ -85,6 +85,10 @@ class Gains:
     fade_time_s : float
         The fade of the gathering weight ends within this time once ``excitation_efolds``
         is reached (:func:`vsasfm.core.kernels.excitation_clock`).
+    explore_rate_fraction : float
+        The gathering phase starts only while the excitation rate of the task's own motion
+        is below this fraction of the gathering circle's nominal rate
+        (:func:`vsasfm.core.kernels.gather_needed`); 0: whatever the rate.
     """
 
     k_p: float = 0.16
@@ -114,6 +118,7 @@ class Gains:
     centroid_bandwidth: float = 6.0
     explore_speed_mps: float = 0.04
     fade_time_s: float = 2.0
+    explore_rate_fraction: float = 0.0
     image_bounds: tuple[float, float, float, float] = (-1e6, 1e6, -1e6, 1e6)
 
     def __post_init__(self) -> None:
@@ -135,7 +140,8 @@ class Gains:
                 raise ValueError(f"{f.name}: must be a finite number, got {val!r}")
             object.__setattr__(self, f.name, float(val))  # numpy scalars -> Python floats
             val = float(val)
-            if f.name in ("k_sigma", "mu_guard", "mu_guard_latch", "visibility_margin"):
+            if f.name in ("k_sigma", "mu_guard", "mu_guard_latch", "visibility_margin",
+                          "explore_rate_fraction"):
                 if val < 0.0:
                     raise ValueError(f"{f.name}: must be >= 0, got {val!r}")
             elif val <= 0.0:

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from .gathering import gather_law_into, gather_weight, visibility_weight
+from .gathering import gather_law_into, gather_needed, gather_weight, visibility_weight
 from .laws import (
     classical_command_into,
     norm_jacobian_into,
@@ -151,7 +151,8 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
         if ph == PHASE_GATHER:
             if not w > 0.0:
                 ph = PHASE_NORM_ACTIVE  # the fade is over: the paper's strategy resumes
-        elif ph == PHASE_NORM_ACTIVE and w >= 1.0 and nu <= g[G_EANU]:
+        elif (ph == PHASE_NORM_ACTIVE and w >= 1.0 and nu <= g[G_EANU]
+              and gather_needed(s, u, g)):
             ph = PHASE_GATHER  # near the goal, not yet excited: gather first
         if not (w > 0.0 and ph <= PHASE_NORM_ACTIVE):
             ph = next_phase(ph, nu, dsq, g, skip2)

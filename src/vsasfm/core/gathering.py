@@ -10,6 +10,7 @@ from .layout import (
     G_CBW,
     G_EAFADE,
     G_EAMIN,
+    G_EARATE,
     G_EAW,
     G_EPSNORM,
     G_ESPEED,
@@ -73,6 +74,24 @@ def gather_weight(excite, g):
     if x >= 1.0:
         return 0.0
     return 1.0 - x * x * (3.0 - 2.0 * x)
+
+
+@jit_inline
+def gather_needed(s, u, g):
+    """Whether the estimation-aware switch's gathering phase may start (with ``w = 1`` and
+    ``nu <= switching.explore_nu``): always when ``f = switching.explore_rate_fraction`` is
+    0; otherwise only while the task's own motion excites the observer at less than ``f``
+    times the gathering circle's nominal rate, ``sigma^2 / N < f V^2`` (``V =
+    switching.explore_speed_mps``: the circle's ``sigma^2 = N V^2``, so ``alpha`` cancels
+    from the comparison of :func:`excitation_rate`'s). Where law (10) with the active term
+    of phase 1 already excites more than the circle would (a start that comes from farther
+    than ``explore_nu`` and crosses it at speed), phase 1 is held instead of replaced: the
+    circle, which holds the centroid and leaves the task to the remaining freedom, would
+    slow both the task and the estimate."""
+    f = g[G_EARATE]
+    if not f > 0.0:
+        return True
+    return sigma2_of(s, u) < f * g[G_ESPEED] * g[G_ESPEED] * s.shape[0]
 
 
 @jit_inline

@@ -46,7 +46,8 @@ from .fused import (
     exact_measurement_into, run_ticks, trace_row, trace_row_into,
 )
 from .gathering import (
-    excitation_clock, excitation_rate, gather_law_into, gather_weight, visibility_weight,
+    excitation_clock, excitation_rate, gather_law_into, gather_needed, gather_weight,
+    visibility_weight,
 )
 from .kinematics import (
     afma6_eJe_dot_into, afma6_eJe_into, afma6_fMe_into, afma6_trig, camera_jacobian,
@@ -67,7 +68,8 @@ from .layout import (
     END_NONE, END_NONFINITE_CHI, END_NONFINITE_Q, END_NONFINITE_QDD, END_NONFINITE_QDOT,
     END_NONFINITE_S, END_OUT_OF_IMAGE, END_VELOCITY_LIMIT, FC_DT, FC_HLIM, FC_K1, FC_K2, FC_K3,
     FC_MARGIN, FC_P1, FC_P2, FC_PX, FC_PY, FC_QPMARGIN, FC_SIZE, FC_STOPNU, FC_TCMD, FC_U0, FC_V0,
-    FC_WLIM, FC_ZMIN, G_ASTRAT, G_CBW, G_DELTAT, G_EAFADE, G_EAMIN, G_EANU, G_EAW, G_EPSNORM,
+    FC_WLIM, FC_ZMIN, G_ASTRAT, G_CBW, G_DELTAT, G_EAFADE, G_EAMIN, G_EANU, G_EARATE, G_EAW,
+    G_EPSNORM,
     G_EPSNU, G_ESPEED, G_FADET, G_KD1, G_KD2, G_KP, G_KSIGMA, G_KV, G_MUG, G_MUGW, G_MULATCH,
     G_NUBART, G_NUT, G_RCOND, G_SIZE, G_SPEED, G_SPEEDK, G_STEEP, G_TURN, G_VISM, G_XHI, G_XLO,
     G_YHI, G_YLO, H_CONSTANT, H_CRITICAL, IC_CMD_EVERY, IC_HZ, IC_LAT, IC_LENS, IC_LENS_MEAS,

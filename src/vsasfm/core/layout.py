@@ -165,7 +165,7 @@ R_KIND, R_COUPL, R_LONG, R_CVE, R_EMC, R_QMIN, R_QMAX, R_SIZE = 0, 1, 2, 3, 39, 
 (G_KP, G_KV, G_KD1, G_KD2, G_KSIGMA, G_NUT, G_NUBART, G_DELTAT, G_STEEP, G_EPSNORM,
  G_EPSNU, G_RCOND, G_MUG, G_MUGW, G_ASTRAT, G_SPEED, G_SPEEDK, G_EAW, G_EAMIN, G_EAFADE,
  G_MULATCH, G_EANU, G_XLO, G_XHI, G_YLO, G_YHI, G_VISM, G_TURN, G_CBW, G_FADET, G_ESPEED,
- G_SIZE) = range(32)
+ G_EARATE, G_SIZE) = range(33)
 #: active strategies (``active.strategy``, ``g[G_ASTRAT]``): [P] (8); the normalized
 #: gradient; the constant translational speed of Spica & Robuffo Giordano (CDC 2013)
 ACTIVE_PAPER, ACTIVE_NORMALIZED, ACTIVE_CONSTANT_SPEED = 0, 1, 2

@@ -79,6 +79,7 @@ def pack_gains(gains: Any) -> np.ndarray:
     g[K.G_CBW] = gains.centroid_bandwidth
     g[K.G_FADET] = gains.fade_time_s
     g[K.G_ESPEED] = gains.explore_speed_mps
+    g[K.G_EARATE] = gains.explore_rate_fraction
     return g
 
 

@@ -364,6 +364,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                     "law's circle slows as a point comes within 2x this of "
                                     "the image border, and stops within 1x (0: no margin)",
                                     _nonneg, ">= 0"),
+        "explore_rate_fraction": Key(float, 0.0, "estimation-aware switch: its gathering "
+                                     "phase starts only while the task's own motion excites "
+                                     "the observer at less than this fraction of the "
+                                     "gathering circle's rate (alpha explore_speed_mps^2); "
+                                     "faster, phase 1 is held instead (0: whatever the rate)",
+                                     _nonneg, ">= 0"),
     },
     "control": {
         "joint_limits": Key(str, "avoid", "joint-limit avoidance in the null space of (10) "
@@ -997,6 +1003,7 @@ class SwitchingSection:
     explore_turn_rate: float
     centroid_bandwidth: float
     visibility_margin_px: float
+    explore_rate_fraction: float
 
 
 @dataclass(frozen=True)

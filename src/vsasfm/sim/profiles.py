@@ -38,6 +38,16 @@ PROFILES: dict[str, dict[tuple[str, str], Any]] = {
         # the three starts around the goal that the switch alone lost out of the image
         # within 1.1 s (a point a few pixels from the border) converge (docs/robust.md)
         ("switching", "visibility_margin_px"): 15.0,
+        # a start from farther than switching.explore_nu enters the gathering phase only
+        # while law (10)'s own motion excites the observer at less than half the circle's
+        # rate: otherwise the circle interrupted (10)'s active motion and those starts of
+        # the wide domain converged later than with the paper's profile (docs/robust.md)
+        ("switching", "explore_rate_fraction"): 0.5,
+        # law (9)/(10)'s gains critically damped at 0.5 rad/s instead of [P]'s 0.4: the
+        # hard limits (the QP) and the switch keep every start of the sweeps in the image
+        # and inside the joint limits (docs/robust.md)
+        ("gains", "k_p"): 0.25,
+        ("gains", "k_v"): 1.0,
     },
     "paper": {},
 }

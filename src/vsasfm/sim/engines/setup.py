@@ -38,6 +38,7 @@ def make_gains(cfg: CfgLike, spec: CaseSpec) -> Gains:
                  explore_turn_rate=sw.explore_turn_rate,
                  centroid_bandwidth=sw.centroid_bandwidth, fade_time_s=sw.fade_time_s,
                  explore_speed_mps=sw.explore_speed_mps,
+                 explore_rate_fraction=sw.explore_rate_fraction,
                  image_bounds=bounds)
 
 
