@@ -6,9 +6,11 @@ Two profiles, one declared table (:data:`PROFILES`), read by
 - ``"robust"`` (the default of ``vsasfm run``, ``sweep``, ``record`` and
   :class:`vsasfm.loop.ServoLoop`): the strategy that converges best from wide starts, the
   estimation-aware switch (``switching.estimation_aware``, docs/near_goal.md) with a
-  visibility margin for its gathering circle (``switching.visibility_margin_px``), and hard
-  joint limits (law (9) under the joint limits, ``control.limits = "qp"``,
-  docs/joint_limits.md),
+  visibility margin for its gathering circle (``switching.visibility_margin_px``) and its
+  gathering phase only where law (10)'s own motion excites the observer less
+  (``switching.explore_rate_fraction``), hard joint limits (law (9) under the joint limits,
+  ``control.limits = "qp"``, docs/joint_limits.md), the gains of (9) and (10) critically
+  damped at 0.5 rad/s instead of [P]'s 0.4 (``gains.k_p``, ``gains.k_v``),
   on top of what every profile has: the joint-limit avoidance in the null space of (10)
   and the singularity guard of (10). Measured: docs/robust.md.
 - ``"paper"`` (``vsasfm paper`` and the findings study): the strategy of [P] as printed,
@@ -55,8 +57,8 @@ PROFILES: dict[str, dict[tuple[str, str], Any]] = {
 #: One line per profile (``vsasfm config --list``, the key's documentation).
 PROFILE_DOCS = {
     "robust": "the strategy that converges best from wide starts: the estimation-aware "
-              "switch (with a visibility margin) and hard joint limits (the QP of law (9)); "
-              "docs/robust.md",
+              "switch (with a visibility margin), hard joint limits (the QP of law (9)) "
+              "and the gains at 0.5 rad/s; docs/robust.md",
     "paper": "[P]'s strategy as printed (vsasfm paper, the findings study)",
 }
 
