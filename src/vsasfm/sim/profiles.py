@@ -6,9 +6,11 @@ Two profiles, one declared table (:data:`PROFILES`), read by
 - ``"robust"`` (the default of ``vsasfm run``, ``sweep``, ``record`` and
   :class:`vsasfm.loop.ServoLoop`): the strategy that converges best from wide starts, the
   estimation-aware switch (``switching.estimation_aware``, docs/near_goal.md) with a
-  visibility margin for its gathering circle (``switching.visibility_margin_px``), and hard
-  joint limits (law (9) under the joint limits, ``control.limits = "qp"``,
-  docs/joint_limits.md),
+  visibility margin for its gathering circle (``switching.visibility_margin_px``) and its
+  gathering phase only where law (10)'s own motion excites the observer less
+  (``switching.explore_rate_fraction``), hard joint limits (law (9) under the joint limits,
+  ``control.limits = "qp"``, docs/joint_limits.md), the gains of (9) and (10) critically
+  damped at 0.5 rad/s instead of [P]'s 0.4 (``gains.k_p``, ``gains.k_v``),
   on top of what every profile has: the joint-limit avoidance in the null space of (10)
   and the singularity guard of (10). Measured: docs/robust.md.
 - ``"paper"`` (``vsasfm paper`` and the findings study): the strategy of [P] as printed,
@@ -38,6 +40,16 @@ PROFILES: dict[str, dict[tuple[str, str], Any]] = {
         # the three starts around the goal that the switch alone lost out of the image
         # within 1.1 s (a point a few pixels from the border) converge (docs/robust.md)
         ("switching", "visibility_margin_px"): 15.0,
+        # a start from farther than switching.explore_nu enters the gathering phase only
+        # while law (10)'s own motion excites the observer at less than half the circle's
+        # rate: otherwise the circle interrupted (10)'s active motion and those starts of
+        # the wide domain converged later than with the paper's profile (docs/robust.md)
+        ("switching", "explore_rate_fraction"): 0.5,
+        # law (9)/(10)'s gains critically damped at 0.5 rad/s instead of [P]'s 0.4: the
+        # hard limits (the QP) and the switch keep every start of the sweeps in the image
+        # and inside the joint limits (docs/robust.md)
+        ("gains", "k_p"): 0.25,
+        ("gains", "k_v"): 1.0,
     },
     "paper": {},
 }
@@ -45,8 +57,8 @@ PROFILES: dict[str, dict[tuple[str, str], Any]] = {
 #: One line per profile (``vsasfm config --list``, the key's documentation).
 PROFILE_DOCS = {
     "robust": "the strategy that converges best from wide starts: the estimation-aware "
-              "switch (with a visibility margin) and hard joint limits (the QP of law (9)); "
-              "docs/robust.md",
+              "switch (with a visibility margin), hard joint limits (the QP of law (9)) "
+              "and the gains at 0.5 rad/s; docs/robust.md",
     "paper": "[P]'s strategy as printed (vsasfm paper, the findings study)",
 }
 
