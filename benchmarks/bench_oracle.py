@@ -19,7 +19,6 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 import oracle  # noqa: E402  (tests/oracle.py)
-
 from vsasfm.bench import run_bench  # noqa: E402
 
 
