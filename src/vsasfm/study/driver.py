@@ -219,7 +219,8 @@ def report_only(out: str | Path, study: Study | None = None,
         if study is not None and study.template is not None:
             shutil.copy2(study.template, out / "template.md.in")
         page = write_report(out)
-    published, stopped = [], False
+    published: list[Path] = []
+    stopped = False
     if publish_page and study is not None and not study.reduced and study.page is not None:
         published, stopped = _publish(study, out, lambda m: print(m, file=sys.stderr))
     return {"out": out, "page": page, "published": published, "interrupted": stopped}
