@@ -169,7 +169,9 @@ def _check_interrupt(rc: int, err: str, old: bool) -> None:
         assert old, "interrupted, but the old output is not in place"
         assert "no output was changed" in _one_line(err)
     else:
-        assert rc == 0 and not old and "interrupted" not in err
+        # -SIGINT: the signal landed after main returned, while the interpreter shut down
+        # (it restores the default action there): the new output is complete, nothing said
+        assert rc in (0, -signal.SIGINT) and not old and "interrupted" not in err
 
 
 @SIGNAL_SETTINGS
@@ -225,8 +227,12 @@ def test_ctrl_c_during_track_leaves_the_old_sequence_or_a_whole_new_one(
     rows = (out / "images.csv").read_text().splitlines()[1:]
     frames = sorted(k for k in now if k.startswith("images/0"))
     assert frames == sorted(r.split(",")[1] for r in rows), "a mixed sequence"
-    # Ctrl-C during the capture ends it and what was tracked is written (exit 0, complete)
-    _check_interrupt(rc, err, now == old)
+    # Ctrl-C during the capture ends it and what was tracked is written (exit 0, complete,
+    # with one warning line that says so)
+    if rc == 0 and "interrupted: writing what was tracked" in err:
+        assert now != old and err.count("\n") == 1 and "Traceback" not in err
+    else:
+        _check_interrupt(rc, err, now == old)
     assert _debris(out) == []
 
 

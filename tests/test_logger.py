@@ -139,10 +139,11 @@ def test_logger_does_not_import_the_simulator() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout
     # sim.config validates AprilTag keys with vision.tags (NumPy only) and reads the
-    # profiles' table (sim.profiles, no imports): no simulator, no engine, no renderer, no
-    # OpenCV / MuJoCo
+    # profiles' and the targets' tables (sim.profiles, sim.target_defaults, no imports): no
+    # simulator, no engine, no renderer, no OpenCV / MuJoCo
     assert set(eval(out)) <= {"vsasfm.sim.config", "vsasfm.sim.types", "vsasfm.sim.profiles",
-                              "vsasfm.vision", "vsasfm.vision.intrinsics", "vsasfm.vision.tags"}
+                              "vsasfm.sim.target_defaults", "vsasfm.vision",
+                              "vsasfm.vision.intrinsics", "vsasfm.vision.tags"}
     assert "vsasfm.sim.config" in eval(out)
 
 
