@@ -360,6 +360,7 @@ def test_no_active_term_is_the_same_norm_law_for_every_strategy() -> None:
     assert not np.array_equal(simulate(cfg).trace["pz"], traces["paper"]["pz"])
 
 
+@pytest.mark.slow
 def test_estimation_aware_switch_on_a_redundant_urdf_arm():
     """The gathering phase on the Panda (7 dof, URDF, Pinocchio per tick: the 5-row task
     leaves a 2-D null space): from the near-goal start the paper's switch leaves the

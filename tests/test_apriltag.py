@@ -320,6 +320,7 @@ def test_resolved_tag_config_round_trips_through_toml() -> None:
                                   tag_corners([9, 2, 30], 0.08, 0.03))
 
 
+@pytest.mark.slow
 @needs_render
 def test_fast_image_engine_matches_the_stepped_engine_on_tags() -> None:
     from vsasfm.sim.simulator import simulate

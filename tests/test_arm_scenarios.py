@@ -21,6 +21,7 @@ def _cfg(arm: str, *overrides: str) -> dict:
     return load(CONFIGS / f"{arm}.toml", overrides=list(overrides), profile="paper")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("arm,n", [("panda", 7), ("ur5e", 6)])
 def test_case1_estimates_the_depths_case2_does_not(arm, n):
     """The paper's behaviour on the arm: case 1's depth error falls by > 1000x and nu by
@@ -65,6 +66,7 @@ def test_mujoco_plant_follows_the_kinematic_plant(arm):
     assert pos < 1e-4 and ax < 1e-3  # 0.1 mm, ~1 mrad
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("arm", ["panda", "ur5e"])
 def test_image_sensing_on_the_arm(arm):
     from vsasfm.vision.backend import choose_backend

@@ -496,6 +496,7 @@ def test_cli_refusals(work, capsys, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["full"]  # nothing half-written
 
 
+@pytest.mark.slow
 def test_joint_states_of_a_urdf_robot(work, exp):
     """The joint states matched by name to a URDF robot (``--robot CONFIG.toml`` and
     ``--set robot.*``): the package's URDF of the gantry, whose joint names the bag uses

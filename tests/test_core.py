@@ -272,6 +272,7 @@ def test_phase_switches_match_oracle():
     _same_runs(fused, ref, 1e-8)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("robot_name", ["free", "gantry"])
 def test_n_point_run_matches_oracle(robot_name):
     cfg = _cfg('sensing.mode="camera"', f'robot.name="{robot_name}"', "run.duration_s=1.5",

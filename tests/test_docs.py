@@ -243,6 +243,7 @@ RUN: dict[tuple[str, str], dict[str, Any]] = {
 }
 SLOW = {("docs/guide.md", "vsasfm paper --sensing image"),
         ("docs/howto/own-target.md", "vsasfm run my_target.toml"),
+        ("docs/quickstart.md", "vsasfm run --scenario default"),
         ("docs/lens.md", "vsasfm paper --sensing camera"),
         ("docs/sequences.md", "vsasfm record --scenario default"),
         ("docs/quickstart.md", "vsasfm paper --out out/paper"),

@@ -61,6 +61,7 @@ def test_claims_lateral_scenario() -> None:
     assert r["case1"]["nu_match_s"] < (r["case2"]["nu_match_s"] or np.inf)
 
 
+@pytest.mark.slow
 def test_paper_outputs_written(tmp_path: Path) -> None:
     cfg = load(SCENARIO_DIR / "default.toml", ['sensing.mode="ideal"', "run.duration_s=1.0"],
         profile="paper")

@@ -136,6 +136,7 @@ def test_a_signal_at_any_moment_leaves_the_old_output_or_the_new_one(
         assert len(err.strip().splitlines()) == 1 and "no output was changed" in err
 
 
+@pytest.mark.slow
 def test_two_writers_at_once_one_is_refused_at_once(tmp_path: Path) -> None:
     out = tmp_path / "out"
     _old_output(out)
@@ -264,6 +265,7 @@ def test_run_rerun_keeps_a_users_file_in_figures(tmp_path: Path, capsys) -> None
     assert _tree(out) == before and _debris(out) == []
 
 
+@pytest.mark.slow
 def test_empty_mount_point_as_out(tmp_path: Path, capsys, monkeypatch) -> None:
     mnt = tmp_path / "mnt"
     mnt.mkdir()

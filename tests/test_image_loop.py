@@ -74,6 +74,7 @@ def test_lost_dot_ends_the_run_with_feature_lost(monkeypatch) -> None:
     assert np.all(np.isfinite(r.trace["nu"]))
 
 
+@pytest.mark.slow
 def test_fast_image_path_matches_reference() -> None:
     fast = simulate(_cfg("case1", "image", 1.0))
     ref = simulate(load(overrides=['run.case="case1"', 'sensing.mode="image"', "run.duration_s=1.0",

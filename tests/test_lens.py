@@ -352,6 +352,7 @@ def test_distorted_render_puts_the_dots_where_the_lens_does() -> None:
     assert np.abs(pin - want).max() > 10  # the lens moved them a lot
 
 
+@pytest.mark.slow
 @needs_render
 def test_image_sensing_through_the_lens() -> None:
     base = _run("image", ["sensing.noise_px=0"], dur=1.0)

@@ -147,6 +147,7 @@ def test_logger_does_not_import_the_simulator() -> None:
     assert "vsasfm.sim.config" in eval(out)
 
 
+@pytest.mark.slow
 def test_figures_keep_the_users_matplotlib_backend(tmp_path: Path) -> None:
     code = f"""
 import sys, matplotlib

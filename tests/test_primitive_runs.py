@@ -121,6 +121,7 @@ def test_bad_primitive_configurations_name_the_key(over, key):
         simulate(load(None, over + ["run.duration_s=0.01"], profile="paper"))
 
 
+@pytest.mark.slow
 def test_cli_run_writes_a_sphere_run(tmp_path):
     """`vsasfm run --scenario primitive_sphere` writes its trace, summary and figures (the
     desired image points of Fig. 4b: the ellipse's centre)."""

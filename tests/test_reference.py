@@ -84,6 +84,7 @@ def test_run_scenario_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_run_scenario(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "o"
     assert cli.main(["run", "--scenario", "lateral", "--set", "run.duration_s=0.2", "--set",

@@ -96,6 +96,7 @@ def test_image_round_trip(image_seq, tmp_path) -> None:
     assert s["rel_err_vs_live_max"] < 1e-2
 
 
+@pytest.mark.slow
 def test_apriltag_image_round_trip(tmp_path) -> None:
     """An AprilTag sequence: the corners identified by tag id and corner index (target.toml
     carries the tag keys, no first-frame pixels needed), estimates as the live run's."""

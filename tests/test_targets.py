@@ -301,6 +301,7 @@ _vision = pytest.mark.skipif(
     reason="vision extra (mujoco, opencv-python-headless) not installed")
 
 
+@pytest.mark.slow
 @_vision
 def test_image_sensing_tracks_six_dots() -> None:
     cfg = _cfg("n6", 'sensing.mode="image"', "sensing.noise_px=0.0", 'run.case="case1"',

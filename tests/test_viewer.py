@@ -49,6 +49,7 @@ def _summary(path):
     return chans, first, last, series
 
 
+@pytest.mark.slow
 def test_run_mcap_channels_counts_stamps(run_dir):
     from vsasfm.experiments.io import read_trace_csv
 
@@ -113,6 +114,7 @@ def test_export_rrd(run_dir, tmp_path):
     assert mine.read_bytes() == b"a user's recording"
 
 
+@pytest.mark.slow
 def test_run_without_images(tmp_path):
     """A camera-sensing run (points, no images): every channel but /camera/image."""
     d = tmp_path / "run"

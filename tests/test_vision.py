@@ -427,6 +427,7 @@ def _run_child(code):
 HEADLESS = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not HEADLESS, reason="with a display, GLFW may legitimately work")
 def test_mujoco_imported_first_still_renders(render_mod, renderer):
     # e.g. a MuJoCo physics plant imported before the vision layer, MUJOCO_GL unset
