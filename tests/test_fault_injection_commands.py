@@ -174,6 +174,7 @@ def _check_interrupt(rc: int, err: str, old: bool) -> None:
         assert rc in (0, -signal.SIGINT) and not old and "interrupted" not in err
 
 
+@pytest.mark.slow
 @SIGNAL_SETTINGS
 @given(delay=st.floats(0.0, 2.5))
 def test_ctrl_c_during_convert_leaves_the_old_bag_or_the_new_one(
@@ -190,6 +191,7 @@ def test_ctrl_c_during_convert_leaves_the_old_bag_or_the_new_one(
     assert _debris(bag) == []
 
 
+@pytest.mark.slow
 @SIGNAL_SETTINGS
 @given(delay=st.floats(0.0, 3.0))
 def test_ctrl_c_during_export_leaves_the_old_file_or_the_new_one(
@@ -210,6 +212,7 @@ def test_ctrl_c_during_export_leaves_the_old_file_or_the_new_one(
         f".run.mcap{MARKER}", "run", "run.mcap"]
 
 
+@pytest.mark.slow
 @SIGNAL_SETTINGS
 @given(delay=st.floats(0.0, 3.0))
 def test_ctrl_c_during_track_leaves_the_old_sequence_or_a_whole_new_one(
