@@ -22,18 +22,10 @@ import sys
 from collections import Counter, defaultdict
 from pathlib import Path
 
+from vsasfm.campaign.report import wilson
+
 PROFILE_KEYS = ("run.profile", "profile")
 FAULTS = ("nonfinite", "numerical", "singular")
-
-
-def _wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    if n == 0:
-        return (math.nan, math.nan)
-    p = k / n
-    d = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return (max(0.0, c - h), min(1.0, c + h))
 
 
 def _reason(row: dict) -> str:
@@ -67,7 +59,7 @@ def summarize(folder: Path) -> dict:
             ts = [d[p]["nu_settle_1pct_s"] for p in both
                   if d[p].get("nu_settle_1pct_s") is not None]
             res[prof] = {"runs": n, "success": k, "rate": k / n if n else math.nan,
-                         "ci95": _wilson(k, n), "failures": dict(fails),
+                         "ci95": wilson(k, n), "failures": dict(fails),
                          "median_t1pct_both_s": statistics.median(ts) if ts else None,
                          "joint_limit": fails.get("joint_limit", 0),
                          "numerical_fault": fails.get("numerical_fault", 0),
