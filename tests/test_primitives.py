@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from vsasfm.core import primitive as KP
+from vsasfm.core import primitive_run as KR
 from vsasfm.features import cylinder as FC
 from vsasfm.features import sphere as FS
 from vsasfm.geometry import pose_from_tu, se3_exp
@@ -41,7 +42,7 @@ def true_features(kind, geo, wMc):
     N = geo.size // 3 if kind == KP.KIND_SPOINT else 1
     mb = KP.BLOCK_SIZE[kind]
     s, chi, img = np.empty((N, mb)), np.empty(N), np.empty((N, 4))
-    assert KP.true_features_into(kind, geo, np.ascontiguousarray(wMc), s, chi, img) == 0
+    assert KR.true_features_into(kind, geo, np.ascontiguousarray(wMc), s, chi, img) == 0
     return s, chi
 
 

@@ -2,7 +2,7 @@
 
 The formulas of the sphere (its ``f_m``, ``Omega``, interaction matrix, ``sigma^2``) are
 the kernels of :mod:`vsasfm.core.sphere`; the planar image, an ellipse, is
-:func:`vsasfm.core.primitive.ellipse_of`. This module is what a sensor needs: the conic of
+:func:`vsasfm.core.primitive_run.ellipse_of`. This module is what a sensor needs: the conic of
 the image, points on its contour, a conic fitted to contour points, and the features a
 conic gives (:func:`features_from_conic`, derivation in ``docs/features.md``).
 """
@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from ..core import primitive as KP
+from ..core import primitive_run as KR
 
 FloatArray = NDArray[np.float64]
 
@@ -32,7 +32,7 @@ def ellipse(s: FloatArray) -> tuple[float, float, float, float, float]:
     if not s[2] > 1.0:
         raise ValueError(f"s: s_z = {s[2]:.6g} <= 1, the sphere is not wholly in front of the "
                          "image plane (its image is not an ellipse)")
-    xc, yc, n20, n11, n02 = KP.ellipse_of(s)
+    xc, yc, n20, n11, n02 = KR.ellipse_of(s)
     return float(xc), float(yc), float(n20), float(n11), float(n02)
 
 

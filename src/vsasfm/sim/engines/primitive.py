@@ -8,7 +8,7 @@ poses are the point targets' (:mod:`vsasfm.sim.scene`): the target frame ``z_sta
 front of the desired camera, the start ``init_translation_m`` / ``init_rotation_deg`` from
 it. The features, unknowns and formulas are those of :mod:`vsasfm.core.sphere`,
 :mod:`vsasfm.core.cylinder`, :mod:`vsasfm.core.spoint`; the run is the compiled
-:func:`vsasfm.core.primitive.run_segment` (the schedule of the fused engine: 1 kHz loop,
+:func:`vsasfm.core.primitive_run.run_segment` (the schedule of the fused engine: 1 kHz loop,
 100 Hz command hold, frames at ``sensing.fps`` delivered after the latency).
 
 The initial estimate: ``chi_hat(0)`` is that of a structure at the distance ``z_hat0_m``,
@@ -41,6 +41,7 @@ import numpy as np
 from ...control.controller import SecondOrderController
 from ...core import kernels as K
 from ...core import primitive as KP
+from ...core import primitive_run as KR
 from ...core.boxqp import limit_qp_workspace_size
 from ...core.pack import pack_loop
 from ...errors import ConfigError
@@ -52,6 +53,7 @@ from ...robots import make_robot
 from ..config import CfgLike, typed
 from ..scene import PoseInfeasible, intrinsics_of, target_points
 from ..types import CASE_SPECS, RunResult, summary_of
+from ..types import trace_columns as point_trace_columns
 from .setup import avoidance_of, make_gains
 
 #: the targets run by this engine (beside the point targets with the spherical projection)
@@ -81,7 +83,7 @@ class PrimitiveScene:
     ``s_star`` (N, 2): the desired *image points* of the blocks (the ellipse's centre, the
     points, the projection of the axis' middle), what the figures draw; ``f_star`` (N, m_b)
     the desired features, ``chi_star`` (N,) their unknowns; ``geo`` the packed world
-    geometry of :func:`vsasfm.core.primitive.true_features_into`; ``basis`` (N, m_b, m_t)
+    geometry of :func:`vsasfm.core.primitive_run.true_features_into`; ``basis`` (N, m_b, m_t)
     the chart of the task error ``e = B^T (s - s*)`` (:func:`vsasfm.core.primitive.task_basis_into`:
     the identity but for the cylinder, whose 6 features have 4 dof)."""
 
@@ -103,7 +105,7 @@ class PrimitiveScene:
         is inside the primitive or it is behind the image plane."""
         N, mb = self.f_star.shape
         s, chi, img = np.empty((N, mb)), np.empty(N), np.empty((N, 4))
-        code = KP.true_features_into(self.kind, self.geo, np.ascontiguousarray(wMc), s, chi,
+        code = KR.true_features_into(self.kind, self.geo, np.ascontiguousarray(wMc), s, chi,
                                      img)
         return None if code else (s, chi, img)
 
@@ -189,7 +191,7 @@ def build_primitive_scene(cfg: CfgLike) -> PrimitiveScene:
                              "behind_camera")
     f_star, chi_star, img = seen
     wlim, hlim = Kc.width - 1.0, Kc.height - 1.0
-    if KP.outside_image_blocks(img, Kc.u0, Kc.v0, Kc.px, Kc.py, 0.0, wlim, hlim):
+    if KR.outside_image_blocks(img, Kc.u0, Kc.v0, Kc.px, Kc.py, 0.0, wlim, hlim):
         raise PoseInfeasible(f"{where}: the target's image leaves the {Kc.width}x{Kc.height} "
                              "image at the desired pose (allowed: a smaller radius_m or a "
                              "larger z_star_m)", "desired", "out_of_image")
@@ -234,15 +236,7 @@ def trace_columns(n_blocks: int, n_dof: int, mb: int, mt: int) -> list[str]:
     (``x_i, y_i``: the block's image point, ``xm_i, ym_i``: that of the last measurement;
     ``nu``: the norm of the true task error), then the true features ``s{i}_{k}`` and the
     true task error ``e{i}_{j}`` (``m_t`` per block)."""
-    cols = ["t", "nu", "nu_meas", "nu_dot", "z_norm", "phase", "lambda", "delta_sq", "sigma2",
-            "px", "py", "pz", "ax", "ay", "az"]
-    cols += [f"q{j}" for j in range(n_dof)] + [f"qd{j}" for j in range(n_dof)]
-    for p in ("", "m"):
-        for i in range(n_blocks):
-            cols += [f"x{p}{i}", f"y{p}{i}"]
-    cols += [f"chi{i}" for i in range(n_blocks)] + [f"chi_hat{i}" for i in range(n_blocks)]
-    cols += ["sing_rho", "sing_mu", "handover", "vel_scale", "acc_scale", "jl_weight",
-             "excitation", "gather"]
+    cols = point_trace_columns(n_blocks, n_dof)
     cols += [f"s{i}_{k}" for i in range(n_blocks) for k in range(mb)]
     cols += [f"e{i}_{j}" for i in range(n_blocks) for j in range(mt)]
     return cols
@@ -399,39 +393,39 @@ def simulate_primitive(cfg: CfgLike, name: str | None = None,
     amax, q_lo, q_hi, jl, lims = K.limit_views(cst, 1)
     hz = cfg.run.control_hz
     n_ticks = int(round(cfg.run.duration_s * hz))
-    ip = np.zeros(KP.P_SIZE, dtype=np.int64)
-    ip[KP.P_KIND] = kind
-    ip[KP.P_STRATEGY] = int(cst[K.C_STRATEGY])
-    ip[KP.P_SKIP2] = int(cst[K.C_SKIP2])
-    ip[KP.P_HMODE] = int(cst[K.C_HMODE])
-    ip[KP.P_INTEG] = int(cst[K.C_INTEG])
-    ip[KP.P_DEPTH] = int(cst[K.C_DEPTH])
-    ip[KP.P_VELFB] = int(cst[K.C_VELFB])
-    ip[KP.P_VLIM] = int(cst[K.C_VLIM])
-    ip[KP.P_ALIM] = int(cst[K.C_ALIM])
-    ip[KP.P_CMD_EVERY] = hz // cfg.run.command_hz
-    ip[KP.P_NTICKS] = n_ticks
-    ip[KP.P_IDEAL] = int(cfg.sensing.mode == "ideal")
+    ip = np.zeros(KR.P_SIZE, dtype=np.int64)
+    ip[KR.P_KIND] = kind
+    ip[KR.P_STRATEGY] = int(cst[K.C_STRATEGY])
+    ip[KR.P_SKIP2] = int(cst[K.C_SKIP2])
+    ip[KR.P_HMODE] = int(cst[K.C_HMODE])
+    ip[KR.P_INTEG] = int(cst[K.C_INTEG])
+    ip[KR.P_DEPTH] = int(cst[K.C_DEPTH])
+    ip[KR.P_VELFB] = int(cst[K.C_VELFB])
+    ip[KR.P_VLIM] = int(cst[K.C_VLIM])
+    ip[KR.P_ALIM] = int(cst[K.C_ALIM])
+    ip[KR.P_CMD_EVERY] = hz // cfg.run.command_hz
+    ip[KR.P_NTICKS] = n_ticks
+    ip[KR.P_IDEAL] = int(cfg.sensing.mode == "ideal")
     qp_on = cfg.control.limits == "qp" and robot.name != "free"
-    ip[KP.P_QP] = int(qp_on)
+    ip[KR.P_QP] = int(qp_on)
     Kc = intrinsics_of(cfg)
     se = cfg.sensing
-    fp = np.zeros(KP.FP_SIZE)
-    fp[KP.FP_DT] = 1.0 / hz
-    fp[KP.FP_U0], fp[KP.FP_V0], fp[KP.FP_PX], fp[KP.FP_PY] = Kc.u0, Kc.v0, Kc.px, Kc.py
-    fp[KP.FP_MARGIN] = se.margin_px
-    fp[KP.FP_WLIM] = Kc.width - 1.0 - se.margin_px
-    fp[KP.FP_HLIM] = Kc.height - 1.0 - se.margin_px
-    fp[KP.FP_STOPNU] = cfg.run.stop_nu
-    fp[KP.FP_QPMARGIN] = cfg.control.qp_margin
-    fp[KP.FP_TCMD] = 1.0 / int(cfg.run.command_hz)
+    fp = np.zeros(KR.FP_SIZE)
+    fp[KR.FP_DT] = 1.0 / hz
+    fp[KR.FP_U0], fp[KR.FP_V0], fp[KR.FP_PX], fp[KR.FP_PY] = Kc.u0, Kc.v0, Kc.px, Kc.py
+    fp[KR.FP_MARGIN] = se.margin_px
+    fp[KR.FP_WLIM] = Kc.width - 1.0 - se.margin_px
+    fp[KR.FP_HLIM] = Kc.height - 1.0 - se.margin_px
+    fp[KR.FP_STOPNU] = cfg.run.stop_nu
+    fp[KR.FP_QPMARGIN] = cfg.control.qp_margin
+    fp[KR.FP_TCMD] = 1.0 / int(cfg.run.command_hz)
     q = np.array(sc.q0, dtype=np.float64)
     qd_app = np.zeros(n)
     s0, _chi0, _img0 = sc.features(sc.wMc0)  # type: ignore[misc]
     chi_hat0 = chi_hat0_of(kind, s0, cfg.scene.z_hat0_m)
     st = (np.zeros((N, mb)), chi_hat0.copy(), np.zeros((N, mb)), np.zeros(n), np.zeros(n),
           np.zeros(6), np.zeros((N, mb)))
-    scs = np.zeros(KP.SC_SIZE)
+    scs = np.zeros(KR.SC_SIZE)
     ws = controller_workspace(sc.basis, n)
     tw = (np.zeros((4, 4)), np.zeros((4, 4)), np.zeros((6, 6)), np.zeros((6, n)),
           np.zeros((6, n)), np.zeros((N, mb)), np.zeros(N), np.zeros((N, 4)), np.zeros(n),
@@ -446,13 +440,13 @@ def simulate_primitive(cfg: CfgLike, name: str | None = None,
     chi_star = np.ascontiguousarray(sc.chi_star)
 
     def seg(k0: int, k1: int, have: bool, delay: float) -> tuple[int, int]:
-        return KP.run_segment(k0, k1, have, meas, delay, ip, fp, g, op, rp, geo, f_star,
+        return KR.run_segment(k0, k1, have, meas, delay, ip, fp, g, op, rp, geo, f_star,
                               chi_star, vmax, amax, jl, lims, q_lo, q_hi, q, qd_app, st, scs,
                               ws, tw, buf)
 
-    k, code = 0, KP.END_SEGMENT
+    k, code = 0, KR.END_SEGMENT
     if se.mode == "ideal":
-        while code == KP.END_SEGMENT:
+        while code == KR.END_SEGMENT:
             k, code = seg(k, min(k + 1000, n_ticks + 1), False, 0.0)
             if progress is not None:
                 progress(min(k, n_ticks), n_ticks)
@@ -470,7 +464,7 @@ def simulate_primitive(cfg: CfgLike, name: str | None = None,
         frame, pending = 0, []  # (delivery tick, measurement)
         tracked = s0.copy()  # the last measurement: what the limbs are searched around
         have, delay = True, 0.0  # the run starts on the exact features of the first capture
-        while code == KP.END_SEGMENT:
+        while code == KR.END_SEGMENT:
             while cap(frame) <= k:  # capture: the true features at tick k
                 wMc = _pose(robot, q)
                 seen = sc.features(wMc)
@@ -484,7 +478,7 @@ def simulate_primitive(cfg: CfgLike, name: str | None = None,
                     break
                 tracked = pending[-1][1]
                 frame += 1
-            if code != KP.END_SEGMENT:
+            if code != KR.END_SEGMENT:
                 break
             while pending and pending[0][0] <= k:
                 meas[:] = pending.pop(0)[1]
@@ -507,7 +501,7 @@ def simulate_primitive(cfg: CfgLike, name: str | None = None,
                          chi_rel_err_final=_rel_err(trace, N))
     extras: dict[str, Any] = {"scene": sc, "engine": "primitive"}
     if qp_on:
-        extras["qp_active_ticks"] = int(scs[KP.SC_QP])
+        extras["qp_active_ticks"] = int(scs[KR.SC_QP])
     return RunResult(name or cfg.run.case, trace, summary, cfg.to_dict(), extras)
 
 
