@@ -54,12 +54,12 @@ def sigma2_terms(s, u, ed):
 
 
 @jit_inline
-def sigma2_gradient_into(s, u, ed, JC, JCd, qd, A):
-    """The joint-space gradient of (7): ``A = (sum_i J_v,i) J_C,v`` into ``A`` (n; ``J_C,v``
-    the linear-velocity rows of ``J_C``), ``b = sum_i (J_v,i J_C_dot,v q_dot + J_s,i s_dot_i)``,
-    so that ``d/dt sigma^2 = A q_ddot + b``; returns ``(sigma^2, b, |A|^2)``."""
+def joint_gradient_into(jv0, jv1, jv2, bs, JC, JCd, qd, A):
+    """The feature-space gradient of (7) mapped to the joints, for any features: with
+    ``J_v = (jv0, jv1, jv2) = d sigma^2 / d v`` and ``bs = sum_i J_s,i s_dot_i``, ``A = J_v
+    J_C,v`` into ``A`` (n; ``J_C,v`` the linear-velocity rows of ``J_C``) and ``b = J_v
+    J_C_dot,v q_dot + bs``, so that ``d/dt sigma^2 = A q_ddot + b``; returns ``(b, |A|^2)``."""
     n = qd.shape[0]
-    sig2, jv0, jv1, jv2, bs = sigma2_terms(s, u, ed)
     t0 = 0.0
     t1 = 0.0
     t2 = 0.0
@@ -72,6 +72,32 @@ def sigma2_gradient_into(s, u, ed, JC, JCd, qd, A):
     for j in range(n):
         A[j] = jv0 * JC[0, j] + jv1 * JC[1, j] + jv2 * JC[2, j]
         AA += A[j] * A[j]
+    return bb, AA
+
+
+@jit_inline
+def climb_into(A, bb, AA, g, normalized, out):
+    """The active term from ``A``, ``b`` of :func:`joint_gradient_into` into ``out`` (n):
+    [P] Eq. (8) ``k_sigma A^T - A^+ b`` (``A^+ = A^T / |A|^2``), or with ``normalized``
+    ``k_sigma A^T / |A| - A^+ b``; ``|A|^2`` floored at ``eps_norm``
+    (:func:`active_term_into`, :func:`active_normalized_into`)."""
+    den = AA if not (g[G_EPSNORM] > AA) else g[G_EPSNORM]
+    fb = bb / den
+    if normalized:
+        an = math.sqrt(den)
+        for j in range(A.shape[0]):
+            out[j] = g[G_KSIGMA] * A[j] / an - A[j] * fb
+    else:
+        for j in range(A.shape[0]):
+            out[j] = g[G_KSIGMA] * A[j] - A[j] * fb
+
+
+@jit_inline
+def sigma2_gradient_into(s, u, ed, JC, JCd, qd, A):
+    """:func:`joint_gradient_into` of the points' ``sigma^2`` (:func:`sigma2_terms`): ``A``
+    into ``A``; returns ``(sigma^2, b, |A|^2)``."""
+    sig2, jv0, jv1, jv2, bs = sigma2_terms(s, u, ed)
+    bb, AA = joint_gradient_into(jv0, jv1, jv2, bs, JC, JCd, qd, A)
     return sig2, bb, AA
 
 
@@ -90,12 +116,8 @@ def active_term_into(s, u, ed, JC, JCd, qd, g, A, out):
     starts) since ``J_v`` is linear in ``v``; ``b`` vanishes with it. ``|A|^2`` is floored
     at ``eps_norm`` so that ``A^+ b`` goes continuously to 0, never NaN.
     """
-    n = qd.shape[0]
     sig2, bb, AA = sigma2_gradient_into(s, u, ed, JC, JCd, qd, A)
-    den = AA if not (g[G_EPSNORM] > AA) else g[G_EPSNORM]
-    fb = bb / den
-    for j in range(n):
-        out[j] = g[G_KSIGMA] * A[j] - A[j] * fb
+    climb_into(A, bb, AA, g, False, out)
     return sig2
 
 
@@ -116,13 +138,8 @@ def active_normalized_into(s, u, ed, JC, JCd, qd, g, A, out):
     inverting (7), [P] Sec. II). Assumes ``v != 0``: at ``|A| < sqrt(eps_norm)`` the
     direction of ``A`` is undefined and the climbing part is damped to ``k_sigma A^T /
     sqrt(eps_norm)`` (continuous, 0 at ``v = 0``)."""
-    n = qd.shape[0]
     sig2, bb, AA = sigma2_gradient_into(s, u, ed, JC, JCd, qd, A)
-    den = AA if not (g[G_EPSNORM] > AA) else g[G_EPSNORM]
-    fb = bb / den
-    an = math.sqrt(den)
-    for j in range(n):
-        out[j] = g[G_KSIGMA] * A[j] / an - A[j] * fb
+    climb_into(A, bb, AA, g, True, out)
     return sig2
 
 
@@ -157,7 +174,7 @@ def top_direction(s):
     return d0 / nn, d1 / nn, d2 / nn
 
 
-@jit_inline
+@jit
 def active_constant_speed_into(s, u, ed, JC, JCd, qd, g, QA, rhs, qb, qv, Rinv, V, rn, tmp,
                                out):
     """The constant-speed strategy (``active.strategy = "constant_speed"``) into ``out``
