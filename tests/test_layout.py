@@ -17,6 +17,7 @@ LAYOUTS = {
     "LoopOutputBuf": (K.LOOP_OUTPUT, (3, 6)),
     "SimWork": (K.SIM_WORK, (4, 6, 7)),
     "LoopConstants": (K.LOOP_CONSTANTS, (4, 7)),
+    "TraceRow": (K.TRACE_ROW, (4, 6)),
 }
 
 
@@ -107,3 +108,21 @@ def robot_state() -> tuple:
     cst = pack_loop(SecondOrderController(Gains(), "three_phase"), ActiveSfMObserver(), robot,
                     "observer", "commanded", s_star, None, np.full(4, 5.0))
     return cst, s_star * 1.1, np.array([0.0, -0.1, 0.4, 0.0, 0.15, 0.0])
+
+
+@pytest.mark.parametrize("dims", [(4, 6), (1, 7), (9, 3)])
+def test_trace_row_offsets_name_the_trace_columns(dims: tuple[int, int]) -> None:
+    """The trace row's offsets (compiled and Python) are where ``trace_columns`` names each
+    field's first column, and the columns cover the row."""
+    from vsasfm.core.layout import trace_row_offsets
+    from vsasfm.sim.types import trace_columns
+
+    N, n = dims
+    cols = trace_columns(N, n)
+    off = K.TRACE_ROW.offsets(N, n)
+    assert tuple(trace_row_offsets(N, n)) == tuple(off)
+    assert len(cols) == K.TRACE_ROW.size(N, n)
+    first = {"lam": "lambda", "p": "px", "a": "ax", "q": "q0", "qd": "qd0", "x": "x0",
+             "xm": "xm0", "chi": "chi0", "chi_hat": "chi_hat0"}
+    for name, o in off._asdict().items():
+        assert cols[o] == first.get(name, name)

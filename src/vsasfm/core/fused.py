@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 from .boxqp import limit_qp_into
-from .kinematics import camera_jacobian_into, camera_pose_into, integrate_into, outside_limits
+from .kinematics import camera_jacobian_call, camera_pose_into, integrate_into, outside_limits
 from .layout import (
     D_ASCALE,
     D_DELTA_SQ,
@@ -76,24 +76,27 @@ from .layout import (
     carve_state,
     jit,
     jit_inline,
+    trace_row_offsets,
 )
-from .lens import lens_measure_into, lens_outside_image
+from .lens import lens_measure, lens_outside_image
 from .point import outside_image, project_into
 from .tick import (
     constants_views,
     loop_reset_core,
     loop_tick_core,
-    qp_bounds_into,
+    qp_bounds,
 )
 
 
 @jit_inline
 def trace_row_into(row, t, s, s_star, chi, chi_hat, diag, wMc, q, qd, last_meas):
-    """One row of the trace (the columns of ``vsasfm.sim.types.trace_columns``), written by
-    both engines; returns ``nu = |s - s*|`` of the true features ``s``."""
+    """One row of the trace (the layout :data:`~vsasfm.core.layout.TRACE_ROW`, whose
+    fields name the columns of ``vsasfm.sim.types.trace_columns``), written by both engines;
+    returns ``nu = |s - s*|`` of the true features ``s``."""
     N = s.shape[0]
     n = qd.shape[0]
     nq = q.shape[0]
+    o = trace_row_offsets(N, n)
     ee = 0.0
     zz = 0.0
     for i in range(N):
@@ -103,51 +106,41 @@ def trace_row_into(row, t, s, s_star, chi, chi_hat, diag, wMc, q, qd, last_meas)
         zi = chi[i] - chi_hat[i]
         zz += zi * zi
     nu = math.sqrt(ee)
-    row[0] = t
-    row[1] = nu
-    row[2] = diag[D_NU]
-    row[3] = diag[D_NU_DOT]
-    row[4] = math.sqrt(zz)
-    row[5] = diag[D_PHASE]
-    row[6] = diag[D_LAM]
-    row[7] = diag[D_DELTA_SQ]
-    row[8] = diag[D_SIGMA2]
-    row[9] = wMc[0, 3]
-    row[10] = wMc[1, 3]
-    row[11] = wMc[2, 3]
-    row[12] = wMc[0, 2]
-    row[13] = wMc[1, 2]
-    row[14] = wMc[2, 2]
-    i_q = 15
-    i_qd = i_q + n
-    i_x = i_qd + n
-    i_xm = i_x + 2 * N
-    i_chi = i_xm + 2 * N
-    i_ch = i_chi + N
-    i_g = i_ch + N
+    row[o.t] = t
+    row[o.nu] = nu
+    row[o.nu_meas] = diag[D_NU]
+    row[o.nu_dot] = diag[D_NU_DOT]
+    row[o.z_norm] = math.sqrt(zz)
+    row[o.phase] = diag[D_PHASE]
+    row[o.lam] = diag[D_LAM]
+    row[o.delta_sq] = diag[D_DELTA_SQ]
+    row[o.sigma2] = diag[D_SIGMA2]
+    for c in range(3):
+        row[o.p + c] = wMc[c, 3]
+        row[o.a + c] = wMc[c, 2]
     if nq == n:
         for j in range(n):
-            row[i_q + j] = q[j]
+            row[o.q + j] = q[j]
     else:  # the free camera: its position, then zeros
         for j in range(n):
-            row[i_q + j] = q[j] if j < 3 else 0.0
+            row[o.q + j] = q[j] if j < 3 else 0.0
     for j in range(n):
-        row[i_qd + j] = qd[j]
+        row[o.qd + j] = qd[j]
     for i in range(N):
-        row[i_x + 2 * i] = s[i, 0]
-        row[i_x + 2 * i + 1] = s[i, 1]
-        row[i_xm + 2 * i] = last_meas[i, 0]
-        row[i_xm + 2 * i + 1] = last_meas[i, 1]
-        row[i_chi + i] = chi[i]
-        row[i_ch + i] = chi_hat[i]
-    row[i_g] = diag[D_RHO]
-    row[i_g + 1] = diag[D_MU]
-    row[i_g + 2] = diag[D_HANDOVER]
-    row[i_g + 3] = diag[D_VSCALE]
-    row[i_g + 4] = diag[D_ASCALE]
-    row[i_g + 5] = diag[D_JLW]
-    row[i_g + 6] = diag[D_EXCITE]
-    row[i_g + 7] = diag[D_GATHER]
+        row[o.x + 2 * i] = s[i, 0]
+        row[o.x + 2 * i + 1] = s[i, 1]
+        row[o.xm + 2 * i] = last_meas[i, 0]
+        row[o.xm + 2 * i + 1] = last_meas[i, 1]
+        row[o.chi + i] = chi[i]
+        row[o.chi_hat + i] = chi_hat[i]
+    row[o.sing_rho] = diag[D_RHO]
+    row[o.sing_mu] = diag[D_MU]
+    row[o.handover] = diag[D_HANDOVER]
+    row[o.vel_scale] = diag[D_VSCALE]
+    row[o.acc_scale] = diag[D_ASCALE]
+    row[o.jl_weight] = diag[D_JLW]
+    row[o.excitation] = diag[D_EXCITE]
+    row[o.gather] = diag[D_GATHER]
     return nu
 
 
@@ -168,10 +161,10 @@ def fused_given_views(wk, n_points, n_dof, nq):
 @jit_inline
 def exact_measurement_into(s, lens_meas, dc, undist, meas):
     """The measurement of the exact features ``s`` (ideal sensing, and the first tick of a
-    run with latency): ``s`` itself, or ``s`` through the lens (:func:`lens_measure_into`,
-    no noise) when the measurements go through one."""
+    run with latency): ``s`` itself, or ``s`` through the lens
+    (:func:`~vsasfm.core.lens.lens_measure`, no noise) when the measurements go through one."""
     if lens_meas != LENS_MEAS_NONE:
-        lens_measure_into(s, s, False, dc, undist, meas)
+        lens_measure(s, s, False, dc, undist, meas)
     else:
         for i in range(s.shape[0]):
             meas[i, 0] = s[i, 0]
@@ -277,7 +270,7 @@ def run_ticks(k0, k1, ic, fc, cst, points_w, cap_ticks, noise, fb, q, qd_app, xs
             nf = st_i[SI_NEXT_FRAME]
             while nf < F and cap_ticks[nf] <= k:
                 if lens_meas != LENS_MEAS_NONE:
-                    lens_measure_into(s, noise[nf], has_noise, dc, undist, fb[nf])
+                    lens_measure(s, noise[nf], has_noise, dc, undist, fb[nf])
                     nf += 1
                     continue
                 for i in range(N):
@@ -309,7 +302,7 @@ def run_ticks(k0, k1, ic, fc, cst, points_w, cap_ticks, noise, fb, q, qd_app, xs
         # ---- ServoLoop.tick
         if st.started[0] == 0.0:
             if not given:
-                camera_jacobian_into(q, rp, lw.kin, JC)
+                camera_jacobian_call(q, rp, lw.kin, JC)
             loop_reset_core(t, meas, q, zeros_n, JC, cst, xs)
         code = loop_tick_core(t, have, meas, delay, q, qd_app, chi, given, cst, cv, st, lw)
         if code != LS_OK:
@@ -350,7 +343,7 @@ def run_ticks(k0, k1, ic, fc, cst, points_w, cap_ticks, noise, fb, q, qd_app, xs
         if qp_on:
             # control.limits = "qp": the acceleration the next tick integrates kept inside
             # the QP's box, compiled (vsasfm.core.boxqp; st_i[SI_QP] counts those ticks)
-            qp_bounds_into(q, qd_cmd, lims[1], lims[2], cv.vmax, lims[0], fc[FC_QPMARGIN], dt,
+            qp_bounds(q, qd_cmd, lims[1], lims[2], cv.vmax, lims[0], fc[FC_QPMARGIN], dt,
                            fc[FC_TCMD], qp_lo, qp_up)
             if limit_qp_into(qdd_prev, diag[D_PHASE] == PHASE_CLASSICAL, lw.ctrl.J, qp_lo,
                              qp_up, sw.qp_ws):

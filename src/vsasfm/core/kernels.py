@@ -20,6 +20,8 @@ file                                   what
 :mod:`~vsasfm.core.controller`         Fig. 1's switching, the controller of Sec. III-C
 :mod:`~vsasfm.core.tick`               one tick of :class:`vsasfm.loop.ServoLoop`
 :mod:`~vsasfm.core.fused`              the fused multi-rate simulation :func:`run_ticks`
+:mod:`~vsasfm.core.primitive`          spheres, cylinders, spherical points: the loop
+:mod:`~vsasfm.core.primitive_run`      their scene and compiled run
 =====================================  =================================================
 
 Written as scalar loops (``@njit(cache=True)``, no fast-math), in a fixed evaluation order,
@@ -51,7 +53,8 @@ from .gathering import (
 )
 from .kinematics import (
     afma6_eJe_dot_into, afma6_eJe_into, afma6_fMe_into, afma6_trig, camera_jacobian,
-    camera_jacobian_dot, camera_jacobian_dot_into, camera_jacobian_into, camera_pose,
+    camera_jacobian_call, camera_jacobian_dot, camera_jacobian_dot_into, camera_jacobian_into,
+    camera_pose,
     camera_pose_into, free_camera_pose_into, free_integrate_into, integrate_into,
     joint_state_fault, outside_limits,
 )
@@ -82,9 +85,11 @@ from .layout import (
     R_EMC, R_KIND, R_LONG, R_QMAX, R_QMIN, R_SIZE, ROBOT_AFMA6, ROBOT_FREE, ROBOT_GIVEN,
     SI_NEXT_DELIVER, SI_NEXT_FRAME, SI_QP, SI_SIZE, SIM_WORK, STRAT_CLASSICAL, STRAT_THREE_PHASE,
     VELFB_COMMANDED, VELFB_MEASURED, ControllerWork, Layout, LoopConstants, LoopOutputBuf,
-    LoopState, LoopWork, SimWork, carve_constants, carve_controller, carve_loop, carve_output,
+    LoopState, LoopWork, SimWork, TRACE_ROW, TraceRow, carve_constants, carve_controller,
+    carve_loop, carve_output,
     carve_sim, carve_state, controller_workspace_size, jit, jit_inline, loop_constants_size,
     loop_output_size, loop_state_size, loop_workspace_size, sim_workspace_size,
+    carve_trace_row, trace_row_offsets, trace_row_size,
 )
 from .lens import (
     distort_jacobian_pt, distort_points_into, distort_pt, lens_measure, lens_measure_into,
@@ -107,8 +112,8 @@ from .task import (
 )
 from .terms import (
     active_constant_speed_into, active_normalized_into, active_r, active_r_into, active_term_into,
-    joint_limit_term_into, r_align_into, sigma2_gradient_into, sigma2_of, sigma2_terms,
-    top_direction,
+    climb_into, joint_gradient_into, joint_limit_term_into, r_align_into, sigma2_gradient_into,
+    sigma2_of, sigma2_terms, top_direction,
 )
 from .tick import (
     QP_BIG, constants_views, cst_views, estimator_propagate_into, given_kinematics_views,

@@ -10,7 +10,10 @@ velocities, ``nq`` joint positions) -- and gives
   numba compiles namedtuples; :meth:`Layout.views` in Python, which compiles nothing);
   it refuses a buffer of the wrong size (``ValueError``) instead of writing past its end;
 - the offsets of the fields that precede every variable-size field (:meth:`Layout.offset`),
-  for the packed constants read by index.
+  for the packed constants read by index;
+- with ``offsets_name``, ``offsets(*dims)``: a namedtuple of every field's offset (compiled;
+  :meth:`Layout.offsets` in Python), for a row written element by element, such as the
+  trace row (:data:`TRACE_ROW`), where views per element would cost more than the writes.
 
 Every field holds one quantity (no slot carries two); a field may be a layout itself (the
 loop's workspace holds the controller's). The compiled forms are generated from the
@@ -55,7 +58,8 @@ class Layout:
     """
 
     def __init__(self, name: str, dims: str, fields: list[tuple[Any, ...]],
-                 size_name: str, carve_name: str, doc: str = "") -> None:
+                 size_name: str, carve_name: str, doc: str = "",
+                 offsets_name: str = "") -> None:
         self.name = name
         self.dims = tuple(dims.split())
         self.fields = tuple(
@@ -70,6 +74,12 @@ class Layout:
         self.tuple = namedtuple(name, names)  # type: ignore[misc]
         self.tuple.__module__ = __name__
         self.tuple.__doc__ = doc or f"Views of the {name} buffer."
+        self.offsets_name = offsets_name
+        self.offsets_tuple: Any = None
+        if offsets_name:
+            self.offsets_tuple = namedtuple(name + "Offsets", names)  # type: ignore[misc]
+            self.offsets_tuple.__module__ = __name__
+            self.offsets_tuple.__doc__ = f"Offsets of the fields of the {name} buffer."
         self._py: dict[str, Any] = {}
         self._ns: dict[str, Any] = {}
         self.jit_size: Any = None
@@ -104,6 +114,11 @@ class Layout:
                 lines.append(f"    {f.name} = buf[o:o + {k}].reshape(({', '.join(f.shape)}))")
             lines.append(f"    o += {k}")
         lines.append(f"    return {self.name}({', '.join(f.name for f in self.fields)})")
+        if self.offsets_name:
+            lines += ["", "", f"def {self.offsets_name}({dims}):", "    o = 0"]
+            for f in self.fields:
+                lines += [f"    {f.name} = o", f"    o += {self._count(f)}"]
+            lines.append(f"    return {self.name}Offsets({', '.join(f.name for f in self.fields)})")
         return "\n".join(lines) + "\n"
 
     # ------------------------------------------------------------------ Python forms
@@ -115,6 +130,10 @@ class Layout:
         """The named views of ``buf`` (Python, compiles nothing); ``ValueError`` for a
         buffer of the wrong size."""
         return self._py[self.carve_name](buf, *dims)
+
+    def offsets(self, *dims: int) -> Any:
+        """The offset of every field for these dimensions (Python, compiles nothing)."""
+        return self._py[self.offsets_name](*dims)
 
     def offset(self, name: str) -> int:
         """Offset of the field ``name``, which only fixed-size fields precede."""
@@ -135,6 +154,8 @@ def declare(layout: Layout, namespace: dict[str, Any]) -> Layout:
     the namedtuple under the layout's name, the compiled size and carve under their
     names)."""
     namespace[layout.name] = layout.tuple
+    if layout.offsets_name:
+        namespace[layout.name + "Offsets"] = layout.offsets_tuple
     layout._ns = namespace
     code = compile(layout.source(), __file__, "exec")
     py_ns: dict[str, Any] = dict(namespace)
@@ -142,11 +163,15 @@ def declare(layout: Layout, namespace: dict[str, Any]) -> Layout:
         if isinstance(f.shape, Layout):
             py_ns.update(f.shape._py)
     exec(code, py_ns)
-    for k in (layout.size_name, layout.carve_name):
+    names = [layout.size_name, layout.carve_name]
+    names += [layout.offsets_name] if layout.offsets_name else []
+    for k in names:
         layout._py[k] = py_ns[k]
     exec(code, namespace)
     layout.jit_size = namespace[layout.size_name] = jit(namespace[layout.size_name])
     layout.jit_carve = namespace[layout.carve_name] = jit(namespace[layout.carve_name])
+    if layout.offsets_name:
+        namespace[layout.offsets_name] = jit(namespace[layout.offsets_name])
     return layout
 
 
@@ -293,6 +318,37 @@ LOOP_OUTPUT = declare(Layout("LoopOutputBuf", "N n", [
     ("s_bar", "N, 2", "predicted features"),
     ("diag", "D_SIZE", "diagnostics (D_*)"),
 ], "loop_output_size", "carve_output"), globals())
+
+#: one row of the trace, as both engines write it (:func:`vsasfm.core.fused.trace_row_into`;
+#: a primitive's row (:func:`vsasfm.core.primitive_run.trace_row_into`) starts with it):
+#: :func:`vsasfm.sim.types.trace_columns` names its columns from these fields, in this order
+TRACE_ROW = declare(Layout("TraceRow", "N n", [
+    ("t", "1", "time, s"),
+    ("nu", "1", "|s - s*| of the true features"),
+    ("nu_meas", "1", "nu as the controller saw it"),
+    ("nu_dot", "1", "its rate as the controller saw it"),
+    ("z_norm", "1", "|chi - chi_hat|"),
+    ("phase", "1", "the controller's phase"),
+    ("lam", "1", "lambda of Fig. 1"),
+    ("delta_sq", "1", "delta^T delta of (15)"),
+    ("sigma2", "1", "sigma^2 of (4)"),
+    ("p", "3", "camera position in the world frame, m"),
+    ("a", "3", "camera optical axis in the world frame"),
+    ("q", "n", "configuration (the free camera: its position, then zeros)"),
+    ("qd", "n", "applied velocity command"),
+    ("x", "N, 2", "true features"),
+    ("xm", "N, 2", "last measurement"),
+    ("chi", "N", "true inverse depths"),
+    ("chi_hat", "N", "estimated inverse depths"),
+    ("sing_rho", "1", "the guard of (10): rho"),
+    ("sing_mu", "1", "the guard of (10): mu"),
+    ("handover", "1", "the guard of (10): the weight of (9)"),
+    ("vel_scale", "1", "scaling into the velocity limits"),
+    ("acc_scale", "1", "scaling into the acceleration limits"),
+    ("jl_weight", "1", "largest weight of the joint-limit avoidance"),
+    ("excitation", "1", "the estimation-aware switch's excitation"),
+    ("gather", "1", "its gathering weight"),
+], "trace_row_size", "carve_trace_row", offsets_name="trace_row_offsets"), globals())
 
 #: the workspace of the fused run (:func:`vsasfm.core.fused.run_ticks`)
 SIM_WORK = declare(Layout("SimWork", "N n nq", [

@@ -84,18 +84,39 @@ def trace_columns(n_points: int, n_dof: int) -> list[str]:
     accumulated e-folds ``alpha int sigma^2 dt / N`` of the estimation-aware switch, and
     ``gather``, its gathering weight (:func:`vsasfm.core.kernels.gather_weight`; 0 when off).
     """
-    cols = ["t", "nu", "nu_meas", "nu_dot", "z_norm", "phase", "lambda", "delta_sq", "sigma2",
-            "px", "py", "pz", "ax", "ay", "az"]
-    cols += [f"q{j}" for j in range(n_dof)]
-    cols += [f"qd{j}" for j in range(n_dof)]
-    for i in range(n_points):
-        cols += [f"x{i}", f"y{i}"]
-    for i in range(n_points):
-        cols += [f"xm{i}", f"ym{i}"]
-    cols += [f"chi{i}" for i in range(n_points)]
-    cols += [f"chi_hat{i}" for i in range(n_points)]
-    cols += SINGULAR_COLUMNS
-    cols += ["vel_scale", "acc_scale", "jl_weight", "excitation", "gather"]
+    from ..core.layout import TRACE_ROW  # the compiled core, only when a trace is named
+
+    return row_columns(TRACE_ROW, n_points, n_dof)
+
+
+#: column names of the fields of :data:`~vsasfm.core.layout.TRACE_ROW` that are not their
+#: field's name (with an index)
+_FIELD_COLUMNS = {"lam": ["lambda"], "p": ["px", "py", "pz"], "a": ["ax", "ay", "az"]}
+
+
+def row_columns(layout: Any, n_points: int, n_dof: int) -> list[str]:
+    """The column names of a trace row declared by ``layout`` (dimensions ``N n``): a
+    one-float field keeps its name; ``n`` and ``N`` fields get an index (``q0``, ``chi1``);
+    ``N, 2`` fields ``x`` / ``xm`` are the pairs ``x0, y0, ...`` / ``xm0, ym0, ...``."""
+    cols: list[str] = []
+    for f in layout.fields:
+        shape = tuple(f.shape)
+        if f.name in _FIELD_COLUMNS:
+            cols += _FIELD_COLUMNS[f.name]
+        elif shape == ("1",):
+            cols.append(f.name)
+        elif shape == ("n",):
+            cols += [f"{f.name}{j}" for j in range(n_dof)]
+        elif shape == ("N",):
+            cols += [f"{f.name}{i}" for i in range(n_points)]
+        elif shape == ("N", "2") and f.name.startswith("x"):
+            for i in range(n_points):
+                cols += [f"{f.name}{i}", f"y{f.name[1:]}{i}"]
+        else:
+            raise ValueError(f"{layout.name}.{f.name}: no column naming for shape {shape}")
+    if len(cols) != layout.size(n_points, n_dof):
+        raise ValueError(f"{layout.name}: {len(cols)} column names for "
+                         f"{layout.size(n_points, n_dof)} floats")
     return cols
 
 
