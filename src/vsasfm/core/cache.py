@@ -17,6 +17,25 @@ if the user set one, else ``$XDG_CACHE_HOME/vsasfm/numba`` (``~/.cache/vsasfm/nu
 a per-user folder of the system temporary directory; no writable base: no disk cache (the
 kernels still run, compiled in memory).
 
+Faster inlining
+---------------
+The loop's composite steps are inlined at numba's IR level (``inline="always"``): numba
+copies a callee's IR at every call site it inlines, block by block, each block with its own
+deep copy of the callee's whole variable scope (every variable and its location), a cost of
+(blocks x variables) per inlined call, most of the compile time of the fused run (the
+cProfile of a cold ``vsasfm run``: 63 % in ``copy.deepcopy`` under
+``InlineWorker.inline_ir``). While a kernel of vsasfm compiles, :func:`_scope_copy` stands
+in for that deep copy of a scope: a new scope with its own containers (the inliner redefines
+names in the copy, never in the original) sharing the variables themselves, which numba
+never mutates (it replaces them). And numba runs a callee's whole untyped pipeline again
+(its own inlining included) at every call site it inlines, so a tree of inlined steps is
+processed once per level it is nested in: :func:`_inline_function` keeps each callee's
+canonical IR for the compilation under way (``inline_ir`` copies it before it changes
+anything). The compiled code is the same (the paper's runs replay bit-identical); only the
+time to compile changes. Both are installed only while a kernel of vsasfm compiles and only
+if numba's ``Scope`` and ``InlineWorker`` are the ones they were written for (else numba's
+own code runs).
+
 The compile note
 ----------------
 numba announces a compilation (an event ``numba:compile``) only on a cache miss. The
@@ -28,17 +47,22 @@ logger) with an estimate of how long, and keeps the total time spent compiling
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import logging
 import os
 import tempfile
 import threading
 import time
+from collections import defaultdict
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from numba.core import config as numba_config
 from numba.core import event
+from numba.core import inline_closurecall as numba_inline
+from numba.core import ir as numba_ir
 from numba.core.caching import CompileResultCacheImpl, _CacheLocator
 
 _CORE_DIR = Path(__file__).resolve().parent
@@ -138,6 +162,73 @@ if ContentLocator not in CompileResultCacheImpl._locator_classes:
                                                *CompileResultCacheImpl._locator_classes]
 
 
+# ----------------------------------------------------------------------------- inlining
+_SCOPE_FIELDS = {"parent", "localvars", "loc", "redefined", "var_redefinitions"}
+
+
+def _scope_copy(self: Any, memo: dict[int, Any]) -> Any:
+    """A copy of a numba IR ``Scope`` for ``copy.deepcopy``: new containers, the same
+    (immutable) variables; see the module's docstring."""
+    new = numba_ir.Scope.__new__(numba_ir.Scope)
+    memo[id(self)] = new
+    new.parent = copy.deepcopy(self.parent, memo)
+    new.localvars = numba_ir.VarMap()
+    new.localvars._con = dict(self.localvars._con)
+    new.loc = self.loc
+    new.redefined = defaultdict(int, self.redefined)
+    new.var_redefinitions = defaultdict(set, {k: set(v)
+                                              for k, v in self.var_redefinitions.items()})
+    return new
+
+
+def _scope_copy_applies() -> bool:
+    """Whether numba's ``Scope`` is the one :func:`_scope_copy` was written for."""
+    try:
+        probe = numba_ir.Scope(None, numba_ir.Loc("vsasfm", 0))
+    except Exception:  # noqa: BLE001 - another numba: leave its copy alone
+        return False
+    return (set(vars(probe)) == _SCOPE_FIELDS and isinstance(probe.localvars, numba_ir.VarMap)
+            and hasattr(probe.localvars, "_con")
+            and "__deepcopy__" not in numba_ir.Scope.__dict__)
+
+
+_FAST_COPY = _scope_copy_applies()
+_numba_inline_function = getattr(numba_inline.InlineWorker, "inline_function", None)
+_FAST_INLINE = (_FAST_COPY and callable(_numba_inline_function)
+                and callable(getattr(numba_inline.InlineWorker, "inline_ir", None))
+                and callable(getattr(numba_inline.InlineWorker, "run_untyped_passes", None)))
+#: the canonical IR of each inlined callee, for the compilation under way
+_callee_irs: dict[tuple[Any, ...], Any] = {}
+
+
+def _inline_function(self: Any, caller_ir: Any, block: Any, i: int, function: Any,
+                     arg_typs: Any = None) -> Any:
+    """``InlineWorker.inline_function`` with the callee's untyped IR computed once per
+    compilation (see the module's docstring)."""
+    key = (function, id(self.pipeline), repr(self.flags), repr(self.locals))
+    callee_ir = _callee_irs.get(key)
+    if callee_ir is None:
+        callee_ir = _callee_irs[key] = self.run_untyped_passes(function)
+    return self.inline_ir(caller_ir, block, i, callee_ir, function.__code__.co_freevars,
+                          arg_typs=arg_typs)
+
+
+def _fast_copy(on: bool) -> None:
+    """Install (``on``) or remove the faster scope copy and inlining."""
+    if not _FAST_COPY:
+        return
+    if on:
+        numba_ir.Scope.__deepcopy__ = _scope_copy  # type: ignore[attr-defined]
+        if _FAST_INLINE:
+            numba_inline.InlineWorker.inline_function = _inline_function  # type: ignore[method-assign]
+        return
+    if numba_ir.Scope.__dict__.get("__deepcopy__") is _scope_copy:
+        del numba_ir.Scope.__deepcopy__  # type: ignore[attr-defined]
+    if numba_inline.InlineWorker.__dict__.get("inline_function") is _inline_function:
+        numba_inline.InlineWorker.inline_function = _numba_inline_function  # type: ignore[method-assign]
+    _callee_irs.clear()
+
+
 # ----------------------------------------------------------------------------- the note
 _log = logging.getLogger("vsasfm")
 
@@ -192,27 +283,44 @@ def compile_seconds() -> float:
         return _total + (time.perf_counter() - _t_start if _depth else 0.0)
 
 
+_ours = 0  # compilations of vsasfm's kernels under way (the fast scope copy is on)
+
+
+def _is_ours(ev: event.Event) -> bool:
+    disp = ev.data.get("dispatcher") if isinstance(ev.data, dict) else None
+    mod = getattr(getattr(disp, "py_func", None), "__module__", "") or ""
+    return mod.startswith("vsasfm.")
+
+
 class _CompileListener(event.Listener):
     def on_start(self, ev: event.Event) -> None:
-        global _depth, _t_start, _noted
-        disp = ev.data.get("dispatcher") if isinstance(ev.data, dict) else None
-        mod = getattr(getattr(disp, "py_func", None), "__module__", "") or ""
+        global _depth, _t_start, _noted, _ours
+        ours = _is_ours(ev)
         note = False
         with _lock:
             if _depth == 0:
                 _t_start = time.perf_counter()
             _depth += 1
-            if not _noted and mod.startswith("vsasfm."):
+            if ours:
+                _ours += 1
+                if _ours == 1:
+                    _fast_copy(True)
+            if not _noted and ours:
                 _noted = note = True
         if note:
             _notifier(note_text())
 
     def on_end(self, ev: event.Event) -> None:
-        global _depth, _total
+        global _depth, _total, _ours
+        ours = _is_ours(ev)
         with _lock:
             _depth -= 1
             if _depth == 0:
                 _total += time.perf_counter() - _t_start
+            if ours:
+                _ours -= 1
+                if _ours == 0:
+                    _fast_copy(False)
 
 
 event.register("numba:compile", _CompileListener())

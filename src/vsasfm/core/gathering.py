@@ -23,6 +23,7 @@ from .layout import (
     G_XLO,
     G_YHI,
     G_YLO,
+    jit,
     jit_inline,
 )
 from .linalg import _min_norm_chol_into, pinv_solve_ws
@@ -117,7 +118,7 @@ def visibility_weight(s, g):
     return 1.0 if y >= 1.0 else y * y * (3.0 - 2.0 * y)
 
 
-@jit_inline
+@jit
 def gather_law_into(s, e, ed, qd, J, Jd, JC, JCd, u, g, vis, T, b, QA, qb, qv, Rinv, V, rn,
                     tmp, out, M):
     """The estimation-aware switch's information-gathering law into ``out`` (n); not in the

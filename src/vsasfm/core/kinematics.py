@@ -200,6 +200,13 @@ def camera_jacobian_dot_into(q, qd, rp, tmp66, JCd):
 
 
 @jit
+def camera_jacobian_call(q, rp, tmp66, JC):
+    """:func:`camera_jacobian_into` as a call (not inlined: for what runs once per run, such
+    as a loop's reset, which need not be compiled into its caller again)."""
+    camera_jacobian_into(q, rp, tmp66, JC)
+
+
+@jit
 def camera_pose(q, rp):
     M = np.empty((4, 4))
     camera_pose_into(q, rp, np.empty((4, 4)), M)

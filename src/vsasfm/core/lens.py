@@ -114,11 +114,12 @@ def lens_measure_into(s, off, has_off, dc, undistort, out):
 
 @jit
 def lens_measure(s, off, has_off, dc, undistort, out):
-    """:func:`lens_measure_into` for the Python sensors (the stepped engine)."""
+    """:func:`lens_measure_into` as a call: for the Python sensors (the stepped engine) and
+    the fused run (per frame, or with a lens only, not inlined into it)."""
     lens_measure_into(s, off, has_off, dc, undistort, out)
 
 
-@jit_inline
+@jit
 def lens_outside_image(x, y, dc, u0, v0, px, py, margin, wlim, hlim):
     """:func:`outside_image` of the pinhole point ``(x, y)`` seen through the lens: its
     distorted pixel, and outside the lens's valid region (the distortion's Jacobian
