@@ -9,7 +9,6 @@ import copy
 import numba
 import numpy as np
 from numba.core import event
-from numba.core import inline_closurecall as numba_inline
 from numba.core import ir as numba_ir
 
 from vsasfm.core import cache
@@ -74,9 +73,6 @@ def test_installed_only_while_a_kernel_of_vsasfm_compiles() -> None:
     assert a == b  # the same compiled arithmetic
     assert seen and seen[0] is True and seen[-1] is False
     assert "__deepcopy__" not in numba_ir.Scope.__dict__
-    assert numba_inline.InlineWorker.__dict__["inline_function"] is \
-        cache._numba_inline_function
-    assert not cache._callee_irs
 
 
 def test_deepcopy_of_an_ir_block_with_the_faster_copy() -> None:

@@ -27,14 +27,11 @@ cProfile of a cold ``vsasfm run``: 63 % in ``copy.deepcopy`` under
 ``InlineWorker.inline_ir``). While a kernel of vsasfm compiles, :func:`_scope_copy` stands
 in for that deep copy of a scope: a new scope with its own containers (the inliner redefines
 names in the copy, never in the original) sharing the variables themselves, which numba
-never mutates (it replaces them). And numba runs a callee's whole untyped pipeline again
-(its own inlining included) at every call site it inlines, so a tree of inlined steps is
-processed once per level it is nested in: :func:`_inline_function` keeps each callee's
-canonical IR for the compilation under way (``inline_ir`` copies it before it changes
-anything). The compiled code is the same (the paper's runs replay bit-identical); only the
-time to compile changes. Both are installed only while a kernel of vsasfm compiles and only
-if numba's ``Scope`` and ``InlineWorker`` are the ones they were written for (else numba's
-own code runs).
+never mutates (it replaces them). The compiled code is the same (the paper's runs replay
+bit-identical); only the time to compile changes: a cold ``vsasfm run`` compiled in 154 s
+of CPU instead of 241 s (with the rarely-run branches called instead of inlined, 117 s).
+Installed only while a kernel of vsasfm compiles, and only if numba's ``Scope`` is the one
+it was written for (else numba's own copy runs).
 
 The compile note
 ----------------
@@ -61,7 +58,6 @@ from typing import Any
 
 from numba.core import config as numba_config
 from numba.core import event
-from numba.core import inline_closurecall as numba_inline
 from numba.core import ir as numba_ir
 from numba.core.caching import CompileResultCacheImpl, _CacheLocator
 
@@ -193,40 +189,14 @@ def _scope_copy_applies() -> bool:
 
 
 _FAST_COPY = _scope_copy_applies()
-_numba_inline_function = getattr(numba_inline.InlineWorker, "inline_function", None)
-_FAST_INLINE = (_FAST_COPY and callable(_numba_inline_function)
-                and callable(getattr(numba_inline.InlineWorker, "inline_ir", None))
-                and callable(getattr(numba_inline.InlineWorker, "run_untyped_passes", None)))
-#: the canonical IR of each inlined callee, for the compilation under way
-_callee_irs: dict[tuple[Any, ...], Any] = {}
-
-
-def _inline_function(self: Any, caller_ir: Any, block: Any, i: int, function: Any,
-                     arg_typs: Any = None) -> Any:
-    """``InlineWorker.inline_function`` with the callee's untyped IR computed once per
-    compilation (see the module's docstring)."""
-    key = (function, id(self.pipeline), repr(self.flags), repr(self.locals))
-    callee_ir = _callee_irs.get(key)
-    if callee_ir is None:
-        callee_ir = _callee_irs[key] = self.run_untyped_passes(function)
-    return self.inline_ir(caller_ir, block, i, callee_ir, function.__code__.co_freevars,
-                          arg_typs=arg_typs)
-
-
 def _fast_copy(on: bool) -> None:
-    """Install (``on``) or remove the faster scope copy and inlining."""
+    """Install (``on``) or remove the faster scope copy."""
     if not _FAST_COPY:
         return
     if on:
         numba_ir.Scope.__deepcopy__ = _scope_copy  # type: ignore[attr-defined]
-        if _FAST_INLINE:
-            numba_inline.InlineWorker.inline_function = _inline_function  # type: ignore[method-assign]
-        return
-    if numba_ir.Scope.__dict__.get("__deepcopy__") is _scope_copy:
+    elif numba_ir.Scope.__dict__.get("__deepcopy__") is _scope_copy:
         del numba_ir.Scope.__deepcopy__  # type: ignore[attr-defined]
-    if numba_inline.InlineWorker.__dict__.get("inline_function") is _inline_function:
-        numba_inline.InlineWorker.inline_function = _numba_inline_function  # type: ignore[method-assign]
-    _callee_irs.clear()
 
 
 # ----------------------------------------------------------------------------- the note
