@@ -640,7 +640,7 @@ def main(argv: list[str] | None = None) -> int:
     from .outdir import committed
 
     n0 = len(committed())
-    old: dict[int, Any] = {}
+    old: dict[signal.Signals, Any] = {}
     try:
         import threading
 

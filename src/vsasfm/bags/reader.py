@@ -40,6 +40,7 @@ from __future__ import annotations
 import math
 import tempfile
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -66,6 +67,9 @@ BAG_SUFFIXES = (".mcap", ".db3", ".bag")
 VSASFM_TOPICS = {"sequence": "/vsasfm/sequence", "target": "/vsasfm/target",
                  "ground_truth": "/vsasfm/ground_truth",
                  "live_estimates": "/vsasfm/live_estimates"}
+
+#: One decoded JointState: ``(stamp ns, names, positions, velocities)``.
+_JointMsg = tuple[int, list[str], Sequence[float] | np.ndarray, Sequence[float] | np.ndarray]
 
 #: A motion topic silent for longer than this (and than 50 median periods) is a time jump.
 MAX_MOTION_GAP_S = 0.1
@@ -352,9 +356,9 @@ def _read(bag: Path, rd: Any, topics: BagTopics, target: str | Path | None,
     wanted = {topics.image, motion[1]}
     if calibration is None:
         wanted.add(str(topics.camera_info))
-    for k in ("target", "ground_truth", "live_estimates"):
-        if VSASFM_TOPICS[k] in conns:
-            wanted.add(VSASFM_TOPICS[k])
+    for own in ("target", "ground_truth", "live_estimates"):
+        if VSASFM_TOPICS[own] in conns:
+            wanted.add(VSASFM_TOPICS[own])
     sel = [c for c in rd.connections if c.topic in wanted]
     frames: list[tuple[int, Any, str]] = []
     mot_t: list[int] = []
@@ -385,7 +389,7 @@ def _read(bag: Path, rd: Any, topics: BagTopics, target: str | Path | None,
                 mot_t.append(t_log if stamps == "receive" else fast_t[0])
                 mot.append(fast_t[1])
             else:
-                fast_j = js_decoder.decode(raw) if rd.is2 else None
+                fast_j: _JointMsg | None = js_decoder.decode(raw) if rd.is2 else None
                 if fast_j is None:
                     msg = deser(raw, c.msgtype)
                     fast_j = (_stamp_ns(msg), list(msg.name),

@@ -48,6 +48,7 @@ from ..features.points import (
 )
 
 Integrator = Literal["euler", "rk4"]
+HMode = Literal["critical", "constant"]
 
 
 @dataclass(frozen=True)
@@ -83,7 +84,7 @@ class ActiveSfMObserver:
     """
 
     alpha: float = 1500.0
-    h_mode: Literal["critical", "constant"] = "critical"
+    h_mode: HMode = "critical"
     h_min: float = 2.0
     h_const: float = 10.0
     integrator: Integrator = "euler"

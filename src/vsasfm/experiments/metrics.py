@@ -18,6 +18,7 @@ import math
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..features.points import FloatArray
 
@@ -128,7 +129,7 @@ def run_metrics(trace: dict[str, FloatArray], gains: dict[str, float]) -> dict[s
 
 
 def closed_form_deviation(
-    trace: dict[str, FloatArray], s_star: FloatArray, gains: dict[str, float], n_points: int,
+    trace: dict[str, FloatArray], s_star: ArrayLike, gains: dict[str, float], n_points: int,
     columns: list[str] | None = None,
 ) -> float | None:
     """``max_t |e(t) - e_cf(t)| / |e(0)|``, ``e_cf`` solving [P] Eq. (13) from the trace's start.

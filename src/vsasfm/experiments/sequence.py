@@ -87,16 +87,16 @@ def _read_csv(path: Path, want: list[str] | None = None, prefix: str = "",
             raise SequenceError(f"{path}: header {','.join(header)!r}; expected "
                                 f"{','.join(want)}{prefix}")
         rows = []
-        for i, r in enumerate(rd, start=2):
-            if not r or all(not c.strip() for c in r):
+        for i, cells in enumerate(rd, start=2):
+            if not cells or all(not c.strip() for c in cells):
                 continue
-            if len(r) != len(header):
-                raise SequenceError(f"{path}: line {i}: {len(r)} values, the header has "
+            if len(cells) != len(header):
+                raise SequenceError(f"{path}: line {i}: {len(cells)} values, the header has "
                                     f"{len(header)}")
             try:
-                rows.append([float(c) for c in r])
+                rows.append([float(c) for c in cells])
             except ValueError:
-                raise SequenceError(f"{path}: line {i}: not a number in {r!r}") from None
+                raise SequenceError(f"{path}: line {i}: not a number in {cells!r}") from None
     data = np.array(rows, dtype=np.float64).reshape(len(rows), len(header))
     if finite and not np.all(np.isfinite(data)):
         r, c = (int(x[0]) for x in np.nonzero(~np.isfinite(data)))
@@ -287,19 +287,19 @@ def read_sequence(seq: str | Path, skip_missing: bool = False) -> dict[str, Any]
             if header[:2] != ["t", "file"]:
                 raise SequenceError(f"{idx}: header {','.join(header)!r}; expected t,file")
             ts, files = [], []
-            for i, r in enumerate(rd, start=2):
-                if not r:
+            for i, cells in enumerate(rd, start=2):
+                if not cells:
                     continue
                 try:
-                    t = float(r[0])
+                    t = float(cells[0])
                 except (ValueError, IndexError):
-                    raise SequenceError(f"{idx}: line {i}: bad timestamp {r!r}") from None
-                f = idx.parent / r[1].strip()
+                    raise SequenceError(f"{idx}: line {i}: bad timestamp {cells!r}") from None
+                f = idx.parent / cells[1].strip()
                 if not f.is_file():
                     if skip_missing:
-                        out["skipped_missing"].append(r[1].strip())
+                        out["skipped_missing"].append(cells[1].strip())
                         continue
-                    raise SequenceError(f"{idx}: line {i}: missing image {r[1].strip()!r} "
+                    raise SequenceError(f"{idx}: line {i}: missing image {cells[1].strip()!r} "
                                         "(use --skip-missing to skip missing frames)")
                 ts.append(t)
                 files.append(f)
@@ -313,7 +313,7 @@ def read_sequence(seq: str | Path, skip_missing: bool = False) -> dict[str, Any]
                             finite=False)
         _increasing(pth, data[:, 0])
         if not np.all(np.isfinite(data[:, 1:])):
-            r = int(np.flatnonzero(~np.all(np.isfinite(data[:, 1:]), axis=1))[0])  # type: ignore[assignment]
+            r = int(np.flatnonzero(~np.all(np.isfinite(data[:, 1:]), axis=1))[0])
             raise SequenceError(f"{pth}: line {_line_of(pth, r)}: a point is not seen "
                                 "(not a finite number)")
         W, H = cal.intrinsics.width, cal.intrinsics.height

@@ -184,7 +184,8 @@ def _track_into(out: Path, cfg: CfgLike, video: Path | None, camera: int | None,
         raise ConfigError("--video, --camera: give exactly one")
     if video is not None and not Path(video).is_file():
         raise ConfigError(f"--video: no such file {str(video)!r}")
-    tm = U = None
+    tm: FloatArray | None = None
+    U: FloatArray | None = None
     if twists is not None:
         tm, U = _read_twists(Path(twists))
     ft = _read_column(Path(frame_times), "--frame-times") if frame_times is not None else None
@@ -229,7 +230,7 @@ def _track_into(out: Path, cfg: CfgLike, video: Path | None, camera: int | None,
                                  h_const=ob.h_const, integrator=ob.integrator)
     latency = float(cfg.sensing.latency_ms) * 1e-3
     live = None
-    if tm is not None:
+    if tm is not None and U is not None:
         live = _LiveEstimator(DepthEstimator(N, observer, z_hat0=cfg.scene.z_hat0_m), tm, U,
                               latency, every)
     (out / "images").mkdir()
@@ -301,7 +302,7 @@ def _track_into(out: Path, cfg: CfgLike, video: Path | None, camera: int | None,
                                          "features": {"kind": "images", "index": "images.csv"}}
     src = f"video {video}" if video is not None else f"camera {camera}"
     origin = f"from {src}"
-    if tm is not None:
+    if tm is not None and U is not None:
         _write_csv(out / "twists.csv", ["t", "vx", "vy", "vz", "wx", "wy", "wz"],
                    np.column_stack([tm, U]))
         tables["motion"] = {"kind": "twists", "file": "twists.csv"}

@@ -83,7 +83,7 @@ def features_from_lines(lines: FloatArray, s_prev: FloatArray) -> FloatArray:
         if not 0.0 < sb < 1.0:
             continue
         h = comb / (2.0 * sb) / sb
-        score = -np.linalg.norm(h - s_prev[:3])
+        score = -float(np.linalg.norm(h - s_prev[:3]))
         if score > best:
             best, out = score, np.concatenate([h, a])
     if out is None:

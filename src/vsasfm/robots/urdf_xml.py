@@ -253,10 +253,9 @@ def read_urdf(path: str | os.PathLike[str]) -> UrdfDescription:
         if kind in _MOVING and nrm < 1e-12:
             raise UrdfError("urdf_path", f"{w} has axis '0 0 0' (allowed: a nonzero "
                                          "direction, e.g. '0 0 1')")
-        _floats((el.find("origin").get("xyz") if el.find("origin") is not None else None),
-                3, "<origin xyz>", w)
-        _floats((el.find("origin").get("rpy") if el.find("origin") is not None else None),
-                3, "<origin rpy>", w)
+        oe = el.find("origin")
+        _floats(oe.get("xyz") if oe is not None else None, 3, "<origin xyz>", w)
+        _floats(oe.get("rpy") if oe is not None else None, 3, "<origin rpy>", w)
         lim = el.find("limit")
         lower, upper = _limit(lim, "lower", w), _limit(lim, "upper", w)
         if kind in ("revolute", "prismatic"):

@@ -22,7 +22,7 @@ import numpy as np
 from ..control.gains import Gains
 from ..control.limits import JointLimitAvoidance
 from ..errors import ConfigError  # re-exported: the leaf module owns it
-from ..estimation.observer import ActiveSfMObserver
+from ..estimation.observer import ActiveSfMObserver, HMode, Integrator
 from ..vision.tags import TAG36H11_COUNT
 from .profiles import DEFAULT_PROFILE, PROFILES, apply_profile, profile_value, rebase
 from .target_defaults import keep_target, retarget, target_held
@@ -714,7 +714,7 @@ def _resolve_file_paths(data: dict[str, Any], folder: Path) -> None:
     resolved configuration written beside the results names the same file from anywhere."""
     tab = data.get("robot")
     dirs = tab.get("package_dirs") if isinstance(tab, dict) else None
-    if isinstance(dirs, list):
+    if isinstance(tab, dict) and isinstance(dirs, list):
         tab["package_dirs"] = [str((folder / Path(d).expanduser()).resolve())
                                if isinstance(d, str) and d.strip()
                                and not Path(d).expanduser().is_absolute() else d for d in dirs]
@@ -1063,10 +1063,10 @@ class NodeSection:
 @dataclass(frozen=True)
 class ObserverSection:
     alpha: float
-    h_mode: str
+    h_mode: HMode
     h_min: float
     h_const: float
-    integrator: str
+    integrator: Integrator
 
 
 def _frozen(v: Any) -> Any:

@@ -386,7 +386,7 @@ def build_scene(cfg: CfgLike, robot: Robot | None = None) -> Scene:
     if bad:
         names = getattr(robot, "joint_names", None)
         lim = robot.joint_limits() if names else None
-        what = "" if lim is None else " (" + ", ".join(
+        what = "" if lim is None or not names else " (" + ", ".join(
             f"{names[i]} = {q_star[i]:g} not in [{lim[0][i]:g}, {lim[1][i]:g}]"
             for i in bad) + ")"
         raise ConfigError(f"scene.home_q: joint(s) {bad} outside the {label}'s joint "

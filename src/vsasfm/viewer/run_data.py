@@ -61,7 +61,7 @@ class RunView:
 
         rd = iio.get_reader(str(self.video), format="FFMPEG")
         try:
-            for k, frame in enumerate(rd):
+            for k, frame in enumerate(rd.iter_data()):
                 yield self.capture_time(k), np.asarray(frame)
         finally:
             rd.close()

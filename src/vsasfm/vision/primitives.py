@@ -171,8 +171,8 @@ def line_errors(measured: ArrayLike, exact: ArrayLike, K: CameraIntrinsics
     """``(angle error (rad), offset error (px))`` of a measured line against the exact one,
     as image lines (orientation-free): the angle between them and the distance from the
     measured line of the exact line's point nearest the principal point."""
-    r1, t1 = measured
-    r2, t2 = exact
+    r1, t1 = (float(v) for v in np.asarray(measured, dtype=np.float64))
+    r2, t2 = (float(v) for v in np.asarray(exact, dtype=np.float64))
     ang = abs((t1 - t2 + np.pi / 2) % np.pi - np.pi / 2)
     l1 = _pixel_line(r1, t1, K)
     l2 = _pixel_line(r2, t2, K)

@@ -46,8 +46,8 @@ def make_loop(cfg: CfgLike, scene: Scene) -> ServoLoop:
     cfg = typed(cfg)
     spec = CASE_SPECS[cfg.run.case]
     ob = cfg.observer
-    observer = ActiveSfMObserver(alpha=ob.alpha, h_mode=ob.h_mode, h_min=ob.h_min,  # type: ignore[arg-type]
-                                 h_const=ob.h_const, integrator=ob.integrator)  # type: ignore[arg-type]
+    observer = ActiveSfMObserver(alpha=ob.alpha, h_mode=ob.h_mode, h_min=ob.h_min,
+                                 h_const=ob.h_const, integrator=ob.integrator)
     controller = SecondOrderController(make_gains(cfg, spec), spec.strategy,  # type: ignore[arg-type]
                                        spec.skip_phase2)
     return ServoLoop(scene.robot, scene.s_star, controller, observer,
