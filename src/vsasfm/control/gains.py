@@ -6,8 +6,6 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from ..core.pack import ACTIVE_STRATEGIES, pack_gains
-
 
 @dataclass(frozen=True)
 class Gains:
@@ -122,6 +120,10 @@ class Gains:
     image_bounds: tuple[float, float, float, float] = (-1e6, 1e6, -1e6, 1e6)
 
     def __post_init__(self) -> None:
+        # the core imported here, not at the top: importing this module (as the configuration
+        # does for the defaults) loads no numba
+        from ..core.pack import ACTIVE_STRATEGIES, pack_gains
+
         if self.active_strategy not in ACTIVE_STRATEGIES:
             raise ValueError(f"active_strategy: must be one of "
                              f"{', '.join(map(repr, ACTIVE_STRATEGIES))}, got "

@@ -38,8 +38,8 @@ from typing import Literal
 
 import numpy as np
 
-from ..core import kernels as K
-from ..core.pack import pack_observer
+# the compiled core is imported where it is called: importing this module (as the
+# configuration does for the observer's defaults) loads no numba
 from ..features.points import (
     FloatArray,
     as_inverse_depths,
@@ -102,6 +102,8 @@ class ActiveSfMObserver:
             raise ValueError(f"integrator: must be 'euler' or 'rk4', got {self.integrator!r}")
         if self.chi_min >= self.chi_max:
             raise ValueError("chi_min: must be < chi_max")
+        from ..core.pack import pack_observer
+
         object.__setattr__(self, "_packed", pack_observer(self))
 
     @property
@@ -122,6 +124,8 @@ class ActiveSfMObserver:
         p = np.ascontiguousarray(as_points(s))
         vv = np.asarray(v, dtype=np.float64)
         op, h_mode, _ = self.packed
+        from ..core import kernels as K
+
         out = np.empty(p.shape[0])
         for i in range(p.shape[0]):
             omx, omy = K.omega_pt(p[i, 0], p[i, 1], vv[0], vv[1], vv[2])
@@ -141,6 +145,8 @@ class ActiveSfMObserver:
         uu = np.ascontiguousarray(as_twist(u))
         op, h_mode, _ = self.packed
         sd, cd = np.empty_like(p), np.empty(p.shape[0])
+        from ..core import kernels as K
+
         K.observer_field_into(np.ascontiguousarray(state.s_hat),
                               np.ascontiguousarray(state.chi_hat), p, uu, op, h_mode, sd, cd)
         return sd, cd
@@ -160,6 +166,8 @@ class ActiveSfMObserver:
         uu = np.ascontiguousarray(as_twist(u))
         op, h_mode, integ = self.packed
         s1, c1 = np.empty_like(p), np.empty(p.shape[0])
+        from ..core import kernels as K
+
         K.observer_step_into(np.ascontiguousarray(state.s_hat, dtype=np.float64),
                              np.ascontiguousarray(state.chi_hat, dtype=np.float64), p, uu,
                              float(dt), op, h_mode, integ, s1, c1)

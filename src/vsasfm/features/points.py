@@ -38,7 +38,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..core import kernels as K
+# the compiled core is imported inside the functions that call it: importing this module
+# (as the configuration does, through the observer) loads no numba
+
 
 FloatArray = NDArray[np.float64]
 
@@ -110,6 +112,7 @@ def project(P_c: ArrayLike) -> tuple[FloatArray, FloatArray]:
         raise ValueError("P_c: point at or behind the camera (Z <= 0)")
     n = P.shape[0]
     s, chi = np.empty((n, 2)), np.empty(n)
+    from ..core import kernels as K
     K.project_into(np.ascontiguousarray(P), np.eye(4), np.empty((n, 3)), s, chi)
     return s, chi
 
@@ -124,6 +127,7 @@ def interaction_matrix(s: ArrayLike, chi: ArrayLike) -> FloatArray:
     p = _c(as_points(s))
     c = _c(as_inverse_depths(chi, p.shape[0]))
     L = np.empty((2 * p.shape[0], 6))
+    from ..core import kernels as K
     K.interaction_matrix_into(p, c, L)
     return L
 
@@ -144,6 +148,7 @@ def interaction_matrix_dot(
     pd = _c(as_points(s_dot, "s_dot", n))
     cd = _c(as_vector(chi_dot, "chi_dot", n))
     Ld = np.empty((2 * n, 6))
+    from ..core import kernels as K
     K.interaction_matrix_dot_into(p, c, pd, cd, Ld)
     return Ld
 
@@ -161,6 +166,7 @@ def sfm_terms(s: ArrayLike, u: ArrayLike) -> dict[str, FloatArray]:
     n = p.shape[0]
     out = {"f_m": np.empty((n, 2)), "omega": np.empty((n, 2)), "sigma2": np.empty(n),
            "J_v": np.empty((n, 3)), "J_s": np.empty((n, 2))}
+    from ..core import kernels as K
     K.sfm_terms_into(p, uu, out["f_m"], out["omega"], out["sigma2"], out["J_v"], out["J_s"])
     return out
 
@@ -209,6 +215,7 @@ def feature_rates(s: ArrayLike, chi: ArrayLike, u: ArrayLike) -> tuple[FloatArra
     c = _c(as_inverse_depths(chi, p.shape[0]))
     uu = _c(as_twist(u))
     sd, cd = np.empty_like(p), np.empty_like(c)
+    from ..core import kernels as K
     K.feature_rates_into(p, c, uu, sd, cd)
     return sd, cd
 

@@ -15,6 +15,7 @@ import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -123,12 +124,20 @@ MAX_INT = 2**63 - 1
 #: The most points of a ``points`` target.
 MAX_POINTS = 64
 
+
+def _field_defaults(cls: type) -> Any:
+    """The defaults of a parameter dataclass, read off its fields: no instance is made (the
+    gains and the observer pack themselves for the compiled core when made, and this module
+    loads no numba)."""
+    return SimpleNamespace(**{f.name: f.default for f in fields(cls)})
+
+
 #: The defaults of the gains, observer and joint-limit keys are the library's own (one
 #: source: the dataclasses the simulator builds from this configuration; a test compares
 #: every key).
-_G = Gains()
-_OBS = ActiveSfMObserver()
-_JL = JointLimitAvoidance()
+_G = _field_defaults(Gains)
+_OBS = _field_defaults(ActiveSfMObserver)
+_JL = _field_defaults(JointLimitAvoidance)
 
 SCHEMA: dict[str, dict[str, Key]] = {
     "run": {
