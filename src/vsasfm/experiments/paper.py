@@ -14,9 +14,10 @@ end (:func:`vsasfm.outdir.output_folder`: a folder that is not a vsasfm paper ou
 refused, files vsasfm did not write are never deleted), so an interrupted or failed run
 leaves nothing half-written.
 
-Claims are judged only on runs that completed: a claim that needs a run that ended early
-(``end_reason`` other than ``completed``/``converged``) is not applicable, ``holds = None``
-with ``na_reason`` such as ``"case1 ended: joint_limit at 0.95 s"`` (:data:`CLAIM_RUNS`).
+The claims are judged by :mod:`vsasfm.experiments.claims` (the rules the study's statements
+use too), only on runs that completed: a claim that needs a run that ended early is not
+applicable, ``holds = None`` with ``na_reason`` such as ``"case1 ended: joint_limit at 0.95
+s"``.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from ..outdir import output_folder
 from ..sim.config import to_toml
 from ..sim.simulator import build_target_scene, simulate
 from ..sim.types import CASE_SPECS, CASES
+from .claims import claim_verdict, evaluate_claims
 from .io import load_run, save_run, write_json, write_text_atomic
 from .metrics import closed_form_deviation, match_time, run_metrics
 
@@ -37,16 +39,6 @@ PAPER_RUNS = CASES  # the six runs of Sec. IV: every case of the registry
 
 #: The top-level entries of a paper output (besides one folder per run).
 PAPER_FILES = ("summary.json", "config.toml", "figures", "report.md")
-
-#: The runs each claim is measured on (a claim needing a run that ended early is n/a).
-CLAIM_RUNS: dict[int, tuple[str, ...]] = {
-    1: ("case1", "case2"), 2: ("case0", "case1", "case2"), 3: ("case1", "case1_no_phase2"),
-    4: ("case1",), 5: ("case0",), 6: ("case0", "case1", "case2", "case3"),
-    7: ("case1", "case1_no_active")}
-
-#: End reasons of a run that completed (others: the run ended early on a fault).
-COMPLETED = ("completed", "converged")
-
 
 def _simulate_runs(
     cfg: dict[str, Any],
@@ -137,103 +129,6 @@ def _run_paper(cfg: dict[str, Any], stage: Path | None,
     if stage is not None:
         write_outputs(stage, results, top, cfg, figures)
     return top
-
-
-def evaluate_claims(s: dict[str, dict[str, Any]], cfg: dict[str, Any]) -> list[dict[str, Any]]:
-    """The paper's claims as checks on the measured summaries."""
-    inf = float("inf")
-
-    def val(run: str, key: str) -> Any:
-        return s.get(run, {}).get(key)
-
-    def num(x: Any) -> float:
-        return inf if x is None else float(x)
-
-    out: list[dict[str, Any]] = []
-    z1, z2 = val("case1", "z_settle_s"), val("case2", "z_settle_s")
-    out.append({
-        "id": 1, "claim": "case 1's z converges faster than case 2's (z_settle_s >= 2x smaller)",
-        "measured": f"z_settle_s case1={z1}, case2={z2} (None: never within the run)"
-                    + (f", ratio {num(z2) / num(z1):.2f}" if z1 and z2 else ""),
-        "holds": z1 is not None and 2.0 * num(z1) <= num(z2)})
-    m1, m2, m3 = val("case1", "nu_match_s"), val("case2", "nu_match_s"), val("case3", "nu_match_s")
-    if m1 is not None and m2 is not None and m1 == 0.0 and m2 == 0.0:
-        holds2: Any = None
-        note2 = " (both stay within the tolerance from the start: no difference to measure)"
-    else:
-        holds2 = m1 is not None and num(m1) < num(m2)
-        note2 = ""
-    out.append({
-        "id": 2, "claim": "case 1's nu matches case 0 earlier than case 2's",
-        "measured": f"nu_match_s case1={m1}, case2={m2}{note2}",
-        "holds": holds2})
-    d_T = cfg["gains"]["delta_T"]
-    dur = val("case1", "phase2_duration_s")
-    dev1, dev0 = val("case1", "nu_dev_after_switch"), val("case1_no_phase2", "nu_dev_after_switch")
-    ov1, ov0 = (val("case1", "nu_overshoot_after_switch"),
-                val("case1_no_phase2", "nu_overshoot_after_switch"))
-    d2_nop2 = val("case1_no_phase2", "delta_sq_at_switch")
-    if d2_nop2 is not None and d2_nop2 < d_T:
-        holds3: Any = None
-        note = (f"delta^T delta was already {d2_nop2:.3g} < delta_T = {d_T} when nu reached nu_T:"
-                " phase 2 lasts no time in this scenario, the claim cannot be tested here "
-                "(see the 'phase2' scenario)")
-    else:
-        holds3 = (dev1 is not None and dev0 is not None and num(dev1) < 0.5 * num(dev0))
-        note = ""
-    out.append({
-        "id": 3, "claim": "phase 2 removes the departure of nu from (12) after the switch (Fig. 5)",
-        "measured": (f"phase 2 lasted {dur} s; nu_dev_after_switch with phase 2={dev1}, "
-                     f"without={dev0}; overshoot with={ov1}, without={ov0}; delta^T delta at the "
-                     f"switch without phase 2={d2_nop2}. {note}"),
-        "holds": holds3})
-    d2 = val("case1", "delta_sq_at_switch")
-    out.append({
-        "id": 4, "claim": "delta^T delta <= delta_T when phase 3 starts",
-        "measured": f"delta^T delta at the switch = {d2} (delta_T = {d_T})",
-        "holds": d2 is not None and d2 <= d_T + 1e-12})
-    cf = val("case0", "closed_form_dev")
-    out.append({
-        "id": 5, "claim": "case 0 follows e_ddot + k_v e_dot + k_p e = 0 (closed form)",
-        "measured": f"max |e - e_cf| / |e(0)| = {cf} (sensing: {cfg['sensing']['mode']})",
-        "holds": (cf is not None and cf < 0.02) if cfg["sensing"]["mode"] == "ideal" else None})
-    out.append({
-        "id": 6, "claim": "case 3 reaches case 0's behaviour only at the end of the motion",
-        "measured": f"nu_match_s case3={m3} vs case1={m1}, case2={m2}",
-        "holds": m3 is None or (num(m3) >= num(m1))})
-    za = val("case1_no_active", "z_settle_s")
-    out.append({
-        "id": 7, "claim": "the active term (k_sigma > 0) speeds up z beyond the norm law alone",
-        "measured": f"z_settle_s case1={z1}, case1_no_active (k_sigma=0)={za}; mean sigma^2 over"
-                    f" 0-5 s: {val('case1', 'sigma2_mean_0_5s')} vs "
-                    f"{val('case1_no_active', 'sigma2_mean_0_5s')}",
-        "holds": z1 is not None and num(z1) < num(za)})
-    for c in out:
-        why = ended_early(s, CLAIM_RUNS[c["id"]])
-        if why:
-            c["holds"] = None
-            c["na_reason"] = why
-    return out
-
-
-def ended_early(s: dict[str, dict[str, Any]], runs: tuple[str, ...]) -> str:
-    """``"case1 ended: joint_limit at 0.95 s"`` for the runs of ``runs`` (present in ``s``)
-    that did not complete, ``"; "``-joined; ``""`` if all completed."""
-    out = []
-    for r in runs:
-        m = s.get(r)
-        if m is not None and m.get("end_reason") not in COMPLETED:
-            t = m.get("t_end_s")
-            at = f" at {t:.3g} s" if isinstance(t, (int, float)) else ""
-            out.append(f"{r} ended: {m.get('end_reason')}{at}")
-    return "; ".join(out)
-
-
-def claim_verdict(c: dict[str, Any], words: tuple[str, str] = ("holds", "DOES NOT HOLD")) -> str:
-    """The verdict of a claim: ``words[0]``, ``words[1]``, ``"n/a"`` or ``"n/a (why)"``."""
-    if c["holds"] is None:
-        return f"n/a ({c['na_reason']})" if c.get("na_reason") else "n/a"
-    return words[0] if c["holds"] else words[1]
 
 
 def write_outputs(out: Path, results: dict[str, Any], top: dict[str, Any], cfg: dict[str, Any],

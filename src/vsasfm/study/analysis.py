@@ -17,6 +17,12 @@ from typing import Any
 
 import numpy as np
 
+from ..experiments.claims import (
+    CLOSED_FORM_TOL_CAMERA,
+    follows_closed_form,
+    matches_earlier,
+    settles_faster,
+)
 from ..experiments.io import table_cell
 from .spec import Part
 
@@ -803,7 +809,9 @@ def statements(values: dict[str, Any], names: dict[str, str]) -> list[dict[str, 
 
     ``names`` maps a part kind to the part's name (the prefix of its values); a statement
     whose part did not run is ``UNTESTED``. The verdict rules are written next to each
-    statement here, so the page's verdicts come from the data.
+    statement here, so the page's verdicts come from the data; the comparisons that are a
+    claim of ``vsasfm paper`` too (case 1 settles faster, nu matches earlier or later, the
+    closed form) are its rules (:mod:`vsasfm.experiments.claims`).
     """
     def v(kind: str, key: str) -> Any:
         n = names.get(kind)
@@ -828,7 +836,7 @@ def statements(values: dict[str, Any], names: dict[str, str]) -> list[dict[str, 
     q = num(v(m, "ratio_where_converges"))
     if not have(c):
         verdict2 = UNTESTED
-    elif z1 is not None and z2 is not None and z2 >= 2.0 * z1:
+    elif z2 is not None and settles_faster(z1, z2):
         verdict2 = REPRODUCED
     elif z1 is not None and z2 is None and q is not None and q >= 1.0:
         verdict2 = CONDITIONAL
@@ -850,8 +858,7 @@ def statements(values: dict[str, Any], names: dict[str, str]) -> list[dict[str, 
         UNTESTED if not have(c) else (REPRODUCED if m1 is not None and m1 <= 10.0 else NOT),
         f"nu_match_s (|nu - nu_case0| < 2 % nu(0) for good) = {fmt(m1)} s")
     add("S5", "case 2's nu matches case 0's much later (about 10 s vs 6 s, Fig. 2)",
-        UNTESTED if not have(c) else (
-            REPRODUCED if m1 is not None and (m2 is None or m2 > m1) else NOT),
+        UNTESTED if not have(c) else (REPRODUCED if matches_earlier(m1, m2) else NOT),
         f"nu_match_s case 2 = {fmt(m2) if m2 is not None else NEVER} vs case 1 {fmt(m1)}")
     p1, p2 = num(v(c, "case1.nu_peak_ratio")), num(v(c, "case2.nu_peak_ratio"))
     x1, x2 = num(v(c, "case1.nu_excess_max")), num(v(c, "case2.nu_excess_max"))
@@ -863,8 +870,7 @@ def statements(values: dict[str, Any], names: dict[str, str]) -> list[dict[str, 
         "(1: nu never rises above nu(0))")
     m3 = num(v(c, "case3.nu_match_s"))
     add("S7", "case 3 reaches case 0's behaviour only at the end of the motion (Fig. 2)",
-        UNTESTED if not have(c) else (
-            REPRODUCED if m1 is not None and (m3 is None or m3 > m1) else NOT),
+        UNTESTED if not have(c) else (REPRODUCED if matches_earlier(m1, m3) else NOT),
         f"nu_match_s case 3 = {fmt(m3) if m3 is not None else NEVER} (case 1: {fmt(m1)})")
     pl, turn = num(v(c, "case1.phase1_planarity")), num(v(c, "case1.phase1_turn_deg"))
     planar, spiral = pl is not None and pl < 0.2, turn is not None and turn >= 360.0
@@ -921,7 +927,8 @@ def statements(values: dict[str, Any], names: dict[str, str]) -> list[dict[str, 
     cf = num(v(c, "case0.closed_form_dev"))
     add("S13", "case 0 ((9) with the true depths) follows the ideal response "
         "e_ddot + k_v e_dot + k_p e = 0 (13) (Sec. III, the reference of Fig. 2)",
-        UNTESTED if not have(c) else (REPRODUCED if cf is not None and cf < 0.05 else NOT),
+        UNTESTED if not have(c) else (
+            REPRODUCED if follows_closed_form(cf, CLOSED_FORM_TOL_CAMERA) else NOT),
         f"max_t |e - e_(13)| / |e(0)| = {fmt(cf)} with camera sensing (30 fps, noise, latency; "
-        "reproduced below 0.05)")
+        f"reproduced below {CLOSED_FORM_TOL_CAMERA:g})")
     return out
