@@ -16,7 +16,13 @@ from scipy.integrate import solve_ivp
 
 from conftest import ideal_sim_scene, moving_state
 from vsasfm.control.controller import SecondOrderController
-from vsasfm.control.gains import Gains
+from vsasfm.control.gains import (
+    ActiveTerm,
+    EstimationAwareSwitch,
+    Gains,
+    ImageBounds,
+    pack_gains,
+)
 from vsasfm.control.laws import task_inputs, task_kinematics
 from vsasfm.core import kernels as K
 from vsasfm.sim.config import ConfigError, load
@@ -74,8 +80,8 @@ def test_constant_speed_regulates_the_speed_and_turns_towards_sigma2(robot_name)
     at ``|v| = V``: sigma^2 does not decrease through ``v``); the rotation is damped."""
     scene = _scene(robot_name)
     rng = np.random.default_rng(15)
-    gains = Gains(k_sigma=0.9, active_strategy="constant_speed", speed_mps=0.04, speed_gain=3.0)
-    g = gains.packed
+    gains = Gains(k_sigma=0.9, speed_mps=0.04, speed_gain=3.0)
+    g = pack_gains(gains, ActiveTerm("constant_speed"))
     n = scene.robot.n_dof
     for _ in range(20):
         s, chi, q, qd = _state(scene, rng)
@@ -104,7 +110,7 @@ def test_constant_speed_holds_the_speed_while_active():
     ``V`` to 1e-6 for 5 s while the direction turns, and ``sigma^2`` rises."""
     scene = _scene("free")
     V = 0.03
-    g = Gains(k_sigma=1.5, active_strategy="constant_speed", speed_mps=V).packed
+    g = pack_gains(Gains(k_sigma=1.5, speed_mps=V), ActiveTerm("constant_speed"))
     N = scene.s_star.shape[0]
     chi = scene.chi_star.copy()
     m, n = 2 * N, 6
@@ -148,9 +154,9 @@ def test_every_strategy_keeps_12_exact(robot_name, strategy, ea):
     ``tests/test_singularity.py``)."""
     scene = _scene(robot_name)
     rng = np.random.default_rng(12)
-    gains = Gains(active_strategy=strategy, estimation_aware=ea, explore_nu=1e-3,
-                  mu_guard=0.0)
-    ctrl = SecondOrderController(gains)
+    gains = Gains(explore_nu=1e-3, mu_guard=0.0)
+    ctrl = SecondOrderController(gains, active=ActiveTerm(strategy),
+                                 switch=EstimationAwareSwitch(enabled=ea))
     checked = 0
     for _ in range(10):
         s, chi, q, qd = _state(scene, rng)
@@ -188,8 +194,8 @@ def test_gathering_law_meets_its_two_tasks(robot_name):
     the rest."""
     scene = _scene(robot_name)
     rng = np.random.default_rng(5)
-    gains = Gains(estimation_aware=True)
-    ctrl = SecondOrderController(gains)
+    gains = Gains()
+    ctrl = SecondOrderController(gains, switch=EstimationAwareSwitch(enabled=True))
     N = scene.s_star.shape[0]
     for _ in range(8):
         s, chi, q, qd = _state(scene, rng)
@@ -214,8 +220,8 @@ def test_gathering_law_meets_its_two_tasks(robot_name):
 
 
 def test_excitation_clock_ends_the_fade_in_time():
-    g = Gains(estimation_aware=True, excitation_efolds=4.0, excitation_fade=0.5,
-              fade_time_s=2.0).packed
+    g = pack_gains(Gains(excitation_efolds=4.0, excitation_fade=0.5, fade_time_s=2.0),
+                   switch=EstimationAwareSwitch(enabled=True))
     assert K.excitation_clock(0.3, 3.9, g) == 0.3  # before the target: the observer's rate
     assert K.excitation_clock(0.3, 4.0, g) == 1.0  # the fade: at least 4 x 0.5 / 2 per s
     assert K.excitation_clock(5.0, 5.0, g) == 5.0  # faster excitation: kept
@@ -229,14 +235,15 @@ def test_strategies_change_the_null_space_motion_only():
     scene = _scene("gantry")
     rng = np.random.default_rng(3)
     s, chi, q, qd = _state(scene, rng)
-    outs = [SecondOrderController(Gains(active_strategy=st)).compute(
+    outs = [SecondOrderController(active=ActiveTerm(st)).compute(
         s, chi, q, qd, scene.robot, scene.s_star, 1).q_ddot for st in STRATEGIES]
     assert np.linalg.norm(outs[0] - outs[1]) > 1e-6
     assert np.linalg.norm(outs[0] - outs[2]) > 1e-6
 
 
 def test_gather_weight():
-    g = Gains(estimation_aware=True, excitation_efolds=4.0, excitation_fade=0.5).packed
+    g = pack_gains(Gains(excitation_efolds=4.0, excitation_fade=0.5),
+                   switch=EstimationAwareSwitch(enabled=True))
     assert K.gather_weight(0.0, g) == 1.0
     assert K.gather_weight(4.0, g) == 1.0
     assert K.gather_weight(6.0, g) == 0.0
@@ -248,8 +255,8 @@ def test_gather_weight():
 def test_gather_needed_compares_the_excitation_rate_with_the_circle():
     """The gathering phase starts (with ``switching.explore_rate_fraction = f > 0``) only
     while ``sigma^2 / N < f V^2``: with ``v_z = 0``, ``sigma^2 / N = |v_xy|^2``."""
-    g = Gains(estimation_aware=True, explore_speed_mps=0.04,
-              explore_rate_fraction=0.5).packed
+    g = pack_gains(Gains(explore_speed_mps=0.04, explore_rate_fraction=0.5),
+                   switch=EstimationAwareSwitch(enabled=True))
     s = np.array([[0.1, -0.05], [-0.1, 0.08], [0.02, 0.1], [-0.03, -0.1]])
     u = np.zeros(6)
     assert K.gather_needed(s, u, g)  # at rest
@@ -257,7 +264,8 @@ def test_gather_needed_compares_the_excitation_rate_with_the_circle():
     assert K.gather_needed(s, u, g)
     u[0] = 0.04  # the circle's own speed: |v|^2 = V^2 > 0.5 V^2
     assert not K.gather_needed(s, u, g)
-    assert K.gather_needed(s, u, Gains(estimation_aware=True).packed)  # f = 0: always
+    # f = 0: always
+    assert K.gather_needed(s, u, pack_gains(Gains(), switch=EstimationAwareSwitch(enabled=True)))
 
 
 def test_config_keys_and_errors():
@@ -327,8 +335,8 @@ def test_estimation_aware_switch_leaves_the_default_scenario_unchanged():
 
 
 def test_visibility_weight_of_the_margin():
-    g = Gains(estimation_aware=True, visibility_margin=0.05,
-              image_bounds=(-0.5, 0.5, -0.4, 0.4)).packed
+    g = pack_gains(Gains(visibility_margin=0.05), switch=EstimationAwareSwitch(enabled=True),
+                   image=ImageBounds(-0.5, 0.5, -0.4, 0.4))
     s = np.array([[0.1, 0.1], [-0.1, 0.1], [-0.1, -0.1], [0.1, -0.1]])
     assert K.visibility_weight(s, g) == 1.0
     s2 = s.copy()

@@ -228,7 +228,8 @@ RUN: dict[tuple[str, str], dict[str, Any]] = {
     ("docs/howto/estimator.md", "import numpy as np"): {},
     ("docs/howto/own-loop.md", "import numpy as np"): {},
     ("docs/howto/own-loop.md", "vsasfm plot out/robot_run_1"): {},
-    ("docs/howto/own-loop.md", "gains = Gains(estimation_aware=True"): {"after": "own-loop"},
+    ("docs/howto/own-loop.md", "from vsasfm.control.gains import EstimationAwareSwitch"): {
+        "after": "own-loop"},
     ("docs/guide.md", "from vsasfm.control import Gains"): {},
     ("docs/guide.md", "vsasfm paper --sensing image"): {"short": True},
     ("docs/lens.md", "vsasfm paper --sensing camera"): {"short": True},

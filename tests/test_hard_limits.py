@@ -40,9 +40,9 @@ def test_servo_loop_profiles_set_the_hard_limits() -> None:
     s_star = np.array([[-0.25, -0.25], [0.25, -0.25], [0.25, 0.25], [-0.25, 0.25]])
     rob = ServoLoop(Afma6(), s_star)
     assert rob.profile == "robust" and rob.hard_limits
-    assert rob.controller.gains.estimation_aware
+    assert rob.controller.switch.enabled
     pap = ServoLoop(Afma6(), s_star, profile="paper")
-    assert not pap.hard_limits and not pap.controller.gains.estimation_aware
+    assert not pap.hard_limits and not pap.controller.switch.enabled
     # the free camera has no joint limits: nothing to hold
     assert not ServoLoop(FreeCamera(), s_star).hard_limits
     # an explicit choice wins over the profile

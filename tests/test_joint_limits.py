@@ -6,12 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vsasfm.control.gains import Gains
+from vsasfm.control.gains import Gains, pack_gains
 from vsasfm.control.laws import task_kinematics
 from vsasfm.control.limits import JointLimitAvoidance
 from vsasfm.control.qp import LimitQP
 from vsasfm.core import kernels as K
-from vsasfm.core.pack import pack_gains, strategy_code
+from vsasfm.core.pack import strategy_code
 from vsasfm.robots import Afma6
 from vsasfm.robots.afma6 import AFMA6_A_MAX, AFMA6_V_MAX
 from vsasfm.sim.config import ConfigError, load

@@ -70,20 +70,18 @@ def test_points_and_the_shipped_primitive_scenarios_are_unchanged():
 
 def _controller(kind_cfg, excite):
     """One controller evaluation at the goal's neighbourhood (nu < nu_T) of the sphere."""
-    from vsasfm.control.controller import SecondOrderController
     from vsasfm.core.pack import pack_loop
     from vsasfm.estimation.observer import ActiveSfMObserver
     from vsasfm.sim.config import typed
     from vsasfm.sim.engines.primitive import build_primitive_scene, controller_workspace
-    from vsasfm.sim.engines.setup import avoidance_of, make_gains
+    from vsasfm.sim.engines.setup import avoidance_of, make_controller
     from vsasfm.sim.types import CASE_SPECS
 
     cfg = typed(kind_cfg)
     sc = build_primitive_scene(cfg)
     spec = CASE_SPECS["case1"]
     ob = cfg.observer
-    cst = pack_loop(SecondOrderController(make_gains(cfg, spec), spec.strategy,
-                                          spec.skip_phase2),
+    cst = pack_loop(make_controller(cfg, spec),
                     ActiveSfMObserver(alpha=ob.alpha, h_mode=ob.h_mode, h_min=ob.h_min,
                                       h_const=ob.h_const, integrator=ob.integrator),
                     sc.robot, spec.depth_source, cfg.run.velocity_feedback, np.zeros((1, 2)),

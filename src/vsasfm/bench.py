@@ -129,9 +129,9 @@ def _bench_kernels(repeat: int, n_iter: int = 20000) -> dict[str, float]:
     import numpy as np
 
     from .bench_kernels import bench_controller, bench_observer
-    from .control.gains import Gains
+    from .control.gains import Gains, pack_gains
     from .core import kernels as K
-    from .core.pack import pack_gains, pack_observer, pack_robot
+    from .core.pack import pack_observer, pack_robot
     from .estimation.observer import ActiveSfMObserver
 
     st = _random_states(64)
@@ -139,7 +139,7 @@ def _bench_kernels(repeat: int, n_iter: int = 20000) -> dict[str, float]:
     N = st["S"].shape[1]
     op, h_mode, integ = pack_observer(ActiveSfMObserver())
     rp = pack_robot(scene.robot)
-    g = pack_gains(Gains())
+    g = pack_gains(Gains())  # the default controller's block
     s_star = np.ascontiguousarray(scene.s_star, dtype=np.float64)
     s_out = np.empty((N, 2))
     c_out = np.empty(N)

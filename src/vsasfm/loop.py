@@ -225,9 +225,9 @@ class ServoLoop:
         robust = profile == "robust"
         limited = _has_joint_limits(robot)
         if controller is None and robust:
-            from .control.gains import Gains
+            from .control.gains import EstimationAwareSwitch
 
-            controller = SecondOrderController(Gains(estimation_aware=True))
+            controller = SecondOrderController(switch=EstimationAwareSwitch(enabled=True))
         if isinstance(joint_limit_avoidance, str):
             if joint_limit_avoidance != "profile":
                 raise ValueError("joint_limit_avoidance: a JointLimitAvoidance, None or "

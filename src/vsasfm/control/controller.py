@@ -25,7 +25,7 @@ from ..core.pack import robot_kind, strategy_code
 from ..errors import NumericalFault
 from ..features.points import FloatArray
 from ..robots.base import Robot
-from .gains import Gains
+from .gains import ActiveTerm, EstimationAwareSwitch, Gains, ImageBounds, pack_gains
 from .laws import task_inputs
 from .switching import PHASES, Phase, SwitchingStrategy
 
@@ -84,6 +84,12 @@ class SecondOrderController:
     strategy : {"classical", "three_phase"}
     skip_phase2 : bool
         Go from phase 1 straight to phase 3 (Fig. 5, magenta).
+    active : ActiveTerm
+        Which active term is in ``r`` of (11) (default: (8) as printed).
+    switch : EstimationAwareSwitch
+        The estimation-aware switch (not in the paper; default: off).
+    image : ImageBounds
+        Where the image is, for the gathering law of the switch (default: no border).
 
     Notes
     -----
@@ -96,12 +102,28 @@ class SecondOrderController:
     gains: Gains = field(default_factory=Gains)
     strategy: Strategy = "three_phase"
     skip_phase2: bool = False
+    active: ActiveTerm = field(default_factory=ActiveTerm)
+    switch: EstimationAwareSwitch = field(default_factory=EstimationAwareSwitch)
+    image: ImageBounds = field(default_factory=ImageBounds)
 
     def __post_init__(self) -> None:
         if self.strategy not in ("classical", "three_phase"):
             raise ValueError(
                 f"strategy: must be 'classical' or 'three_phase', got {self.strategy!r}"
             )
+        for name, cls in (("gains", Gains), ("active", ActiveTerm),
+                          ("switch", EstimationAwareSwitch), ("image", ImageBounds)):
+            if not isinstance(getattr(self, name), cls):
+                raise ValueError(f"{name}: must be a vsasfm.control.gains.{cls.__name__}, got "
+                                 f"{getattr(self, name)!r}")
+        object.__setattr__(self, "_packed",
+                           pack_gains(self.gains, self.active, self.switch, self.image))
+
+    @property
+    def packed(self) -> np.ndarray:
+        """The gains block of the kernels: the gains with this controller's active term,
+        switch and image bounds (:func:`vsasfm.core.pack.pack_gains`)."""
+        return self._packed  # type: ignore[attr-defined, no-any-return]
 
     @property
     def switching(self) -> SwitchingStrategy:
@@ -125,7 +147,7 @@ class SecondOrderController:
 
         ``phase`` is the phase of the previous tick (``None``: :meth:`initial_phase`);
         ``excitation``: the accumulated excitation (e-folds) seen by the estimation-aware
-        switch (``gains.estimation_aware``; unused when it is off, the default).
+        switch (``switch``; unused when it is off, the default).
         """
         try:
             ph = self.initial_phase() if phase is None else Phase(int(phase))
@@ -135,7 +157,7 @@ class SecondOrderController:
         strat, skip2 = strategy_code(self)
         n = qd.shape[0]
         qdd, ph_out, diag = K.controller_eval(p, c, qd, ps, int(ph), strat, skip2,
-                                              self.gains.packed, JC, JCd,
+                                              self.packed, JC, JCd,
                                               robot_kind(robot) == K.ROBOT_FREE, qd,
                                               _NO_AVOIDANCE, np.full((3, n), np.inf),
                                               float(excitation))

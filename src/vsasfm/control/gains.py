@@ -9,7 +9,10 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Gains:
-    """Controller gains; defaults are the values of [P] Sec. IV.
+    """Controller gains and thresholds (numbers only); defaults are the values of [P]
+    Sec. IV. The controller's choices that are not gains are their own objects:
+    :class:`ActiveTerm` (which active term), :class:`EstimationAwareSwitch` (on or off) and
+    :class:`ImageBounds` (where the image is).
 
     Parameters
     ----------
@@ -47,36 +50,29 @@ class Gains:
         unchanged; ``mu_guard = 0`` disables the guard (the paper's strategy as printed,
         which can escape near ``Ker J^T``). One known start is worse with it (a 4-point
         non-coplanar target that converges without it leaves the image after the hand-over;
-        with ``estimation_aware`` it converges), ``docs/near_goal.md``.
+        with the estimation-aware switch it converges), ``docs/near_goal.md``.
     mu_guard_latch : float
         Where the hand-over latches phase 3: at ``mu >= mu_guard_latch`` with the command
         already (9) (``h = 1``); ``0`` (the default): at the end of the band, ``mu_guard +
         mu_guard_width``. A larger value keeps the hand-over reversible in between: the
         command is (9) while ``h = 1`` and returns to the blend, then to (10), as ``mu``
         falls (a value above ``1e12`` never latches).
-    active_strategy : {"paper", "normalized", "constant_speed"}
-        The active term in ``r`` of (11) (``active.strategy``): (8) as printed; the
-        normalized gradient (``k_sigma`` an acceleration magnitude); the constant speed of
-        CDC 2013 (``|v|`` held at ``speed_mps``, ``k_sigma`` the turn rate of its direction,
-        1/s). See :func:`vsasfm.core.kernels.active_r_into`.
     speed_mps, speed_gain : float
-        ``constant_speed``: the set translational speed (m/s) and the gain (1/s) of its
-        first-order regulation ``d|v|/dt = -speed_gain (|v| - speed_mps)``.
-    estimation_aware : bool
-        The estimation-aware switch (``switching.estimation_aware``, not in the paper; off
-        by default): phase 1 and the active term are held until the observer has received
+        ``constant_speed`` (:class:`ActiveTerm`): the set translational speed (m/s) and the
+        gain (1/s) of its first-order regulation ``d|v|/dt = -speed_gain (|v| - speed_mps)``.
+    excitation_efolds, excitation_fade : float
+        The thresholds of the estimation-aware switch (:class:`EstimationAwareSwitch`):
+        phase 1 and the active term are held until the observer has received
         ``excitation_efolds`` e-folds of excitation (``alpha int sigma^2 dt / N``), faded out
         over a further ``excitation_fade`` fraction of it
         (:func:`vsasfm.core.kernels.gather_weight`).
-    excitation_efolds, excitation_fade : float
-        The thresholds of the estimation-aware switch.
     explore_nu, visibility_margin, explore_turn_rate : float
         Where its gathering phase starts (:func:`vsasfm.core.kernels.gather_law_into`):
         ``nu <= explore_nu`` with the excitation still below ``excitation_efolds``; its
         exploration circles at ``explore_speed_mps``, turning at
         ``explore_turn_rate`` (rad/s), slowed as a point comes within ``2 visibility_margin``
-        (normalized image units; 0: no margin) of the border ``image_bounds = (x_lo, x_hi,
-        y_lo, y_hi)`` (normalized coordinates, :func:`vsasfm.core.kernels.visibility_weight`).
+        (normalized image units; 0: no margin) of the image's border (:class:`ImageBounds`,
+        :func:`vsasfm.core.kernels.visibility_weight`).
     centroid_bandwidth, explore_speed_mps : float
         The gathering law's centroid regulation, critically damped at this bandwidth (rad/s),
         and the speed of its circle (m/s).
@@ -104,10 +100,8 @@ class Gains:
     mu_guard: float = 2.0
     mu_guard_width: float = 2.0
     mu_guard_latch: float = 0.0
-    active_strategy: str = "paper"
     speed_mps: float = 0.05
     speed_gain: float = 2.0
-    estimation_aware: bool = False
     excitation_efolds: float = 8.0
     excitation_fade: float = 0.5
     explore_nu: float = 0.8
@@ -117,24 +111,9 @@ class Gains:
     explore_speed_mps: float = 0.04
     fade_time_s: float = 2.0
     explore_rate_fraction: float = 0.0
-    image_bounds: tuple[float, float, float, float] = (-1e6, 1e6, -1e6, 1e6)
 
     def __post_init__(self) -> None:
-        # the core imported here, not at the top: importing this module (as the configuration
-        # does for the defaults) loads no numba
-        from ..core.pack import ACTIVE_STRATEGIES, pack_gains
-
-        if self.active_strategy not in ACTIVE_STRATEGIES:
-            raise ValueError(f"active_strategy: must be one of "
-                             f"{', '.join(map(repr, ACTIVE_STRATEGIES))}, got "
-                             f"{self.active_strategy!r}")
-        if not isinstance(self.estimation_aware, (bool, np.bool_)):
-            raise ValueError(f"estimation_aware: must be true or false, got "
-                             f"{self.estimation_aware!r}")
-        object.__setattr__(self, "estimation_aware", bool(self.estimation_aware))
         for f in fields(self):
-            if f.name in ("active_strategy", "estimation_aware", "image_bounds"):
-                continue
             val = getattr(self, f.name)
             if isinstance(val, bool) or not isinstance(val, (int, float, np.integer, np.floating)):
                 raise ValueError(f"{f.name}: must be a finite number, got {val!r}")
@@ -152,10 +131,105 @@ class Gains:
             raise ValueError(
                 f"nu_T: must be < nu_bar_T (got nu_T={self.nu_T}, nu_bar_T={self.nu_bar_T})"
             )
-        packed = pack_gains(self)
-        object.__setattr__(self, "_packed", packed)
 
     @property
     def packed(self) -> np.ndarray:
-        """The gains packed for the kernels (:func:`vsasfm.core.pack.pack_gains`)."""
-        return self._packed  # type: ignore[attr-defined, no-any-return]
+        """The gains packed for the kernels with the default choices (the paper's active
+        term, no estimation-aware switch, no image bounds): what the laws of
+        :mod:`vsasfm.control.laws` that read gains only take. A controller packs its own
+        choices (:attr:`vsasfm.control.SecondOrderController.packed`)."""
+        p = self.__dict__.get("_packed")
+        if p is None:
+            p = pack_gains(self)
+            object.__setattr__(self, "_packed", p)
+        return p  # type: ignore[no-any-return]
+
+
+#: The names of ``active.strategy`` (the kernel codes: :data:`vsasfm.core.pack.ACTIVE_STRATEGIES`).
+ACTIVE_STRATEGY_NAMES = ("paper", "normalized", "constant_speed")
+
+
+@dataclass(frozen=True)
+class ActiveTerm:
+    """Which active term is in ``r`` of (11) (``active.strategy``; its gains, ``k_sigma``,
+    ``speed_mps`` and ``speed_gain``, are :class:`Gains`').
+
+    ``strategy``: ``"paper"`` (8) as printed; ``"normalized"`` the normalized gradient
+    (``k_sigma`` an acceleration magnitude); ``"constant_speed"`` the constant speed of CDC
+    2013 (``|v|`` held at ``speed_mps``, ``k_sigma`` the turn rate of its direction, 1/s).
+    See :func:`vsasfm.core.kernels.active_r_into`.
+    """
+
+    strategy: str = "paper"
+
+    def __post_init__(self) -> None:
+        if self.strategy not in ACTIVE_STRATEGY_NAMES:
+            raise ValueError(f"active_strategy: must be one of "
+                             f"{', '.join(map(repr, ACTIVE_STRATEGY_NAMES))}, got "
+                             f"{self.strategy!r}")
+
+
+@dataclass(frozen=True)
+class EstimationAwareSwitch:
+    """The estimation-aware switch (``switching.estimation_aware``, not in the paper; off by
+    default): phase 1 and the active term are held until the observer has received enough
+    excitation (its thresholds are :class:`Gains`': ``excitation_efolds``,
+    ``excitation_fade``, ``explore_nu``, ...; :func:`vsasfm.core.kernels.gather_weight`)."""
+
+    enabled: bool = False
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.enabled, (bool, np.bool_)):
+            raise ValueError(f"estimation_aware: must be true or false, got "
+                             f"{self.enabled!r}")
+        object.__setattr__(self, "enabled", bool(self.enabled))
+
+
+@dataclass(frozen=True)
+class ImageBounds:
+    """Where the image is, in normalized coordinates: ``x_lo <= x <= x_hi``, ``y_lo <= y <=
+    y_hi`` (the gathering law slows as a point comes near the border,
+    :func:`vsasfm.core.kernels.visibility_weight`). The default: no border."""
+
+    x_lo: float = -1e6
+    x_hi: float = 1e6
+    y_lo: float = -1e6
+    y_hi: float = 1e6
+
+    @classmethod
+    def of_image(cls, width: float, height: float, px: float, py: float, u0: float,
+                 v0: float) -> ImageBounds:
+        """The bounds of a ``width x height`` image (pixel centres 0 to ``width - 1``) of a
+        camera of intrinsics ``(px, py, u0, v0)``."""
+        return cls((0.0 - u0) / px, (width - 1.0 - u0) / px, (0.0 - v0) / py,
+                   (height - 1.0 - v0) / py)
+
+    def __post_init__(self) -> None:
+        for name in ("x_lo", "x_hi", "y_lo", "y_hi"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
+                    or not np.isfinite(v):
+                raise ValueError(f"image_bounds.{name}: must be a finite number, got {v!r}")
+            object.__setattr__(self, name, float(v))
+        if not (self.x_lo < self.x_hi and self.y_lo < self.y_hi):
+            raise ValueError(f"image_bounds: must have x_lo < x_hi and y_lo < y_hi, got {self}")
+
+    def as_tuple(self) -> tuple[float, float, float, float]:
+        return (self.x_lo, self.x_hi, self.y_lo, self.y_hi)
+
+
+def pack_gains(gains: Gains, active: ActiveTerm | None = None,
+               switch: EstimationAwareSwitch | None = None,
+               image: ImageBounds | None = None) -> np.ndarray:
+    """The packed gains block ``g`` of the kernels (:func:`vsasfm.core.pack.pack_gains`):
+    ``gains`` with the choices ``active``, ``switch`` and ``image`` (``None``: the
+    default of each)."""
+    from ..core.pack import pack_gains as pack
+
+    return pack(gains, active if active is not None else ActiveTerm(),
+                switch if switch is not None else EstimationAwareSwitch(),
+                image if image is not None else ImageBounds())
+
+
+__all__ = ["ACTIVE_STRATEGY_NAMES", "ActiveTerm", "EstimationAwareSwitch", "Gains", "ImageBounds",
+           "pack_gains"]

@@ -26,7 +26,7 @@ from ..core import kernels as K
 from ..core.pack import robot_kind
 from ..features.points import FloatArray, as_inverse_depths, as_points
 from ..robots.base import Robot
-from .gains import Gains
+from .gains import ActiveTerm, Gains, pack_gains
 
 
 @dataclass(frozen=True)
@@ -198,14 +198,15 @@ def active_term(tk: TaskKinematics, gains: Gains) -> tuple[FloatArray, float]:
 
 
 # ----------------------------------------------------------------------------- r vectors
-def r_active(tk: TaskKinematics, gains: Gains) -> FloatArray:
-    """[P] Eq. (11): ``r = q_ddot_sigma - k_d1 q_dot``, with the active term of
-    ``gains.active_strategy`` exactly as the compiled controller computes it
+def r_active(tk: TaskKinematics, gains: Gains, active: ActiveTerm | None = None) -> FloatArray:
+    """[P] Eq. (11): ``r = q_ddot_sigma - k_d1 q_dot``, with the active term of ``active``
+    (default: (8) as printed) exactly as the compiled controller computes it
     (:func:`vsasfm.core.terms.active_r_into`): (8) (``"paper"``, :func:`active_term`), the
     normalized gradient, or the constant-speed strategy's own command."""
     out = np.empty(tk.q_dot.shape[0])
+    g = gains.packed if active is None else pack_gains(gains, active)
     K.active_r(_c(tk.s), _c(tk.u), _c(tk.e_dot), _c(tk.J_C), _c(tk.J_C_dot), _c(tk.q_dot),
-               gains.packed, out)
+               g, out)
     return out
 
 

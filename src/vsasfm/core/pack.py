@@ -47,9 +47,12 @@ ACTIVE_STRATEGIES = {"paper": K.ACTIVE_PAPER, "normalized": K.ACTIVE_NORMALIZED,
                      "constant_speed": K.ACTIVE_CONSTANT_SPEED}
 
 
-def pack_gains(gains: Any) -> np.ndarray:
+def pack_gains(gains: Any, active: Any, switch: Any, image: Any) -> np.ndarray:
     """Packed gains ``g`` (:data:`kernels.G_SIZE`) of a :class:`vsasfm.control.gains.Gains`
-    (its defaults are the only ones: none are repeated here)."""
+    and the controller's choices beside them: an :class:`~vsasfm.control.gains.ActiveTerm`,
+    an :class:`~vsasfm.control.gains.EstimationAwareSwitch` and
+    :class:`~vsasfm.control.gains.ImageBounds` (their defaults are the only ones: none are
+    repeated here)."""
     g = np.empty(K.G_SIZE)
     g[K.G_KP] = gains.k_p
     g[K.G_KV] = gains.k_v
@@ -65,15 +68,15 @@ def pack_gains(gains: Any) -> np.ndarray:
     g[K.G_RCOND] = gains.pinv_rcond
     g[K.G_MUG] = gains.mu_guard
     g[K.G_MUGW] = gains.mu_guard_width
-    g[K.G_ASTRAT] = ACTIVE_STRATEGIES[gains.active_strategy]
+    g[K.G_ASTRAT] = ACTIVE_STRATEGIES[active.strategy]
     g[K.G_SPEED] = gains.speed_mps
     g[K.G_SPEEDK] = gains.speed_gain
-    g[K.G_EAW] = 1.0 if gains.estimation_aware else 0.0
+    g[K.G_EAW] = 1.0 if switch.enabled else 0.0
     g[K.G_EAMIN] = gains.excitation_efolds
     g[K.G_EAFADE] = gains.excitation_fade
     g[K.G_MULATCH] = gains.mu_guard_latch
     g[K.G_EANU] = gains.explore_nu
-    g[K.G_XLO], g[K.G_XHI], g[K.G_YLO], g[K.G_YHI] = gains.image_bounds
+    g[K.G_XLO], g[K.G_XHI], g[K.G_YLO], g[K.G_YHI] = image.x_lo, image.x_hi, image.y_lo, image.y_hi
     g[K.G_VISM] = gains.visibility_margin
     g[K.G_TURN] = gains.explore_turn_rate
     g[K.G_CBW] = gains.centroid_bandwidth
@@ -155,7 +158,7 @@ def pack_loop(controller: Any, observer: Any, robot: Any, depth_source: str,
     n = int(robot.n_dof)
     cst = np.zeros(K.LOOP_CONSTANTS.size(N, n))
     c = K.LOOP_CONSTANTS.views(cst, N, n)
-    c.g[:] = pack_gains(controller.gains)
+    c.g[:] = pack_gains(controller.gains, controller.active, controller.switch, controller.image)
     op, h_mode, integ = pack_observer(observer)
     c.op[:] = op
     strat, skip2 = strategy_code(controller)

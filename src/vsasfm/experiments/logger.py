@@ -236,15 +236,16 @@ class RunLogger:
     def config(self) -> dict[str, dict[str, Any]]:
         """The configuration sections the loop knows, in the schema's names (partial)."""
         loop = self.loop
-        g = asdict(loop.controller.gains)
+        ctl = loop.controller
+        g = asdict(ctl.gains)
         ob = asdict(loop.observer)
         cfg: dict[str, dict[str, Any]] = {
             "run": {"case": self.case} if self.case else {},
             "gains": {k: g[k] for k in SCHEMA["gains"] if k in g},
-            # the active strategy and the switch, which the Gains object carries
-            "active": {"strategy": g["active_strategy"], "speed_mps": g["speed_mps"],
+            # the active term and the switch: the controller's choices and their gains
+            "active": {"strategy": ctl.active.strategy, "speed_mps": g["speed_mps"],
                        "speed_gain": g["speed_gain"]},
-            "switching": {"estimation_aware": g["estimation_aware"],
+            "switching": {"estimation_aware": ctl.switch.enabled,
                           "excitation_efolds": g["excitation_efolds"],
                           "excitation_fade": g["excitation_fade"],
                           "explore_nu": g["explore_nu"]},

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from ..control.gains import Gains
+from ..control.gains import ACTIVE_STRATEGY_NAMES, ActiveTerm, EstimationAwareSwitch, Gains
 from ..control.limits import JointLimitAvoidance
 from ..errors import ConfigError  # re-exported: the leaf module owns it
 from ..estimation.observer import ActiveSfMObserver, HMode, Integrator
@@ -136,6 +136,8 @@ def _field_defaults(cls: type) -> Any:
 #: source: the dataclasses the simulator builds from this configuration; a test compares
 #: every key).
 _G = _field_defaults(Gains)
+_ACT = _field_defaults(ActiveTerm)
+_EAS = _field_defaults(EstimationAwareSwitch)
 _OBS = _field_defaults(ActiveSfMObserver)
 _JL = _field_defaults(JointLimitAvoidance)
 
@@ -319,20 +321,20 @@ SCHEMA: dict[str, dict[str, Key]] = {
                               "reversible below it (> 1e12: never latched)", _nonneg, ">= 0"),
     },
     "active": {
-        "strategy": Key(str, _G.active_strategy,
+        "strategy": Key(str, _ACT.strategy,
                         "the active term of r in (11): paper = [P] Eq. (8); "
                         "normalized = the gradient of sigma^2 normalized (gains.k_sigma an "
                         "acceleration magnitude, m/s^2); constant_speed = |v| held at "
                         "active.speed_mps while its direction climbs sigma^2 (Spica & "
                         "Robuffo Giordano, CDC 2013; gains.k_sigma its turn rate, 1/s)",
-                        *_choice("paper", "normalized", "constant_speed")),
+                        *_choice(*ACTIVE_STRATEGY_NAMES)),
         "speed_mps": Key(float, _G.speed_mps, "constant_speed: the set translational speed of the "
                          "camera (m/s)", _pos, "> 0"),
         "speed_gain": Key(float, _G.speed_gain, "constant_speed: gain of the speed regulation "
                           "d|v|/dt = -speed_gain (|v| - speed_mps) (1/s)", _pos, "> 0"),
     },
     "switching": {
-        "estimation_aware": Key(bool, _G.estimation_aware,
+        "estimation_aware": Key(bool, _EAS.enabled,
                                 "estimation-aware switch (not in the paper): "
                                 "phase 1 and the active term are held until the observer "
                                 "has had switching.excitation_efolds e-folds of excitation "

@@ -28,7 +28,14 @@ from typing import Any
 from ..errors import FeatureLost, SensingError
 from .config import CfgLike, load, typed
 from .engines.primitive import build_primitive_scene, is_primitive, simulate_primitive
-from .engines.setup import intrinsics_of, make_gains, make_loop, make_plant, make_sensor
+from .engines.setup import (
+    intrinsics_of,
+    make_controller,
+    make_gains,
+    make_loop,
+    make_plant,
+    make_sensor,
+)
 from .engines.stepped import simulate_stepped
 from .scene import Scene, build_scene
 from .types import CASE_SPECS, Z_MIN, CaseSpec, RunResult, trace_columns
@@ -94,5 +101,5 @@ def build_target_scene(cfg: CfgLike) -> Any:
 
 
 __all__ = ["CASE_SPECS", "Z_MIN", "CaseSpec", "FeatureLost", "RunResult", "SensingError",
-           "build_target_scene", "engine_for", "intrinsics_of", "make_gains", "make_loop",
-           "make_plant", "make_sensor", "simulate", "trace_columns"]
+           "build_target_scene", "engine_for", "intrinsics_of", "make_controller", "make_gains",
+           "make_loop", "make_plant", "make_sensor", "simulate", "trace_columns"]

@@ -38,7 +38,6 @@ from typing import Any
 
 import numpy as np
 
-from ...control.controller import SecondOrderController
 from ...core import kernels as K
 from ...core import primitive as KP
 from ...core.boxqp import limit_qp_workspace_size
@@ -52,7 +51,7 @@ from ...robots import make_robot
 from ..config import CfgLike, typed
 from ..scene import PoseInfeasible, intrinsics_of, target_points
 from ..types import CASE_SPECS, RunResult, summary_of
-from .setup import avoidance_of, make_gains
+from .setup import avoidance_of, make_controller
 
 #: the targets run by this engine (beside the point targets with the spherical projection)
 PRIMITIVE_TARGETS = ("sphere", "cylinder")
@@ -381,12 +380,10 @@ def simulate_primitive(cfg: CfgLike, name: str | None = None,
     sc = build_primitive_scene(cfg) if scene is None else scene
     kind = sc.kind
     spec = CASE_SPECS[cfg.run.case]
-    gains = make_gains(cfg, spec)
     ob = cfg.observer
     observer = ActiveSfMObserver(alpha=ob.alpha, h_mode=ob.h_mode, h_min=ob.h_min,
                                  h_const=ob.h_const, integrator=ob.integrator)
-    controller = SecondOrderController(gains, spec.strategy,  # type: ignore[arg-type]
-                                       spec.skip_phase2)
+    controller = make_controller(cfg, spec)
     robot = sc.robot
     N, mb = sc.f_star.shape
     n = int(robot.n_dof)

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from ...control.controller import SecondOrderController
-from ...control.gains import Gains
+from ...control.gains import ActiveTerm, EstimationAwareSwitch, Gains, ImageBounds
 from ...control.limits import JointLimitAvoidance
 from ...core import kernels as K
 from ...estimation.observer import ActiveSfMObserver
@@ -23,23 +23,33 @@ from ..types import CASE_SPECS, Z_MIN, CaseSpec
 
 
 def make_gains(cfg: CfgLike, spec: CaseSpec) -> Gains:
+    """The gains of the run (``[gains]``, the gains of ``[active]`` and the thresholds of
+    ``[switching]``; ``k_sigma = 0`` for the case without the active term)."""
     cfg = typed(cfg)
     g = dataclasses.asdict(cfg.gains)
     if spec.k_sigma_zero:
         g["k_sigma"] = 0.0
     a, sw, se = cfg.active, cfg.switching, cfg.sensing
-    bounds = ((0.0 - se.u0) / se.px, (se.width - 1.0 - se.u0) / se.px,
-              (0.0 - se.v0) / se.py, (se.height - 1.0 - se.v0) / se.py)
-    return Gains(**g, active_strategy=a.strategy, speed_mps=a.speed_mps,
-                 speed_gain=a.speed_gain, estimation_aware=sw.estimation_aware,
+    return Gains(**g, speed_mps=a.speed_mps, speed_gain=a.speed_gain,
                  excitation_efolds=sw.excitation_efolds, excitation_fade=sw.excitation_fade,
                  explore_nu=sw.explore_nu,
                  visibility_margin=sw.visibility_margin_px / min(se.px, se.py),
                  explore_turn_rate=sw.explore_turn_rate,
                  centroid_bandwidth=sw.centroid_bandwidth, fade_time_s=sw.fade_time_s,
                  explore_speed_mps=sw.explore_speed_mps,
-                 explore_rate_fraction=sw.explore_rate_fraction,
-                 image_bounds=bounds)
+                 explore_rate_fraction=sw.explore_rate_fraction)
+
+
+def make_controller(cfg: CfgLike, spec: CaseSpec) -> SecondOrderController:
+    """The controller of the run: its gains, the case's strategy, ``active.strategy``,
+    ``switching.estimation_aware`` and the bounds of the camera's image."""
+    cfg = typed(cfg)
+    se = cfg.sensing
+    return SecondOrderController(
+        make_gains(cfg, spec), spec.strategy, spec.skip_phase2,  # type: ignore[arg-type]
+        active=ActiveTerm(cfg.active.strategy),
+        switch=EstimationAwareSwitch(cfg.switching.estimation_aware),
+        image=ImageBounds.of_image(se.width, se.height, se.px, se.py, se.u0, se.v0))
 
 
 def make_loop(cfg: CfgLike, scene: Scene) -> ServoLoop:
@@ -48,9 +58,7 @@ def make_loop(cfg: CfgLike, scene: Scene) -> ServoLoop:
     ob = cfg.observer
     observer = ActiveSfMObserver(alpha=ob.alpha, h_mode=ob.h_mode, h_min=ob.h_min,
                                  h_const=ob.h_const, integrator=ob.integrator)
-    controller = SecondOrderController(make_gains(cfg, spec), spec.strategy,  # type: ignore[arg-type]
-                                       spec.skip_phase2)
-    return ServoLoop(scene.robot, scene.s_star, controller, observer,
+    return ServoLoop(scene.robot, scene.s_star, make_controller(cfg, spec), observer,
                      z_hat0=cfg.scene.z_hat0_m, depth_source=spec.depth_source,  # type: ignore[arg-type]
                      chi_star=scene.chi_star,
                      velocity_feedback=cfg.run.velocity_feedback,  # type: ignore[arg-type]
