@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from .controller import ControlOutput, Diagnostics, SecondOrderController
-    from .gains import Gains
+    from .gains import ActiveTerm, EstimationAwareSwitch, Gains, ImageBounds
     from .laws import (
         TaskKinematics,
         active_term,
@@ -41,7 +41,10 @@ _LAZY = {
     "ControlOutput": "controller",
     "Diagnostics": "controller",
     "SecondOrderController": "controller",
+    "ActiveTerm": "gains",
+    "EstimationAwareSwitch": "gains",
     "Gains": "gains",
+    "ImageBounds": "gains",
     "TaskKinematics": "laws",
     "active_term": "laws",
     "alignment": "laws",
@@ -72,9 +75,12 @@ __all__ = [
     "active_velocity_term",
     "sigma2_quadratic_form",
     "velocity_norm_law",
+    "ActiveTerm",
     "ControlOutput",
     "Diagnostics",
+    "EstimationAwareSwitch",
     "Gains",
+    "ImageBounds",
     "Phase",
     "SecondOrderController",
     "SwitchingStrategy",
