@@ -127,8 +127,8 @@ MAX_POINTS = 64
 
 def _field_defaults(cls: type) -> Any:
     """The defaults of a parameter dataclass, read off its fields: no instance is made (the
-    gains and the observer pack themselves for the compiled core when made, and this module
-    loads no numba)."""
+    observer packs itself for the compiled core when made, and this module loads no
+    numba)."""
     return SimpleNamespace(**{f.name: f.default for f in fields(cls)})
 
 
