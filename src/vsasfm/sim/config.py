@@ -15,14 +15,15 @@ import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 
-from ..control.gains import Gains
+from ..control.gains import ACTIVE_STRATEGY_NAMES, ActiveTerm, EstimationAwareSwitch, Gains
 from ..control.limits import JointLimitAvoidance
 from ..errors import ConfigError  # re-exported: the leaf module owns it
-from ..estimation.observer import ActiveSfMObserver
+from ..estimation.observer import ActiveSfMObserver, HMode, Integrator
 from ..vision.tags import TAG36H11_COUNT
 from .profiles import DEFAULT_PROFILE, PROFILES, apply_profile, profile_value, rebase
 from .target_defaults import keep_target, retarget, target_held
@@ -123,12 +124,22 @@ MAX_INT = 2**63 - 1
 #: The most points of a ``points`` target.
 MAX_POINTS = 64
 
+
+def _field_defaults(cls: type) -> Any:
+    """The defaults of a parameter dataclass, read off its fields: no instance is made (the
+    observer packs itself for the compiled core when made, and this module loads no
+    numba)."""
+    return SimpleNamespace(**{f.name: f.default for f in fields(cls)})
+
+
 #: The defaults of the gains, observer and joint-limit keys are the library's own (one
 #: source: the dataclasses the simulator builds from this configuration; a test compares
 #: every key).
-_G = Gains()
-_OBS = ActiveSfMObserver()
-_JL = JointLimitAvoidance()
+_G = _field_defaults(Gains)
+_ACT = _field_defaults(ActiveTerm)
+_EAS = _field_defaults(EstimationAwareSwitch)
+_OBS = _field_defaults(ActiveSfMObserver)
+_JL = _field_defaults(JointLimitAvoidance)
 
 SCHEMA: dict[str, dict[str, Key]] = {
     "run": {
@@ -310,20 +321,20 @@ SCHEMA: dict[str, dict[str, Key]] = {
                               "reversible below it (> 1e12: never latched)", _nonneg, ">= 0"),
     },
     "active": {
-        "strategy": Key(str, _G.active_strategy,
+        "strategy": Key(str, _ACT.strategy,
                         "the active term of r in (11): paper = [P] Eq. (8); "
                         "normalized = the gradient of sigma^2 normalized (gains.k_sigma an "
                         "acceleration magnitude, m/s^2); constant_speed = |v| held at "
                         "active.speed_mps while its direction climbs sigma^2 (Spica & "
                         "Robuffo Giordano, CDC 2013; gains.k_sigma its turn rate, 1/s)",
-                        *_choice("paper", "normalized", "constant_speed")),
+                        *_choice(*ACTIVE_STRATEGY_NAMES)),
         "speed_mps": Key(float, _G.speed_mps, "constant_speed: the set translational speed of the "
                          "camera (m/s)", _pos, "> 0"),
         "speed_gain": Key(float, _G.speed_gain, "constant_speed: gain of the speed regulation "
                           "d|v|/dt = -speed_gain (|v| - speed_mps) (1/s)", _pos, "> 0"),
     },
     "switching": {
-        "estimation_aware": Key(bool, _G.estimation_aware,
+        "estimation_aware": Key(bool, _EAS.enabled,
                                 "estimation-aware switch (not in the paper): "
                                 "phase 1 and the active term are held until the observer "
                                 "has had switching.excitation_efolds e-folds of excitation "
@@ -714,7 +725,7 @@ def _resolve_file_paths(data: dict[str, Any], folder: Path) -> None:
     resolved configuration written beside the results names the same file from anywhere."""
     tab = data.get("robot")
     dirs = tab.get("package_dirs") if isinstance(tab, dict) else None
-    if isinstance(dirs, list):
+    if isinstance(tab, dict) and isinstance(dirs, list):
         tab["package_dirs"] = [str((folder / Path(d).expanduser()).resolve())
                                if isinstance(d, str) and d.strip()
                                and not Path(d).expanduser().is_absolute() else d for d in dirs]
@@ -1063,10 +1074,10 @@ class NodeSection:
 @dataclass(frozen=True)
 class ObserverSection:
     alpha: float
-    h_mode: str
+    h_mode: HMode
     h_min: float
     h_const: float
-    integrator: str
+    integrator: Integrator
 
 
 def _frozen(v: Any) -> Any:
