@@ -39,3 +39,20 @@ def test_closed_form_is_one_rule() -> None:
         claims, st = _both({"case0": {"closed_form_dev": cf}})
         assert claims[5]["holds"] == (cf is not None and cf < 0.02)
         assert (st["S13"]["verdict"] == REPRODUCED) == (cf is not None and cf < 0.05)
+
+
+def test_case3_only_at_the_end_is_one_rule() -> None:
+    """Claim 6 and S7: case 1 matches case 0 strictly before case 3 (or case 3 never);
+    neither matching decides nothing (n/a, "not decided by these runs")."""
+    from vsasfm.study.analysis import NOT, UNJUDGED
+
+    for m1, m3 in itertools.product(TIMES, TIMES):
+        claims, st = _both({"case1": {"nu_match_s": m1}, "case3": {"nu_match_s": m3}})
+        holds, verdict = claims[6]["holds"], st["S7"]["verdict"]
+        if m1 is None and m3 is None:
+            assert holds is None and "neither" in claims[6]["na_reason"]
+            assert verdict == UNJUDGED
+        else:
+            expect = m1 is not None and (m3 is None or m1 < m3)
+            assert holds is expect
+            assert verdict == (REPRODUCED if expect else NOT)

@@ -12,12 +12,11 @@ Two outputs judge the paper's claims, from the same rules written here:
 A time that is ``None`` (``z_settle_s``, ``nu_match_s``) means *never within the run*: it is
 later than any measured time.
 
-One difference remains between the two, on "case 3 reaches case 0's behaviour only at the end
-of the motion": the paper's claim 6 holds when case 3 does not match *before* case 1 (``not
-matches_earlier(case3, case1)``), the study's statement S7 when case 1 matches and case 3
-later (``matches_earlier(case1, case3)``). They disagree when neither run matches within the
-run (the paper's camera-sensing runs, the reduced study) and when both match at the same
-time; both outputs are kept as they were.
+"Case 3 reaches case 0's behaviour only at the end of the motion" (the paper's claim 6, the
+study's S7) is :func:`reaches_only_at_end`: it holds when case 1 matches case 0 and case 3
+strictly later (or never); it does not when case 3 matches first or at the same time; and it
+cannot be judged when neither matches within the run (before, the paper's report counted
+that as holding, the study's page as not reproduced).
 
 Claims are judged only on runs that completed: a claim that needs a run that ended early
 (``end_reason`` other than ``completed``/``converged``) is not applicable, ``holds = None``
@@ -62,6 +61,18 @@ def matches_earlier(m_early: Any, m_late: Any) -> bool:
     """``m_early`` is a time (the run's nu matched case 0's) strictly before ``m_late``
     (which may be never)."""
     return m_early is not None and _time(m_early) < _time(m_late)
+
+
+def reaches_only_at_end(m1: Any, m3: Any) -> bool | None:
+    """Claim 6 / S7 on the times case 1 and case 3 match case 0 (``None``: never): case 1
+    first (:func:`matches_earlier`); ``None`` when neither matches within the run."""
+    if m1 is None and m3 is None:
+        return None
+    return matches_earlier(m1, m3)
+
+
+#: why claim 6 / S7 cannot be judged when neither run matches case 0
+NEITHER_MATCHES = "neither case 1 nor case 3 matches case 0 within the run"
 
 
 def follows_closed_form(dev: Any, tol: float) -> bool:
@@ -132,7 +143,9 @@ def evaluate_claims(s: dict[str, dict[str, Any]], cfg: dict[str, Any]) -> list[d
     out.append({
         "id": 6, "claim": "case 3 reaches case 0's behaviour only at the end of the motion",
         "measured": f"nu_match_s case3={m3} vs case1={m1}, case2={m2}",
-        "holds": not matches_earlier(m3, m1)})
+        "holds": reaches_only_at_end(m1, m3)})
+    if out[-1]["holds"] is None:
+        out[-1]["na_reason"] = NEITHER_MATCHES
     za = val("case1_no_active", "z_settle_s")
     out.append({
         "id": 7, "claim": "the active term (k_sigma > 0) speeds up z beyond the norm law alone",

@@ -21,6 +21,7 @@ from ..experiments.claims import (
     CLOSED_FORM_TOL_CAMERA,
     follows_closed_form,
     matches_earlier,
+    reaches_only_at_end,
     settles_faster,
 )
 from ..experiments.io import table_cell
@@ -802,6 +803,8 @@ CONDITIONAL = "reproduced under these conditions"
 PARTLY = "partly reproduced"
 NOT = "not reproduced"
 UNTESTED = "not tested (part not run)"
+#: the runs were made but do not decide the statement (claim 6: neither case matches case 0)
+UNJUDGED = "not decided by these runs"
 
 
 def statements(values: dict[str, Any], names: dict[str, str]) -> list[dict[str, str]]:
@@ -870,7 +873,8 @@ def statements(values: dict[str, Any], names: dict[str, str]) -> list[dict[str, 
         "(1: nu never rises above nu(0))")
     m3 = num(v(c, "case3.nu_match_s"))
     add("S7", "case 3 reaches case 0's behaviour only at the end of the motion (Fig. 2)",
-        UNTESTED if not have(c) else (REPRODUCED if matches_earlier(m1, m3) else NOT),
+        UNTESTED if not have(c) else {True: REPRODUCED, False: NOT,
+                                      None: UNJUDGED}[reaches_only_at_end(m1, m3)],
         f"nu_match_s case 3 = {fmt(m3) if m3 is not None else NEVER} (case 1: {fmt(m1)})")
     pl, turn = num(v(c, "case1.phase1_planarity")), num(v(c, "case1.phase1_turn_deg"))
     planar, spiral = pl is not None and pl < 0.2, turn is not None and turn >= 360.0
