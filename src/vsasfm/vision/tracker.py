@@ -31,6 +31,22 @@ within a factor ``max_area_ratio`` of the previous one, the circularity bound, a
 touch the image border. Otherwise :class:`FeatureLostError` says which dot, at which frame,
 and why (not found / left the image / merged / shape / contrast). Two dots whose windows
 select the same blob are reported as merged.
+
+*The region of interest first* (``roi_first``, default on): before that window, the dot is
+looked for in a small region around its predicted blob (the previous blob's half size plus
+``4 + half size / 4`` px all around, 4-5x fewer pixels). When the edge of that region is
+all background, every blob of the search window lies either wholly inside the region or
+wholly outside it, so a plausible blob inside it is measured exactly as the search window
+would measure it (same pixels, same mask, same centroid, same checks); the window is
+searched only when the region does not settle it (a blob crossing its edge, none of
+plausible area inside it: fast motion, a merge, an occlusion, the first frames), and every
+diagnosis then comes from the window. The one case where the window could keep another
+blob: a dark blob of plausible area lying wholly outside the region whose centroid falls
+nearer the prediction than the dot's (a ring around the dot); the region keeps the dot.
+On frames rendered along the default scenario's servo every dot was measured in its region
+with the same centroids to the last bit (``tests/test_tracker_fast.py`` checks it on
+rendered frames, a jump the region cannot follow included); ``benchmarks/bench_tracker.py``
+gives the time against the window search.
 """
 
 from __future__ import annotations
@@ -116,6 +132,29 @@ def _circularity(mask: U8Image, area: float) -> float:
     return float(min(1.0, 4.0 * math.pi * max(poly_area, 0.5 * area) / (per * per)))
 
 
+_SQUARES: dict[int, U8Image] = {}
+
+
+def _square(k: int) -> U8Image:
+    sq = _SQUARES.get(k)
+    if sq is None:
+        sq = _SQUARES[k] = np.ones((k, k), dtype=np.uint8)
+    return sq
+
+
+def _median_u8(img: U8Image, mask: U8Image) -> float | None:
+    """``np.median(img[mask != 0])`` (the mean of the two middle values for an even count)
+    from the masked histogram; ``None`` for an empty mask."""
+    h = cv2.calcHist([img], [0], mask, [256], [0, 256]).ravel()
+    cum = np.cumsum(h, dtype=np.float64)
+    n = int(cum[-1])
+    if n == 0:
+        return None
+    lo = int(np.searchsorted(cum, (n - 1) // 2 + 1))  # the value of sorted index (n-1)//2
+    hi = int(np.searchsorted(cum, n // 2 + 1))  # of sorted index n//2
+    return 0.5 * (lo + hi)
+
+
 def refine_centroid(image: U8Image, mask: U8Image, x0: int, y0: int, *, edge_band: int = 2,
                     weighted: bool = True) -> tuple[FloatArray, float, float]:
     """Sub-pixel centroid of a dark blob.
@@ -145,22 +184,24 @@ def refine_centroid(image: U8Image, mask: U8Image, x0: int, y0: int, *, edge_ban
     m = np.zeros((ay1 - ay0, ax1 - ax0), dtype=np.uint8)
     m[y0 - ay0:y0 - ay0 + h, x0 - ax0:x0 - ax0 + w] = mask != 0
     roi = image[ay0:ay1, ax0:ax1]
-    support = cv2.dilate(m, _K3, iterations=edge_band)
-    core = cv2.erode(m, _K3, iterations=edge_band)
-    bgmask = cv2.dilate(support, _K3, iterations=1) == 0
-    inside = roi[m != 0]
-    core_px = roi[core != 0]
-    gray_dot = float(np.median(core_px)) if core_px.size else float(inside.min())
-    bg_px = roi[bgmask]
-    gray_bg = float(np.median(bg_px)) if bg_px.size else float(roi.max())
+    # a 3x3 square applied k times is one (2k+1) square (OpenCV does the same internally)
+    kb = _square(2 * edge_band + 1)
+    support = cv2.dilate(m, kb)
+    core = cv2.erode(m, kb)
+    bgmask = (cv2.dilate(m, _square(2 * edge_band + 3)) == 0).view(np.uint8)
+    gd = _median_u8(roi, core)
+    gray_dot = gd if gd is not None else float(cv2.minMaxLoc(roi, m)[0])
+    gb = _median_u8(roi, bgmask)
+    gray_bg = gb if gb is not None else float(roi.max())
     xs = np.arange(ax0, ax1, dtype=np.float64)
     ys = np.arange(ay0, ay1, dtype=np.float64)
     if weighted and gray_bg - gray_dot > 1.0:
         wgt = (np.float32(gray_bg) - roi.astype(np.float32)) * np.float32(
             1.0 / (gray_bg - gray_dot))
-        np.clip(wgt, 0.0, 1.0, out=wgt)
-        wgt[support == 0] = 0.0
-        wgt[core != 0] = 1.0
+        np.maximum(wgt, np.float32(0.0), out=wgt)  # clipped to [0, 1] ...
+        np.minimum(wgt, np.float32(1.0), out=wgt)
+        np.multiply(wgt, support, out=wgt)  # ... 0 off the support (0/1), 1 on the core
+        np.maximum(wgt, core, out=wgt)
     else:
         wgt = m.astype(np.float32)
     s = float(wgt.sum(dtype=np.float64))
@@ -207,13 +248,18 @@ class DotTracker:
         Constant-velocity prediction of the search-window centre.
     min_contrast : float
         Smallest ``I_bg - I_dot`` (gray levels) for a dot to count as seen.
+    roi_first : bool
+        Look for each dot in a small region around its predicted blob before the search
+        window (the module docstring: the same measurement, faster); False searches the
+        window every frame.
     """
 
     def __init__(self, n_dots: int = 4, *, min_area: float = 12.0,
                  max_area: float | None = None, min_circularity: float = 0.6,
                  search_margin: float = 20.0, window_scale: float = 1.5,
                  max_area_ratio: float = 1.8, edge_band: int = 2, weighted: bool = True,
-                 predict: bool = True, min_contrast: float = 15.0) -> None:
+                 predict: bool = True, min_contrast: float = 15.0,
+                 roi_first: bool = True) -> None:
         if int(n_dots) < 1:
             raise ValueError(f"n_dots must be >= 1, got {n_dots}")
         if min_area <= 0:
@@ -239,6 +285,10 @@ class DotTracker:
         self.weighted = bool(weighted)
         self.predict = bool(predict)
         self.min_contrast = float(min_contrast)
+        self.roi_first = bool(roi_first)
+        #: frames where a dot was measured in its region / needed the search window
+        self.roi_hits = 0
+        self.window_searches = 0
         self._states: list[_DotState] | None = None
         self.frame = -1
         self.shape: tuple[int, int] | None = None
@@ -427,13 +477,69 @@ class DotTracker:
 
     def _search(self, img: U8Image, i: int, frame: int, st: _DotState, pred: FloatArray,
                 hw: float) -> Blob:
-        H, W = img.shape
         thr = 0.5 * (st.gray_dot + st.gray_bg)
+        if self.roi_first:
+            blob = self._search_roi(img, i, frame, st, pred, hw, thr)
+            if blob is not None:
+                self.roi_hits += 1
+                return blob
+        self.window_searches += 1
+        return self._search_window(img, i, frame, st, pred, hw, thr)
+
+    def _window(self, pred: FloatArray, hw: float, W: int, H: int
+                ) -> tuple[int, int, int, int]:
+        x0 = max(int(math.floor(pred[0] - hw)), 0)
+        y0 = max(int(math.floor(pred[1] - hw)), 0)
+        x1 = min(int(math.ceil(pred[0] + hw)) + 1, W)
+        y1 = min(int(math.ceil(pred[1] + hw)) + 1, H)
+        return x0, y0, x1, y1
+
+    def _search_roi(self, img: U8Image, i: int, frame: int, st: _DotState, pred: FloatArray,
+                    hw: float, thr: float) -> Blob | None:
+        """The dot in the small region around its predicted blob, or ``None`` when that
+        region does not settle it (see the module docstring); inside the search window."""
+        H, W = img.shape
+        x0, y0, x1, y1 = self._window(pred, hw, W, H)
+        hr = st.half_size + 4.0 + 0.25 * st.half_size
+        rx0 = max(int(math.floor(pred[0] - hr)), x0)
+        ry0 = max(int(math.floor(pred[1] - hr)), y0)
+        rx1 = min(int(math.ceil(pred[0] + hr)) + 1, x1)
+        ry1 = min(int(math.ceil(pred[1] + hr)) + 1, y1)
+        t = math.ceil(thr) - 1  # integer pixels: p < thr <=> p <= ceil(thr) - 1
+        if rx1 - rx0 < 3 or ry1 - ry0 < 3 or not 0 <= t < 255:
+            return None
+        _, bw = cv2.threshold(img[ry0:ry1, rx0:rx1], t, 1, cv2.THRESH_BINARY_INV)
+        if bw[0].any() or bw[-1].any() or bw[:, 0].any() or bw[:, -1].any():
+            return None  # a blob crosses the region's edge
+        lo, hi = st.area / self.max_area_ratio, st.area * self.max_area_ratio
+        # 16-bit labels (faster) hold the at most size / 4 blobs of a smaller region
+        lt = cv2.CV_16U if bw.size < 4 * 65535 else cv2.CV_32S
+        n, _ = cv2.connectedComponents(bw, connectivity=8, ltype=lt)
+        if n == 2:  # one blob (the usual case): its pixels are the foreground
+            area = cv2.countNonZero(bw)
+            if not (lo <= area <= hi and area >= min(self.min_area, lo)):
+                return None
+            bx, by, bwid, bhei = cv2.boundingRect(bw)
+            return self._measure(img, i, frame, st, bw[by:by + bhei, bx:bx + bwid],
+                                 (bx + rx0, by + ry0, bwid, bhei), area)
+        if n < 2:
+            return None
+        n, labels, stats, cents = cv2.connectedComponentsWithStats(bw, connectivity=8)
+        areas = stats[1:, cv2.CC_STAT_AREA].astype(np.float64)
+        big = areas >= min(self.min_area, lo)
+        plausible = big & (areas <= hi) & (areas >= lo)
+        if not np.any(plausible):
+            return None
+        d = np.hypot(cents[1:, 0] + rx0 - pred[0], cents[1:, 1] + ry0 - pred[1])
+        d[~plausible] = np.inf
+        k = int(np.argmin(d)) + 1
+        return self._measure_label(img, i, frame, st, labels, stats, k, rx0, ry0)
+
+    def _search_window(self, img: U8Image, i: int, frame: int, st: _DotState,
+                       pred: FloatArray, hw: float, thr: float) -> Blob:
+        H, W = img.shape
         for attempt in range(2):
-            x0 = max(int(math.floor(pred[0] - hw)), 0)
-            y0 = max(int(math.floor(pred[1] - hw)), 0)
-            x1 = min(int(math.ceil(pred[0] + hw)) + 1, W)
-            y1 = min(int(math.ceil(pred[1] + hw)) + 1, H)
+            x0, y0, x1, y1 = self._window(pred, hw, W, H)
             if x1 - x0 < 2 or y1 - y0 < 2:
                 raise FeatureLostError(i, frame, "left the image (window outside)")
             win = img[y0:y1, x0:x1]
@@ -462,9 +568,23 @@ class DotTracker:
             break
         if touches_win:
             raise FeatureLostError(i, frame, "merged (blob larger than the search window)")
+        return self._measure_label(img, i, frame, st, labels, stats, k, x0, y0)
+
+    def _measure_label(self, img: U8Image, i: int, frame: int, st: _DotState,
+                       labels: NDArray, stats: NDArray, k: int, x0: int, y0: int) -> Blob:
+        """:meth:`_measure` of component ``k`` of a window whose top-left pixel is
+        ``(x0, y0)``."""
+        bx, by, bwid, bhei, area = (int(a) for a in stats[k])
+        mask = (labels[by:by + bhei, bx:bx + bwid] == k).view(np.uint8)
+        return self._measure(img, i, frame, st, mask, (bx + x0, by + y0, bwid, bhei), area)
+
+    def _measure(self, img: U8Image, i: int, frame: int, st: _DotState, mask: U8Image,
+                 bbox: tuple[int, int, int, int], area: int) -> Blob:
+        """The checks and the sub-pixel centroid of a blob: its ``mask`` (0/1) on its
+        bounding box ``bbox`` (image pixels), of ``area`` pixels."""
+        H, W = img.shape
+        ax, ay, bwid, bhei = bbox
         ratio = area / st.area
-        mask = (labels[by:by + bhei, bx:bx + bwid] == k).astype(np.uint8)
-        ax, ay = bx + x0, by + y0
         touches_img = ax == 0 or ay == 0 or ax + bwid == W or ay + bhei == H
         if touches_img:
             raise FeatureLostError(i, frame, "left the image (touches the border)")
