@@ -118,6 +118,7 @@ class _Camera:
         self.images = 0
         self.dropped = 0
         self._reported: set[str] = set()
+        self._status: tuple | None = None
         self._warm_up()
 
     def _new_tracker(self) -> Any:
@@ -203,31 +204,41 @@ class _Camera:
         ws.attach(ReadCondition(img_rd, SampleState.Any | ViewState.Any | InstanceState.Any))
         self.send("ready", 0)
         last_info = last_watch = 0.0
+
+        def take_info() -> None:
+            infos = [m for m in info_rd.take(N=5) if isinstance(m, M.CameraInfo)]
+            for m in infos[-1:]:
+                self._on_camera_info(m)
+
         while True:
             ws.wait(duration(milliseconds=20))
             recv_m, recv_wall = time.monotonic(), time.time()
             if not self._control():
                 return
-            if recv_m - last_watch > 1.0:
-                last_watch = recv_m
-                self._watch_types()
-            if nd.camera_info == "topic" and recv_m - last_info > 0.1:
-                last_info = recv_m
-                infos = [m for m in info_rd.take(N=5) if isinstance(m, M.CameraInfo)]
-                for m in infos[-1:]:
-                    self._on_camera_info(m)
-            # samples that only say a writer left (InvalidSample, no data) are skipped
+            if nd.camera_info == "topic" and self.K is None:
+                take_info()  # no intrinsics yet: before the image
+            # the image first (its latency), then the rest of the work: the status the
+            # tick process sent, the camera_info, the watch of the publishers' types
+            # (samples that only say a writer left, InvalidSample without data, skipped)
             got = [m for m in img_rd.take(N=10) if isinstance(m, (M.Image, M.CompressedImage))]
-            if not got:
-                continue
-            self.images += len(got)
-            self.dropped += len(got) - 1
-            if not self.active:
-                continue
-            try:
-                self._on_image(got[-1], recv_m, recv_wall)
-            except Exception as exc:  # noqa: BLE001  (a bad frame must not end the process)
-                self._fault(f"image processing: {type(exc).__name__}: {exc}")
+            if got:
+                self.images += len(got)
+                self.dropped += len(got) - 1
+                if self.active:
+                    try:
+                        self._on_image(got[-1], recv_m, recv_wall)
+                    except Exception as exc:  # noqa: BLE001  (a bad frame must not end us)
+                        self._fault(f"image processing: {type(exc).__name__}: {exc}")
+            if self._status is not None:
+                status, self._status = self._status, None
+                self._publish_status(*status)
+            now = time.monotonic()
+            if nd.camera_info == "topic" and now - last_info > 0.1:
+                last_info = now
+                take_info()
+            if now - last_watch > 1.0:
+                last_watch = now
+                self._watch_types()
 
     def _control(self) -> bool:
         """Take the tick process's orders; False to stop."""
@@ -240,8 +251,8 @@ class _Camera:
             kind, gen = msg[0], msg[1]
             if kind == "stop":
                 return False
-            if kind == "status":
-                self._publish_status(*msg[1:])
+            if kind == "status":  # published after this wake-up's image (the newest)
+                self._status = msg[1:]
                 continue
             if kind == "run":
                 self.gen, self.active = gen, True
@@ -398,6 +409,12 @@ def camera_main(cfg_dict: dict[str, Any], conn: Any, q_shared: Any) -> None:
     """The camera process's entry point (see the module docstring)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the node, which stops us
     try:
+        import cv2
+
+        # one thread: a frame's OpenCV calls are on 50-100 px regions, where waking a
+        # worker pool costs more than it gains, and the pool's threads would compete with
+        # the tick process for the cores
+        cv2.setNumThreads(1)
         cam = _Camera(cfg_dict, conn, q_shared)
     except Exception as exc:  # noqa: BLE001  (reported to the node, which fails to start)
         conn.send(("error", 0, f"{type(exc).__name__}: {exc}"))

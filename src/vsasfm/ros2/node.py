@@ -75,6 +75,11 @@ from .safety import BrakeRamp, JointMatcher, clip_to_limits, default_joint_names
 
 __all__ = ["NodeStats", "ServoNode", "check_node_config"]
 
+#: a frame's features that arrive earlier than this before the next tick of the clock are
+#: used at once, by a tick of their own (s); later ones by the clock's tick (about what a
+#: tick that publishes costs, so that the clock's next tick is not delayed by it)
+FRAME_TICK_MARGIN_S = 3e-4
+
 #: how long :meth:`ServoNode.start` waits for the camera process to be warm (first imports
 #: and numba cache loads on a loaded machine)
 CAMERA_START_S = 600.0
@@ -108,6 +113,7 @@ class NodeStats:
     images: int = 0  # images taken from DDS (by the camera process)
     frames: int = 0  # images tracked and handed to the loop
     pulled: int = 0  # commands published at the tick that first used a frame
+    frame_ticks: int = 0  # ticks run at once for a frame (between the clock's ticks)
     frames_dropped: int = 0
     rejected: int = 0
 
@@ -376,6 +382,18 @@ class ServoNode:
         slots = CommandSlots(t0, period)
         while not self._stop.is_set():
             deadline = t0 + k * dt
+            if self._wait_frame(deadline):  # a frame's features, before the deadline
+                now = time.monotonic()
+                try:
+                    sent = self._tick(now, slots.due(now), slots.may_pull(now), k, clock=False)
+                except Exception as exc:  # noqa: BLE001  (as below)
+                    self._set_fault(f"internal error: {type(exc).__name__}: {exc}")
+                    sent = False
+                if sent:
+                    slots.sent(now)
+                st.busy_s += time.monotonic() - now
+                st.frame_ticks += 1
+                continue  # the clock's tick at the deadline still runs
             now = sleep_until(deadline)
             late = now - deadline
             if late > 0.05:  # a stall (suspended process): re-anchor, do not burst
@@ -400,11 +418,35 @@ class ServoNode:
             st.ticks += 1
             k += 1
 
-    def _take_inputs(self, now: float, k: int) -> None:
+    def _wait_frame(self, deadline: float) -> bool:
+        """Sleep until :data:`FRAME_TICK_MARGIN_S` before ``deadline``, waking at once for
+        a message of the camera process (taken, as a tick takes them); True when it brought
+        a frame's features: the tick thread then ticks at once (:meth:`_tick_loop`), not at
+        the deadline. (A frame later than that waits for the deadline's tick: a tick run
+        then would make the deadline's late.)"""
+        cam = self._cam
+        if cam is None or cam is not self._cam_seen or self._cam_dead:
+            return False
+        while True:
+            wait = deadline - time.monotonic() - FRAME_TICK_MARGIN_S
+            if wait <= 0.0:
+                return False
+            try:
+                ready = select.select([cam.conn], [], [], wait)[0]
+            except (OSError, ValueError):  # closed (a restart under way): the tick sees it
+                return False
+            if not ready:
+                return False
+            self._take_camera(time.monotonic())
+            if self._frame is not None or self._cam_dead:
+                return self._frame is not None
+
+    def _take_inputs(self, now: float, k: int, clock: bool = True) -> None:
         if self._pending_fault is not None:
             reason, self._pending_fault = self._pending_fault, None
             self._set_fault(reason)
-        for m in (self._en_rd.take(N=10) if k % 10 == 0 else ()):  # ~/enable at 100 Hz
+        # ~/enable at 100 Hz, on the clock's ticks
+        for m in (self._en_rd.take(N=10) if clock and k % 10 == 0 else ()):
             if not isinstance(m, M.Bool):
                 continue
             if m.data and not (self.enabled and self.fault is None):
@@ -437,10 +479,12 @@ class ServoNode:
             self._cam.q_view[:] = self._q  # where the camera process identifies the dots
         self._take_camera(now)
 
-    def _tick(self, now: float, due: bool, may_pull: bool = False, k: int = 0) -> bool:
+    def _tick(self, now: float, due: bool, may_pull: bool = False, k: int = 0,
+              clock: bool = True) -> bool:
         """One tick; ``due``: a command slot has come; ``may_pull``: the next slot may be
-        taken now by a new frame. True when a command was published."""
-        self._take_inputs(now, k)
+        taken now by a new frame; ``clock``: a tick of the clock (else one run at once for a
+        frame that arrived between two). True when a command was published."""
+        self._take_inputs(now, k, clock)
         wall = time.time()
         frame, self._frame = self._frame, None
         running = self.enabled and self.fault is None
