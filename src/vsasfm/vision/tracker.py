@@ -145,14 +145,13 @@ def _square(k: int) -> U8Image:
 def _median_u8(img: U8Image, mask: U8Image) -> float | None:
     """``np.median(img[mask != 0])`` (the mean of the two middle values for an even count)
     from the masked histogram; ``None`` for an empty mask."""
-    h = cv2.calcHist([img], [0], mask, [256], [0, 256]).ravel()
-    cum = np.cumsum(h, dtype=np.float64)
+    cum = cv2.calcHist([img], [0], mask, [256], [0, 256]).ravel().cumsum()  # exact counts
     n = int(cum[-1])
     if n == 0:
         return None
-    lo = int(np.searchsorted(cum, (n - 1) // 2 + 1))  # the value of sorted index (n-1)//2
-    hi = int(np.searchsorted(cum, n // 2 + 1))  # of sorted index n//2
-    return 0.5 * (lo + hi)
+    # the values of sorted indices (n - 1) // 2 and n // 2
+    lo, hi = np.searchsorted(cum, ((n - 1) // 2 + 1, n // 2 + 1))
+    return 0.5 * (int(lo) + int(hi))
 
 
 def refine_centroid(image: U8Image, mask: U8Image, x0: int, y0: int, *, edge_band: int = 2,
@@ -182,13 +181,14 @@ def refine_centroid(image: U8Image, mask: U8Image, x0: int, y0: int, *, edge_ban
     ax0, ay0 = max(x0 - pad, 0), max(y0 - pad, 0)
     ax1, ay1 = min(x0 + w + pad, W), min(y0 + h + pad, H)
     m = np.zeros((ay1 - ay0, ax1 - ax0), dtype=np.uint8)
-    m[y0 - ay0:y0 - ay0 + h, x0 - ax0:x0 - ax0 + w] = mask != 0
+    np.not_equal(mask, 0, out=m[y0 - ay0:y0 - ay0 + h, x0 - ax0:x0 - ax0 + w].view(np.bool_))
     roi = image[ay0:ay1, ax0:ax1]
     # a 3x3 square applied k times is one (2k+1) square (OpenCV does the same internally)
     kb = _square(2 * edge_band + 1)
     support = cv2.dilate(m, kb)
     core = cv2.erode(m, kb)
-    bgmask = (cv2.dilate(m, _square(2 * edge_band + 3)) == 0).view(np.uint8)
+    bgmask = cv2.threshold(cv2.dilate(m, _square(2 * edge_band + 3)), 0, 1,
+                           cv2.THRESH_BINARY_INV)[1]  # 1 off the dilated blob
     gd = _median_u8(roi, core)
     gray_dot = gd if gd is not None else float(cv2.minMaxLoc(roi, m)[0])
     gb = _median_u8(roi, bgmask)
@@ -509,7 +509,8 @@ class DotTracker:
         if rx1 - rx0 < 3 or ry1 - ry0 < 3 or not 0 <= t < 255:
             return None
         _, bw = cv2.threshold(img[ry0:ry1, rx0:rx1], t, 1, cv2.THRESH_BINARY_INV)
-        if bw[0].any() or bw[-1].any() or bw[:, 0].any() or bw[:, -1].any():
+        cnz = cv2.countNonZero
+        if cnz(bw[:1]) or cnz(bw[-1:]) or cnz(bw[:, :1]) or cnz(bw[:, -1:]):
             return None  # a blob crosses the region's edge
         lo, hi = st.area / self.max_area_ratio, st.area * self.max_area_ratio
         # 16-bit labels (faster) hold the at most size / 4 blobs of a smaller region
@@ -598,7 +599,8 @@ class DotTracker:
                                              "occluded)")
         uv, gd, gb = refine_centroid(img, mask, ax, ay, edge_band=self.edge_band,
                                      weighted=self.weighted)
-        if gb - gd < self.min_contrast or not np.all(np.isfinite(uv)):
+        if (gb - gd < self.min_contrast or not math.isfinite(uv[0])
+                or not math.isfinite(uv[1])):
             raise FeatureLostError(i, frame, f"contrast ({gb - gd:.0f} gray levels)")
         return Blob(uv=uv, area=float(area), bbox=(ax, ay, bwid, bhei), circularity=circ,
                     gray_dot=gd, gray_bg=gb)
