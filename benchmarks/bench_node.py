@@ -8,10 +8,14 @@ loopback only. Measured over ``--seconds`` (default 30) of servoing:
 - image -> command: from the image's arrival in the node (the instant the camera process's
   DDS wait set woke with the sample, before it was taken and deserialized) to the first
   command published that used its features: (a) the end of the loop tick that used them
-  (decode + track + hand-over + the wait for the next 1 kHz tick + the tick) and (b) the
-  write of that command (the tick that first uses a frame publishes the next command slot
-  at once; every slot of the 100 Hz schedule still carries one command);
-- the tick lateness: how late each 1 kHz tick started after its absolute deadline;
+  (take + decode + track + hand-over over the pipe + the tick; the tick thread wakes for
+  the features and ticks at once, or, for features that arrive within 0.3 ms of the next
+  1 kHz deadline, at that deadline) and (b) the write of that command (the tick that
+  first uses a frame publishes the next command slot at once; every slot of the 100 Hz
+  schedule still carries one command);
+- the tick lateness: how late each 1 kHz tick of the clock started after its absolute
+  deadline (the ticks run at once for a frame, between two of them, have no deadline;
+  they are counted as ``frame_ticks``);
 - the command rate held: commands published per second of wall time;
 - the machine-noise baseline, measured at the same time: a bare loop in a process of its
   own sleeping to the same 1 kHz deadlines by the same scheme as the node's tick (sleep to
@@ -98,8 +102,9 @@ def main() -> int:
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a configuration override for the node and the sim-node")
-    ap.add_argument("--rt-priority", type=int, default=0, help="node.rt_priority (and the "
-                    "baseline's): SCHED_FIFO priority of the tick thread, 0 = normal")
+    ap.add_argument("--rt-priority", type=int, default=None, help="node.rt_priority (and "
+                    "the baseline's): SCHED_FIFO priority of the tick thread, 0 = normal; "
+                    "default: the node's default")
     a = ap.parse_args()
     sys.path.insert(0, str(SRC))
     from vsasfm.ros2.dds import LOOPBACK_URI
@@ -111,9 +116,12 @@ def main() -> int:
     domain = random.Random(time.time_ns()).randrange(20, 230)
     # timeouts of 1 s: a stall of the shared machine must not stop the node mid-measurement
     sets = [f"node.domain_id={domain}", 'sensing.mode="image"', "run.duration_s=1000",
-            "node.image_timeout_s=1.0", "node.joint_timeout_s=1.0",
-            f"node.rt_priority={a.rt_priority}"] + a.set
+            "node.image_timeout_s=1.0", "node.joint_timeout_s=1.0"]
+    if a.rt_priority is not None:
+        sets.append(f"node.rt_priority={a.rt_priority}")
+    sets += a.set
     cfg = load(None, sets)
+    a.rt_priority = int(cfg["node"]["rt_priority"])
     lat_t: list[float] = []
     lat_c: list[float] = []
     lat_p: list[float] = []
@@ -152,6 +160,7 @@ def main() -> int:
         load0 = os.getloadavg()
         c0, f0 = node.stats.commands, node.stats.frames
         b0, k0, p0 = node.stats.busy_s, node.stats.ticks, node.stats.pulled
+        x0 = node.stats.frame_ticks
         rec["on"] = True
         time.sleep(a.seconds)
         rec["on"] = False
@@ -159,6 +168,7 @@ def main() -> int:
         load1 = os.getloadavg()
         n_cmd, n_frames = node.stats.commands - c0, node.stats.frames - f0
         n_pulled = node.stats.pulled - p0
+        n_xticks = node.stats.frame_ticks - x0
         base_late = base_proc.result()
         cost_us = (node.stats.busy_s - b0) / max(1, node.stats.ticks - k0) * 1e6
         stopped = node.fault
@@ -181,7 +191,7 @@ def main() -> int:
         "command_rate_hz": n_cmd / el,
         "command_rate_error": abs(n_cmd / el - cfg["node"]["command_hz"])
         / cfg["node"]["command_hz"],
-        "commands_on_frame": n_pulled,
+        "commands_on_frame": n_pulled, "frame_ticks": n_xticks,
         "baseline_tick_lateness": base,
         "baseline_ticks_over_2ms": int(np.count_nonzero(np.asarray(base_late) > 2e-3)),
         "rt_priority": a.rt_priority,
@@ -204,7 +214,8 @@ def main() -> int:
           "commands sent early by the tick that first used a frame)")
     print(f"1 kHz tick lateness       : p50 {ticks['p50_ms']:.3f}  p99 {ticks['p99_ms']:.3f}  "
           f"max {ticks['max_ms']:.3f} ms, {res['ticks_over_2ms']} ticks > 2 ms of "
-          f"{ticks['n']} ({res['ticks_per_s']:.1f} ticks/s, {cost_us:.0f} us of work per tick)")
+          f"{ticks['n']} ({res['ticks_per_s']:.1f} ticks/s, {cost_us:.0f} us of work per tick; "
+          f"{n_xticks} more ticks run at once for a frame)")
     print(f"  baseline (bare process) : p50 {b['p50_ms']:.3f}  p99 {b['p99_ms']:.3f}  "
           f"max {b['max_ms']:.3f} ms, {res['baseline_ticks_over_2ms']} ticks > 2 ms of "
           f"{b['n']}")

@@ -196,10 +196,8 @@ class _Camera:
         }
         from .clock import realtime
 
-        if nd.rt_priority > 1:  # one below the tick thread's
-            why = realtime(nd.rt_priority - 1)
-            if why is not None:
-                self.send("log", 0, f"camera process: {why}; it runs at normal priority")
+        if nd.rt_priority > 1:  # one below the tick thread's; refused, the tick says so
+            realtime(nd.rt_priority - 1)
         ws = WaitSet(bus.participant)
         ws.attach(ReadCondition(img_rd, SampleState.Any | ViewState.Any | InstanceState.Any))
         self.send("ready", 0)

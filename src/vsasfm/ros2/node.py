@@ -27,7 +27,10 @@ decoding and tracking in the tick's process delayed ticks by tens of millisecond
   that slots are skipped rather than sent in a burst); the tick that first uses a new
   frame publishes the next slot's command at once instead of at its slot (the slot after
   it keeps its time), so that a frame's features reach the robot within a tick while every
-  slot still carries exactly one command;
+  slot still carries exactly one command. The thread sleeps on the camera process's pipe:
+  features that arrive more than :data:`FRAME_TICK_MARGIN_S` before the next deadline are
+  used at once, by a tick of their own between two of the clock's (the loop integrates
+  over the actual interval), instead of waiting up to a period for the clock's tick;
 - the *supervisor* thread: a look at the camera process once a second (restarted if it
   ends). Nothing else runs Python in this process: any thread that holds the interpreter
   lock when the scheduler preempts it delays the tick until it runs again (measured: the
@@ -372,7 +375,8 @@ class ServoNode:
         fine_timer()
         why = realtime(self.nd.rt_priority)
         if why is not None:
-            self.log(f"node.rt_priority: {why}; the tick runs at normal priority")
+            self.log(f"node.rt_priority: {why}: the node runs at normal priority (it needs "
+                     "CAP_SYS_NICE or an rtprio limit; node.rt_priority = 0 asks for none)")
         dt = 1.0 / self.hz
         period = self.cmd_period
         status_every = max(1, int(round(self.hz / self.nd.status_hz)))
