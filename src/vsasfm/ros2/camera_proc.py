@@ -200,6 +200,10 @@ class _Camera:
             realtime(nd.rt_priority - 1)
         ws = WaitSet(bus.participant)
         ws.attach(ReadCondition(img_rd, SampleState.Any | ViewState.Any | InstanceState.Any))
+        import gc
+
+        gc.collect()
+        gc.freeze()  # as the tick process: what setup allocated is never scanned again
         self.send("ready", 0)
         last_info = last_watch = 0.0
 
