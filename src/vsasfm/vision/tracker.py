@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import cv2
 import numpy as np
@@ -186,9 +187,9 @@ def refine_centroid(image: U8Image, mask: U8Image, x0: int, y0: int, *, edge_ban
     # a 3x3 square applied k times is one (2k+1) square (OpenCV does the same internally)
     kb = _square(2 * edge_band + 1)
     support = cv2.dilate(m, kb)
-    core = cv2.erode(m, kb)
-    bgmask = cv2.threshold(cv2.dilate(m, _square(2 * edge_band + 3)), 0, 1,
-                           cv2.THRESH_BINARY_INV)[1]  # 1 off the dilated blob
+    core = cast(U8Image, cv2.erode(m, kb))
+    bgmask = cast(U8Image, cv2.threshold(cv2.dilate(m, _square(2 * edge_band + 3)), 0, 1,
+                                         cv2.THRESH_BINARY_INV)[1])  # 1 off the dilated blob
     gd = _median_u8(roi, core)
     gray_dot = gd if gd is not None else float(cv2.minMaxLoc(roi, m)[0])
     gb = _median_u8(roi, bgmask)
@@ -521,7 +522,7 @@ class DotTracker:
             if not (lo <= area <= hi and area >= min(self.min_area, lo)):
                 return None
             bx, by, bwid, bhei = cv2.boundingRect(bw)
-            return self._measure(img, i, frame, st, bw[by:by + bhei, bx:bx + bwid],
+            return self._measure(img, i, frame, st, cast(U8Image, bw[by:by + bhei, bx:bx + bwid]),
                                  (bx + rx0, by + ry0, bwid, bhei), area)
         if n < 2:
             return None
