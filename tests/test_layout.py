@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 
 from vsasfm.core import kernels as K
+from vsasfm.core import primitive as KP
+from vsasfm.core import primitive_run as KR
 from vsasfm.core.layout import Layout
 
 LAYOUTS = {
@@ -18,6 +20,10 @@ LAYOUTS = {
     "SimWork": (K.SIM_WORK, (4, 6, 7)),
     "LoopConstants": (K.LOOP_CONSTANTS, (4, 7)),
     "TraceRow": (K.TRACE_ROW, (4, 6)),
+    "PrimObserverWork": (KP.OBSERVER_WORK, (3,)),
+    "PrimControllerWork": (KP.CONTROLLER_WORK, (2, 6, 4, 6)),
+    "PrimLoopState": (KR.LOOP_STATE, (4, 3, 7)),
+    "PrimRunWork": (KR.RUN_WORK, (1, 6, 6, 6)),
 }
 
 
@@ -126,3 +132,11 @@ def test_trace_row_offsets_name_the_trace_columns(dims: tuple[int, int]) -> None
              "xm": "xm0", "chi": "chi0", "chi_hat": "chi_hat0"}
     for name, o in off._asdict().items():
         assert cols[o] == first.get(name, name)
+
+
+def test_the_primitive_run_qp_workspace_is_the_qp_s() -> None:
+    from vsasfm.core.boxqp import limit_qp_workspace_size
+
+    for n in (1, 6, 7):
+        assert KR.RUN_WORK.views(np.zeros(KR.RUN_WORK.size(2, 3, n, n)), 2, 3, n, n) \
+            .qp_ws.shape[0] == limit_qp_workspace_size(n)

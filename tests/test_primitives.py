@@ -229,7 +229,8 @@ def _observer(kind, S, U, chi_hat0, alpha, integ, dt):
     s_hat = S[0].copy()
     chi_hat = np.full(N, chi_hat0)
     log = np.empty((S.shape[0], N))
-    KP.observer_run(kind, s_hat, chi_hat, S, U, dt, op, 0, integ, np.zeros((7, mb)), log)
+    KP.observer_run(kind, s_hat, chi_hat, S, U, dt, op, 0, integ,
+                    np.zeros(KP.OBSERVER_WORK.size(mb)), log)
     return log
 
 

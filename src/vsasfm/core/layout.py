@@ -154,6 +154,10 @@ def declare(layout: Layout, namespace: dict[str, Any]) -> Layout:
     the namedtuple under the layout's name, the compiled size and carve under their
     names)."""
     namespace[layout.name] = layout.tuple
+    # the namedtuples pickle by reference (numba's cache keys): where they are declared
+    layout.tuple.__module__ = namespace.get("__name__", __name__)
+    if layout.offsets_tuple is not None:
+        layout.offsets_tuple.__module__ = layout.tuple.__module__
     if layout.offsets_name:
         namespace[layout.name + "Offsets"] = layout.offsets_tuple
     layout._ns = namespace

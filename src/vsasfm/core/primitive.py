@@ -60,6 +60,7 @@ from .cylinder import (
     sigma2_cyl,
     task_basis_cyl,
 )
+from .layout import Layout, declare
 from .sphere import (
     M_SPHERE,
     dot_rows_sph,
@@ -92,6 +93,53 @@ BLOCK_SIZE = (M_SPHERE, M_SPOINT, M_CYL)
 #: coordinates of each kind's task error per block (the chart of :func:`task_basis_into`)
 TASK_SIZE = (M_SPHERE, M_TASK_SPOINT, M_TASK_CYL)
 
+
+
+#: the observer's scratch per block (:func:`observer_step_into`; ``m_b`` floats each)
+OBSERVER_WORK = declare(Layout("PrimObserverWork", "mb", [
+    ("f_m", "mb", "f_m of [P] Eq. (1) of the block"),
+    ("omega", "mb", "Omega of Eq. (1) of the block"),
+    ("k1", "mb", "the field at the step's start (RK4 stage 1)"),
+    ("k2", "mb", "RK4 stage 2"),
+    ("k3", "mb", "RK4 stage 3"),
+    ("k4", "mb", "RK4 stage 4"),
+    ("x", "mb", "the features where a stage is evaluated"),
+], "observer_work_size", "carve_observer_work"), globals())
+
+#: the controller's temporaries on a primitive (:func:`controller_core`): ``m = N m_t``
+#: task coordinates, ``n`` joint velocities
+CONTROLLER_WORK = declare(Layout("PrimControllerWork", "N mb mt n", [
+    ("L", "N * mt, 6", "task matrix L = B^T L_s"),
+    ("L_dot", "N * mt, 6", "its derivative"),
+    ("J", "N * mt, n", "task Jacobian L J_C"),
+    ("J_dot", "N * mt, n", "its derivative"),
+    ("qr_a", "N * mt, n", "QR scratch of the pseudo-inverse"),
+    ("e", "N * mt", "task error B^T (s - s*)"),
+    ("e_dot", "N * mt", "its rate B^T s_dot"),
+    ("delta", "N * mt", "delta of (15)"),
+    ("qr_rhs", "N * mt", "QR right-hand side"),
+    ("qr_b", "N * mt", "QR scratch"),
+    ("qr_v", "N * mt", "QR Householder vector"),
+    ("chi_hat_dot", "N", "f_u of each block"),
+    ("u", "6", "camera twist J_C q_dot"),
+    ("r", "n", "secondary term r of (10)"),
+    ("J_nu", "n", "J_nu of (10)"),
+    ("J_nu_dot", "n", "its derivative"),
+    ("A", "n", "the active term's gradient A = J_v J_C,v"),
+    ("eJ", "n", "e^T J"),
+    ("tmp", "n", "scratch"),
+    ("jv", "3", "J_v = d sigma^2 / d v of the blocks"),
+    ("q_classical", "n", "(9)'s command, for the guard of (10)"),
+    ("r_classical", "n", "(9)'s null-space damping, for the guard of (10)"),
+    ("P", "n, n", "projector of (10)"),
+    ("R_inv", "n, n", "R^-1 of the QR"),
+    ("V", "n, n", "Jacobi SVD's V"),
+    ("s_dot_bar", "N, mb", "the features' rate"),
+    ("L_s", "N * mb, 6", "the blocks' interaction rows"),
+    ("L_s_dot", "N * mb, 6", "their derivative"),
+    ("basis", "N, mb, mt", "the task error's chart B (:func:`task_basis_into`)"),
+    ("om", "mb", "Omega scratch"),
+], "controller_work_size", "carve_controller_work"), globals())
 
 
 # ----------------------------------------------------------------------------- dispatch
@@ -240,15 +288,15 @@ def observer_step_into(kind, s_hat, chi_hat, s, u, dt, op, h_mode, integrator, o
     """One step of [P] Eq. (2) with ``(s, u)`` held, in place on ``(s_hat, chi_hat)``;
     ``H = h_i I``, ``h_i`` of :func:`vsasfm.core.kernels.observer_gain_pt` on ``sigma_i``
     (see the module docstring). Euler or RK4; ``chi_hat`` projected on ``[chi_min,
-    chi_max]``. ``ow`` (7 x m_b) is scratch."""
+    chi_max]``. ``ow``: the scratch of :data:`OBSERVER_WORK`."""
     alpha = op[K.O_ALPHA]
-    fm = ow[0]
-    om = ow[1]
-    k1 = ow[2]
-    k2 = ow[3]
-    k3 = ow[4]
-    k4 = ow[5]
-    x = ow[6]
+    fm = ow.f_m
+    om = ow.omega
+    k1 = ow.k1
+    k2 = ow.k2
+    k3 = ow.k3
+    k4 = ow.k4
+    x = ow.x
     N, mb = s.shape
     for i in range(N):
         si = s[i]
@@ -290,7 +338,8 @@ def observer_step_into(kind, s_hat, chi_hat, s, u, dt, op, h_mode, integrator, o
 def observer_run(kind, s_hat, chi_hat, S, U, dt, op, h_mode, integrator, ow, chi_log):
     """:func:`observer_step_into` over a sequence of measurements ``S`` (T, N, m_b) and
     twists ``U`` (T, 6); ``chi_hat`` after each step into ``chi_log`` (T, N). For tests and
-    offline estimation."""
+    offline estimation. ``ow``: a buffer of :data:`OBSERVER_WORK` (``m_b`` = ``S.shape[2]``)."""
+    ow = carve_observer_work(ow, S.shape[2])  # noqa: F821 - declared above
     for t in range(S.shape[0]):
         observer_step_into(kind, s_hat, chi_hat, S[t], U[t], dt, op, h_mode, integrator, ow)
         for i in range(chi_hat.shape[0]):
@@ -388,12 +437,22 @@ def task_kinematics_into(kind, s, chi, qd, s_star, JC, JCd, is_free, ws):
     """``u = J_C q_dot``, the task error ``e = B^T (s - s*)`` in the chart ``B`` of
     :func:`task_basis_into`, ``e_dot = B^T s_dot``, ``chi_hat_dot = f_u``, ``L = B^T L_s``,
     ``L_dot = B^T L_s_dot``, ``J = L J_C``, ``J_dot = L_dot J_C + L J_C_dot`` ([P] Sec.
-    III-A) into the workspace ``ws`` (:func:`vsasfm.sim.engines.primitive.controller_workspace`)."""
-    L, Ld, J, Jd, QA, Vm, chid, u, Vn, P, Rinv, V, sdb, Lf, Lfd, B, om = ws
+    III-A) into the workspace ``ws`` (:data:`CONTROLLER_WORK`)."""
+    L = ws.L
+    Ld = ws.L_dot
+    J = ws.J
+    Jd = ws.J_dot
+    chid = ws.chi_hat_dot
+    u = ws.u
+    sdb = ws.s_dot_bar
+    Lf = ws.L_s
+    Lfd = ws.L_s_dot
+    B = ws.basis
+    om = ws.om
     N, mb = s.shape
     mt = B.shape[2]
-    e = Vm[0]
-    ed = Vm[1]
+    e = ws.e
+    ed = ws.e_dot
     K.camera_twist_into(JC, qd, u)
     feature_rates_into(kind, s, chi, u, sdb, chid, om)
     for i in range(N):
@@ -456,20 +515,28 @@ def controller_core(kind, s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, 
     e-folds); the points' gathering phase 0 is not entered. Writes ``q_ddot`` into ``qdd``
     and the ``D_*`` diagnostics into ``diag``; returns the phase."""
     n = qd.shape[0]
-    L, Ld, J, Jd, QA, Vm, chid, u, Vn, P, Rinv, V, sdb, Lf, Lfd, B, om = ws
-    e = Vm[0]
-    ed = Vm[1]
-    delta = Vm[2]
-    rhs = Vm[3]
-    qb = Vm[4]
-    qv = Vm[5]
-    r = Vn[0]
-    Jnu = Vn[1]
-    Jnud = Vn[2]
-    A = Vn[3]
-    eJ = Vn[4]
-    tmp = Vn[5]
-    jv = Vn[6]
+    J = ws.J
+    Jd = ws.J_dot
+    QA = ws.qr_a
+    u = ws.u
+    P = ws.P
+    Rinv = ws.R_inv
+    V = ws.V
+    sdb = ws.s_dot_bar
+    e = ws.e
+    ed = ws.e_dot
+    delta = ws.delta
+    rhs = ws.qr_rhs
+    qb = ws.qr_b
+    qv = ws.qr_v
+    r = ws.r
+    Jnu = ws.J_nu
+    Jnud = ws.J_nu_dot
+    A = ws.A
+    eJ = ws.eJ
+    tmp = ws.tmp
+    jv = ws.jv
+    qe = ws.q_classical
     task_kinematics_into(kind, s, chi, qd, s_star, JC, JCd, is_free, ws)
     ee, eed = K.error_products(e, ed)
     nu = math.sqrt(ee)
@@ -501,18 +568,19 @@ def controller_core(kind, s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, 
         nu_dot_n = K.norm_jacobian_into(e, ed, J, Jd, qd, nu, g, Jnu, Jnud, eJ)
         K.norm_law_into(Jnu, Jnud, qd, nu, nu_dot_n, r, g, P, qdd)
         if g[K.G_MUG] > 0.0:
-            classical_into(J, Jd, e, ed, qd, g, QA, rhs, qb, qv, Rinv, V, eJ, tmp, A)
+            classical_into(J, Jd, e, ed, qd, g, QA, rhs, qb, qv, Rinv, V, ws.r_classical, tmp,
+                           qe)
             rho, mu, h = K.norm_singularity(Jnu, J, K.norm_task_rhs(Jnud, qd, nu, nu_dot_n, g),
-                                            A, g)
+                                            qe, g)
             if h >= 1.0:
                 for j in range(n):
-                    qdd[j] = A[j]
+                    qdd[j] = qe[j]
                 latch = g[K.G_MULATCH] if g[K.G_MULATCH] > 0.0 else g[K.G_MUG] + g[K.G_MUGW]
                 if mu >= latch:
                     ph = K.PHASE_CLASSICAL
             elif h > 0.0:
                 for j in range(n):
-                    qdd[j] = (1.0 - h) * qdd[j] + h * A[j]
+                    qdd[j] = (1.0 - h) * qdd[j] + h * qe[j]
     diag[K.D_NU] = nu
     diag[K.D_NU_DOT] = nu_dot
     diag[K.D_DELTA_SQ] = dsq

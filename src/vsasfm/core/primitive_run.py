@@ -12,19 +12,57 @@ from numba import njit
 
 from . import kernels as K
 from .boxqp import limit_qp_into
-from .layout import trace_row_offsets, trace_row_size
+from .layout import D_SIZE, Layout, declare, trace_row_offsets, trace_row_size  # noqa: F401
 from .primitive import (
     KIND_SPHERE,
     KIND_SPOINT,
+    OBSERVER_WORK,
+    carve_observer_work,  # noqa: F401 - the nested layout's compiled forms (RUN_WORK.obs)
     controller_core,
     excitation_rate_blocks,
     observer_step_into,
+    observer_work_size,  # noqa: F401
     predict_into,
     task_vec_into,
 )
 
 _jit = njit(cache=True, error_model="numpy", nogil=True)
 _jit_inline = njit(cache=True, error_model="numpy", nogil=True, inline="always")
+
+#: the loop's state on a primitive, updated in place by :func:`run_segment`
+LOOP_STATE = declare(Layout("PrimLoopState", "N mb n", [
+    ("s_hat", "N, mb", "the observer's features"),
+    ("chi_hat", "N", "the observer's unknowns"),
+    ("s_bar", "N, mb", "the predicted features"),
+    ("q_dot_cmd", "n", "velocity command"),
+    ("q_ddot_prev", "n", "previous joint acceleration"),
+    ("u_prev", "6", "previous camera twist"),
+    ("last", "N, mb", "the last measurement"),
+], "loop_state_size", "carve_loop_state"), globals())
+
+#: the temporaries of :func:`run_segment` (``nq`` joint positions)
+RUN_WORK = declare(Layout("PrimRunWork", "N mb n nq", [
+    ("wMc", "4, 4", "camera pose"),
+    ("pose", "4, 4", "pose scratch"),
+    ("kin", "6, 6", "kinematics scratch"),
+    ("J_C", "6, n", "camera Jacobian"),
+    ("J_C_dot", "6, n", "its derivative"),
+    ("s", "N, mb", "the exact features"),
+    ("chi", "N", "the exact unknowns"),
+    ("img", "N, 4", "each block's image point and half extents"),
+    ("q_ddot", "n", "the tick's joint acceleration"),
+    ("diag", "D_SIZE", "diagnostics (D_*)"),
+    ("q_dot_cmd1", "n", "new velocity command"),
+    ("q_dot_law", "n", "joint velocity the law is evaluated on"),
+    ("u_now", "6", "camera twist J_C q_dot"),
+    ("obs", OBSERVER_WORK, "the observer's scratch", "mb"),
+    ("q_new", "nq", "next configuration"),
+    ("img_meas", "N, 2", "the last measurement's image points"),
+    ("qp_lo", "n", "the QP's lower bounds"),
+    ("qp_up", "n", "the QP's upper bounds"),
+    # vsasfm.core.boxqp.limit_qp_workspace_size(n), as in vsasfm.core.layout.SIM_WORK
+    ("qp_ws", "2 * n * n + 6 * n", "the QP's workspace"),
+], "run_work_size", "carve_run_work"), globals())
 
 #: end codes of :func:`run_segment` (beside ``kernels.END_*``): the camera inside the
 #: primitive (or a point behind it) reuses ``END_BEHIND``
@@ -191,14 +229,36 @@ def run_segment(k0, k1, have0, meas, delay0, ip, fp, g, op, rp, geo, s_star, chi
     :func:`vsasfm.core.kernels.run_ticks` (:func:`vsasfm.core.kernels.qp_bounds_into`,
     :func:`vsasfm.core.boxqp.limit_qp_into` on the task's ``J``).
 
-    State (updated in place): ``q``, ``qd_app``; ``st = (s_hat, chi_hat, s_bar, qd_cmd,
-    qdd_prev, u_prev, last)``; ``sc`` (``SC_*``: ``t_prev``, the phase, started, the
-    estimation-aware switch's excitation, the ticks the QP was active). Returns ``(k_end, code)``:
+    State (updated in place): ``q``, ``qd_app``; ``st`` (:data:`LOOP_STATE`); ``sc``
+    (``SC_*``: ``t_prev``, the phase, started, the estimation-aware switch's excitation, the
+    ticks the QP was active); ``ws`` (:data:`~vsasfm.core.primitive.CONTROLLER_WORK`) and
+    ``tw`` (:data:`RUN_WORK`) are the named views of their buffers. Returns ``(k_end, code)``:
     ``END_SEGMENT`` when ``k1`` was reached, else a ``kernels.END_*`` code.
     """
     kind = ip[P_KIND]
-    s_hat, chi_hat, s_bar, qd_cmd, qdd_prev, u_prev, last = st
-    wMc, M44, T66, JC, JCd, s, chi, img, qdd, diag, qd1, qlaw, unow, ow, qnew, imgm, qpb, qws = tw
+    s_hat = st.s_hat
+    chi_hat = st.chi_hat
+    s_bar = st.s_bar
+    qd_cmd = st.q_dot_cmd
+    qdd_prev = st.q_ddot_prev
+    u_prev = st.u_prev
+    last = st.last
+    wMc = tw.wMc
+    M44 = tw.pose
+    T66 = tw.kin
+    JC = tw.J_C
+    JCd = tw.J_C_dot
+    s = tw.s
+    chi = tw.chi
+    img = tw.img
+    qdd = tw.q_ddot
+    diag = tw.diag
+    qd1 = tw.q_dot_cmd1
+    qlaw = tw.q_dot_law
+    unow = tw.u_now
+    ow = tw.obs
+    qnew = tw.q_new
+    imgm = tw.img_meas
     N, mb = s.shape
     n = qd_app.shape[0]
     nq = q.shape[0]
@@ -247,10 +307,10 @@ def run_segment(k0, k1, have0, meas, delay0, ip, fp, g, op, rp, geo, s_star, chi
         if dtt > 0.0:
             # the excitation the observer received since the previous tick
             excite += dtt * K.excitation_clock(
-                excitation_rate_blocks(kind, s_bar, u_prev, op[K.O_ALPHA], ow[0]), excite, g)
+                excitation_rate_blocks(kind, s_bar, u_prev, op[K.O_ALPHA], ow.omega), excite, g)
             observer_step_into(kind, s_hat, chi_hat, s_bar, u_prev, dtt, op, ip[P_HMODE],
                                ip[P_INTEG], ow)
-            predict_into(kind, s_bar, chi_hat, u_prev, dtt, ow[0], ow[1])
+            predict_into(kind, s_bar, chi_hat, u_prev, dtt, ow.omega, ow.f_m)
         vscale = _integrate(dtt, qd_cmd, qdd_prev, ip[P_VLIM] != 0, vmax, qd1)
         for i in range(6):
             acc = 0.0
@@ -263,7 +323,7 @@ def run_segment(k0, k1, have0, meas, delay0, ip, fp, g, op, rp, geo, s_star, chi
                 for c in range(mb):
                     s_bar[i, c] = meas[i, c]
             if delay > 0.0:
-                predict_into(kind, s_bar, chi_hat, unow, delay, ow[0], ow[1])
+                predict_into(kind, s_bar, chi_hat, unow, delay, ow.omega, ow.f_m)
             for i in range(N):
                 for c in range(mb):
                     last[i, c] = meas[i, c]
@@ -300,7 +360,7 @@ def run_segment(k0, k1, have0, meas, delay0, ip, fp, g, op, rp, geo, s_star, chi
             for j in range(n):
                 qd_app[j] = qd_cmd[j]
         nu = trace_row_into(buf[k], t, kind, s, s_star, chi, chi_hat, diag, wMc, q, qd_app,
-                            last, img, imgm, ws[15])
+                            last, img, imgm, ws.basis)
         if fp[FP_STOPNU] > 0.0 and nu < fp[FP_STOPNU] and k > 0:
             return k + 1, K.END_CONVERGED
         if k == ip[P_NTICKS]:
@@ -316,9 +376,9 @@ def run_segment(k0, k1, have0, meas, delay0, ip, fp, g, op, rp, geo, s_star, chi
             # control.limits = "qp": the acceleration the next tick integrates kept inside
             # the QP's box (the fused loop's step, on the primitive's task J)
             K.qp_bounds_into(q, qd_cmd, lims[1], lims[2], vmax, lims[0], fp[FP_QPMARGIN], dt,
-                             fp[FP_TCMD], qpb[0], qpb[1])
-            if limit_qp_into(qdd_prev, diag[K.D_PHASE] == K.PHASE_CLASSICAL, ws[2], qpb[0],
-                             qpb[1], qws):
+                             fp[FP_TCMD], tw.qp_lo, tw.qp_up)
+            if limit_qp_into(qdd_prev, diag[K.D_PHASE] == K.PHASE_CLASSICAL, ws.J, tw.qp_lo,
+                             tw.qp_up, tw.qp_ws):
                 sc[SC_QP] += 1.0
     return k1, END_SEGMENT
 

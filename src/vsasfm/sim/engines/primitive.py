@@ -41,7 +41,6 @@ import numpy as np
 from ...core import kernels as K
 from ...core import primitive as KP
 from ...core import primitive_run as KR
-from ...core.boxqp import limit_qp_workspace_size
 from ...core.pack import pack_loop
 from ...errors import ConfigError
 from ...estimation.observer import ActiveSfMObserver
@@ -241,19 +240,15 @@ def trace_columns(n_blocks: int, n_dof: int, mb: int, mt: int) -> list[str]:
     return cols
 
 
-def controller_workspace(basis: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
-    """The controller's named temporaries (:func:`vsasfm.core.primitive.controller_core`)
-    for the chart ``basis`` (N, m_b, m_t), ``m = N m_t`` task coordinates: ``L, L_dot``
-    (m x 6); ``J, J_dot``, QR scratch (m x n); six m-vectors; ``chi_hat_dot`` (N); ``u``
-    (6); seven n-vectors; ``P_nu, R^-1, V`` (n x n); ``s_dot`` (N x m_b); ``L_s, L_s_dot``
-    (N m_b x 6); the chart itself; an m_b-vector."""
+def controller_workspace(basis: np.ndarray, n: int) -> Any:
+    """The controller's named temporaries (:data:`vsasfm.core.primitive.CONTROLLER_WORK`,
+    views of one zeroed buffer) for the chart ``basis`` (N, m_b, m_t), written into its
+    field ``basis``, and ``n`` joint velocities."""
     N, mb, mt = basis.shape
-    m = N * mt
-    return (np.zeros((m, 6)), np.zeros((m, 6)), np.zeros((m, n)), np.zeros((m, n)),
-            np.zeros((m, n)), np.zeros((6, m)), np.zeros(N), np.zeros(6),
-            np.zeros((7, max(n, 3))), np.zeros((n, n)), np.zeros((n, n)), np.zeros((n, n)),
-            np.zeros((N, mb)), np.zeros((N * mb, 6)), np.zeros((N * mb, 6)),
-            np.ascontiguousarray(basis, dtype=np.float64), np.zeros(mb))
+    lay = KP.CONTROLLER_WORK
+    ws = lay.views(np.zeros(lay.size(N, mb, mt, n)), N, mb, mt, n)
+    ws.basis[...] = basis
+    return ws
 
 
 def _check_supported(cfg: CfgLike) -> None:
@@ -420,15 +415,11 @@ def simulate_primitive(cfg: CfgLike, name: str | None = None,
     qd_app = np.zeros(n)
     s0, _chi0, _img0 = sc.features(sc.wMc0)  # type: ignore[misc]
     chi_hat0 = chi_hat0_of(kind, s0, cfg.scene.z_hat0_m)
-    st = (np.zeros((N, mb)), chi_hat0.copy(), np.zeros((N, mb)), np.zeros(n), np.zeros(n),
-          np.zeros(6), np.zeros((N, mb)))
+    st = KR.LOOP_STATE.views(np.zeros(KR.LOOP_STATE.size(N, mb, n)), N, mb, n)
+    st.chi_hat[...] = chi_hat0
     scs = np.zeros(KR.SC_SIZE)
     ws = controller_workspace(sc.basis, n)
-    tw = (np.zeros((4, 4)), np.zeros((4, 4)), np.zeros((6, 6)), np.zeros((6, n)),
-          np.zeros((6, n)), np.zeros((N, mb)), np.zeros(N), np.zeros((N, 4)), np.zeros(n),
-          np.zeros(K.D_SIZE), np.zeros(n), np.zeros(n), np.zeros(6), np.zeros((7, mb)),
-          np.zeros(robot.nq), np.zeros((N, 2)), np.zeros((2, n)),
-          np.zeros(limit_qp_workspace_size(n)))
+    tw = KR.RUN_WORK.views(np.zeros(KR.RUN_WORK.size(N, mb, n, robot.nq)), N, mb, n, robot.nq)
     cols = trace_columns(N, n, mb, sc.basis.shape[2])
     buf = np.zeros((n_ticks + 1, len(cols)))
     meas = np.ascontiguousarray(s0.copy())
