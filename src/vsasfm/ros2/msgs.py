@@ -21,6 +21,7 @@ Only the messages vsasfm reads or writes are declared; field names and order fol
 # no ``from __future__ import annotations``: cyclonedds reads the field annotations as types
 import math
 from dataclasses import dataclass, field
+from typing import Annotated
 
 import numpy as np
 from cyclonedds.idl import IdlStruct
@@ -35,6 +36,15 @@ __all__ = ["Bool", "CameraInfo", "CompressedImage", "DiagnosticArray", "Diagnost
            "MultiArrayDimension", "MultiArrayLayout", "RegionOfInterest", "Time", "Twist",
            "TwistStamped", "Vector3", "ROS_TYPES", "image_array", "image_message", "stamp_of",
            "status_messages", "time_of"]
+
+
+#: The IDL sequences and arrays are declared ``Annotated[<Python type>, <IDL type>]``: the
+#: binding reads only the IDL metadata (``sequence(float64)`` is the object
+#: ``sequence[float64]`` builds, so the type objects and the wire format are those of
+#: ``sequence[float64]``), and a type checker sees the Python type a message holds: the list
+#: the binding deserializes, or the ``bytes`` of a buffer (:func:`_as_buffer`).
+Float64Seq = Annotated[list[float], sequence(float64)]
+Buffer = Annotated[bytes, sequence(uint8)]
 
 
 def _dds(pkg: str, name: str) -> str:
@@ -73,7 +83,8 @@ class MultiArrayDimension(IdlStruct, typename=_dds("std_msgs", "MultiArrayDimens
 @final
 @dataclass
 class MultiArrayLayout(IdlStruct, typename=_dds("std_msgs", "MultiArrayLayout")):
-    dim: sequence[MultiArrayDimension] = field(default_factory=list)
+    dim: Annotated[list[MultiArrayDimension], sequence(MultiArrayDimension)] = field(
+        default_factory=list)
     data_offset: uint32 = 0
 
 
@@ -81,7 +92,7 @@ class MultiArrayLayout(IdlStruct, typename=_dds("std_msgs", "MultiArrayLayout"))
 @dataclass
 class Float64MultiArray(IdlStruct, typename=_dds("std_msgs", "Float64MultiArray")):
     layout: MultiArrayLayout = field(default_factory=MultiArrayLayout)
-    data: sequence[float64] = field(default_factory=list)
+    data: Float64Seq = field(default_factory=list)
 
 
 # ----------------------------------------------------------------------------- sensor_msgs
@@ -94,7 +105,7 @@ class Image(IdlStruct, typename=_dds("sensor_msgs", "Image")):
     encoding: str = ""
     is_bigendian: uint8 = 0
     step: uint32 = 0
-    data: sequence[uint8] = b""  # type: ignore[assignment]  # a buffer (_as_buffer)
+    data: Buffer = b""
 
 
 @final
@@ -102,7 +113,7 @@ class Image(IdlStruct, typename=_dds("sensor_msgs", "Image")):
 class CompressedImage(IdlStruct, typename=_dds("sensor_msgs", "CompressedImage")):
     header: Header = field(default_factory=Header)
     format: str = ""
-    data: sequence[uint8] = b""  # type: ignore[assignment]  # a buffer (_as_buffer)
+    data: Buffer = b""
 
 
 @final
@@ -122,10 +133,10 @@ class CameraInfo(IdlStruct, typename=_dds("sensor_msgs", "CameraInfo")):
     height: uint32 = 0
     width: uint32 = 0
     distortion_model: str = ""
-    d: sequence[float64] = field(default_factory=list)
-    k: array[float64, 9] = field(default_factory=lambda: [0.0] * 9)
-    r: array[float64, 9] = field(default_factory=lambda: [0.0] * 9)
-    p: array[float64, 12] = field(default_factory=lambda: [0.0] * 12)
+    d: Float64Seq = field(default_factory=list)
+    k: Annotated[list[float], array(float64, 9)] = field(default_factory=lambda: [0.0] * 9)
+    r: Annotated[list[float], array(float64, 9)] = field(default_factory=lambda: [0.0] * 9)
+    p: Annotated[list[float], array(float64, 12)] = field(default_factory=lambda: [0.0] * 12)
     binning_x: uint32 = 0
     binning_y: uint32 = 0
     roi: RegionOfInterest = field(default_factory=RegionOfInterest)
@@ -135,10 +146,10 @@ class CameraInfo(IdlStruct, typename=_dds("sensor_msgs", "CameraInfo")):
 @dataclass
 class JointState(IdlStruct, typename=_dds("sensor_msgs", "JointState")):
     header: Header = field(default_factory=Header)
-    name: sequence[str] = field(default_factory=list)
-    position: sequence[float64] = field(default_factory=list)
-    velocity: sequence[float64] = field(default_factory=list)
-    effort: sequence[float64] = field(default_factory=list)
+    name: Annotated[list[str], sequence(str)] = field(default_factory=list)
+    position: Float64Seq = field(default_factory=list)
+    velocity: Float64Seq = field(default_factory=list)
+    effort: Float64Seq = field(default_factory=list)
 
 
 # ----------------------------------------------------------------------------- geometry_msgs
@@ -179,14 +190,15 @@ class DiagnosticStatus(IdlStruct, typename=_dds("diagnostic_msgs", "DiagnosticSt
     name: str = ""
     message: str = ""
     hardware_id: str = ""
-    values: sequence[KeyValue] = field(default_factory=list)
+    values: Annotated[list[KeyValue], sequence(KeyValue)] = field(default_factory=list)
 
 
 @final
 @dataclass
 class DiagnosticArray(IdlStruct, typename=_dds("diagnostic_msgs", "DiagnosticArray")):
     header: Header = field(default_factory=Header)
-    status: sequence[DiagnosticStatus] = field(default_factory=list)
+    status: Annotated[list[DiagnosticStatus], sequence(DiagnosticStatus)] = field(
+        default_factory=list)
 
 
 def _as_buffer(cls: type, name: str) -> None:
