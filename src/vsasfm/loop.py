@@ -48,7 +48,7 @@ tick) instead of fresh copies: no array is allocated per tick.
 
 from __future__ import annotations
 
-from typing import Literal, NamedTuple
+from typing import Literal, NamedTuple, overload
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -426,6 +426,37 @@ class ServoLoop:
         return qd if qd.flags.c_contiguous else np.ascontiguousarray(qd)
 
     # ------------------------------------------------------------------ one tick
+    # the output's type follows ``reuse``: a LoopOutput of copies, or the loop's LoopView
+    @overload
+    def tick(
+        self,
+        t: float,
+        s_meas: ArrayLike | None,
+        q: ArrayLike,
+        q_dot: ArrayLike,
+        chi_true: ArrayLike | None = None,
+        meas_delay: float = 0.0,
+        J_C: ArrayLike | None = None,
+        J_C_dot: ArrayLike | None = None,
+        reuse: Literal[False] = False,
+    ) -> LoopOutput: ...
+
+    @overload
+    def tick(
+        self,
+        t: float,
+        s_meas: ArrayLike | None,
+        q: ArrayLike,
+        q_dot: ArrayLike,
+        chi_true: ArrayLike | None = None,
+        meas_delay: float = 0.0,
+        J_C: ArrayLike | None = None,
+        J_C_dot: ArrayLike | None = None,
+        *,
+        reuse: Literal[True],
+    ) -> LoopView: ...
+
+    @overload
     def tick(
         self,
         t: float,
@@ -437,7 +468,20 @@ class ServoLoop:
         J_C: ArrayLike | None = None,
         J_C_dot: ArrayLike | None = None,
         reuse: bool = False,
-    ) -> LoopOutput:
+    ) -> LoopOutput | LoopView: ...
+
+    def tick(
+        self,
+        t: float,
+        s_meas: ArrayLike | None,
+        q: ArrayLike,
+        q_dot: ArrayLike,
+        chi_true: ArrayLike | None = None,
+        meas_delay: float = 0.0,
+        J_C: ArrayLike | None = None,
+        J_C_dot: ArrayLike | None = None,
+        reuse: bool = False,
+    ) -> LoopOutput | LoopView:
         """One control tick at time ``t``.
 
         1. propagate the observer ([P] Eq. (2)) and the feature predictor from the previous
@@ -506,7 +550,7 @@ class ServoLoop:
         if reuse:
             v = self._view
             v.measured = have
-            return v  # type: ignore[return-value]
+            return v
         d = self._o_diag
         diag = Diagnostics.from_vector(d)
         return LoopOutput(self._o_qdd.copy(), self._o_qdc.copy(), diag, PHASES[diag.phase],
