@@ -41,9 +41,12 @@ import multiprocessing as mp
 import os
 import signal
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from ..vision.intrinsics import CameraIntrinsics
 
 __all__ = ["CameraProcess", "camera_main"]
 
@@ -198,7 +201,7 @@ class _Camera:
 
         if nd.rt_priority > 1:  # one below the tick thread's; refused, the tick says so
             realtime(nd.rt_priority - 1)
-        ws = WaitSet(bus.participant)
+        ws = WaitSet(bus.live())
         ws.attach(ReadCondition(img_rd, SampleState.Any | ViewState.Any | InstanceState.Any))
         import gc
 
@@ -326,7 +329,7 @@ class _Camera:
         tr = self.tracker
         try:
             if not tr.initialized:
-                uv = tr.initialize(img) if self.tags else tr.initialize(img, self._expected_uv())
+                uv = tr.initialize(img) if self.tags else tr.initialize(img, self._expected_uv(K))
             else:
                 uv = tr.track(img)
         except FeatureLostError as exc:
@@ -365,9 +368,10 @@ class _Camera:
             self.send("log", self.gen, "waiting for the target: cannot identify it in the "
                       f"image ({why})")
 
-    def _expected_uv(self) -> np.ndarray:
-        """Where the target's points should be in the image: the configured target seen from
-        the camera pose of the measured joints (the dots are identified by this geometry)."""
+    def _expected_uv(self, K: CameraIntrinsics) -> np.ndarray:
+        """Where the target's points should be in the image of intrinsics ``K``: the
+        configured target seen from the camera pose of the measured joints (the dots are
+        identified by this geometry)."""
         q = np.array(self.q, dtype=np.float64)  # a copy of the shared array
         if self.twist or q.size != int(self.robot.n_dof) or not np.all(np.isfinite(q)):
             q = np.asarray(self.scene.q0, dtype=np.float64)
@@ -378,7 +382,7 @@ class _Camera:
             sd = np.empty_like(s)
             Kk.distort_points_into(np.ascontiguousarray(s), self.dist, sd)
             s = sd
-        return self.K.normalized_to_pixel(s)  # type: ignore[union-attr]
+        return K.normalized_to_pixel(s)
 
     def _on_camera_info(self, msg: Any) -> None:
         from ..vision.intrinsics import CameraIntrinsics

@@ -18,7 +18,10 @@ from __future__ import annotations
 
 import os
 import re
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from cyclonedds.domain import DomainParticipant
 
 __all__ = ["LOOPBACK_URI", "Bus", "dds_topic", "ensure_loopback", "qos_of"]
 
@@ -75,8 +78,15 @@ class Bus:
         from cyclonedds.domain import DomainParticipant
 
         self.node = node
-        self.participant = DomainParticipant(int(domain_id))
+        #: the participant, ``None`` once :meth:`close` has released it
+        self.participant: DomainParticipant | None = DomainParticipant(int(domain_id))
         self._topics: dict[str, Any] = {}
+
+    def live(self) -> DomainParticipant:
+        """The participant; ``RuntimeError`` once the bus is closed."""
+        if self.participant is None:
+            raise RuntimeError(f"the DDS bus of node {self.node!r} is closed")
+        return self.participant
 
     def _topic(self, name: str, msg_type: type) -> Any:
         from cyclonedds.topic import Topic
@@ -84,18 +94,18 @@ class Bus:
         dds = dds_topic(name, self.node)
         t = self._topics.get(dds)
         if t is None:
-            t = self._topics[dds] = Topic(self.participant, dds, msg_type)
+            t = self._topics[dds] = Topic(self.live(), dds, msg_type)
         return t
 
     def writer(self, name: str, msg_type: type, profile: str = "reliable") -> Any:
         from cyclonedds.pub import DataWriter
 
-        return DataWriter(self.participant, self._topic(name, msg_type), qos_of(profile))
+        return DataWriter(self.live(), self._topic(name, msg_type), qos_of(profile))
 
     def reader(self, name: str, msg_type: type, profile: str = "reliable") -> Any:
         from cyclonedds.sub import DataReader
 
-        return DataReader(self.participant, self._topic(name, msg_type), qos_of(profile))
+        return DataReader(self.live(), self._topic(name, msg_type), qos_of(profile))
 
     def publications(self) -> list[tuple[str, str]]:
         """``(DDS topic, DDS type name)`` of every writer discovered so far (the built-in
@@ -106,7 +116,7 @@ class Bus:
         if rd is None:
             from cyclonedds.qos import Policy, Qos
 
-            rd = self._pubs = BuiltinDataReader(self.participant, BuiltinTopicDcpsPublication,
+            rd = self._pubs = BuiltinDataReader(self.live(), BuiltinTopicDcpsPublication,
                                          Qos(Policy.History.KeepAll))
             self._known: dict[Any, tuple[str, str]] = {}
         for s in rd.read(N=1000):
