@@ -216,7 +216,7 @@ class ServoNode:
         self._threads: list[threading.Thread] = []
         self._reported: set[str] = set()
         self.bus: Bus | None = None
-        self._pending_latency: tuple[float, float] | None = None
+        self._pending_latency: tuple[float, float, float] | None = None
 
     # ------------------------------------------------------------------ setup
     def _warm_up(self) -> None:
@@ -568,12 +568,13 @@ class ServoNode:
         if not np.all(np.isfinite(out.q_dot_cmd)):
             self._set_fault("numerical fault: non-finite command")
             return self.ramp.command(now)
-        if self.q_lo is not None and not self.twist and check_limits:
+        lo, hi = self.q_lo, self.q_hi  # both None (a robot without limits) or both set
+        if lo is not None and hi is not None and not self.twist and check_limits:
             # at the commanded velocity, and at the measured one (a joint that moves on its
             # own: a lagging driver, an external push)
             h = 2.0 * self.cmd_period
-            bad = sorted(set(limit_ahead(q, cmd, self.decel, h, self.q_lo, self.q_hi))
-                         | set(limit_ahead(q, self._qd, self.decel, h, self.q_lo, self.q_hi)))
+            bad = sorted(set(limit_ahead(q, cmd, self.decel, h, lo, hi))
+                         | set(limit_ahead(q, self._qd, self.decel, h, lo, hi)))
             if bad:
                 self._cmd = cmd
                 self._set_fault(f"joint limit: joint(s) {[self.names[j] for j in bad]} would "
@@ -584,12 +585,11 @@ class ServoNode:
     def _publish(self, cmd: FloatArray, wall: float) -> None:
         if self.twist:
             v = [float(x) for x in cmd]
-            msg = M.TwistStamped(header=M.Header(stamp=M.stamp_of(wall),
-                                                 frame_id=self.nd.twist_frame),
-                                 twist=M.Twist(M.Vector3(*v[:3]), M.Vector3(*v[3:6])))
+            self._cmd_wr.write(M.TwistStamped(
+                header=M.Header(stamp=M.stamp_of(wall), frame_id=self.nd.twist_frame),
+                twist=M.Twist(M.Vector3(*v[:3]), M.Vector3(*v[3:6]))))
         else:
-            msg = M.Float64MultiArray(data=[float(x) for x in cmd])
-        self._cmd_wr.write(msg)
+            self._cmd_wr.write(M.Float64MultiArray(data=[float(x) for x in cmd]))
 
     # ------------------------------------------------------------------ the status thread
     def _status_loop(self) -> None:
@@ -638,8 +638,11 @@ class ServoNode:
     def _status_here(self, level: int, text: str, values: list[tuple[str, str]],
                      sv: list[float]) -> None:
         if self._status_wr is None:
-            self._status_wr = self.bus.writer(self.nd.status_topic, M.DiagnosticArray)
-            self._state_wr = self.bus.writer(self.nd.state_topic, M.Float64MultiArray)
+            bus = self.bus
+            if bus is None:
+                raise RuntimeError("the node is stopped (no DDS bus)")
+            self._status_wr = bus.writer(self.nd.status_topic, M.DiagnosticArray)
+            self._state_wr = bus.writer(self.nd.state_topic, M.Float64MultiArray)
         status, state = M.status_messages(self.nd.name, self.cfg.robot.name, level, text,
                                           values, sv)
         self._status_wr.write(status)
