@@ -25,7 +25,7 @@ from typing import Annotated
 
 import numpy as np
 from cyclonedds.idl import IdlStruct
-from cyclonedds.idl._machinery import BytesMachine
+from cyclonedds.idl._machinery import BytesMachine, StructMachine
 from cyclonedds.idl.annotations import final
 from cyclonedds.idl.types import array, float64, int32, sequence, uint8, uint32
 
@@ -201,12 +201,15 @@ class DiagnosticArray(IdlStruct, typename=_dds("diagnostic_msgs", "DiagnosticArr
         default_factory=list)
 
 
-def _as_buffer(cls: type, name: str) -> None:
+def _as_buffer(cls: type[IdlStruct], name: str) -> None:
     """Serialize the ``sequence<uint8>`` member ``name`` of ``cls`` as one buffer (``bytes``
     in, ``bytes`` out; identical bytes on the wire)."""
-    idl = cls.__idl__  # type: ignore[attr-defined]
+    idl = cls.__idl__
     idl.populate()
     for machine in (idl.v1_machine, idl.v2_machine):
+        if not isinstance(machine, StructMachine):  # a final struct's machine is one
+            raise TypeError(f"{cls.__name__}: {type(machine).__name__} is not a struct's "
+                            "machine (the struct must be final)")
         machine.members_machines[name] = BytesMachine()
 
 
