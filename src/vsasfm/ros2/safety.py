@@ -15,10 +15,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..features.points import FloatArray
+
+if TYPE_CHECKING:
+    from ..robots.base import Robot
 
 __all__ = ["BrakeRamp", "JointMatcher", "clip_to_limits", "limit_ahead"]
 
@@ -123,7 +127,7 @@ class JointMatcher:
         return q, qd
 
 
-def default_joint_names(robot: object, text: str = "") -> tuple[str, ...]:
+def default_joint_names(robot: Robot, text: str = "") -> tuple[str, ...]:
     """``node.joint_names`` (comma-separated) or the robot's own: ``robot.joint_names``
     (a URDF's movable joints, the gantry's ``joint_x .. joint_c``), else ``joint1 .. jointN``
     for a user's robot object that names none."""
@@ -132,4 +136,4 @@ def default_joint_names(robot: object, text: str = "") -> tuple[str, ...]:
     own = getattr(robot, "joint_names", None)
     if own:
         return tuple(own)
-    return tuple(f"joint{j + 1}" for j in range(int(robot.n_dof)))  # type: ignore[attr-defined]
+    return tuple(f"joint{j + 1}" for j in range(int(robot.n_dof)))
