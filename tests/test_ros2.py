@@ -6,6 +6,7 @@ The real-time runs over DDS are in tests/test_ros2_loop.py."""
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -97,6 +98,37 @@ def test_ros2_type_names_on_the_wire():
     assert M.Float64MultiArray.__idl_typename__ == "std_msgs::msg::dds_::Float64MultiArray_"
     assert dds_topic("/camera/image_raw", "vsasfm") == "rt/camera/image_raw"
     assert dds_topic("~/enable", "vsasfm") == "rt/vsasfm/enable"
+
+
+def test_idl_members_are_the_sequences_and_arrays_of_ros2():
+    """The members declared ``Annotated[<Python type>, <IDL type>]`` (for the type checker)
+    are, for the binding, the IDL types ``sequence[...]``/``array[...]`` build."""
+    from cyclonedds.idl._type_normalize import get_extended_type_hints
+    from cyclonedds.idl.types import array, float64, sequence, uint8
+
+    members = get_extended_type_hints
+
+    def idl(t: Any) -> object:  # what the binding keeps of sequence[...] / array[...]
+        return t.__metadata__[0]
+
+    assert members(M.Image)["data"] == idl(sequence[uint8])
+    assert members(M.CompressedImage)["data"] == idl(sequence[uint8])
+    ci = members(M.CameraInfo)
+    assert ci["d"] == idl(sequence[float64])
+    assert ci["k"] == ci["r"] == idl(array[float64, 9])
+    assert ci["p"] == idl(array[float64, 12])
+    js = members(M.JointState)
+    assert js["name"] == idl(sequence[str])
+    assert js["position"] == js["velocity"] == js["effort"] == idl(sequence[float64])
+    assert members(M.Float64MultiArray)["data"] == idl(sequence[float64])
+    assert members(M.MultiArrayLayout)["dim"] == idl(sequence[M.MultiArrayDimension])
+    assert members(M.DiagnosticStatus)["values"] == idl(sequence[M.KeyValue])
+    assert members(M.DiagnosticArray)["status"] == idl(sequence[M.DiagnosticStatus])
+    # received, a sequence is a list and the image payload one buffer
+    js_back = M.JointState.deserialize(M.JointState(name=["a"], position=[1.0]).serialize())
+    assert type(js_back.name) is list and type(js_back.position) is list
+    im = M.Image.deserialize(M.image_message(np.zeros((2, 3), np.uint8), 1.0).serialize())
+    assert type(im.data) is bytes and len(im.data) == 6
 
 
 def test_image_array_rejects_bad_messages():
