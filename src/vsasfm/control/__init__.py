@@ -7,8 +7,9 @@ does for its defaults, loads no numba.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from .._lazy import lazy_getattr
 
 if TYPE_CHECKING:
     from .controller import ControlOutput, Diagnostics, SecondOrderController
@@ -100,11 +101,7 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    mod = _LAZY.get(name)
-    if mod is None:
-        raise AttributeError(f"module 'vsasfm.control' has no attribute {name!r}")
-    return getattr(importlib.import_module(f"vsasfm.control.{mod}"), name)
+__getattr__ = lazy_getattr(__name__, _LAZY)
 
 
 def __dir__() -> list[str]:

@@ -6,8 +6,9 @@ configuration does for the observer's defaults, loads no numba."""
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from .._lazy import lazy_getattr
 
 if TYPE_CHECKING:
     from .estimator import DepthEstimator
@@ -19,11 +20,7 @@ _LAZY = {"DepthEstimator": "estimator", "ActiveSfMObserver": "observer",
 __all__ = ["ActiveSfMObserver", "DepthEstimator", "ObserverState"]
 
 
-def __getattr__(name: str) -> Any:
-    mod = _LAZY.get(name)
-    if mod is None:
-        raise AttributeError(f"module 'vsasfm.estimation' has no attribute {name!r}")
-    return getattr(importlib.import_module(f"vsasfm.estimation.{mod}"), name)
+__getattr__ = lazy_getattr(__name__, _LAZY)
 
 
 def __dir__() -> list[str]:
