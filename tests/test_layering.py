@@ -33,7 +33,8 @@ CONTRACT: list[tuple[str, tuple[str, ...]]] = [
     # L0 leaves. `vsasfm` (the package __init__) is exempt from the check (ROOT_EXEMPT);
     # vsasfm.outdir: the output folders of every command (imports only vsasfm.errors);
     # vsasfm.core.* are the compiled kernels.
-    ("L0 leaves", ("vsasfm", "vsasfm._lazy", "vsasfm.errors", "vsasfm.geometry", "vsasfm.core", "vsasfm.outdir")),
+    ("L0 leaves", ("vsasfm", "vsasfm._lazy", "vsasfm.errors", "vsasfm.geometry", "vsasfm.core",
+                   "vsasfm.outdir")),
     ("L1 features", ("vsasfm.features",)),
     ("L2 estimation", ("vsasfm.estimation",)),
     ("L3 robots", ("vsasfm.robots",)),
