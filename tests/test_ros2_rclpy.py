@@ -91,9 +91,9 @@ def test_rclpy_node_drives_vsasfm_node(tmp_path: Path):
             if len(nonzero) >= 20 and "servoing" in got_status:
                 break
     finally:
+        _stop(node_proc)  # first: the camera and joints gone before it would be a timeout
         rn.destroy_node()
         rclpy.shutdown()
-        _stop(node_proc)
     log = (tmp_path / "node.log").read_text()
     assert got_status, f"no status reached rclpy\n{log[-2000:]}"
     assert "servoing" in got_status, (got_status[-5:], log[-2000:])

@@ -236,8 +236,8 @@ def test_compressed_images_jpeg_and_png(tmp_path):
         servoing = w.servoing()
         f3 = int(w.status_value("frames"))
     finally:
+        _stop(node)  # first: a robot gone before the node would be a (true) joint timeout
         robot.close()
-        _stop(node)
         w.close()
     log = (tmp_path / "node.log").read_text()
     assert "safety stop" not in log, log[-2000:]
@@ -297,8 +297,8 @@ def test_nan_joint_state_joint_limit_camera_process_over_dds(tmp_path):
         assert w.wait_for(w.servoing, 10.0), w.status_message()
         rec = w.rec
     finally:
+        _stop(node)  # first: a robot gone before the node would be a (true) joint timeout
         robot.close()
-        _stop(node)
         w.close()
     log = (tmp_path / "node.log").read_text()
     assert log.count("safety stop") == 3, log[-3000:]
