@@ -69,10 +69,10 @@ _NO_KERNELS = ("__init__.py", "cache.py", "kernels.py", "pack.py")
 
 #: measured compile time of the kernels a first command uses, s: ``vsasfm run`` (default
 #: scenario, ideal sensing: the fused engine's multi-rate run with the loop tick inlined, the
-#: box QP, the layouts' carves) took 274 s of CPU in a fresh cache (of which 265 s for the
-#: run kernel and what it calls; 285 s wall at a load of 1-4 on the 2-core machine);
-#: ServoLoop alone compiles about half of it. Scaled by the load in :func:`compile_estimate_s`
-COMPILE_QUIET_S = 270.0
+#: box QP, the layouts' carves), a fresh clone with an empty cache: 110 s wall at a load of
+#: 1.2-1.7 on the 2-core machine (117 s of CPU; 241 s before the scope copy and the
+#: rarely-run branches called, not inlined). Scaled by the load in :func:`compile_estimate_s`
+COMPILE_QUIET_S = 110.0
 
 
 def source_hash() -> str:

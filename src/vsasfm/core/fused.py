@@ -84,7 +84,7 @@ from .tick import (
     constants_views,
     loop_reset_core,
     loop_tick_core,
-    qp_bounds,
+    qp_bounds_into,
 )
 
 
@@ -343,7 +343,7 @@ def run_ticks(k0, k1, ic, fc, cst, points_w, cap_ticks, noise, fb, q, qd_app, xs
         if qp_on:
             # control.limits = "qp": the acceleration the next tick integrates kept inside
             # the QP's box, compiled (vsasfm.core.boxqp; st_i[SI_QP] counts those ticks)
-            qp_bounds(q, qd_cmd, lims[1], lims[2], cv.vmax, lims[0], fc[FC_QPMARGIN], dt,
+            qp_bounds_into(q, qd_cmd, lims[1], lims[2], cv.vmax, lims[0], fc[FC_QPMARGIN], dt,
                            fc[FC_TCMD], qp_lo, qp_up)
             if limit_qp_into(qdd_prev, diag[D_PHASE] == PHASE_CLASSICAL, lw.ctrl.J, qp_lo,
                              qp_up, sw.qp_ws):
