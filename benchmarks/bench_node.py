@@ -102,7 +102,7 @@ def main() -> int:
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a configuration override for the node and the sim-node")
-    ap.add_argument("--rt-priority", type=int, default=None, help="node.rt_priority (and "
+    ap.add_argument("--rt-priority", type=int, default=20, help="node.rt_priority (and "
                     "the baseline's): SCHED_FIFO priority of the tick thread, 0 = normal; "
                     "default: the node's default")
     a = ap.parse_args()

@@ -470,11 +470,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
                          *_range(0.1, 100.0)),
         "sim_joint_hz": Key(float, 125.0, "vsasfm sim-node: rate of joint_states (Hz)",
                             *_range(1.0, 250.0)),
-        "rt_priority": Key(int, 20, "real-time priority (SCHED_FIFO, 1-99) of the node's "
-                           "tick thread, the camera process one below (default 20: below "
-                           "ros2_control's controller manager, 50); 0: normal scheduling; "
-                           "where the system refuses it (no CAP_SYS_NICE or rtprio limit) "
-                           "the node says so in one line and runs at normal priority",
+        "rt_priority": Key(int, 0, "real-time priority (SCHED_FIFO, 1-99) of the node's "
+                           "tick thread, the camera process one below (20 on a robot "
+                           "computer: below ros2_control's controller manager, 50); 0 (the "
+                           "default): normal scheduling; where the system refuses it (no "
+                           "CAP_SYS_NICE or rtprio limit) the node says so in one line and "
+                           "runs at normal priority",
                            *_range(0, 99)),
     },
 }
