@@ -151,7 +151,12 @@ def _check_stop(w, reason: str, t_from: float, after: float, timeout: float = 3.
     t_zero = next(t for t, c in after if not np.any(c))
     norms = [float(np.linalg.norm(c)) for _, c in after]
     assert np.all(np.diff(norms) <= 1e-12), norms  # only decreasing
-    assert norms[0] <= 1.05 * np.linalg.norm(v0) + 1e-6  # v0: the last one received
+    # the ramp starts from the last command sent, no jump: the first command received after
+    # fw (the ramp's first, or one more servo command sent before the stop and still on its
+    # way: a loaded machine delivers late) is within the acceleration limits of v0 over two
+    # command periods
+    step = np.abs(after[0][1] - v0)
+    assert np.all(step <= A_MAX * 2 * CMD_PERIOD + 1e-6), (after[0][1], v0)
     # zero within one command period of the ramp's end (+ the delivery on a loaded machine)
     assert t_zero - fw <= T + CMD_PERIOD + 0.1, (t_zero - fw, T)
     # a ramp, not a jump: along one direction (uniform scaling), and no shorter than the

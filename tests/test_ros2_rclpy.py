@@ -44,7 +44,11 @@ def test_rclpy_node_drives_vsasfm_node(tmp_path: Path):
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ["ROS_LOCALHOST_ONLY"] = "1"
-    sets = [f"node.domain_id={domain}", 'sensing.mode="image"']
+    # an interop test (the messages flow both ways), not a timeout test: this loop publishes
+    # 640x480 images from Python beside the joints, and on a busy machine one of its turns
+    # can outlast the default 0.2 s joint timeout
+    sets = [f"node.domain_id={domain}", 'sensing.mode="image"', "node.joint_timeout_s=0.6",
+            "node.image_timeout_s=1.0"]
     cfg = load(None, sets)
     img, q0, _ = _dots_image(cfg, radius=9)
     node_proc = _spawn("node", sets, tmp_path / "node.log")
