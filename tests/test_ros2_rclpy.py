@@ -12,6 +12,7 @@ machine: Cyclone DDS on the loopback interface (``CYCLONEDDS_URI``), Fast DDS wi
 from __future__ import annotations
 
 import array
+import gc
 import os
 import random
 import time
@@ -52,6 +53,10 @@ def test_rclpy_node_drives_vsasfm_node(tmp_path: Path):
     cfg = load(None, sets)
     img, q0, _ = _dots_image(cfg, radius=9)
     node_proc = _spawn("node", sets, tmp_path / "node.log")
+    # the fake robot runs in pytest's process, whose heap after the whole suite makes a full
+    # garbage collection pause it for longer than the joint timeout: no collection meanwhile
+    gc.collect()
+    gc.disable()
     rclpy.init()
     rn = rclpy.create_node("fake_robot")
     got_cmd: list[list[float]] = []
@@ -98,6 +103,7 @@ def test_rclpy_node_drives_vsasfm_node(tmp_path: Path):
         _stop(node_proc)  # first: the camera and joints gone before it would be a timeout
         rn.destroy_node()
         rclpy.shutdown()
+        gc.enable()
     log = (tmp_path / "node.log").read_text()
     assert got_status, f"no status reached rclpy\n{log[-2000:]}"
     assert "servoing" in got_status, (got_status[-5:], log[-2000:])
