@@ -24,6 +24,12 @@ import pytest
 from vsasfm.robots.afma6 import AFMA6_JOINT_NAMES
 
 pytest.importorskip("cyclonedds")
+if os.environ.get("VSASFM_ROS_INTEROP") != "1":
+    # run on its own (.ci/run does, with VSASFM_CI_ROS=1): inside the whole suite on the 2-core
+    # machine its fake robot, an rclpy node in pytest's process, stalled its joint states for
+    # 0.6 s in 3 of 3 runs (alone it passes)
+    pytest.skip("the rclpy interop test runs on its own: VSASFM_ROS_INTEROP=1",
+                allow_module_level=True)
 try:  # the third-party rclpy wheels (and their message packages)
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
