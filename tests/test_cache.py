@@ -88,3 +88,29 @@ def test_deepcopy_of_an_ir_block_with_the_faster_copy() -> None:
     assert new is not blk and new.scope is not blk.scope
     assert [str(s) for s in new.body] == [str(s) for s in blk.body]
     assert new.scope.localvars._con.keys() == blk.scope.localvars._con.keys()
+
+
+def test_a_kernel_that_cannot_be_cached_is_a_warning_not_a_crash() -> None:
+    """numba warns, naming the source file, about a compiled result it cannot cache (dynamic
+    globals, lifted loops); with the content-keyed locator that warning must still work."""
+    import warnings
+    from types import SimpleNamespace
+
+    from numba.core.caching import CompileResultCacheImpl
+    from numba.core.errors import NumbaWarning
+
+    from vsasfm.core import point
+
+    if cache.NUMBA_CACHE_DIR is None:
+        import pytest
+
+        pytest.skip("no writable cache folder")
+    impl = CompileResultCacheImpl(point.project_into.py_func)
+    assert isinstance(impl.locator, cache.ContentLocator)
+    cres = SimpleNamespace(lifted=(), library=SimpleNamespace(has_dynamic_globals=True),
+                           fndesc=SimpleNamespace(qualname="vsasfm.core.point.project_into"))
+    with warnings.catch_warnings(record=True) as got:
+        warnings.simplefilter("always")
+        assert impl.check_cachable(cres) is False
+    assert any(issubclass(w.category, NumbaWarning) and "project_into" in str(w.message)
+               and w.filename.endswith("point.py") for w in got)

@@ -123,7 +123,7 @@ class SecondOrderController:
     def packed(self) -> np.ndarray:
         """The gains block of the kernels: the gains with this controller's active term,
         switch and image bounds (:func:`vsasfm.core.pack.pack_gains`)."""
-        return self._packed  # type: ignore[attr-defined, no-any-return]
+        return self._packed  # type: ignore[attr-defined]
 
     @property
     def switching(self) -> SwitchingStrategy:

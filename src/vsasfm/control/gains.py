@@ -142,7 +142,7 @@ class Gains:
         if p is None:
             p = pack_gains(self)
             object.__setattr__(self, "_packed", p)
-        return p  # type: ignore[no-any-return]
+        return p
 
 
 #: The names of ``active.strategy`` (the kernel codes: :data:`vsasfm.core.pack.ACTIVE_STRATEGIES`).

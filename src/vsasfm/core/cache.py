@@ -123,6 +123,8 @@ class ContentLocator(_CacheLocator):
 
     def __init__(self, py_func: Callable[..., object], py_file: str) -> None:
         self._lineno = py_func.__code__.co_firstlineno
+        # numba names the source file in its warning about a kernel it cannot cache
+        self._py_file = py_file
 
     def get_cache_path(self) -> str:
         assert NUMBA_CACHE_DIR is not None

@@ -11,6 +11,7 @@ import numpy as np
 from .gathering import gather_law_into, gather_needed, gather_weight, visibility_weight
 from .laws import (
     classical_command_into,
+    guard_handover_into,
     norm_jacobian_into,
     norm_law_into,
     norm_singularity,
@@ -37,8 +38,6 @@ from .layout import (
     G_EPSNU,
     G_KD2,
     G_MUG,
-    G_MUGW,
-    G_MULATCH,
     G_NUBART,
     G_NUT,
     G_STEEP,
@@ -189,15 +188,8 @@ def controller_core(s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, JCd, i
                 have_qe = True
                 rho, mu, h = norm_singularity(Jnu, J,
                                               norm_task_rhs(Jnud, qd, nu, nu_dot_n, g), qe, g)
-                if h >= 1.0:
-                    for j in range(n):
-                        qdd[j] = qe[j]
-                    latch = g[G_MULATCH] if g[G_MULATCH] > 0.0 else g[G_MUG] + g[G_MUGW]
-                    if mu >= latch and ph != PHASE_GATHER:
-                        ph = PHASE_CLASSICAL  # the hand-over is complete: (9) until the end
-                elif h > 0.0:
-                    for j in range(n):
-                        qdd[j] = (1.0 - h) * qdd[j] + h * qe[j]
+                if guard_handover_into(h, mu, g, qe, qdd) and ph != PHASE_GATHER:
+                    ph = PHASE_CLASSICAL  # the hand-over is complete: (9) until the end
         if wx > 0.0:
             # the estimation-aware switch's gathering phase (gather_law_into), faded out by
             # the weight wx = w; its secondary command: (9) (+ joint-limit avoidance)

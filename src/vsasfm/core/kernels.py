@@ -59,8 +59,8 @@ from .kinematics import (
     joint_state_fault, outside_limits,
 )
 from .laws import (
-    MU_CAP, add_null_space_into, classical_command_into, classical_law_into, norm_jacobian_into,
-    norm_law_into, norm_projector_into, norm_singularity, norm_task_rhs,
+    MU_CAP, add_null_space_into, classical_command_into, classical_law_into, guard_handover_into,
+    norm_jacobian_into, norm_law_into, norm_projector_into, norm_singularity, norm_task_rhs,
 )
 from .layout import (
     ACTIVE_CONSTANT_SPEED, ACTIVE_NORMALIZED, ACTIVE_PAPER, C_ALIM, C_DEPTH, C_G, C_HMODE, C_INTEG,

@@ -5,7 +5,19 @@ from __future__ import annotations
 
 import math
 
-from .layout import G_EPSNORM, G_EPSNU, G_KD1, G_KP, G_KV, G_MUG, G_MUGW, G_RCOND, jit, jit_inline
+from .layout import (
+    G_EPSNORM,
+    G_EPSNU,
+    G_KD1,
+    G_KP,
+    G_KV,
+    G_MUG,
+    G_MUGW,
+    G_MULATCH,
+    G_RCOND,
+    jit,
+    jit_inline,
+)
 from .linalg import pinv_solve_ws
 
 
@@ -210,3 +222,22 @@ def norm_singularity(Jnu, J, b, qe, g):
     else:
         h = x * x * (3.0 - 2.0 * x)
     return rho, (MU_CAP if mu > MU_CAP else mu), h
+
+
+@jit_inline
+def guard_handover_into(h, mu, g, qe, qdd):
+    """The guard's hand-over (:func:`norm_singularity`'s weight ``h`` of (9)): ``q_ddot = (1 -
+    h) q_ddot_(10) + h qe`` in place in ``qdd`` (which holds ``q_ddot_(10)``); returns whether
+    the hand-over is complete, ``h = 1`` and ``mu`` at the latch (``gains.mu_guard_latch``, or
+    ``mu_guard + mu_guard_width`` when it is 0): phase 3 from this tick. Shared by the points'
+    and the primitives' controllers."""
+    n = qdd.shape[0]
+    if h >= 1.0:
+        for j in range(n):
+            qdd[j] = qe[j]
+        latch = g[G_MULATCH] if g[G_MULATCH] > 0.0 else g[G_MUG] + g[G_MUGW]
+        return mu >= latch
+    if h > 0.0:
+        for j in range(n):
+            qdd[j] = (1.0 - h) * qdd[j] + h * qe[j]
+    return False

@@ -572,15 +572,8 @@ def controller_core(kind, s, chi, qd, s_star, phase_in, strategy, skip2, g, JC, 
                            qe)
             rho, mu, h = K.norm_singularity(Jnu, J, K.norm_task_rhs(Jnud, qd, nu, nu_dot_n, g),
                                             qe, g)
-            if h >= 1.0:
-                for j in range(n):
-                    qdd[j] = qe[j]
-                latch = g[K.G_MULATCH] if g[K.G_MULATCH] > 0.0 else g[K.G_MUG] + g[K.G_MUGW]
-                if mu >= latch:
-                    ph = K.PHASE_CLASSICAL
-            elif h > 0.0:
-                for j in range(n):
-                    qdd[j] = (1.0 - h) * qdd[j] + h * qe[j]
+            if K.guard_handover_into(h, mu, g, qe, qdd):
+                ph = K.PHASE_CLASSICAL
     diag[K.D_NU] = nu
     diag[K.D_NU_DOT] = nu_dot
     diag[K.D_DELTA_SQ] = dsq

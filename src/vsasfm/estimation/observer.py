@@ -109,7 +109,7 @@ class ActiveSfMObserver:
     @property
     def packed(self) -> tuple[FloatArray, int, int]:
         """``(op, h_mode, integrator)`` packed for the kernels."""
-        return self._packed  # type: ignore[attr-defined, no-any-return]
+        return self._packed  # type: ignore[attr-defined]
 
     # ------------------------------------------------------------------ construction
     def init(self, s: FloatArray, chi_hat0: FloatArray) -> ObserverState:

@@ -150,7 +150,7 @@ def _text(path: Path) -> str:
 
 def _expand_xacro(path: Path) -> str:
     try:
-        import xacro  # type: ignore[import-untyped]
+        import xacro
     except ImportError:
         raise UrdfError("urdf_path", f"{_where(path)} is a xacro file: install xacro (pip "
                                      "install xacro, in vsasfm's 'robots' extra) or expand it "
