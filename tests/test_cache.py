@@ -114,3 +114,22 @@ def test_a_kernel_that_cannot_be_cached_is_a_warning_not_a_crash() -> None:
         assert impl.check_cachable(cres) is False
     assert any(issubclass(w.category, NumbaWarning) and "project_into" in str(w.message)
                and w.filename.endswith("point.py") for w in got)
+
+
+def test_kernels_of_another_optimization_level_are_cached_apart(tmp_path) -> None:
+    """NUMBA_OPT=1 and NUMBA_BOUNDSCHECK=1 give their own cache folders: numba's cache key
+    does not include them, so sharing one folder would serve their code to a default run."""
+    import os
+    import subprocess
+    import sys
+
+    def folder(**env: str) -> str:
+        e = {k: v for k, v in os.environ.items() if k not in ("NUMBA_OPT", "NUMBA_BOUNDSCHECK")}
+        e.update(env, VSASFM_NUMBA_BASE=str(tmp_path))
+        return subprocess.run(
+            [sys.executable, "-c", "from vsasfm.core import cache; print(cache.NUMBA_CACHE_DIR)"],
+            env=e, capture_output=True, text=True, check=True).stdout.strip()
+
+    default, opt1, bc = folder(), folder(NUMBA_OPT="1"), folder(NUMBA_BOUNDSCHECK="1")
+    assert len({default, opt1, bc}) == 3
+    assert opt1 == default + "-opt1" and bc == default + "-boundscheck"

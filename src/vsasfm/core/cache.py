@@ -110,10 +110,13 @@ def _cache_dir(key: str) -> str | None:
 
 SOURCE_HASH = source_hash()
 #: the folder of the compiled kernels of this source (``None``: no writable place); kernels
-#: compiled with bounds checking (``NUMBA_BOUNDSCHECK=1``, the core's tests in CI) apart,
-#: since numba's cache key does not tell them from the others
+#: compiled with bounds checking (``NUMBA_BOUNDSCHECK=1``, the core's tests in CI) or at
+#: another LLVM optimization level than numba's default 3 (``NUMBA_OPT``) apart, since
+#: numba's cache key tells neither from the others (a benchmark would time them silently)
 _BOUNDSCHECK = bool(getattr(numba_config, "BOUNDSCHECK", None))
-NUMBA_CACHE_DIR = _cache_dir(SOURCE_HASH + ("-boundscheck" if _BOUNDSCHECK else ""))
+_OPT = int(getattr(numba_config, "OPT", 3))
+NUMBA_CACHE_DIR = _cache_dir(SOURCE_HASH + ("-boundscheck" if _BOUNDSCHECK else "")
+                             + ("" if _OPT == 3 else f"-opt{_OPT}"))
 
 
 class ContentLocator(_CacheLocator):
