@@ -39,7 +39,8 @@ NOT_RUN = {
     ("docs/howto/own-robot.md", 'pip install "vsasfm[robots]"'): "installs the package",
     ("docs/howto/dask.md", "dask scheduler"): "a Dask cluster on other hosts",
     ("docs/robustness/report.md", "{"): "a record of the sweep's output (data, not a command)",
-    ("README.md", 'python3 -m pytest -q -n auto --dist loadfile -m "not slow"'): "the test suite itself",
+    ("README.md", 'python3 -m pytest -q -n auto --dist loadfile -m "not slow"'):
+        "the test suite itself",
     ("docs/howto/ros2.md", "pip install 'vsasfm[ros]'"): "installs the package",
     ("docs/bags.md", "vsasfm estimate run.bag"): "a user's ROS 1 bag (tests/test_bags.py "
                                                  "writes and estimates one)",
