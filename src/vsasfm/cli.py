@@ -2,9 +2,9 @@
 
     vsasfm paper [--sensing camera|ideal|image] [--robot gantry|free] [--plant kinematic|mujoco]
                  [--scenario NAME | --config FILE] [--set key=value ...] [--out DIR] [--force]
-    vsasfm run (CONFIG.toml | --scenario NAME) [--set key=value ...] [--out DIR] [--force]
-    vsasfm run --from-sweep DIR --run ID [--out DIR] [--force]
-    vsasfm plot RUN_DIR
+    vsasfm run (CONFIG.toml | --scenario NAME) [--set key=value ...] [--out DIR] [--force] [--pdf]
+    vsasfm run --from-sweep DIR --run ID [--out DIR] [--force] [--pdf]
+    vsasfm plot RUN_DIR [--pdf]
     vsasfm bench [--json]
     vsasfm sweep SWEEP.toml [--set table.key=value ...] [--out DIR] [--workers N]
                  [--scheduler ADDRESS] [--resume] [--force]
@@ -176,21 +176,25 @@ def cmd_run(args: argparse.Namespace) -> int:
         from .campaign.store import run_record
 
         run_record(Path(args.from_sweep), args.run)  # validated before the folder is made
-        _compile_note()
-        with output_folder(args.out, "run", args.force, entries=RUN_FILES) as stage:
+        with _figure_pool() as figs, \
+                output_folder(args.out, "run", args.force, entries=RUN_FILES) as stage:
+            _compile_note()
             res = replay(Path(args.from_sweep), args.run, None)
             cfg = res.config
-            summary = _write_run(stage, res, cfg)
+            summary = _write_run(stage, res, cfg, figs, _formats(args))
             _viewer_files(args, stage)
     else:
         if args.run is not None:
             raise ConfigError("--run: goes with --from-sweep (allowed: CONFIG [--set ...] "
                               "or --from-sweep DIR --run ID)")
-        from .sim.simulator import simulate
-
         cfg = _run_config(args)
-        _compile_note()
-        with output_folder(args.out, "run", args.force, entries=RUN_FILES) as stage:
+        # the figures' workers are forked before numba is imported (the compile note, the
+        # simulator): they import matplotlib while this process simulates
+        with _figure_pool() as figs, \
+                output_folder(args.out, "run", args.force, entries=RUN_FILES) as stage:
+            from .sim.simulator import simulate
+
+            _compile_note()
             # image sensing: the camera's view with the tracking overlay, beside the results
             video = stage / "camera.mp4" if cfg["sensing"]["mode"] == "image" else None
             prog = _Progress(1)
@@ -201,7 +205,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                 prog.close(ok=False)
                 raise
             prog.close()
-            summary = _write_run(stage, res, cfg)
+            summary = _write_run(stage, res, cfg, figs, _formats(args))
             _viewer_files(args, stage)
     out = Path(args.out)
     end = ("" if summary["end_reason"] in ("completed", "converged")
@@ -254,8 +258,24 @@ def cmd_config(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_run(stage: Path, res: Any, cfg: dict[str, Any]) -> dict[str, Any]:
-    """Write one run (trace, summary, config, figures) into ``stage``; its summary."""
+def _figure_pool(parallel: bool = True) -> Any:
+    """The processes that draw a run's figures (:mod:`vsasfm.experiments.figure_pool`;
+    ``parallel=False``: none, drawn here); made before an output folder's lock is taken."""
+    from .experiments.figure_pool import FigurePool
+
+    return FigurePool(None if parallel else 1)
+
+
+def _formats(args: argparse.Namespace) -> tuple[str, ...]:
+    """The files of each figure of a run: PNG, and PDF with ``--pdf``."""
+    return ("png", "pdf") if getattr(args, "pdf", False) else ("png",)
+
+
+def _write_run(stage: Path, res: Any, cfg: dict[str, Any], figs: Any = None,
+               formats: tuple[str, ...] = ("png",)) -> dict[str, Any]:
+    """Write one run (trace, summary, config, figures) into ``stage``; its summary.
+    ``figs``: the :class:`~vsasfm.experiments.figure_pool.FigurePool` that draws the figures
+    (``None``: drawn here)."""
     from .experiments.io import save_run
     from .experiments.metrics import run_metrics
     from .sim.simulator import build_target_scene
@@ -268,7 +288,10 @@ def _write_run(stage: Path, res: Any, cfg: dict[str, Any]) -> dict[str, Any]:
         from .experiments.figures import run_figures
 
         notes: list[str] = []
-        run_figures(stage, notes)
+        if figs is None:
+            run_figures(stage, notes, formats=formats)
+        else:
+            figs.run_figures(stage, notes, formats=formats)
         _print_notes(notes)
     return summary
 
@@ -282,16 +305,15 @@ def cmd_plot(args: argparse.Namespace) -> int:
     kind = check_results_folder(d)
     notes: list[str] = []
     # staged: the figures are swapped in only when all are drawn (a failure changes nothing)
-    with update_folder(d, ("paper", "run"), "figures", kind=kind) as stage:
+    with _figure_pool(kind != "paper") as figs, \
+            update_folder(d, ("paper", "run"), "figures", kind=kind) as stage:
         try:
             if kind == "paper":
                 from .experiments.paper import make_figures
 
                 paths = make_figures(d, stage / "figures", notes)
             else:
-                from .experiments.figures import run_figures
-
-                paths = run_figures(d, notes, stage / "figures")
+                paths = figs.run_figures(d, notes, stage / "figures", _formats(args))
         except KeyError as exc:  # a trace without a column a figure needs
             raise ConfigError(f"run_dir: {d}: a trace lacks the column {exc.args[0]!r} "
                               "that a figure needs") from None
@@ -499,10 +521,14 @@ def build_parser() -> argparse.ArgumentParser:
                     "Foxglove (needs the viewer extra; docs/viewing.md)")
     pr.add_argument("--rrd", action="store_true", help="also write run.rrd, the run for "
                     "Rerun (needs the rerun extra)")
+    pr.add_argument("--pdf", action="store_true", help="also write each figure as PDF "
+                    "(default: PNG only)")
     pr.set_defaults(func=cmd_run)
 
     pl = sub.add_parser("plot", help="draw figures from saved results (no re-simulation)")
     pl.add_argument("run_dir", help="a `vsasfm paper` or `vsasfm run` output directory")
+    pl.add_argument("--pdf", action="store_true", help="a run's figures also as PDF "
+                    "(default: PNG only; a paper's figures are always PNG and PDF)")
     pl.set_defaults(func=cmd_plot)
 
     pb = sub.add_parser("bench", help="time the hot path (medians) against a NumPy baseline")
@@ -692,5 +718,39 @@ def _dispatch(argv: list[str] | None) -> int:
         raise
 
 
+def entry() -> None:
+    """The ``vsasfm`` command (the console script, ``python -m vsasfm.cli``): :func:`main`,
+    then the process ends at once (:func:`_exit_now`)."""
+    _exit_now(main())
+
+
+def _exit_now(code: int) -> None:
+    """End the process with ``code`` without the interpreter's teardown, which frees every
+    object of every module one by one: 0.7 s after a ``vsasfm run`` (numba's and LLVM's
+    objects, matplotlib's), a quarter of the whole command once the kernels are compiled.
+    What the teardown does that matters is done first: the ``atexit`` handlers (logging's
+    flush, multiprocessing's), then stdout and stderr flushed. The ordinary exit when
+    something else could still need the teardown: another thread that is not a daemon,
+    CPython's ``atexit._run_exitfuncs`` missing, or stdout or stderr failing to flush (a
+    closed pipe: the ordinary exit reports it)."""
+    import atexit
+    import os
+    import threading
+
+    run_handlers = getattr(atexit, "_run_exitfuncs", None)
+    others = [t for t in threading.enumerate()
+              if t is not threading.main_thread() and not t.daemon]
+    if run_handlers is None or others:
+        sys.exit(code)
+    run_handlers()
+    try:
+        for stream in (sys.stdout, sys.stderr):
+            if stream is not None:
+                stream.flush()
+    except (OSError, ValueError):
+        sys.exit(code)
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -1,26 +1,33 @@
 """Figures of [P] Sec. IV from saved results (never re-simulates).
 
-Each function takes traces (dicts of columns, as read from ``trace.csv``) and writes PNG and
-PDF files. :func:`paper_figures` draws Fig. 1-5 from a ``vsasfm paper`` output directory;
-:func:`run_figures` draws what one run's data support (a ``vsasfm run`` folder or a
-:class:`~vsasfm.experiments.logger.RunLogger` folder from a real robot).
+Each function takes traces (dicts of columns, as read from ``trace.csv``) and writes one file
+per format of ``formats`` (:data:`FORMATS`: PNG and PDF). :func:`paper_figures` draws Fig. 1-5
+from a ``vsasfm paper`` output directory, in both formats; :func:`run_figures` draws what one
+run's data support (a ``vsasfm run`` folder or a
+:class:`~vsasfm.experiments.logger.RunLogger` folder from a real robot), PNG unless asked for
+PDF too (:data:`RUN_FORMATS`; a PDF costs as much to save as a PNG: 0.3 s a figure).
 
 The figures are :class:`matplotlib.figure.Figure` objects saved directly, without pyplot:
 importing this module never selects or switches matplotlib's backend (a notebook user's
-backend stays theirs).
+backend stays theirs). matplotlib is imported when a figure is drawn, not with this module
+(0.7 s: a process that only plans the figures, or has them drawn by
+:mod:`~vsasfm.experiments.figure_pool`, never pays it).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from matplotlib.figure import Figure
 
 from ..control.gains import Gains
 from ..control.switching import switching_lambda
 from ..features.points import FloatArray
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 PHASE_COLORS = {1: "tab:blue", 2: "tab:red", 3: "tab:green"}
 CASE_STYLE = {
@@ -42,8 +49,14 @@ def _style(name: str) -> dict[str, Any]:
     return dict(CASE_STYLE.get(name, dict(color="tab:blue", ls="-", label=name)))
 
 
+def _figure(figsize: tuple[float, float]) -> Figure:
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=figsize)
+
+
 def _subplots(figsize: tuple[float, float]) -> tuple[Figure, Any]:
-    fig = Figure(figsize=figsize)
+    fig = _figure(figsize)
     return fig, fig.subplots()
 
 
@@ -52,10 +65,27 @@ def _legend(ax: Any) -> None:
         ax.legend(fontsize=8)
 
 
-def _save(fig: Figure, out: Path, name: str) -> list[Path]:
+#: The formats of a figure (each its own file, ``NAME.png``, ``NAME.pdf``): the paper's
+#: figures have both.
+FORMATS: tuple[str, ...] = ("png", "pdf")
+#: The default formats of :func:`run_figures` (``vsasfm run`` and ``vsasfm plot`` of a run;
+#: ``--pdf`` adds PDF).
+RUN_FORMATS: tuple[str, ...] = ("png",)
+
+
+def check_formats(formats: tuple[str, ...]) -> tuple[str, ...]:
+    """``formats``, checked: a non-empty tuple of :data:`FORMATS` (else a ``ValueError``)."""
+    bad = [f for f in formats if f not in FORMATS]
+    if bad or not formats:
+        raise ValueError(f"formats: {formats!r} (allowed: a non-empty tuple of "
+                         f"{', '.join(FORMATS)})")
+    return tuple(formats)
+
+
+def _save(fig: Figure, out: Path, name: str, formats: tuple[str, ...] = FORMATS) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     paths = []
-    for ext in ("png", "pdf"):
+    for ext in formats:
         p = out / f"{name}.{ext}"
         fig.savefig(p, dpi=130, bbox_inches="tight")
         paths.append(p)
@@ -82,7 +112,8 @@ def nu_column(tr: dict[str, FloatArray]) -> str:
 
 
 def fig2_nu(traces: dict[str, dict[str, FloatArray]], out: Path,
-            order: tuple[str, ...] = ("case1", "case2", "case3", "case0")) -> list[Path]:
+            order: tuple[str, ...] = ("case1", "case2", "case3", "case0"),
+            formats: tuple[str, ...] = FORMATS) -> list[Path]:
     fig, ax = _subplots(figsize=(6, 3.5))
     measured = False
     for c in order:
@@ -95,11 +126,12 @@ def fig2_nu(traces: dict[str, dict[str, FloatArray]], out: Path,
     ax.set_title("Fig. 2: error norm")
     _legend(ax)
     ax.grid(alpha=0.3)
-    return _save(fig, out, "fig2_nu")
+    return _save(fig, out, "fig2_nu", formats)
 
 
 def fig3_z(traces: dict[str, dict[str, FloatArray]], out: Path,
-           order: tuple[str, ...] = ("case1", "case2", "case1_no_active")) -> list[Path]:
+           order: tuple[str, ...] = ("case1", "case2", "case1_no_active"),
+           formats: tuple[str, ...] = FORMATS) -> list[Path]:
     """``|z| = |chi - chi_hat|`` of the runs in ``order`` that have it (needs ground truth).
     A case 0 or case 3 run is drawn dashed: its observer runs but the controller does not use
     its estimate."""
@@ -117,7 +149,7 @@ def fig3_z(traces: dict[str, dict[str, FloatArray]], out: Path,
     ax.set_title("Fig. 3: structure estimation error")
     _legend(ax)
     ax.grid(alpha=0.3)
-    return _save(fig, out, "fig3_z")
+    return _save(fig, out, "fig3_z", formats)
 
 
 def _phase_segments(ph: FloatArray) -> list[tuple[int, int, int]]:
@@ -135,8 +167,8 @@ def _run_label(name: str) -> str:
 
 
 def fig4a_trajectory(tr: dict[str, FloatArray], out: Path, n_arrows: int = 25,
-                     name: str = "case1") -> list[Path]:
-    fig = Figure(figsize=(5.5, 5))
+                     name: str = "case1", formats: tuple[str, ...] = FORMATS) -> list[Path]:
+    fig = _figure((5.5, 5))
     ax = fig.add_subplot(projection="3d")
     P = np.column_stack([tr["px"], tr["py"], tr["pz"]])
     A = np.column_stack([tr["ax"], tr["ay"], tr["az"]])
@@ -155,7 +187,7 @@ def fig4a_trajectory(tr: dict[str, FloatArray], out: Path, n_arrows: int = 25,
     h, lab = ax.get_legend_handles_labels()
     uniq = dict(zip(lab, h, strict=False))
     ax.legend(uniq.values(), uniq.keys(), fontsize=8)
-    return _save(fig, out, "fig4a_trajectory")
+    return _save(fig, out, "fig4a_trajectory", formats)
 
 
 def feature_columns(tr: dict[str, FloatArray]) -> str:
@@ -168,7 +200,8 @@ def feature_columns(tr: dict[str, FloatArray]) -> str:
 
 
 def fig4b_features(tr: dict[str, FloatArray], out: Path, intr: dict[str, float] | None,
-                   s_star: FloatArray | None = None, name: str = "case1") -> list[Path]:
+                   s_star: FloatArray | None = None, name: str = "case1",
+                   formats: tuple[str, ...] = FORMATS) -> list[Path]:
     """The feature trajectories in the image, coloured by phase; ``o`` the start, ``*`` the
     desired features ``s_star`` (when known). In pixels with the intrinsics ``intr`` (``px,
     py, u0, v0, width, height``), in normalized coordinates without."""
@@ -211,7 +244,7 @@ def fig4b_features(tr: dict[str, FloatArray], out: Path, intr: dict[str, float] 
     what = "measured features" if xp == "xm" else "features"
     ax.set_title(f"Fig. 4b: {what} in the image ({_run_label(name)}); o start"
                  + (", * desired" if star else ""))
-    return _save(fig, out, "fig4b_features")
+    return _save(fig, out, "fig4b_features", formats)
 
 
 def _window_ylim(ax: Any, curves: list[tuple[FloatArray, FloatArray]], lo: float,
@@ -383,8 +416,62 @@ def _supports(tr: dict[str, FloatArray], fig: str) -> bool:
     return all(any(c in tr for c in alt) for alt in FIGURE_NEEDS[fig])
 
 
+@dataclass(frozen=True)
+class RunData:
+    """What the figures of one saved run are drawn from (:func:`load_run_data`): its finite
+    rows, summary, configuration, RunLogger metadata and the name its figures show."""
+
+    run_dir: Path
+    trace: dict[str, FloatArray]
+    summary: dict[str, Any]
+    config: dict[str, Any]
+    metadata: dict[str, Any]
+    name: str
+
+
+def load_run_data(run_dir: Path, notes: list[str]) -> RunData | None:
+    """The data of the saved run ``run_dir`` for :func:`draw_run_figure`; ``None`` when its
+    trace has no rows (``notes`` says so). Rows with a non-finite value are dropped
+    (:func:`finite_rows`, a note)."""
+    from .io import load_run
+
+    run_dir = Path(run_dir)
+    tr, summ, cfg = load_run(run_dir)
+    meta = _metadata(run_dir)
+    name = str(summ.get("run") or summ.get("case") or meta.get("name") or "run")
+    if len(tr.get("t", ())) == 0:
+        notes.append(f"no figures: {run_dir / 'trace.csv'} has no rows")
+        return None
+    tr = finite_rows(tr, str(run_dir / "trace.csv"), notes)
+    return RunData(run_dir, tr, summ, cfg, meta, name)
+
+
+def draw_run_figure(data: RunData, fig: str, fdir: Path, notes: list[str],
+                    formats: tuple[str, ...] = RUN_FORMATS) -> list[Path]:
+    """Draw the single-run figure ``fig`` (a key of :data:`FIGURE_NEEDS`) of ``data`` into
+    ``fdir``, one file per format; a figure the data do not support is not drawn, why is
+    appended to ``notes``."""
+    tr, name = data.trace, data.name
+    if not _supports(tr, fig):
+        notes.append(f"{fig}: not drawn, {_SKIP_REASON[fig]}")
+        return []
+    if fig == "fig2_nu":
+        return fig2_nu({name: tr}, fdir, order=(name,), formats=formats)
+    if fig == "fig3_z":
+        return fig3_z({name: tr}, fdir, order=(name,), formats=formats)
+    if fig == "fig4a_trajectory":
+        return fig4a_trajectory(tr, fdir, name=name, formats=formats)
+    s_star = data.summary.get("s_star", data.metadata.get("s_star"))
+    star = None if s_star is None else np.asarray(s_star, dtype=np.float64)
+    if star is None:
+        notes.append("fig4b_features: no desired markers (no s_star in summary.json)")
+    return fig4b_features(tr, fdir, data.config.get("sensing"), star, name=name,
+                          formats=formats)
+
+
 def run_figures(run_dir: Path, notes: list[str] | None = None,
-                fig_dir: Path | None = None) -> list[Path]:
+                fig_dir: Path | None = None,
+                formats: tuple[str, ...] = RUN_FORMATS) -> list[Path]:
     """The figures one saved run's data support (``vsasfm run`` / ``vsasfm plot RUN_DIR``),
     into ``run_dir/figures``: Fig. 2 (``nu``, or ``nu_meas`` on a run logged from a real
     robot), Fig. 3 (needs ground truth: ``z_norm``), Fig. 4a (needs the camera's world pose)
@@ -393,36 +480,21 @@ def run_figures(run_dir: Path, notes: list[str] | None = None,
 
     A figure the data do not support is not drawn; why is appended to ``notes`` (one line
     per figure). ``fig_dir``: where to write them instead (``vsasfm plot`` stages them).
+    ``formats``: the files of each figure (:data:`RUN_FORMATS`: PNG; ``("png", "pdf")``
+    adds PDF). One figure after the other in this process;
+    :meth:`~vsasfm.experiments.figure_pool.FigurePool.run_figures` draws the same files in
+    worker processes.
     """
-    from .io import load_run
-
+    formats = check_formats(formats)
     run_dir = Path(run_dir)
-    tr, summ, cfg = load_run(run_dir)
-    meta = _metadata(run_dir)
     fdir = run_dir / "figures" if fig_dir is None else Path(fig_dir)
-    name = str(summ.get("run") or summ.get("case") or meta.get("name") or "run")
     notes = [] if notes is None else notes
+    data = load_run_data(run_dir, notes)
     paths: list[Path] = []
-    if len(tr.get("t", ())) == 0:
-        notes.append(f"no figures: {run_dir / 'trace.csv'} has no rows")
+    if data is None:
         return paths
-    tr = finite_rows(tr, str(run_dir / "trace.csv"), notes)
     for fig in FIGURE_NEEDS:
-        if not _supports(tr, fig):
-            notes.append(f"{fig}: not drawn, {_SKIP_REASON[fig]}")
-            continue
-        if fig == "fig2_nu":
-            paths += fig2_nu({name: tr}, fdir, order=(name,))
-        elif fig == "fig3_z":
-            paths += fig3_z({name: tr}, fdir, order=(name,))
-        elif fig == "fig4a_trajectory":
-            paths += fig4a_trajectory(tr, fdir, name=name)
-        else:
-            s_star = summ.get("s_star", meta.get("s_star"))
-            star = None if s_star is None else np.asarray(s_star, dtype=np.float64)
-            if star is None:
-                notes.append("fig4b_features: no desired markers (no s_star in summary.json)")
-            paths += fig4b_features(tr, fdir, cfg.get("sensing"), star, name=name)
+        paths += draw_run_figure(data, fig, fdir, notes, formats)
     return paths
 
 
