@@ -140,7 +140,8 @@ def short_runs() -> Any:
     mp.setattr(simulator, "simulate", short)
     mp.setattr("vsasfm.experiments.paper.simulate", short)
     # the figures are not under test here
-    mp.setattr("vsasfm.experiments.figures.run_figures", lambda d, notes=None: [])
+    mp.setattr("vsasfm.experiments.figures.run_figures", lambda d, notes=None, *a, **k: [])
+    mp.setattr("vsasfm.cli._figure_pool", lambda parallel=True: contextlib.nullcontext())
     yield
     mp.undo()
 

@@ -178,6 +178,11 @@ class FigurePool:
         """Whether the figures are drawn by worker processes (else in this process)."""
         return self._ex is not None
 
+    @property
+    def pids(self) -> list[int]:
+        """The process ids of the workers (none when serial)."""
+        return [] if self._ex is None else list(getattr(self._ex, "_processes", None) or ())
+
     def __enter__(self) -> FigurePool:
         return self
 
