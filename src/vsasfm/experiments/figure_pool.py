@@ -7,12 +7,13 @@ scenario, ideal sensing; 2-core machine) spent, one stage after the other: impor
 and the kernels 0.8 s, the simulation 1.2 s (most of it numba's first-use typing and loading
 the cached kernels, on one core), importing matplotlib 0.7 s and drawing the four figures
 1.4 s (PNG). A :class:`FigurePool` forks its workers *before* the simulator is imported: on
-the other core(s) they import matplotlib and draw a throwaway figure (matplotlib builds its
-mathtext parser and font caches once per process) while the caller simulates; once the run
-is saved, they draw its figures, one task a figure. A worker reads the saved folder
-(``trace.csv``, as ``vsasfm plot`` does: results are data) and draws each figure with
-:func:`~vsasfm.experiments.figures.draw_run_figure`, the function the serial
-:func:`~vsasfm.experiments.figures.run_figures` calls.
+the other core(s) they import matplotlib (and build its mathtext parser) while the caller
+simulates, one worker at a time on a 2-core machine (at most one per core the caller leaves:
+two importing at once would take the caller's core from it); once the run is saved, they
+draw its figures, one task a figure, the first free worker taking the next figure. A worker
+reads the saved folder (``trace.csv``, as ``vsasfm plot`` does: results are data) and draws
+each figure with :func:`~vsasfm.experiments.figures.draw_run_figure`, the function the
+serial :func:`~vsasfm.experiments.figures.run_figures` calls.
 
 Guarantees
 ----------
@@ -59,16 +60,22 @@ from .figures import (
 
 #: The signals a worker must not take as the caller's (blocked across the fork, then set).
 _SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+#: How long a worker waits for its turn to import (a worker killed while importing never
+#: gives it back: the others then go on after this), s
+_GATE_TIMEOUT_S = 5.0
 _PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def _cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
 
 
 def default_workers() -> int:
     """Worker processes for a run's figures: one per available CPU, at most one a figure."""
-    try:
-        cpus = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        cpus = os.cpu_count() or 1
-    return max(1, min(cpus, len(FIGURE_NEEDS)))
+    return max(1, min(_cpus(), len(FIGURE_NEEDS)))
 
 
 def _prctl() -> Any:
@@ -90,8 +97,9 @@ def can_fork() -> bool:
             and threading.active_count() == 1)
 
 
-def _worker_init(parent: int) -> None:
-    """In a worker: die with the caller, leave its signals to it, warm matplotlib up."""
+def _worker_init(parent: int, gate: Any) -> None:
+    """In a worker: die with the caller, leave its signals to it, then import matplotlib
+    when ``gate`` (a semaphore: as many as the cores the caller leaves) lets it."""
     prctl = _prctl()
     if prctl is None or prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) != 0 \
             or os.getppid() != parent:  # (the caller already gone before the prctl)
@@ -100,28 +108,24 @@ def _worker_init(parent: int) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.signal(signal.SIGHUP, signal.SIG_DFL)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, _SIGNALS)
-    _warm_up()
+    turn = gate.acquire(timeout=_GATE_TIMEOUT_S)
+    try:
+        _warm_up()
+    finally:
+        if turn:
+            gate.release()
 
 
 def _warm_up() -> None:
-    """Import matplotlib and draw a throwaway figure like the run's (mathtext labels, a 3-D
-    axis, a tight PNG at their dpi) into memory: matplotlib's one-time costs (the mathtext
-    parser, the fonts, the 3-D toolkit), paid while the caller simulates. It only fills
-    caches that every later figure of a process shares anyway; a failure here is left to the
-    real figure to report."""
-    import io
-
+    """Import matplotlib (with its 3-D toolkit and fonts: 0.7 s) and build its mathtext
+    parser (once per process, 0.06 s), while the caller simulates. (A throwaway figure drawn
+    here as well was measured: it cost as much as a figure and saved the real figures less.)
+    A failure is left to the real figure to report."""
     try:
-        from matplotlib.figure import Figure
+        from matplotlib import mathtext
+        from matplotlib.figure import Figure  # noqa: F401 - the import is the point
 
-        fig = Figure(figsize=(2, 2))
-        ax = fig.add_subplot(1, 2, 1)
-        ax.plot([0.0, 1.0], [1.0, 0.1], label="$\\hat\\chi$")
-        ax.set_yscale("log")
-        ax.set_xlabel("$\\nu = \\|e\\|$")
-        ax.legend(fontsize=8)
-        fig.add_subplot(1, 2, 2, projection="3d").set_zlabel("z [m]")
-        fig.savefig(io.BytesIO(), format="png", dpi=130, bbox_inches="tight")
+        mathtext.MathTextParser("agg").parse("$\\nu$", dpi=130)
     except Exception:  # noqa: BLE001 - only a warm-up: the real figure raises it
         pass
 
@@ -162,10 +166,12 @@ class FigurePool:
             return
         import multiprocessing
 
+        ctx = multiprocessing.get_context("fork")
+        gate = ctx.Semaphore(max(1, _cpus() - 1))
         old = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
         try:
-            self._ex = ProcessPoolExecutor(n, multiprocessing.get_context("fork"),
-                                           initializer=_worker_init, initargs=(os.getpid(),))
+            self._ex = ProcessPoolExecutor(n, ctx, initializer=_worker_init,
+                                           initargs=(os.getpid(), gate))
             self._ex.submit(int)  # forks every worker now, before any other thread starts
         except BaseException:
             self._end(kill=True)

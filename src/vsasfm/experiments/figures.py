@@ -23,7 +23,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..control.gains import Gains
-from ..control.switching import switching_lambda
 from ..features.points import FloatArray
 
 if TYPE_CHECKING:
@@ -93,6 +92,8 @@ def _save(fig: Figure, out: Path, name: str, formats: tuple[str, ...] = FORMATS)
 
 
 def fig1_lambda(gains: Gains, out: Path) -> list[Path]:
+    from ..control.switching import switching_lambda  # (imports the compiled kernels)
+
     nu = np.linspace(0.0, 2 * gains.nu_bar_T, 400)
     lam = [switching_lambda(v, gains) for v in nu]
     fig, ax = _subplots(figsize=(5, 3))
