@@ -171,7 +171,7 @@ def drawn(monkeypatch: pytest.MonkeyPatch) -> dict:
     """The figures drawn, by name, instead of written."""
     out: dict = {}
 
-    def save(fig, _dir, name):
+    def save(fig, _dir, name, _formats=None):
         out[name] = fig
         return [Path(name)]
 
