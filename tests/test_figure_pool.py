@@ -98,6 +98,25 @@ def test_run_writes_png_only_and_pdf_on_request(run_dir: Path, tmp_path: Path) -
     assert rc == 0 and "8 files written" in out, err
 
 
+def test_a_replayed_sweep_run_writes_png_and_pdf_on_request(tmp_path: Path) -> None:
+    import json
+
+    from vsasfm.sim.config import load
+
+    cfg = load(Path(cli.SCENARIO_DIR / "default.toml"), SHORT[1::2])
+    sweep = tmp_path / "sweep"
+    (sweep / "runs").mkdir(parents=True)
+    (sweep / "sweep.json").write_text("{}")
+    (sweep / "runs" / "r1.json").write_text(json.dumps({"config": cfg}))
+    for extra, exts in (([], {"png"}), (["--pdf"], {"png", "pdf"})):
+        out = tmp_path / f"replay{len(extra)}"
+        rc, _, err = _cli(["run", "--from-sweep", str(sweep), "--run", "r1", "--out",
+                           str(out), *extra])
+        assert rc == 0, err
+        assert {p.suffix[1:] for p in (out / "figures").iterdir()} == exts
+        assert len(list((out / "figures").iterdir())) == 4 * len(exts)
+
+
 def _variant(src: Path, dst: Path) -> Path:
     """A copy of the run ``src`` whose trace has no ground truth (no ``z_norm``), no world
     pose and one row with a NaN: notes of three kinds."""
