@@ -24,7 +24,7 @@ import pytest
 from vsasfm import cli
 from vsasfm.errors import OutputError
 from vsasfm.experiments import figure_pool, figures
-from vsasfm.experiments.figure_pool import FigurePool, can_fork
+from vsasfm.experiments.figure_pool import FigurePool, _alive, can_fork
 from vsasfm.outdir import MARKER
 
 SRC = str(Path(__file__).resolve().parents[1] / "src")
@@ -140,7 +140,7 @@ def test_workers_and_serial_draw_the_same_files_and_notes(run_dir: Path,
         notes_s: list[str] = []
         paths_s = figures.run_figures(d, notes_s, tmp_path / "serial")
         with FigurePool(2) as pool:
-            assert pool.parallel and len(pool.pids) == 2
+            assert pool.parallel and len(pool.pids) == 1  # the server (helpers: per job)
             notes_p: list[str] = []
             paths_p = pool.run_figures(d, notes_p, tmp_path / "workers")
         assert [p.name for p in paths_p] == [p.name for p in paths_s] and paths_s
@@ -193,9 +193,8 @@ def test_a_worker_that_dies_is_one_line_and_nothing_is_written(
     rc, _, err = _cli(["plot", str(run_dir)])
     assert rc == 1
     lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("vsasfm: error: figures: a worker "
-                                                   "process"), err
-    assert "ended abruptly" in lines[0]
+    assert len(lines) == 1 and lines[0].startswith("vsasfm: error: figures: "), err
+    assert "ended abruptly" in lines[0] and "left as it was" in lines[0]
     assert _tree(run_dir) == before and _debris(run_dir) == []
     out = tmp_path / "new"  # a run: no output folder at all
     rc, _, err = _cli(["run", "--scenario", "default", *SHORT, "--out", str(out)])
@@ -211,51 +210,74 @@ def test_an_interrupt_ends_the_workers_before_it_propagates(
         run_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     def slow(data: object, fig: str, fdir: Path, notes: list[str],
              formats: tuple[str, ...]) -> list[Path]:
-        time.sleep(1.0)
         fdir.mkdir(parents=True, exist_ok=True)
+        (fdir / f"{fig}.started").write_text("")
+        time.sleep(1.0)
         (fdir / f"{fig}.late").write_text("written after the interrupt")
         return []
 
     monkeypatch.setattr(figure_pool, "draw_run_figure", slow)
 
-    def interrupt(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
-
-    old = signal.signal(signal.SIGALRM, interrupt)
+    old = signal.getsignal(signal.SIGALRM)
     try:
+        seen: list[int] = []
+
+        def interrupt_when_drawing(signum: int, frame: object) -> None:  # once
+            if not seen and len(pool.pids) == 2 and len(list(
+                    (tmp_path / "f").glob("*.started"))) == 2:
+                seen[:] = pool.pids
+                raise KeyboardInterrupt
+
+        signal.signal(signal.SIGALRM, interrupt_when_drawing)
         with FigurePool(2) as pool:
-            pids = pool.pids
-            signal.setitimer(signal.ITIMER_REAL, 0.5)
+            signal.setitimer(signal.ITIMER_REAL, 0.05, 0.05)
             with pytest.raises(KeyboardInterrupt):
                 pool.run_figures(run_dir, None, tmp_path / "f")
             assert not pool.parallel
+        pids = seen
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, old)
-    assert pids and not any(_alive(p) for p in pids)
+    assert len(pids) == 2 and not any(_alive(p) for p in pids)
     time.sleep(1.5)
-    assert not (tmp_path / "f").exists() or not list((tmp_path / "f").iterdir())
+    assert not list((tmp_path / "f").glob("*.late"))
 
 
-def _alive(pid: int) -> bool:
-    """Whether ``pid`` runs (a zombie, ended but not yet reaped, does not)."""
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except (OSError, IndexError):
-        return False
-    return state != "Z"
+_KILLED_WHILE_DRAWING = r"""
+import os, signal, sys, time
+from pathlib import Path
+from vsasfm.experiments import figure_pool as fp
+
+started = Path(sys.argv[2])
+
+def slow(data, fig, fdir, notes, formats):
+    (started / str(os.getpid())).write_text(fig)
+    time.sleep(60)
+    return []
+
+fp.draw_run_figure = slow
+pool = fp.FigurePool(2)
+
+def check(signum, frame):  # both workers drawing: tell their pids, then be SIGKILLed
+    if len(pool.pids) == 2 and len(list(started.iterdir())) == 2:
+        print(*pool.pids, flush=True)
+        os.kill(os.getpid(), signal.SIGKILL)
+
+signal.signal(signal.SIGALRM, check)
+signal.setitimer(signal.ITIMER_REAL, 0.05, 0.05)
+pool.run_figures(Path(sys.argv[1]), None, started.parent / "f")
+"""
 
 
 @parallel_only
-def test_the_workers_die_with_a_killed_caller() -> None:
-    code = ("import os, signal\nfrom vsasfm.experiments.figure_pool import FigurePool\n"
-            "p = FigurePool(2)\nprint(*p.pids, flush=True)\n"
-            "os.kill(os.getpid(), signal.SIGKILL)\n")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                       env={**os.environ, "PYTHONPATH": SRC}, timeout=60)
-    assert r.returncode == -signal.SIGKILL
+def test_the_workers_die_with_a_killed_caller(run_dir: Path, tmp_path: Path) -> None:
+    (tmp_path / "started").mkdir()
+    r = subprocess.run([sys.executable, "-c", _KILLED_WHILE_DRAWING, str(run_dir),
+                        str(tmp_path / "started")], capture_output=True, text=True,
+                       env={**os.environ, "PYTHONPATH": SRC}, timeout=120)
+    assert r.returncode == -signal.SIGKILL, r.stderr
     pids = [int(x) for x in r.stdout.split()]
-    assert len(pids) == 2
+    assert len(pids) == 2  # the server and its helper
     t0 = time.monotonic()
     while any(_alive(p) for p in pids) and time.monotonic() - t0 < 10:
         time.sleep(0.05)

@@ -6,30 +6,33 @@ The first ``vsasfm run`` of a fresh clone whose kernels are already compiled (th
 scenario, ideal sensing; 2-core machine) spent, one stage after the other: importing numba
 and the kernels 0.8 s, the simulation 1.2 s (most of it numba's first-use typing and loading
 the cached kernels, on one core), importing matplotlib 0.7 s and drawing the four figures
-1.4 s (PNG). A :class:`FigurePool` forks its workers *before* the simulator is imported: on
-the other core(s) they import matplotlib (and build its mathtext parser) while the caller
-simulates, one worker at a time on a 2-core machine (at most one per core the caller leaves:
-two importing at once would take the caller's core from it); once the run is saved, they
-draw its figures, one task a figure, the first free worker taking the next figure. A worker
-reads the saved folder (``trace.csv``, as ``vsasfm plot`` does: results are data) and draws
-each figure with :func:`~vsasfm.experiments.figures.draw_run_figure`, the function the
-serial :func:`~vsasfm.experiments.figures.run_figures` calls.
+1.4 s (PNG). A :class:`FigurePool` forks one process, the *server*, *before* the simulator
+is imported: on another core it imports matplotlib (and builds its mathtext parser) while
+the caller simulates. Once the run is saved, the server loads it (``trace.csv``, as ``vsasfm
+plot`` does: results are data) and forks its helpers (``workers - 1``: they inherit
+matplotlib, imported once, and the loaded run); each process takes the next figure not yet
+taken until none is left and draws it with
+:func:`~vsasfm.experiments.figures.draw_run_figure`, the function the serial
+:func:`~vsasfm.experiments.figures.run_figures` calls. (A pool of workers that each import
+matplotlib was measured first: the second import, 0.7 s of CPU, competed with the caller's
+simulation for the cores of a shared 2-core machine.)
 
 Guarantees
 ----------
 - The same files as :func:`~vsasfm.experiments.figures.run_figures`: each figure is drawn
   whole by one process, by the same code (a test compares the bytes), and the same notes.
 - A figure's exception is raised in the caller, as the serial drawing would raise it (the
-  first failing figure in :data:`~vsasfm.experiments.figures.FIGURE_NEEDS` order); a worker
-  that dies (killed, out of memory) is an :class:`~vsasfm.errors.OutputError`, never a
-  missing figure.
+  first failing figure in :data:`~vsasfm.experiments.figures.FIGURE_NEEDS` order, with the
+  worker's traceback as its cause); a worker that dies (killed, out of memory) is an
+  :class:`~vsasfm.errors.OutputError`, never a missing figure.
 - Nothing is written once :meth:`FigurePool.run_figures` has returned or raised: it waits
-  for every task, and an interrupt while it waits ends the workers before it propagates, so
-  the caller's staging folder (:mod:`vsasfm.outdir`) is removed after the last write.
+  for every figure, and an interrupt while it waits kills the workers and waits for their
+  end before it propagates, so the caller's staging folder (:mod:`vsasfm.outdir`) is
+  removed after the last write.
 - The workers never outlive the caller: ``PR_SET_PDEATHSIG`` (a ``SIGKILL``-ed ``vsasfm``
-  takes them along); they ignore Ctrl-C (the caller handles it and ends them) and end
-  quietly on SIGTERM and SIGHUP. Fork the pool before taking an output folder's lock: a
-  worker then holds no lock and no file of the output.
+  takes the server along, the server its helpers); they ignore Ctrl-C (the caller handles
+  it and ends them) and end quietly on SIGTERM and SIGHUP. Make the pool before taking an
+  output folder's lock: the workers then hold no lock and no file of the output.
 - Serial (the figures drawn in the caller, matplotlib imported there) where forking is not
   safe or useful: not Linux (no ``fork`` or no ``PR_SET_PDEATHSIG``), a single CPU, other
   threads running in the caller (a fork copies their locks), or ``workers=1``.
@@ -38,11 +41,12 @@ Guarantees
 from __future__ import annotations
 
 import os
+import pickle
 import signal
 import sys
 import threading
-from concurrent.futures import Future, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
+import time
+import traceback
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -60,22 +64,18 @@ from .figures import (
 
 #: The signals a worker must not take as the caller's (blocked across the fork, then set).
 _SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-#: How long a worker waits for its turn to import (a worker killed while importing never
-#: gives it back: the others then go on after this), s
-_GATE_TIMEOUT_S = 5.0
 _PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
-
-
-def _cpus() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
+#: How long the caller waits for killed workers to be gone, s
+_END_TIMEOUT_S = 5.0
 
 
 def default_workers() -> int:
     """Worker processes for a run's figures: one per available CPU, at most one a figure."""
-    return max(1, min(_cpus(), len(FIGURE_NEEDS)))
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cpus = os.cpu_count() or 1
+    return max(1, min(cpus, len(FIGURE_NEEDS)))
 
 
 def _prctl() -> Any:
@@ -97,29 +97,32 @@ def can_fork() -> bool:
             and threading.active_count() == 1)
 
 
-def _worker_init(parent: int, gate: Any) -> None:
-    """In a worker: die with the caller, leave its signals to it, then import matplotlib
-    when ``gate`` (a semaphore: as many as the cores the caller leaves) lets it."""
+def _alive(pid: int) -> bool:
+    """Whether the process ``pid`` runs (a zombie, ended but not yet reaped, does not)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[-1].split()[:1] != ["Z"]
+
+
+# ----------------------------------------------------------------------------- in a worker
+def _become_worker(parent: int) -> None:
+    """In a freshly forked worker: die with ``parent``, leave the signals to the caller."""
     prctl = _prctl()
     if prctl is None or prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) != 0 \
-            or os.getppid() != parent:  # (the caller already gone before the prctl)
+            or os.getppid() != parent:  # (the parent already gone before the prctl)
         os._exit(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.signal(signal.SIGHUP, signal.SIG_DFL)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, _SIGNALS)
-    turn = gate.acquire(timeout=_GATE_TIMEOUT_S)
-    try:
-        _warm_up()
-    finally:
-        if turn:
-            gate.release()
 
 
 def _warm_up() -> None:
     """Import matplotlib (with its 3-D toolkit and fonts: 0.7 s) and build its mathtext
     parser (once per process, 0.06 s), while the caller simulates. (A throwaway figure drawn
-    here as well was measured: it cost as much as a figure and saved the real figures less.)
+    here as well was measured: it cost as much as a figure and saved the real ones less.)
     A failure is left to the real figure to report."""
     try:
         from matplotlib import mathtext
@@ -130,49 +133,144 @@ def _warm_up() -> None:
         pass
 
 
-#: The run a worker has loaded: (its folder and trace stamp, its data, the loading notes).
-_LOADED: dict[tuple[str, tuple[int, int, int]], tuple[RunData | None, list[str]]] = {}
+def _outcome_of(exc: BaseException) -> tuple[str, Any, str]:
+    """``("error", the exception (or a stand-in when it does not pickle), its traceback)``."""
+    tb = "".join(traceback.format_exception(exc))
+    try:
+        pickle.loads(pickle.dumps(exc))
+    except Exception:  # noqa: BLE001 - any exception that cannot cross a pipe
+        exc = RuntimeError(f"{type(exc).__name__}: {exc}")
+    return ("error", exc, tb)
 
 
-def _draw_task(run_dir: Path, fig: str, fdir: Path,
-               formats: tuple[str, ...]) -> tuple[list[str], list[str], list[Path]]:
-    """In a worker: draw ``fig`` of the saved run ``run_dir`` into ``fdir``; ``(the notes of
-    loading the run, the figure's notes, its files)``. The run is loaded once per worker."""
-    st = os.stat(Path(run_dir) / "trace.csv")
-    key = (str(run_dir), (st.st_ino, st.st_size, st.st_mtime_ns))
-    if key not in _LOADED:
-        load_notes: list[str] = []
+def _take(tasks: int, data: RunData, fdir: Path, formats: tuple[str, ...],
+          report: Any) -> None:
+    """Draw the figures named by the bytes read from the pipe ``tasks`` (one byte a figure:
+    a read of one byte is atomic, so each figure goes to one process) until it is empty;
+    ``report(i, outcome)`` after each."""
+    figs = list(FIGURE_NEEDS)
+    while True:
+        b = os.read(tasks, 1)
+        if not b:
+            return
+        notes: list[str] = []
+        try:
+            paths = draw_run_figure(data, figs[b[0]], fdir, notes, formats)
+            out: tuple[Any, ...] = ("ok", notes, paths)
+        except BaseException as exc:  # noqa: BLE001 - sent to the caller, raised there
+            out = _outcome_of(exc)
+        report(b[0], out)
+
+
+def _job(conn: Any, job: tuple[Path, Path, tuple[str, ...], int]) -> tuple[Any, ...]:
+    """In the server: one run's figures, with ``n - 1`` helpers forked now; the reply."""
+    run_dir, fdir, formats, n = job
+    load_notes: list[str] = []
+    try:
         data = load_run_data(run_dir, load_notes)
-        _LOADED.clear()
-        _LOADED[key] = (data, load_notes)
-    data, load_notes = _LOADED[key]
-    notes: list[str] = []
-    paths = [] if data is None else draw_run_figure(data, fig, fdir, notes, formats)
-    return list(load_notes), notes, paths
+    except BaseException as exc:  # noqa: BLE001 - raised in the caller
+        return _outcome_of(exc)
+    if data is None:
+        return ("ok", load_notes, [("ok", [], [])] * len(FIGURE_NEEDS))
+    r, w = os.pipe()
+    os.write(w, bytes(range(len(FIGURE_NEEDS))))
+    os.close(w)
+    helpers: list[tuple[int, int]] = []  # (pid, read end of its results)
+    me = os.getpid()
+    try:
+        for _ in range(n - 1):
+            rr, rw = os.pipe()
+            try:
+                pid = os.fork()
+            except OSError:  # no process to spare: the others draw its figures
+                os.close(rr)
+                os.close(rw)
+                break
+            if pid == 0:  # a helper
+                try:
+                    conn.close()  # (the caller sees the server's end when it dies)
+                    os.close(rr)
+                    _become_worker(me)
+                    with os.fdopen(rw, "wb") as res:
+                        _take(r, data, fdir, formats,
+                              lambda i, out: (pickle.dump((i, out), res), res.flush()))
+                finally:
+                    os._exit(0)
+            os.close(rw)
+            helpers.append((pid, rr))
+        conn.send(("pids", [p for p, _ in helpers]))
+        results: dict[int, tuple[Any, ...]] = {}
+        _take(r, data, fdir, formats, results.__setitem__)
+        for pid, rr in helpers:
+            with os.fdopen(rr, "rb") as res:
+                while True:
+                    try:
+                        i, out = pickle.load(res)
+                    except EOFError:
+                        break
+                    except Exception:  # noqa: BLE001 - a helper killed mid-message
+                        break
+                    results[i] = out
+            os.waitpid(pid, 0)
+    finally:
+        os.close(r)
+    return ("ok", load_notes, [results.get(i) for i in range(len(FIGURE_NEEDS))])
 
 
+def _serve(conn: Any, parent: int) -> None:
+    """The server: import matplotlib, then draw each job's figures until told to stop."""
+    _become_worker(parent)
+    _warm_up()
+    while True:
+        try:
+            job = conn.recv()
+        except (EOFError, OSError):
+            return
+        if job is None:
+            return
+        conn.send(_job(conn, job))
+
+
+class _RemoteTraceback(Exception):
+    """The traceback of an exception raised in a worker (the cause of the one raised)."""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
+
+
+def _raise(out: tuple[Any, ...]) -> None:
+    _, exc, tb = out
+    raise exc from _RemoteTraceback(f"\n\"\"\"\n{tb}\"\"\"")
+
+
+# ----------------------------------------------------------------------------- the caller
 class FigurePool:
     """Worker processes that draw a run's figures (see the module's docstring); a context
-    manager: the workers are forked when it is made and gone when its block ends.
+    manager: the server is forked when it is made, and the workers are gone when its block
+    ends.
 
-    ``workers``: how many (default :func:`default_workers`); fewer than 2, or forking not
-    safe here (:func:`can_fork`): no worker, :meth:`run_figures` draws in this process.
+    ``workers``: how many processes draw (default :func:`default_workers`); fewer than 2,
+    or forking not safe here (:func:`can_fork`): none, :meth:`run_figures` draws in this
+    process.
     """
 
     def __init__(self, workers: int | None = None) -> None:
-        n = default_workers() if workers is None else int(workers)
-        self._ex: ProcessPoolExecutor | None = None
-        if n < 2 or not can_fork():
+        self._n = default_workers() if workers is None else int(workers)
+        self._server: Any = None
+        self._conn: Any = None
+        self._helpers: list[int] = []
+        if self._n < 2 or not can_fork():
             return
         import multiprocessing
 
         ctx = multiprocessing.get_context("fork")
-        gate = ctx.Semaphore(max(1, _cpus() - 1))
         old = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
         try:
-            self._ex = ProcessPoolExecutor(n, ctx, initializer=_worker_init,
-                                           initargs=(os.getpid(), gate))
-            self._ex.submit(int)  # forks every worker now, before any other thread starts
+            self._conn, theirs = ctx.Pipe()
+            self._server = ctx.Process(target=_serve, args=(theirs, os.getpid()),
+                                       name="vsasfm-figures", daemon=True)
+            self._server.start()
+            theirs.close()
         except BaseException:
             self._end(kill=True)
             raise
@@ -182,12 +280,13 @@ class FigurePool:
     @property
     def parallel(self) -> bool:
         """Whether the figures are drawn by worker processes (else in this process)."""
-        return self._ex is not None
+        return self._server is not None
 
     @property
     def pids(self) -> list[int]:
-        """The process ids of the workers (none when serial)."""
-        return [] if self._ex is None else list(getattr(self._ex, "_processes", None) or ())
+        """The process ids of the workers now: the server (none when serial), and its
+        helpers while they draw."""
+        return [] if self._server is None else [self._server.pid, *self._helpers]
 
     def __enter__(self) -> FigurePool:
         return self
@@ -197,51 +296,72 @@ class FigurePool:
         self._end(kill=et is not None)
 
     def _end(self, kill: bool) -> None:
-        """End the workers: let them finish (``kill``: at once, e.g. on an interrupt, when
-        their figures are of no use); every worker has exited when this returns."""
-        ex, self._ex = self._ex, None
-        if ex is None:
+        """End the workers: the server is told to stop (``kill``: every worker is killed at
+        once, e.g. on an interrupt); every worker is gone when this returns."""
+        server, conn, helpers = self._server, self._conn, self._helpers
+        self._server, self._conn, self._helpers = None, None, []
+        if server is None:
+            if conn is not None:
+                conn.close()
             return
+        if not kill:
+            try:
+                conn.send(None)
+                server.join(_END_TIMEOUT_S)
+            except OSError:
+                pass
+            kill = server.is_alive()
         if kill:
-            for pid in list(getattr(ex, "_processes", None) or ()):  # (3.14: kill_workers)
+            for pid in [server.pid, *helpers]:
                 try:
                     os.kill(pid, signal.SIGKILL)
-                except ProcessLookupError:
+                except (ProcessLookupError, TypeError):
                     pass
-        ex.shutdown(wait=True, cancel_futures=True)
+            server.join()
+            t0 = time.monotonic()  # the helpers, the server's children, are reaped by init
+            while any(_alive(p) for p in helpers) and time.monotonic() - t0 < _END_TIMEOUT_S:
+                time.sleep(0.005)
+        conn.close()
 
     def run_figures(self, run_dir: Path, notes: list[str] | None = None,
                     fig_dir: Path | None = None,
                     formats: tuple[str, ...] = RUN_FORMATS) -> list[Path]:
         """:func:`~vsasfm.experiments.figures.run_figures` (same arguments, files, notes and
-        exceptions), one figure a task for the workers. Every task has ended when this
-        returns or raises."""
+        exceptions), the figures drawn by the workers. Every worker has finished drawing
+        when this returns or raises."""
         formats = check_formats(formats)
-        if self._ex is None:
+        if self._server is None:
             return run_figures(run_dir, notes, fig_dir, formats)
         run_dir = Path(run_dir)
         fdir = run_dir / "figures" if fig_dir is None else Path(fig_dir)
         notes = [] if notes is None else notes
-        futs: list[Future[tuple[list[str], list[str], list[Path]]]] = []
         try:
-            futs = [self._ex.submit(_draw_task, run_dir, fig, fdir, formats)
-                    for fig in FIGURE_NEEDS]
-            wait(futs)
+            self._conn.send((run_dir, fdir, formats, self._n))
+            reply = self._conn.recv()
+            if reply[0] == "pids":
+                self._helpers = list(reply[1])
+                reply = self._conn.recv()
+            self._helpers = []
+        except (EOFError, OSError):
+            self._end(kill=True)
+            raise OutputError(f"figures: the process drawing the figures of {run_dir} ended "
+                              "abruptly (killed, or out of memory?); the output is left as "
+                              "it was") from None
         except BaseException:  # an interrupt: no worker writes once it propagates
             self._end(kill=True)
             raise
+        if reply[0] == "error":
+            _raise(reply)
+        _, load_notes, outcomes = reply
+        notes += load_notes
         paths: list[Path] = []
-        for i, (fig, fut) in enumerate(zip(FIGURE_NEEDS, futs, strict=True)):
-            try:
-                load_notes, fig_notes, fig_paths = fut.result()
-            except BrokenProcessPool:
-                self._end(kill=True)
+        for fig, out in zip(FIGURE_NEEDS, outcomes, strict=True):
+            if out is None:
                 raise OutputError(f"figures: a worker process drawing the figures of "
                                   f"{run_dir} ended abruptly (killed, or out of memory?) "
-                                  f"before {fig} was drawn; the output is left as it was"
-                                  ) from None
-            if i == 0:
-                notes += load_notes
-            notes += fig_notes
-            paths += fig_paths
+                                  f"before {fig} was drawn; the output is left as it was")
+            if out[0] == "error":
+                _raise(out)
+            notes += out[1]
+            paths += out[2]
         return paths
