@@ -284,8 +284,12 @@ def test_the_workers_die_with_a_killed_caller(run_dir: Path, tmp_path: Path) -> 
     assert not any(_alive(p) for p in pids)
 
 
-def test_serial_where_forking_is_unsafe() -> None:
+def test_serial_where_forking_is_unsafe(monkeypatch: pytest.MonkeyPatch) -> None:
     assert not FigurePool(1).parallel and FigurePool(1).pids == []
+    with monkeypatch.context() as m:
+        m.setattr(os, "fork", lambda: (_ for _ in ()).throw(OSError(11, "no process")))
+        with FigurePool(2) as pool:
+            assert not pool.parallel  # no process to spare: serial, no error
     stop = threading.Event()
     t = threading.Thread(target=stop.wait)
     t.start()

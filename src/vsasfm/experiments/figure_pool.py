@@ -271,6 +271,8 @@ class FigurePool:
                                        name="vsasfm-figures", daemon=True)
             self._server.start()
             theirs.close()
+        except OSError:  # no process to spare (a limit on processes, on memory): serial
+            self._end(kill=True)
         except BaseException:
             self._end(kill=True)
             raise
@@ -300,7 +302,7 @@ class FigurePool:
         once, e.g. on an interrupt); every worker is gone when this returns."""
         server, conn, helpers = self._server, self._conn, self._helpers
         self._server, self._conn, self._helpers = None, None, []
-        if server is None:
+        if server is None or server.pid is None:  # (never started)
             if conn is not None:
                 conn.close()
             return
