@@ -304,11 +304,11 @@ def test_serial_where_forking_is_unsafe(monkeypatch: pytest.MonkeyPatch) -> None
 
 @pytest.mark.parametrize("thread", [False, True])
 def test_the_command_ends_with_its_handlers_run_and_its_output_flushed(thread: bool) -> None:
-    code = ("import atexit, sys, threading, time\nfrom vsasfm import cli\n"
+    code = ("import atexit, sys, threading, time\nfrom vsasfm._exit import exit_now\n"
             "atexit.register(lambda: print('handler ran', flush=False))\n"
             "print('out', end='')\nprint('err', end='', file=sys.stderr)\n"
             + ("threading.Thread(target=time.sleep, args=(0.2,)).start()\n" if thread else "")
-            + "cli._exit_now(3)\n")
+            + "exit_now(3)\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        env={**os.environ, "PYTHONPATH": SRC}, timeout=60)
     assert r.returncode == 3

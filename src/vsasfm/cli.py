@@ -720,36 +720,10 @@ def _dispatch(argv: list[str] | None) -> int:
 
 def entry() -> None:
     """The ``vsasfm`` command (the console script, ``python -m vsasfm.cli``): :func:`main`,
-    then the process ends at once (:func:`_exit_now`)."""
-    _exit_now(main())
+    then the process ends at once (:func:`vsasfm._exit.exit_now`: no interpreter teardown)."""
+    from ._exit import exit_now
 
-
-def _exit_now(code: int) -> None:
-    """End the process with ``code`` without the interpreter's teardown, which frees every
-    object of every module one by one: 0.7 s after a ``vsasfm run`` (numba's and LLVM's
-    objects, matplotlib's), a quarter of the whole command once the kernels are compiled.
-    What the teardown does that matters is done first: the ``atexit`` handlers (logging's
-    flush, multiprocessing's), then stdout and stderr flushed. The ordinary exit when
-    something else could still need the teardown: another thread that is not a daemon,
-    CPython's ``atexit._run_exitfuncs`` missing, or stdout or stderr failing to flush (a
-    closed pipe: the ordinary exit reports it)."""
-    import atexit
-    import os
-    import threading
-
-    run_handlers = getattr(atexit, "_run_exitfuncs", None)
-    others = [t for t in threading.enumerate()
-              if t is not threading.main_thread() and not t.daemon]
-    if run_handlers is None or others:
-        sys.exit(code)
-    run_handlers()
-    try:
-        for stream in (sys.stdout, sys.stderr):
-            if stream is not None:
-                stream.flush()
-    except (OSError, ValueError):
-        sys.exit(code)
-    os._exit(code)
+    exit_now(main())
 
 
 if __name__ == "__main__":
