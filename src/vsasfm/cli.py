@@ -718,12 +718,22 @@ def _dispatch(argv: list[str] | None) -> int:
         raise
 
 
+#: the commands whose process ends without the interpreter's teardown (short commands, where
+#: it is a large share of the time); the others (the ROS 2 nodes, sweeps, recordings, which
+#: hold sockets, a cluster or devices) end the ordinary way
+FAST_EXIT = ("run", "plot", "paper", "config", "scenarios")
+
+
 def entry() -> None:
     """The ``vsasfm`` command (the console script, ``python -m vsasfm.cli``): :func:`main`,
-    then the process ends at once (:func:`vsasfm._exit.exit_now`: no interpreter teardown)."""
-    from ._exit import exit_now
+    then, for the commands of :data:`FAST_EXIT`, the process ends at once
+    (:func:`vsasfm._exit.exit_now`: no interpreter teardown)."""
+    code = main()
+    if len(sys.argv) > 1 and sys.argv[1] in FAST_EXIT:
+        from ._exit import exit_now
 
-    exit_now(main())
+        exit_now(code)
+    sys.exit(code)
 
 
 if __name__ == "__main__":

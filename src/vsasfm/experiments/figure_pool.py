@@ -195,8 +195,11 @@ def _job(conn: Any, job: tuple[Path, Path, tuple[str, ...], int]) -> tuple[Any, 
                     os.close(rr)
                     _become_worker(me)
                     with os.fdopen(rw, "wb") as res:
-                        _take(r, data, fdir, formats,
-                              lambda i, out: (pickle.dump((i, out), res), res.flush()))
+                        def send(i: int, out: Any, res: Any = res) -> None:
+                            pickle.dump((i, out), res)
+                            res.flush()
+
+                        _take(r, data, fdir, formats, send)
                 finally:
                     os._exit(0)
             os.close(rw)
@@ -205,10 +208,10 @@ def _job(conn: Any, job: tuple[Path, Path, tuple[str, ...], int]) -> tuple[Any, 
         results: dict[int, tuple[Any, ...]] = {}
         _take(r, data, fdir, formats, results.__setitem__)
         for pid, rr in helpers:
-            with os.fdopen(rr, "rb") as res:
+            with os.fdopen(rr, "rb") as got:
                 while True:
                     try:
-                        i, out = pickle.load(res)
+                        i, out = pickle.load(got)
                     except EOFError:
                         break
                     except Exception:  # noqa: BLE001 - a helper killed mid-message
