@@ -30,8 +30,10 @@ from vsasfm.outdir import MARKER
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 SHORT = ["--set", 'sensing.mode="ideal"', "--set", "run.duration_s=0.3"]
 FIGS = ("fig2_nu", "fig3_z", "fig4a_trajectory", "fig4b_features")
-parallel_only = pytest.mark.skipif(not can_fork() or figure_pool.default_workers() < 2,
-                                   reason="worker processes need Linux and 2 CPUs")
+#: (the platform and the CPUs only: a thread another test left is the fixture ``here``'s)
+parallel_only = pytest.mark.skipif(
+    not (hasattr(os, "fork") and figure_pool._prctl() is not None)
+    or figure_pool.default_workers() < 2, reason="worker processes need Linux and 2 CPUs")
 
 
 def _end_progress_thread() -> None:
@@ -46,6 +48,25 @@ def _end_progress_thread() -> None:
 @pytest.fixture(autouse=True)
 def _no_progress_thread() -> None:
     _end_progress_thread()
+
+
+@pytest.fixture
+def here(request: pytest.FixtureRequest) -> bool:
+    """Whether the test runs in this process. A pool forks only a process with no other
+    thread, and earlier tests of a whole suite (in the same pytest process or xdist worker)
+    can leave threads behind (a DDS participant's, a Dask cluster's). Then the test runs on
+    its own in a fresh interpreter, which must pass, and ``here`` is False: its body returns
+    at once."""
+    _end_progress_thread()
+    if threading.active_count() == 1 or os.environ.get("VSASFM_POOL_TEST_FRESH") == "1":
+        return True
+    env = dict(os.environ, VSASFM_POOL_TEST_FRESH="1",
+               PYTHONPATH=os.pathsep.join([SRC, os.environ.get("PYTHONPATH", "")]))
+    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                        request.node.nodeid], cwd=Path(__file__).resolve().parents[1],
+                       env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0 and " passed" in r.stdout, r.stdout[-4000:] + r.stderr[-2000:]
+    return False
 
 
 def _cli(argv: list[str]) -> tuple[int, str, str]:
@@ -135,7 +156,9 @@ def _variant(src: Path, dst: Path) -> Path:
 
 @parallel_only
 def test_workers_and_serial_draw_the_same_files_and_notes(run_dir: Path,
-                                                          tmp_path: Path) -> None:
+                                                          tmp_path: Path, here: bool) -> None:
+    if not here:
+        return  # it ran in a fresh interpreter (the fixture)
     for d in (run_dir, _variant(run_dir, tmp_path / "variant")):
         notes_s: list[str] = []
         paths_s = figures.run_figures(d, notes_s, tmp_path / "serial")
@@ -172,7 +195,9 @@ PYTEST_PID = os.getpid()
 
 @parallel_only
 def test_a_failing_figure_is_raised_and_plot_changes_nothing(
-        run_dir: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+        run_dir: Path, monkeypatch: pytest.MonkeyPatch, here: bool) -> None:
+    if not here:
+        return  # it ran in a fresh interpreter (the fixture)
     before = _tree(run_dir)
 
     def boom(*a: object, **k: object) -> list[Path]:
@@ -187,7 +212,9 @@ def test_a_failing_figure_is_raised_and_plot_changes_nothing(
 
 @parallel_only
 def test_a_worker_that_dies_is_one_line_and_nothing_is_written(
-        run_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+        run_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, here: bool) -> None:
+    if not here:
+        return  # it ran in a fresh interpreter (the fixture)
     before = _tree(run_dir)
     monkeypatch.setattr(figures, "fig4a_trajectory", _kill_in_worker)
     rc, _, err = _cli(["plot", str(run_dir)])
@@ -207,7 +234,9 @@ def test_a_worker_that_dies_is_one_line_and_nothing_is_written(
 
 @parallel_only
 def test_an_interrupt_ends_the_workers_before_it_propagates(
-        run_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+        run_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, here: bool) -> None:
+    if not here:
+        return  # it ran in a fresh interpreter (the fixture)
     def slow(data: object, fig: str, fdir: Path, notes: list[str],
              formats: tuple[str, ...]) -> list[Path]:
         fdir.mkdir(parents=True, exist_ok=True)
