@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 
 from vsasfm import cli
+from vsasfm._os import libc_prctl
 from vsasfm.errors import OutputError
 from vsasfm.experiments import figure_pool, figures
 from vsasfm.experiments.figure_pool import FigurePool, _alive, can_fork
@@ -32,7 +33,7 @@ SHORT = ["--set", 'sensing.mode="ideal"', "--set", "run.duration_s=0.3"]
 FIGS = ("fig2_nu", "fig3_z", "fig4a_trajectory", "fig4b_features")
 #: (the platform and the CPUs only: a thread another test left is the fixture ``here``'s)
 parallel_only = pytest.mark.skipif(
-    not (hasattr(os, "fork") and figure_pool._prctl() is not None)
+    not (hasattr(os, "fork") and libc_prctl() is not None)
     or figure_pool.default_workers() < 2, reason="worker processes need Linux and 2 CPUs")
 
 

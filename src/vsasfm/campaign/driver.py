@@ -21,6 +21,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from .._os import usable_cpus
 from ..outdir import discard_created, locked, prepare_in_place
 from ..sim.config import ConfigError, defaults, merge
 from ..sim.simulator import simulate
@@ -102,8 +103,7 @@ def _make_client(workers: int | None, scheduler: str | None) -> tuple[Any, Any, 
                               f"(waited {WORKER_TIMEOUT_S:g} s; start one with `dask worker "
                               f"{scheduler}`)") from exc
         return client, None, len(client.scheduler_info().get("workers", {}))
-    n = workers or (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-                    else os.cpu_count() or 1)
+    n = workers or usable_cpus()
     with _sigint_ignored():  # the worker processes inherit it: Ctrl-C reaches the driver only
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                dashboard_address=":0", silence_logs=logging.ERROR)

@@ -46,7 +46,6 @@ from __future__ import annotations
 import os
 import pickle
 import signal
-import sys
 import threading
 import time
 import traceback
@@ -54,6 +53,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+from .._os import libc_prctl, usable_cpus
 from ..errors import OutputError
 from .figures import (
     FIGURE_NEEDS,
@@ -74,29 +74,13 @@ _END_TIMEOUT_S = 5.0
 
 def default_workers() -> int:
     """Worker processes for a run's figures: one per available CPU, at most one a figure."""
-    try:
-        cpus = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        cpus = os.cpu_count() or 1
-    return max(1, min(cpus, len(FIGURE_NEEDS)))
-
-
-def _prctl() -> Any:
-    """libc's ``prctl`` (``None``: not Linux, or no libc to call)."""
-    if not sys.platform.startswith("linux"):
-        return None
-    import ctypes
-
-    try:
-        return ctypes.CDLL(None, use_errno=True).prctl
-    except (OSError, AttributeError):
-        return None
+    return max(1, min(usable_cpus(), len(FIGURE_NEEDS)))
 
 
 def can_fork() -> bool:
     """Whether workers may be forked here and now: Linux (``fork`` and
     ``PR_SET_PDEATHSIG``), and no other thread running in this process."""
-    return (hasattr(os, "fork") and _prctl() is not None
+    return (hasattr(os, "fork") and libc_prctl() is not None
             and threading.active_count() == 1)
 
 
@@ -112,7 +96,7 @@ def _alive(pid: int) -> bool:
 # ----------------------------------------------------------------------------- in a worker
 def _become_worker(parent: int) -> None:
     """In a freshly forked worker: die with ``parent``, leave the signals to the caller."""
-    prctl = _prctl()
+    prctl = libc_prctl()
     if prctl is None or prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) != 0 \
             or os.getppid() != parent:  # (the parent already gone before the prctl)
         os._exit(1)
@@ -212,9 +196,7 @@ def _job(conn: Any, job: tuple[Path, Path, tuple[str, ...], int]) -> tuple[Any, 
                 while True:
                     try:
                         i, out = pickle.load(got)
-                    except EOFError:
-                        break
-                    except Exception:  # noqa: BLE001 - a helper killed mid-message
+                    except Exception:  # noqa: BLE001 - the end, or a helper killed mid-message
                         break
                     results[i] = out
             os.waitpid(pid, 0)

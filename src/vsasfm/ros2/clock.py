@@ -13,8 +13,9 @@ baseline process starts in a blink.
 from __future__ import annotations
 
 import os
-import sys
 import time
+
+from .._os import libc_prctl
 
 __all__ = ["TICK_SPIN_S", "CommandSlots", "fine_timer", "realtime", "sleep_until"]
 
@@ -25,15 +26,12 @@ TICK_SPIN_S = 5e-5
 def fine_timer() -> bool:
     """Set the calling thread's timer slack to 1 us (Linux ``prctl(PR_SET_TIMERSLACK)``);
     False where that is not available."""
-    if not sys.platform.startswith("linux"):
+    prctl = libc_prctl()
+    if prctl is None:
         return False
     import ctypes
 
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        return libc.prctl(29, ctypes.c_ulong(1000), 0, 0, 0) == 0  # PR_SET_TIMERSLACK
-    except (OSError, AttributeError):
-        return False
+    return bool(prctl(29, ctypes.c_ulong(1000), 0, 0, 0) == 0)  # PR_SET_TIMERSLACK
 
 
 def realtime(priority: int) -> str | None:
