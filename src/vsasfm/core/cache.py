@@ -33,6 +33,22 @@ of CPU instead of 241 s (with the rarely-run branches called instead of inlined,
 Installed only while a kernel of vsasfm compiles, and only if numba's ``Scope`` is the one
 it was written for (else numba's own copy runs).
 
+Loading without numba's registries
+----------------------------------
+Before it loads any cached kernel, numba refreshes its whole target context: it imports and
+installs every lowering and typing registry it has (NumPy's ufuncs, random generators,
+typed containers, jitclasses, ...), 0.6-0.8 s of a command's first kernel call on the 2-core
+machine, a quarter of a second clone's whole ``vsasfm run``. A loaded kernel needs none of
+them: its object code leaves undefined only the NRT's functions, numba's C helpers, libm and
+the Python C API (``nm -u`` on the cached object code of every kernel), which numba's
+context defines when it is made, but for the NRT. :func:`_load_overload` therefore loads
+the kernels of :class:`ContentLocator` with the NRT initialized instead of the context
+refreshed; any compile still refreshes it whole (numba's compiler does so when it starts),
+and every other function keeps numba's own loading. Installed only if numba's
+``Cache.load_overload`` is the one it was written for (:data:`LIGHT_LOAD`).
+``tests/test_cache_load.py`` runs cached kernels in fresh interpreters: no refresh, the
+traces of numba's own loading, and every undefined symbol of the cache resolved.
+
 The compile note
 ----------------
 numba announces a compilation (an event ``numba:compile``) only on a cache miss. The
@@ -59,7 +75,8 @@ from typing import Any
 from numba.core import config as numba_config
 from numba.core import event
 from numba.core import ir as numba_ir
-from numba.core.caching import CompileResultCacheImpl, _CacheLocator
+from numba.core.caching import Cache, CompileResultCacheImpl, _CacheLocator
+from numba.core.runtime import rtsys
 
 _CORE_DIR = Path(__file__).resolve().parent
 #: kernels outside the core cached the same way (the benchmark kernels of ``vsasfm bench``)
@@ -161,6 +178,37 @@ class ContentLocator(_CacheLocator):
 if ContentLocator not in CompileResultCacheImpl._locator_classes:
     CompileResultCacheImpl._locator_classes = [ContentLocator,
                                                *CompileResultCacheImpl._locator_classes]
+
+
+# ----------------------------------------------------------------------------- loading
+_numba_load_overload = Cache.load_overload
+
+
+def _load_overload(self: Any, sig: Any, target_context: Any) -> Any:
+    """``Cache.load_overload`` for the kernels of :class:`ContentLocator`: the NRT
+    initialized instead of the target context refreshed (see the module's docstring);
+    numba's own for any other function."""
+    if not isinstance(getattr(self._impl, "locator", None), ContentLocator):
+        return _numba_load_overload(self, sig, target_context)
+    rtsys.initialize(target_context)
+    with self._guard_against_spurious_io_errors():
+        return self._load_overload(sig, target_context)
+
+
+def _light_load_applies() -> bool:
+    """Whether numba's ``Cache.load_overload`` is the one :func:`_load_overload` was
+    written for: refresh the target context, then load in the guard against spurious I/O
+    errors."""
+    code = getattr(_numba_load_overload, "__code__", None)
+    return (code is not None and code.co_names == ("refresh", "_guard_against_spurious_io_errors",
+                                                    "_load_overload")
+            and hasattr(Cache, "_guard_against_spurious_io_errors")
+            and hasattr(Cache, "_load_overload") and hasattr(rtsys, "initialize"))
+
+
+LIGHT_LOAD = _light_load_applies()
+if LIGHT_LOAD:
+    Cache.load_overload = _load_overload  # type: ignore[method-assign]
 
 
 # ----------------------------------------------------------------------------- inlining
