@@ -42,7 +42,7 @@ SCENARIO_DIR = Path(__file__).resolve().parent / "configs"
 
 def _scenario_path(name: str) -> Path:
     p = SCENARIO_DIR / f"{name}.toml"
-    if not p.is_file():
+    if not name or "/" in name or "\\" in name or name.startswith(".") or not p.is_file():
         from .sim.config import ConfigError
 
         names = sorted(f.stem for f in SCENARIO_DIR.glob("*.toml"))
@@ -181,7 +181,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             _compile_note()
             res = replay(Path(args.from_sweep), args.run, None)
             cfg = res.config
-            summary = _write_run(stage, res, cfg, figs, _formats(args))
+            summary = _write_run(stage, res, cfg, figs, _formats(args), Path(args.out))
             _viewer_files(args, stage)
     else:
         if args.run is not None:
@@ -205,7 +205,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                 prog.close(ok=False)
                 raise
             prog.close()
-            summary = _write_run(stage, res, cfg, figs, _formats(args))
+            summary = _write_run(stage, res, cfg, figs, _formats(args), Path(args.out))
             _viewer_files(args, stage)
     out = Path(args.out)
     end = ("" if summary["end_reason"] in ("completed", "converged")
@@ -272,10 +272,12 @@ def _formats(args: argparse.Namespace) -> tuple[str, ...]:
 
 
 def _write_run(stage: Path, res: Any, cfg: dict[str, Any], figs: Any = None,
-               formats: tuple[str, ...] = ("png",)) -> dict[str, Any]:
+               formats: tuple[str, ...] = ("png",), shown: Path | None = None
+               ) -> dict[str, Any]:
     """Write one run (trace, summary, config, figures) into ``stage``; its summary.
     ``figs``: the :class:`~vsasfm.experiments.figure_pool.FigurePool` that draws the figures
-    (``None``: drawn here)."""
+    (``None``: drawn here); ``shown``: the folder the notes name (the output, where the
+    staged files will be), instead of the staging folder."""
     from .experiments.io import save_run
     from .experiments.metrics import run_metrics
     from .sim.simulator import build_target_scene
@@ -292,6 +294,8 @@ def _write_run(stage: Path, res: Any, cfg: dict[str, Any], figs: Any = None,
             run_figures(stage, notes, formats=formats)
         else:
             figs.run_figures(stage, notes, formats=formats)
+        if shown is not None:
+            notes = [n.replace(str(stage), str(shown)) for n in notes]
         _print_notes(notes)
     return summary
 
@@ -389,7 +393,16 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 def cmd_record(args: argparse.Namespace) -> int:
     from .experiments.sequence import record
 
+    given = [n for n, v in (("CONFIG", args.config_file), ("--config", args.config),
+                            ("--scenario", args.scenario)) if v is not None]
+    if len(given) > 1:
+        from .sim.config import ConfigError
+
+        raise ConfigError(f"{', '.join(given)}: give one of them, not both (the file or the "
+                          "shipped scenario)")
     args.config = args.config_file or args.config
+    if args.scenario is None:
+        args.scenario = "default"
     cfg = _base_config(args)
     prog = _Progress(1)
     try:
@@ -573,7 +586,7 @@ def build_parser() -> argparse.ArgumentParser:
     prc.add_argument("config_file", nargs="?", type=Path, default=None,
                      help="configuration TOML file (or --scenario)")
     grc = prc.add_mutually_exclusive_group()
-    grc.add_argument("--scenario", default="default", help="a shipped scenario (default: "
+    grc.add_argument("--scenario", default=None, help="a shipped scenario (default: "
                      "default)")
     grc.add_argument("--config", type=Path, default=None, help=argparse.SUPPRESS)
     prc.add_argument("--sensing", choices=["camera", "image"], default=None,

@@ -609,12 +609,16 @@ def _commit(stage: Path, t: Target, files: list[str] | None = None,
     else:
         foreign = []
     clash = sorted(set(new) & set(foreign))
-    if clash:
+    shape = [] if clash else _shape_clash(t.path, new, set(old))
+    if clash or shape:
         dest = t.path.with_name(f"{t.path.name}-vsasfm-{datetime.now():%Y%m%d-%H%M%S}")
         write_marker(stage, t.kind, [], new)
         os.rename(stage, dest)
-        raise ConfigError(f"--out: {t.path / clash[0]} exists and was not written by vsasfm; "
-                          f"not overwritten: the results are in {dest}")
+        what = ("exists and was not written by vsasfm" if clash else
+                "is a file or link where vsasfm writes a folder" if shape[0][1] else
+                "is a folder where vsasfm writes a file")
+        raise ConfigError(f"--out: {t.path / (clash or [shape[0][0]])[0]} {what}; not "
+                          f"overwritten: the results are in {dest}")
     write_marker(stage, t.kind, [], [*new, *keep])
     with _signals_held():
         if not t.inside and (t.state == "new" or not t.path.exists()):
@@ -659,6 +663,27 @@ def _commit(stage: Path, t: Target, files: list[str] | None = None,
                                   f"whole ({exc}); the next vsasfm command on it finishes the "
                                   f"move ({_JOURNAL})") from None
     return t.path
+
+
+def _shape_clash(out: Path, new: Iterable[str], old: set[str]) -> list[tuple[str, bool]]:
+    """Where the new files cannot be moved into ``out`` by renames: ``(path, True)`` for a
+    parent folder of a new file that is a file or a symbolic link there (not an old file
+    of vsasfm's, which is moved away first), ``(path, False)`` for a new file that is a
+    folder there. Found before the merge: a merge cut short by them could never finish."""
+    bad: list[tuple[str, bool]] = []
+    for f in new:
+        parts = f.split("/")
+        for i in range(1, len(parts)):
+            pre = "/".join(parts[:i])
+            q = out / pre
+            if (q.is_symlink() or (q.exists() and not q.is_dir())) and pre not in old:
+                bad.append((pre, True))
+                break
+        else:
+            q = out / f
+            if q.is_dir() and not q.is_symlink():
+                bad.append((f, False))
+    return sorted(bad)
 
 
 def _disk_error(exc: OSError, t: Target, stage: Path) -> OutputError:
@@ -758,6 +783,11 @@ def update_folder(path: str | Path, kinds: Iterable[str], under: str,
         raise ConfigError(f"{arg}: {p} is a vsasfm {t.kind} output (allowed: "
                           f"{', '.join(kinds)})")
     pre = under.rstrip("/") + "/"
+    q = p / under.rstrip("/")
+    if (q.is_symlink() or (q.exists() and not q.is_dir())) \
+            and under.rstrip("/") not in t.owned_files:  # before anything is drawn
+        raise ConfigError(f"{arg}: {q} is a file or link that vsasfm did not write, where its "
+                          f"{under.rstrip('/')} folder goes; not overwritten (move it away)")
     with _staged(t, arg) as (stage, _lk):
         yield stage
         now = check_output_folder(p, t.kind or "unknown", True, "replace", (), arg) \

@@ -57,8 +57,9 @@ def second_order_response(
 
 
 def settle_time(t: FloatArray, x: FloatArray, threshold: float) -> float | None:
-    """First time after which ``x <= threshold`` holds until the end (``None`` if never)."""
-    if len(x) == 0:
+    """First time after which ``x <= threshold`` holds until the end (``None`` if never, or
+    if ``threshold`` is not finite: a signal that starts infinite has no settling time)."""
+    if len(x) == 0 or not np.isfinite(threshold):
         return None
     above = np.nonzero(~(x <= threshold))[0]
     if len(above) == 0:

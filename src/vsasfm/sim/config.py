@@ -123,6 +123,9 @@ MAX_TICKS = 2_000_000
 MAX_INT = 2**63 - 1
 #: The most points of a ``points`` target.
 MAX_POINTS = 64
+#: The smallest initial depth estimate (m): its inverse, squared and summed over the points,
+#: stays a finite number (a prior of 1e-300 m made the depth error infinite at t = 0).
+MIN_DEPTH_M = 1e-6
 
 
 def _field_defaults(cls: type) -> Any:
@@ -240,7 +243,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                              "of a board (m); 0: tag_size_m / 4 (2 cells, the smallest "
                              "allowed); target = 'apriltag'", _nonneg, ">= 0"),
         "radius_m": Key(float, 0.1, "radius of the sphere or the cylinder (m); target = "
-                        "'sphere' or 'cylinder'", _pos, "> 0"),
+                        "'sphere' or 'cylinder'", lambda x: x >= MIN_DEPTH_M,
+                        f">= {MIN_DEPTH_M:g}"),
         "axis_length_m": Key(float, 0.6, "length of the cylinder (m), along the target "
                              "frame's x axis; target = 'cylinder'", _pos, "> 0"),
         "projection": Key(str, "auto", "projection of the features: auto = planar for the "
@@ -260,7 +264,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                       "looks along (0, -sin q4, cos q4) of the base frame, with room to "
                       "retreat inside the joint limits; a URDF arm: its nq joints)", None,
                       "1 to 64 floats", -1),
-        "z_hat0_m": Key(float, 0.2, "initial depth estimate of every point (m)", _pos, "> 0"),
+        "z_hat0_m": Key(float, 0.2, "initial depth estimate of every point (m)",
+                        lambda x: x >= MIN_DEPTH_M, f">= {MIN_DEPTH_M:g}"),
     },
     "sensing": {
         "mode": Key(str, "camera", "ideal: exact features every tick; camera: projected "
@@ -273,8 +278,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                           *_range(0, 60_000)),
         "width": Key(int, 640, "image width (px)", *_range(1, 16_384)),
         "height": Key(int, 480, "image height (px)", *_range(1, 16_384)),
-        "px": Key(float, 600.0, "focal length (px)", _pos, "> 0"),
-        "py": Key(float, 600.0, "focal length (px)", _pos, "> 0"),
+        "px": Key(float, 600.0, "focal length (px)", lambda x: x >= 1.0, ">= 1"),
+        "py": Key(float, 600.0, "focal length (px)", lambda x: x >= 1.0, ">= 1"),
         "u0": Key(float, 319.5, "principal point (px)"),
         "v0": Key(float, 239.5, "principal point (px)"),
         "margin_px": Key(float, 0.0, "a feature closer than this to the border is lost",
@@ -499,8 +504,23 @@ def defaults(profile: str = DEFAULT_PROFILE) -> dict[str, dict[str, Any]]:
     return cfg
 
 
+def _plain(value: Any) -> Any:
+    """A NumPy scalar or array (the Python API) as the Python number, bool or list it
+    holds; anything else as it is."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
+
+
 def _coerce(sec: str, name: str, key: Key, value: Any) -> Any:
     full = f"{sec}.{name}"
+    value = _plain(value)
     if key.type is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{full}: expected a number, got {_short(value)}")
@@ -520,6 +540,7 @@ def _coerce(sec: str, name: str, key: Key, value: Any) -> Any:
     elif key.type is str:
         if not isinstance(value, str):
             raise ConfigError(f"{full}: expected a string ({key.allowed}), got {_short(value)}")
+        _utf8(full, value)
     elif isinstance(key.type, tuple) or key.type is dict:
         value = _mixed(full, key, value)
     elif key.type is list and key.empty_ok and isinstance(value, (list, tuple)) \
@@ -531,6 +552,8 @@ def _coerce(sec: str, name: str, key: Key, value: Any) -> Any:
             raise ConfigError(f"{full}: expected a list of at most 64 non-empty strings "
                               f"({key.allowed}), got {_short(value)}")
         value = list(value)
+        for v in value:
+            _utf8(full, v)
     elif key.type is list and key.ints:
         value = _int_list(full, value)
     elif key.type is list and key.item_length is not None:
@@ -552,18 +575,31 @@ def _mixed(full: str, key: Key, value: Any) -> Any:
     ``key.type``): the value with its numbers as floats, or a :class:`ConfigError`."""
     types = key.type if isinstance(key.type, tuple) else (key.type,)
     if isinstance(value, str) and str in types:
+        _utf8(full, value)
         return value
     if isinstance(value, (list, tuple)) and list in types:
         return _float_list(full, value, -1)
     if isinstance(value, dict) and dict in types:
         out = {}
         for k, v in value.items():
+            _utf8(full, str(k))
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ConfigError(f"{full}.{k}: expected a number, got {_short(v)} (allowed: "
                                   f"{key.allowed})")
             out[str(k)] = _finite(f"{full}.{k}", v)
         return out
     raise ConfigError(f"{full}: got {_short(value)} (allowed: {key.allowed})")
+
+
+def _utf8(full: str, text: str) -> None:
+    """A :class:`ConfigError` if ``text`` is not Unicode text that UTF-8 can hold (a byte of
+    another encoding given on the command line arrives as a lone surrogate, which no file
+    written beside the results could hold)."""
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError as exc:
+        raise ConfigError(f"{full}: {_short(text)} is not UTF-8 text (character "
+                          f"{exc.start}; allowed: UTF-8 text)") from None
 
 
 def _short(value: Any, n: int = 80) -> str:
@@ -657,6 +693,9 @@ def check_consistency(cfg: Mapping[str, Mapping[str, Any]]) -> None:
     if cfg["sensing"]["fps"] > r["control_hz"]:
         raise ConfigError("sensing.fps: must be <= run.control_hz")
     ticks = r["duration_s"] * r["control_hz"]
+    if ticks < 1.0 - 1e-9:  # nothing would be simulated: a run of its first tick only
+        raise ConfigError(f"run.duration_s: {r['duration_s']:g} s is shorter than one control "
+                          f"tick (allowed: >= 1 / run.control_hz = {1.0 / r['control_hz']:g} s)")
     if ticks > MAX_TICKS:
         raise ConfigError(f"run.duration_s: {r['duration_s']:g} s at run.control_hz = "
                           f"{r['control_hz']} Hz is {ticks:.3g} ticks (allowed: "
@@ -832,10 +871,15 @@ def check_tags(sc: Mapping[str, Any]) -> None:
 
 def parse_override(text: str) -> tuple[str, str, Any]:
     """Parse ``section.key=value`` (value in TOML syntax, bare words taken as strings)."""
+    if not isinstance(text, str):
+        raise ConfigError(f"--set {text!r}: expected a 'section.key=value' string")
     if "=" not in text or "." not in text.split("=", 1)[0]:
         raise ConfigError(f"--set {text!r}: expected section.key=value")
     lhs, rhs = text.split("=", 1)
-    sec, name = lhs.strip().split(".", 1)
+    sec, name = (part.strip() for part in lhs.split(".", 1))
+    if not sec or not name:
+        raise ConfigError(f"--set {text!r}: expected section.key=value (a section and a key "
+                          "name on either side of the dot)")
     try:
         value = tomllib.loads(f"v = {rhs.strip()}")["v"]
     except (tomllib.TOMLDecodeError, KeyError, RecursionError):
@@ -884,6 +928,9 @@ def load(
     defaults to its profile's."""
     cfg = defaults(profile) if base is None else merge(defaults(profile), base)
     if path is not None:
+        if not isinstance(path, (str, Path)):
+            raise ConfigError(f"path: expected a configuration file path, got {_short(path)} "
+                              "(allowed: a path; a mapping of sections goes in base=)")
         p = Path(path)
         if not p.is_file():
             raise ConfigError(f"config: no such file {str(p)!r}")
@@ -891,6 +938,9 @@ def load(
         data.pop("meta", None)
         _resolve_file_paths(data, p.resolve().parent)
         cfg = merge(cfg, data)
+    if isinstance(overrides, str):  # a list of them, not the characters of one
+        raise ConfigError(f"overrides: expected a list of 'section.key=value' strings, got "
+                          f"the string {_short(overrides)} (allowed: [{_short(overrides)}])")
     upd: dict[str, dict[str, Any]] = {}
     for text in overrides or []:
         sec, name, value = parse_override(text)
@@ -911,11 +961,19 @@ def to_toml(cfg: Mapping[str, Mapping[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+#: The escapes of a TOML basic string (other control characters: ``\\uXXXX``), so a value
+#: with a line break or a tab reads back as written.
+_TOML_ESCAPES = {"\\": "\\\\", '"': '\\"', "\b": "\\b", "\t": "\\t", "\n": "\\n",
+                 "\f": "\\f", "\r": "\\r"}
+
+
 def _toml_value(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        return '"' + "".join(_TOML_ESCAPES.get(c) or (f"\\u{ord(c):04x}" if ord(c) < 0x20
+                                                      or ord(c) == 0x7F else c)
+                             for c in v) + '"'
     if isinstance(v, float):
         return repr(v)
     if isinstance(v, (list, tuple)):
@@ -1137,7 +1195,13 @@ def typed(cfg: Config | Mapping[str, Mapping[str, Any]]) -> Config:
         return cfg
     secs = {}
     for sec, cls in _SECTIONS.items():
-        vals = cfg[sec]
+        vals = cfg.get(sec) if isinstance(cfg, Mapping) else None
+        missing = [f.name for f in fields(cls)] if not isinstance(vals, Mapping) else [
+            f.name for f in fields(cls) if f.name not in vals]
+        if missing:  # a hand-made mapping: say so, not a KeyError deep in the simulator
+            raise ConfigError(f"{sec}.{missing[0]}: missing from the configuration (allowed: "
+                              "a resolved configuration, vsasfm.sim.config.load(...) or "
+                              "load(base=PARTIAL_MAPPING))")
         secs[sec] = cls(**{f.name: _frozen(vals[f.name]) for f in fields(cls)})
     return Config(**secs)
 

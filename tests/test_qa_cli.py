@@ -1,0 +1,199 @@
+"""The command line and the configuration as a user runs them, mistakes included: each test
+is an input that once gave a traceback, a silent wrong result or a stuck output folder."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vsasfm.cli import main
+from vsasfm.errors import ConfigError
+from vsasfm.experiments.metrics import run_metrics, settle_time
+from vsasfm.sim.config import load, merge, to_toml, typed
+
+TINY = ["--set", "run.duration_s=0.05", "--set", 'sensing.mode="ideal"']
+
+
+def _err(capsys: pytest.CaptureFixture[str]) -> str:
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    return err
+
+
+# ----------------------------------------------------------------------------- --set
+def test_set_tolerates_spaces_around_the_dot(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["config", "--set", " run . duration_s = 2"]) == 0
+    assert "duration_s = 2.0" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("item", ["..=0", ".duration_s=1", "run.=1", " . =1"])
+def test_set_without_a_section_or_key_names_the_form(
+        capsys: pytest.CaptureFixture[str], item: str) -> None:
+    assert main(["config", "--set", item]) == 2
+    err = _err(capsys)
+    assert "expected section.key=value" in err and "unknown section" not in err
+
+
+def test_overrides_given_as_one_string_are_refused_clearly() -> None:
+    with pytest.raises(ConfigError, match=r"overrides: expected a list"):
+        load(overrides='run.case="case0"')  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match=r"expected a 'section.key=value' string"):
+        load(overrides=[None])  # type: ignore[list-item]
+    with pytest.raises(ConfigError, match=r"^path: expected a configuration file path"):
+        load({"run": {"duration_s": 1.0}})  # type: ignore[arg-type]
+
+
+# ----------------------------------------------------------------------------- values
+def test_duration_shorter_than_one_tick_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    for d in ("1e-9", "0.0005"):
+        assert main(["config", "--set", f"run.duration_s={d}",
+                     "--set", 'sensing.mode="ideal"']) == 2
+        assert "run.duration_s" in _err(capsys)
+    assert main(["config", "--set", "run.duration_s=0.001", "--set",
+                 'sensing.mode="ideal"']) == 0  # exactly one tick
+
+
+@pytest.mark.parametrize("item, key", [
+    ("scene.z_hat0_m=1e-300", "scene.z_hat0_m"),  # chi_hat = 1e300: |z| was inf at t = 0
+    ("sensing.px=1e-300", "sensing.px"),  # every point a normalized 1e300: a NaN at once
+    ("sensing.py=0.5", "sensing.py"),
+])
+def test_degenerate_camera_and_prior_refused(capsys: pytest.CaptureFixture[str], item: str,
+                                             key: str) -> None:
+    assert main(["config", "--set", item]) == 2
+    assert key in _err(capsys)
+
+
+def test_tiny_sphere_radius_refused() -> None:
+    with pytest.raises(ConfigError, match=r"scene.radius_m"):
+        load(None, ['scene.target="sphere"', "scene.radius_m=1e-300"])
+
+
+def test_settle_time_of_an_infinite_start_is_undefined() -> None:
+    t = np.linspace(0.0, 1.0, 5)
+    assert settle_time(t, np.array([np.inf, 3.0, 2.0, 1.0, 0.0]), np.inf) is None
+    tr = {"t": t, "nu": np.ones(5), "z_norm": np.array([np.inf, 172.0, 172.0, 172.0, 172.0]),
+          "phase": np.ones(5), "sigma2": np.zeros(5), "delta_sq": np.zeros(5)}
+    assert run_metrics(tr, {"k_p": 1.0, "k_v": 1.0})["z_settle_s"] is None  # not 0.0
+
+
+@pytest.mark.parametrize("text", ["a\nb", 'q"\\x', "\x07\x7f\t\r\b\f", "é"])
+def test_strings_with_control_characters_read_back(text: str) -> None:
+    cfg = merge(load(), {"node": {"twist_frame": text}})
+    back = tomllib.loads(to_toml(cfg))
+    assert back["node"]["twist_frame"] == text
+    assert merge(load(), back) == cfg
+
+
+def test_a_run_with_a_line_break_in_a_string_writes_a_readable_config(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "o"
+    assert main(["run", "--scenario", "default", *TINY, "--set",
+                 'node.twist_frame="cam\\nera"', "--out", str(out)]) == 0
+    _err(capsys)
+    cfg = tomllib.loads((out / "config.toml").read_text())
+    assert cfg["node"]["twist_frame"] == "cam\nera"
+
+
+def test_a_string_that_utf8_cannot_hold_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    bad = b"\xff".decode("utf-8", "surrogateescape")  # a Latin-1 byte on the command line
+    assert main(["config", "--set", f"node.twist_frame={bad}"]) == 2
+    assert "node.twist_frame" in _err(capsys)
+    with pytest.raises(ConfigError, match=r"robot.package_dirs: .* not UTF-8"):
+        merge(load(), {"robot": {"package_dirs": [bad]}})
+
+
+def test_numpy_values_from_the_python_api_are_taken() -> None:
+    c = typed(load())
+    r = c.replace(run={"control_hz": np.int64(500), "command_hz": np.int32(100),
+                       "log_hz": np.int64(100)},
+                  scene={"init_translation_m": np.array([0.0, 0.0, -0.1])},
+                  gains={"k_p": np.float32(2.0)})
+    assert r.run.control_hz == 500 and type(r.run.control_hz) is int
+    assert r.scene.init_translation_m == (0.0, 0.0, -0.1)
+    assert type(r.gains.k_p) is float
+    assert "control_hz = 500" in to_toml(r.to_dict())  # not "np.int64(500)"
+
+
+def test_a_partial_mapping_given_to_simulate_names_the_missing_key() -> None:
+    from vsasfm.sim.simulator import simulate
+
+    with pytest.raises(ConfigError, match=r"^run.case: missing from the configuration"):
+        simulate({"run": {"duration_s": 1.0}})
+
+
+# ----------------------------------------------------------------------------- commands
+def test_scenario_is_a_shipped_name_not_a_path(tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    f = tmp_path / "mine.toml"
+    f.write_text("[run]\nduration_s = 1.0\n")
+    for name in (str(tmp_path / "mine"), "../configs/default", ".hidden", ""):
+        assert main(["config", "--scenario", name]) == 2
+        assert "--scenario: unknown scenario" in _err(capsys)
+
+
+def test_record_refuses_a_file_and_a_scenario_together(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    f = tmp_path / "mine.toml"
+    f.write_text("[run]\nduration_s = 0.5\n")
+    out = tmp_path / "seq"
+    assert main(["record", str(f), "--scenario", "lateral", "--out", str(out)]) == 2
+    assert "CONFIG, --scenario: give one of them" in _err(capsys)
+    assert not out.exists()
+
+
+def test_run_notes_name_the_output_not_the_staging_folder(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from vsasfm import cli
+    from vsasfm.sim.simulator import simulate
+
+    cfg = load(None, ["run.duration_s=0.05", 'sensing.mode="ideal"'])
+    res = simulate(cfg)
+    res.trace["z_norm"][10] = np.nan  # a logged row a figure cannot draw: a note names it
+    stage = tmp_path / ".o.vsasfm-tmp-x"
+    stage.mkdir()
+    cli._write_run(stage, res, cfg, None, ("png",), tmp_path / "o")
+    out = capsys.readouterr().out
+    assert "note:" in out and str(tmp_path / "o" / "trace.csv") in out
+    assert "vsasfm-tmp" not in out
+
+
+# ----------------------------------------------------------------------------- folders
+def _run(out: Path, *extra: str) -> int:
+    return main(["run", "--scenario", "default", *TINY, "--out", str(out), *extra])
+
+
+def test_plot_refuses_a_users_file_named_figures_before_drawing(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "r"
+    assert _run(out) == 0
+    for p in (out / "figures").iterdir():
+        p.unlink()
+    (out / "figures").rmdir()
+    (out / "figures").write_text("the user's notes")
+    capsys.readouterr()
+    assert main(["plot", str(out)]) == 2
+    assert "figures is a file or link that vsasfm did not write" in _err(capsys)
+    assert (out / "figures").read_text() == "the user's notes"
+    assert not (out / ".vsasfm-commit.json").exists()  # no merge left half-done
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]  # no staging debris
+    assert main(["plot", str(out)]) == 2  # the same answer, not a stuck journal
+
+
+def test_force_over_a_users_folder_where_a_file_goes_is_not_half_merged(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "u"
+    (out / "trace.csv").mkdir(parents=True)
+    (out / "trace.csv" / "mine.txt").write_text("the user's")
+    assert _run(out, "--force") == 2
+    err = _err(capsys)
+    assert "trace.csv is a folder where vsasfm writes a file" in err
+    assert sorted(p.name for p in out.iterdir()) == ["trace.csv"]  # untouched, no journal
+    assert (out / "trace.csv" / "mine.txt").read_text() == "the user's"
+    kept = [p for p in tmp_path.iterdir() if p.name.startswith("u-vsasfm-")]
+    assert len(kept) == 1 and (kept[0] / "trace.csv").is_file()  # the results, whole
+    assert json.loads((kept[0] / "summary.json").read_text())["end_reason"] == "completed"
