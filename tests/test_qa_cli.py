@@ -197,3 +197,45 @@ def test_force_over_a_users_folder_where_a_file_goes_is_not_half_merged(
     kept = [p for p in tmp_path.iterdir() if p.name.startswith("u-vsasfm-")]
     assert len(kept) == 1 and (kept[0] / "trace.csv").is_file()  # the results, whole
     assert json.loads((kept[0] / "summary.json").read_text())["end_reason"] == "completed"
+
+
+def test_a_users_figure_or_viewer_file_is_refused_before_the_run(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "u"
+    (out / "figures").mkdir(parents=True)
+    (out / "figures" / "fig2_nu.png").write_text("the user's plot")
+    assert _run(out, "--force") == 2
+    assert "figures/fig2_nu.png exists and was not written by vsasfm" in _err(capsys)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["u"]  # no results folder beside
+    own = tmp_path / "own"
+    assert _run(own) == 0
+    (own / "run.mcap").write_text("the user's")
+    capsys.readouterr()
+    assert _run(own, "--mcap") == 2
+    assert "run.mcap exists and was not written by vsasfm" in _err(capsys)
+    assert (own / "run.mcap").read_text() == "the user's"
+
+
+def test_paper_refuses_a_users_file_in_a_run_folder_before_simulating(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "p"
+    (out / "case1").mkdir(parents=True)
+    (out / "case1" / "trace.csv").write_text("the user's")
+    assert main(["paper", "--sensing", "ideal", "--out", str(out), "--force"]) == 2
+    assert "case1/trace.csv exists and was not written by vsasfm" in _err(capsys)
+
+
+@pytest.mark.parametrize("args", [
+    ["run", "--scenario", "default", "--out", ""],
+    ["sweep", "x.toml", "--out", " "],
+    ["record", "--out="],
+    ["export", "r", "--mcap", ""],
+])
+def test_an_empty_output_path_is_not_the_current_folder(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+        args: list[str]) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "mine.txt").write_text("the user's")
+    assert main(args) == 2
+    assert "an empty path" in _err(capsys)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mine.txt"]

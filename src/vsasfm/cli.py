@@ -161,6 +161,19 @@ def _num(x: Any) -> str:
 RUN_FILES = ("trace.csv", "summary.json", "config.toml", "figures")
 
 
+def _run_entries(args: argparse.Namespace, cfg: dict[str, Any] | None = None
+                 ) -> tuple[str, ...]:
+    """Every name a ``vsasfm run`` writes that a user's file could hold, the figures and the
+    viewer files included: a clash is refused before the run, not after it."""
+    from .experiments.figures import FIGURE_NEEDS  # (no numba, no matplotlib)
+
+    figs = tuple(f"figures/{fig}.{ext}" for fig in FIGURE_NEEDS for ext in _formats(args))
+    extra = (("run.mcap",) if args.mcap else ()) + (("run.rrd",) if args.rrd else ())
+    if cfg is not None and cfg["sensing"]["mode"] == "image":
+        extra += ("camera.mp4",)
+    return (*RUN_FILES, *figs, *extra)
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from .outdir import output_folder
     from .sim.config import ConfigError
@@ -177,7 +190,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         run_record(Path(args.from_sweep), args.run)  # validated before the folder is made
         with _figure_pool() as figs, \
-                output_folder(args.out, "run", args.force, entries=RUN_FILES) as stage:
+                output_folder(args.out, "run", args.force, entries=_run_entries(args)) as stage:
             _compile_note()
             res = replay(Path(args.from_sweep), args.run, None)
             cfg = res.config
@@ -190,8 +203,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         cfg = _run_config(args)
         # the figures' workers are forked before numba is imported (the compile note, the
         # simulator): they import matplotlib while this process simulates
-        with _figure_pool() as figs, \
-                output_folder(args.out, "run", args.force, entries=RUN_FILES) as stage:
+        with _figure_pool() as figs, output_folder(args.out, "run", args.force,
+                                                   entries=_run_entries(args, cfg)) as stage:
             from .sim.simulator import simulate
 
             _compile_note()
@@ -702,6 +715,23 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(sig, h)
 
 
+#: The options that name a folder or file to write (argparse makes '' the current folder).
+_PATH_OPTIONS = ("--out", "--mcap", "--rrd")
+
+
+def _no_empty_paths(argv: list[str]) -> None:
+    """``--out ''`` (an unset shell variable) is refused, not taken as the current folder."""
+    for i, a in enumerate(argv):
+        name, eq, val = a.partition("=")
+        if name in _PATH_OPTIONS:
+            v = val if eq else (argv[i + 1] if i + 1 < len(argv) else None)
+            if v is not None and not v.strip():
+                from .sim.config import ConfigError
+
+                raise ConfigError(f"{name}: an empty path (allowed: a folder or file path; "
+                                  "'.' for the current folder)")
+
+
 def _dispatch(argv: list[str] | None) -> int:
     """Parse ``argv`` and run the command; a known failure is one line and its exit code."""
     parser = build_parser()
@@ -710,6 +740,7 @@ def _dispatch(argv: list[str] | None) -> int:
     from .sim.config import ConfigError
 
     try:
+        _no_empty_paths(sys.argv[1:] if argv is None else argv)
         return int(args.func(args))
     except ConfigError as exc:
         print(f"vsasfm: error: {_one_line(exc)}", file=sys.stderr)

@@ -203,6 +203,13 @@ def _walk(root: Path) -> list[str]:
     return sorted(out)
 
 
+def _not_empty(arg: str, path: str | Path) -> None:
+    """An empty (or blank) path is a mistake, not the current folder (``--out ''``)."""
+    if isinstance(path, str) and not path.strip():
+        raise ConfigError(f"{arg}: an empty path (allowed: a folder or file path; '.' for "
+                          "the current folder)")
+
+
 def _usable(arg: str, path: Path) -> tuple[Path, list[Path]]:
     """``(resolved path, parents to create)`` or a :class:`ConfigError`; writes nothing."""
     if path.is_symlink():
@@ -262,6 +269,7 @@ def check_output_folder(path: str | Path, kind: str, force: bool = False,
     option in the messages, ``force_opt`` the command's option that sets ``force`` (``None``:
     it has none, the messages do not offer it). Raises :class:`ConfigError` (one line).
     """
+    _not_empty(arg, path)
     p, parents = _usable(arg, Path(path))
     if not p.exists():
         return Target(p, kind, "new", created_parents=parents)
@@ -850,6 +858,7 @@ def check_output_file(path: str | Path, arg: str = "--out",
     """Check that the file ``path`` may be written: a new path (missing parents are created
     at the end), or a file vsasfm wrote (:func:`file_is_ours`). A file vsasfm did not
     write, a folder, a symbolic link: refused with one line (:class:`ConfigError`)."""
+    _not_empty(arg, path)
     p = Path(os.path.abspath(path))
     if p.is_symlink():
         raise ConfigError(f"{arg}: {p} is a symbolic link; vsasfm never writes through one "

@@ -39,6 +39,8 @@ PAPER_RUNS = CASES  # the six runs of Sec. IV: every case of the registry
 
 #: The top-level entries of a paper output (besides one folder per run).
 PAPER_FILES = ("summary.json", "config.toml", "figures", "report.md")
+#: The files of each run's folder of a paper output.
+RUN_DIR_FILES = ("trace.csv", "summary.json", "config.toml")
 
 def _simulate_runs(
     cfg: dict[str, Any],
@@ -97,7 +99,9 @@ def run_paper(
     """
     if out_dir is None:
         return _run_paper(cfg, None, progress, figures, runs, compare_ideal)
-    with output_folder(out_dir, "paper", force, entries=(*runs, *PAPER_FILES)) as stage:
+    run_files = tuple(f"{r}/{f}" for r in runs for f in RUN_DIR_FILES)  # a clash: before
+    with output_folder(out_dir, "paper", force,
+                       entries=(*runs, *PAPER_FILES, *run_files)) as stage:
         return _run_paper(cfg, stage, progress, figures, runs, compare_ideal)
 
 
