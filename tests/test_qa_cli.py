@@ -239,3 +239,17 @@ def test_an_empty_output_path_is_not_the_current_folder(
     assert main(args) == 2
     assert "an empty path" in _err(capsys)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mine.txt"]
+
+
+@pytest.mark.parametrize("args, key", [
+    (["config", "--markdown", "--scenario", "default"], "--markdown: goes with --list"),
+    (["record", "--storage", "sqlite3", "--out", "s"], "--storage sqlite3: the storage of a "
+                                                       "bag; goes with --format rosbag2"),
+])
+def test_an_option_that_would_be_ignored_is_refused(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+        args: list[str], key: str) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert main(args) == 2
+    assert key in _err(capsys)
+    assert list(tmp_path.iterdir()) == []

@@ -265,6 +265,11 @@ def cmd_config(args: argparse.Namespace) -> int:
         return 0
     from .sim.config import to_toml
 
+    if args.markdown:
+        from .sim.config import ConfigError
+
+        raise ConfigError("--markdown: goes with --list (the reference page); a resolved "
+                          "configuration is TOML")
     if args.config is None and args.scenario is None:
         args.scenario = "default"
     sys.stdout.write(to_toml(_run_config(args)))
@@ -413,6 +418,11 @@ def cmd_record(args: argparse.Namespace) -> int:
 
         raise ConfigError(f"{', '.join(given)}: give one of them, not both (the file or the "
                           "shipped scenario)")
+    if args.storage is not None and args.format != "rosbag2":
+        from .sim.config import ConfigError
+
+        raise ConfigError(f"--storage {args.storage}: the storage of a bag; goes with "
+                          "--format rosbag2 (a sequence folder has none)")
     args.config = args.config_file or args.config
     if args.scenario is None:
         args.scenario = "default"
@@ -422,7 +432,7 @@ def cmd_record(args: argparse.Namespace) -> int:
         if args.format == "rosbag2":  # the same run as a ROS 2 bag (docs/bags.md)
             from .bags.convert import record_bag
 
-            summ = record_bag(cfg, Path(args.out), args.storage,
+            summ = record_bag(cfg, Path(args.out), args.storage or "mcap",
                               progress=lambda k, n: prog(cfg["run"]["case"], k, n))
         else:
             summ = record(cfg, Path(args.out),
@@ -609,7 +619,7 @@ def build_parser() -> argparse.ArgumentParser:
     prc.add_argument("--format", choices=["sequence", "rosbag2"], default="sequence",
                      help="sequence (default): the folder of docs/sequences.md; rosbag2: a "
                           "ROS 2 bag (--out a new path; needs --sensing image)")
-    prc.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap",
+    prc.add_argument("--storage", choices=["mcap", "sqlite3"], default=None,
                      help="the bag's storage with --format rosbag2 (default mcap)")
     prc.set_defaults(func=cmd_record)
 
