@@ -253,3 +253,21 @@ def test_an_option_that_would_be_ignored_is_refused(
     assert main(args) == 2
     assert key in _err(capsys)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_sweep_files_relative_urdf_is_next_to_the_sweep_file(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from vsasfm.campaign.schema import load_sweep
+    from vsasfm.robots.urdf import __file__ as urdf_py
+
+    d = tmp_path / "lab"
+    d.mkdir()
+    urdf = Path(urdf_py).parent / "urdf" / "ur5e.urdf"
+    (d / "myarm.urdf").write_text(urdf.read_text())
+    (d / "sw.toml").write_text(
+        '[sweep]\nname = "arm"\nn_runs = 1\ncases = ["case1"]\n[base]\n'
+        'robot.name = "urdf"\nrobot.urdf = "myarm.urdf"\nrobot.camera_frame = "camera"\n'
+        "scene.home_q = [0.0, -1.571, 1.571, -1.571, -1.571, 0.0]\n")
+    monkeypatch.chdir(tmp_path)  # not the sweep file's folder
+    sw = load_sweep(d / "sw.toml")
+    assert sw.base_config["robot"]["urdf"] == str((d / "myarm.urdf").resolve())

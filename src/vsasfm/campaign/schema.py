@@ -47,7 +47,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..sim.config import SCHEMA, ConfigError, _short, defaults, merge, read_toml
+from ..sim.config import (
+    SCHEMA,
+    ConfigError,
+    _resolve_file_paths,
+    _short,
+    defaults,
+    merge,
+    read_toml,
+)
 from ..sim.types import CASE_SPECS
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
@@ -202,7 +210,25 @@ def _read_spec(path_or_dict: str | Path | Mapping[str, Any]) -> dict[str, Any]:
     p = Path(path_or_dict)
     if not p.is_file():
         raise ConfigError(f"sweep: no such file {str(p)!r}")
-    return read_toml(p, "sweep")
+    raw = read_toml(p, "sweep")
+    folder = p.resolve().parent  # a relative URDF or calibration: the sweep file's folder,
+    base = raw.get("base")      # as in a configuration file (not the current directory)
+    if isinstance(base, dict):
+        _resolve_file_paths(base, folder)
+    grid = raw.get("grid")
+    if isinstance(grid, Mapping):
+        flat = flatten_keys(grid)
+        for key in ("robot.urdf", "sensing.calibration"):
+            vals = flat.get(key)
+            if isinstance(vals, list):
+                sec, name = key.split(".")
+                flat[key] = []
+                for v in vals:
+                    one = {sec: {name: v}}
+                    _resolve_file_paths(one, folder)
+                    flat[key].append(one[sec][name])
+        raw["grid"] = flat
+    return raw
 
 
 def load_sweep(path_or_dict: str | Path | Mapping[str, Any]) -> Sweep:
