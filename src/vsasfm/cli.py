@@ -42,7 +42,7 @@ SCENARIO_DIR = Path(__file__).resolve().parent / "configs"
 
 def _scenario_path(name: str) -> Path:
     p = SCENARIO_DIR / f"{name}.toml"
-    if not p.is_file():
+    if not name or "/" in name or "\\" in name or name.startswith(".") or not p.is_file():
         from .sim.config import ConfigError
 
         names = sorted(f.stem for f in SCENARIO_DIR.glob("*.toml"))
@@ -161,6 +161,19 @@ def _num(x: Any) -> str:
 RUN_FILES = ("trace.csv", "summary.json", "config.toml", "figures")
 
 
+def _run_entries(args: argparse.Namespace, cfg: dict[str, Any] | None = None
+                 ) -> tuple[str, ...]:
+    """Every name a ``vsasfm run`` writes that a user's file could hold, the figures and the
+    viewer files included: a clash is refused before the run, not after it."""
+    from .experiments.figures import FIGURE_NEEDS  # (no numba, no matplotlib)
+
+    figs = tuple(f"figures/{fig}.{ext}" for fig in FIGURE_NEEDS for ext in _formats(args))
+    extra = (("run.mcap",) if args.mcap else ()) + (("run.rrd",) if args.rrd else ())
+    if cfg is not None and cfg["sensing"]["mode"] == "image":
+        extra += ("camera.mp4",)
+    return (*RUN_FILES, *figs, *extra)
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from .outdir import output_folder
     from .sim.config import ConfigError
@@ -177,11 +190,11 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         run_record(Path(args.from_sweep), args.run)  # validated before the folder is made
         with _figure_pool() as figs, \
-                output_folder(args.out, "run", args.force, entries=RUN_FILES) as stage:
+                output_folder(args.out, "run", args.force, entries=_run_entries(args)) as stage:
             _compile_note()
             res = replay(Path(args.from_sweep), args.run, None)
             cfg = res.config
-            summary = _write_run(stage, res, cfg, figs, _formats(args))
+            summary = _write_run(stage, res, cfg, figs, _formats(args), Path(args.out))
             _viewer_files(args, stage)
     else:
         if args.run is not None:
@@ -190,8 +203,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         cfg = _run_config(args)
         # the figures' workers are forked before numba is imported (the compile note, the
         # simulator): they import matplotlib while this process simulates
-        with _figure_pool() as figs, \
-                output_folder(args.out, "run", args.force, entries=RUN_FILES) as stage:
+        with _figure_pool() as figs, output_folder(args.out, "run", args.force,
+                                                   entries=_run_entries(args, cfg)) as stage:
             from .sim.simulator import simulate
 
             _compile_note()
@@ -205,7 +218,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                 prog.close(ok=False)
                 raise
             prog.close()
-            summary = _write_run(stage, res, cfg, figs, _formats(args))
+            summary = _write_run(stage, res, cfg, figs, _formats(args), Path(args.out))
             _viewer_files(args, stage)
     out = Path(args.out)
     end = ("" if summary["end_reason"] in ("completed", "converged")
@@ -252,6 +265,11 @@ def cmd_config(args: argparse.Namespace) -> int:
         return 0
     from .sim.config import to_toml
 
+    if args.markdown:
+        from .sim.config import ConfigError
+
+        raise ConfigError("--markdown: goes with --list (the reference page); a resolved "
+                          "configuration is TOML")
     if args.config is None and args.scenario is None:
         args.scenario = "default"
     sys.stdout.write(to_toml(_run_config(args)))
@@ -272,10 +290,12 @@ def _formats(args: argparse.Namespace) -> tuple[str, ...]:
 
 
 def _write_run(stage: Path, res: Any, cfg: dict[str, Any], figs: Any = None,
-               formats: tuple[str, ...] = ("png",)) -> dict[str, Any]:
+               formats: tuple[str, ...] = ("png",), shown: Path | None = None
+               ) -> dict[str, Any]:
     """Write one run (trace, summary, config, figures) into ``stage``; its summary.
     ``figs``: the :class:`~vsasfm.experiments.figure_pool.FigurePool` that draws the figures
-    (``None``: drawn here)."""
+    (``None``: drawn here); ``shown``: the folder the notes name (the output, where the
+    staged files will be), instead of the staging folder."""
     from .experiments.io import save_run
     from .experiments.metrics import run_metrics
     from .sim.simulator import build_target_scene
@@ -292,6 +312,8 @@ def _write_run(stage: Path, res: Any, cfg: dict[str, Any], figs: Any = None,
             run_figures(stage, notes, formats=formats)
         else:
             figs.run_figures(stage, notes, formats=formats)
+        if shown is not None:
+            notes = [n.replace(str(stage), str(shown)) for n in notes]
         _print_notes(notes)
     return summary
 
@@ -389,14 +411,28 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 def cmd_record(args: argparse.Namespace) -> int:
     from .experiments.sequence import record
 
+    given = [n for n, v in (("CONFIG", args.config_file), ("--config", args.config),
+                            ("--scenario", args.scenario)) if v is not None]
+    if len(given) > 1:
+        from .sim.config import ConfigError
+
+        raise ConfigError(f"{', '.join(given)}: give one of them, not both (the file or the "
+                          "shipped scenario)")
+    if args.storage is not None and args.format != "rosbag2":
+        from .sim.config import ConfigError
+
+        raise ConfigError(f"--storage {args.storage}: the storage of a bag; goes with "
+                          "--format rosbag2 (a sequence folder has none)")
     args.config = args.config_file or args.config
+    if args.scenario is None:
+        args.scenario = "default"
     cfg = _base_config(args)
     prog = _Progress(1)
     try:
         if args.format == "rosbag2":  # the same run as a ROS 2 bag (docs/bags.md)
             from .bags.convert import record_bag
 
-            summ = record_bag(cfg, Path(args.out), args.storage,
+            summ = record_bag(cfg, Path(args.out), args.storage or "mcap",
                               progress=lambda k, n: prog(cfg["run"]["case"], k, n))
         else:
             summ = record(cfg, Path(args.out),
@@ -573,7 +609,7 @@ def build_parser() -> argparse.ArgumentParser:
     prc.add_argument("config_file", nargs="?", type=Path, default=None,
                      help="configuration TOML file (or --scenario)")
     grc = prc.add_mutually_exclusive_group()
-    grc.add_argument("--scenario", default="default", help="a shipped scenario (default: "
+    grc.add_argument("--scenario", default=None, help="a shipped scenario (default: "
                      "default)")
     grc.add_argument("--config", type=Path, default=None, help=argparse.SUPPRESS)
     prc.add_argument("--sensing", choices=["camera", "image"], default=None,
@@ -583,7 +619,7 @@ def build_parser() -> argparse.ArgumentParser:
     prc.add_argument("--format", choices=["sequence", "rosbag2"], default="sequence",
                      help="sequence (default): the folder of docs/sequences.md; rosbag2: a "
                           "ROS 2 bag (--out a new path; needs --sensing image)")
-    prc.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap",
+    prc.add_argument("--storage", choices=["mcap", "sqlite3"], default=None,
                      help="the bag's storage with --format rosbag2 (default mcap)")
     prc.set_defaults(func=cmd_record)
 
@@ -689,6 +725,23 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(sig, h)
 
 
+#: The options that name a folder or file to write (argparse makes '' the current folder).
+_PATH_OPTIONS = ("--out", "--mcap", "--rrd")
+
+
+def _no_empty_paths(argv: list[str]) -> None:
+    """``--out ''`` (an unset shell variable) is refused, not taken as the current folder."""
+    for i, a in enumerate(argv):
+        name, eq, val = a.partition("=")
+        if name in _PATH_OPTIONS:
+            v = val if eq else (argv[i + 1] if i + 1 < len(argv) else None)
+            if v is not None and not v.strip():
+                from .sim.config import ConfigError
+
+                raise ConfigError(f"{name}: an empty path (allowed: a folder or file path; "
+                                  "'.' for the current folder)")
+
+
 def _dispatch(argv: list[str] | None) -> int:
     """Parse ``argv`` and run the command; a known failure is one line and its exit code."""
     parser = build_parser()
@@ -697,6 +750,7 @@ def _dispatch(argv: list[str] | None) -> int:
     from .sim.config import ConfigError
 
     try:
+        _no_empty_paths(sys.argv[1:] if argv is None else argv)
         return int(args.func(args))
     except ConfigError as exc:
         print(f"vsasfm: error: {_one_line(exc)}", file=sys.stderr)
