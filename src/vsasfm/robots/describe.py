@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
-from .urdf_xml import UrdfError, read_urdf
+from .urdf_xml import UrdfError, UrdfJoint, read_urdf
 
 #: A home with ``sigma_min / sigma_max`` below this is reported as near singular (the value
 #: :func:`vsasfm.sim.scene.build_scene` refuses for a default home).
@@ -33,17 +33,27 @@ TOOL_NAMES = ("tcp", "tool0", "flange", "eef", "end_effector", "ee_link", "tool"
 def default_camera_frame(urdf: str | Path) -> str:
     """Where a camera on the tool would be: among the links named like a tool end
     (:data:`TOOL_NAMES`) the one with the most moving joints above it (ties: the earlier
-    name of the list); without such a link, the tip of the longest chain of moving joints."""
+    name of the list); without such a link, the tip of the longest chain of moving joints.
+    Links whose chain holds a joint that cannot be driven (a mimic joint, a joint without
+    usable limits, ``velocity="0"``) are passed over when a link with a drivable chain is
+    left."""
     desc = read_urdf(urdf)
 
     def moving(link: str) -> int:
         return sum(desc.joints[j].moving for j in desc.chain(link))
 
+    def refused(j: UrdfJoint) -> bool:  # what UrdfRobot refuses on an active joint
+        return j.moving and (j.mimic is not None or bool(j.fault)
+                             or (j.velocity is not None and not j.velocity > 0.0))
+
+    links = [ln for ln in desc.links
+             if moving(ln) and not any(refused(desc.joints[j]) for j in desc.chain(ln))]
+    links = links or desc.links
     named = [(moving(ln), -next(i for i, t in enumerate(TOOL_NAMES) if t in ln.lower()), ln)
-             for ln in desc.links if any(t in ln.lower() for t in TOOL_NAMES)]
+             for ln in links if any(t in ln.lower() for t in TOOL_NAMES)]
     if named:
         return max(named)[2]
-    return max(desc.links, key=lambda ln: (moving(ln), len(desc.chain(ln))))
+    return max(links, key=lambda ln: (moving(ln), len(desc.chain(ln))))
 
 
 def _fmt(x: float) -> str:
@@ -105,6 +115,9 @@ def describe(urdf: str | Path, camera_frame: str | None = None,
         what = "home (scene.home_q not set: the middle of the joint ranges)"
     else:
         q = np.asarray(list(home_q), dtype=np.float64)
+        if not np.all(np.isfinite(q)):
+            raise ConfigError(f"--home-q: {list(home_q)} has a non-finite value (allowed: "
+                              f"{robot.n_dof} finite joint values, m or rad)")
         if q.shape != (robot.n_dof,):
             raise ConfigError(f"--home-q: {q.size} values for {robot.n_dof} active joints "
                               f"({', '.join(robot.joint_names)})")
@@ -146,6 +159,9 @@ def cmd_robot(args: argparse.Namespace) -> int:
         vals = _floats(val, "--lock")
         if len(vals) != 1:
             raise ConfigError(f"--lock: expected one value for {name.strip()!r}, got {val!r}")
+        if name.strip() in locked:
+            raise ConfigError(f"--lock: {name.strip()!r} is given twice (allowed: one value "
+                              "per joint)")
         locked[name.strip()] = vals[0]
     home = None if args.home_q is None else _floats(args.home_q, "--home-q")
     try:

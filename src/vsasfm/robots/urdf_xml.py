@@ -18,6 +18,10 @@ to the C++ ``stderr``):
 - a link with two parents, a joint naming an unknown link, no single root link;
 - a joint type other than revolute, continuous, prismatic, fixed; a revolute or prismatic
   joint's axis ``0 0 0``;
+- a revolute or prismatic joint without ``<limit>`` or with ``lower >= upper`` (``lower`` and
+  ``upper`` default to 0 in URDF) that the camera needs; off the camera chain such a joint
+  is locked (at 0), as a robot's wheels often are;
+- a ``.urdf`` still holding xacro (a ``<xacro:...>`` element, a ``${...}`` expression);
 - a moving joint with ``velocity="0"``: URDF requires the attribute, and 0 would mean a
   joint that cannot move; vsasfm does not read it as "no limit" (a silent change of
   meaning) but refuses it on the joints it drives, naming the joint; a joint off the camera
@@ -27,8 +31,9 @@ Locking (:func:`plan_locks`): the joints that do not move the camera (fingers, o
 branches: not on the path from the root to the camera frame) are locked at their neutral
 value (0, clipped into the joint's range), and ``locked`` (``robot.locked_joints``) locks
 more at the given values. A mimic joint off the chain is locked (at ``multiplier *
-value(master) + offset``, its master's locked value or neutral); on the chain it is refused
-(its velocity is not an independent ``q_dot``; lock it or its master). A locked joint
+value(master) + offset``, its master's locked value or neutral); on the chain it is locked
+so too when its master is locked, else refused (its velocity is not an independent
+``q_dot``; lock it or its master). A locked joint
 becomes a fixed joint in :func:`kinematic_xml`'s text, its value folded into the origin, so
 Pinocchio and MuJoCo read the same reduced arm. A joint left at value 0 keeps its origin
 text unchanged (the shipped URDFs are parsed as before, bit for bit).
@@ -81,6 +86,10 @@ class UrdfJoint:
     upper: float | None
     velocity: float | None
     mimic: tuple[str, float, float] | None  # (master joint, multiplier, offset)
+    #: Why the joint cannot be driven ("" when it can): a revolute or prismatic joint without
+    #: ``<limit>`` or with ``lower >= upper``. Refused when the joint would be active
+    #: (:func:`plan_locks`); a joint off the camera chain is locked and its limits not used.
+    fault: str = ""
 
     @property
     def moving(self) -> bool:
@@ -88,7 +97,8 @@ class UrdfJoint:
 
     def neutral(self) -> float:
         """0 clipped into ``[lower, upper]`` (a continuous joint: 0)."""
-        if self.kind == "continuous" or self.lower is None or self.upper is None:
+        if self.kind == "continuous" or self.lower is None or self.upper is None \
+                or self.lower > self.upper:
             return 0.0
         return float(min(max(0.0, self.lower), self.upper))
 
@@ -190,6 +200,31 @@ def _limit(el: ET.Element | None, key: str, where: str) -> float | None:
     return None if v is None else v[0]
 
 
+#: The XML namespaces of xacro (both spellings found in ROS packages).
+_XACRO_NS = ("{http://wiki.ros.org/xacro}", "{http://www.ros.org/wiki/xacro}")
+
+
+def _refuse_xacro(root: ET.Element, path: Path, wh: str) -> None:
+    """A ``.urdf`` that still holds xacro (an element ``<xacro:...>``, or a ``${...}`` /
+    ``$(...)`` expression in an attribute of a link or joint) was not expanded: its macros
+    would be dropped and its expressions misread, so it is refused, saying how to expand it.
+    (A ``.xacro`` file is expanded before it gets here; an exported URDF often keeps the
+    ``xmlns:xacro`` declaration alone, which is harmless. Read: the elements under
+    ``<robot>`` and the subtrees of the links and joints, the parts vsasfm uses.)"""
+    fix = (f"expand it first: xacro {path.name} > {path.stem}_expanded.urdf, or name it "
+           f"{path.stem}.urdf.xacro so that vsasfm expands it")
+    tree = [el for top in root if top.tag in ("link", "joint") for el in top.iter()]
+    for el in [*root, *tree]:
+        if isinstance(el.tag, str) and el.tag.startswith(_XACRO_NS):
+            tag = "xacro:" + el.tag.split("}", 1)[1]
+            raise UrdfError("urdf_path", f"{wh} holds unexpanded xacro (<{tag}>): {fix}")
+    for el in tree:
+        for k, v in el.attrib.items():
+            if "${" in v or "$(" in v:
+                raise UrdfError("urdf_path", f"{wh} holds an unexpanded xacro expression "
+                                             f"(<{el.tag} {k}={v!r}>): {fix}")
+
+
 def read_urdf(path: str | os.PathLike[str]) -> UrdfDescription:
     """Read and check the kinematic tree of a URDF (see the module notes); a
     :class:`UrdfError` naming ``urdf_path`` and the joint or link at fault."""
@@ -203,6 +238,7 @@ def read_urdf(path: str | os.PathLike[str]) -> UrdfDescription:
     if root.tag != "robot":
         raise UrdfError("urdf_path", f"{wh}: the root element is <{root.tag}>, a URDF has "
                                      "<robot>")
+    _refuse_xacro(root, p, wh)
     keep = [c for c in root if c.tag in ("link", "joint", "material", "mujoco")]
     link_els = [c for c in keep if c.tag == "link"]
     if len(link_els) > MAX_LINKS:
@@ -231,7 +267,8 @@ def read_urdf(path: str | os.PathLike[str]) -> UrdfDescription:
         if kind not in _ACCEPTED:
             raise UrdfError("urdf_path", f"{w} has type {kind!r}; allowed: "
                                          f"{', '.join(_ACCEPTED)} (a floating or planar joint "
-                                         "is not a joint of an arm)")
+                                         "is not a joint of an arm; a base fixed in the world: "
+                                         'type="fixed")')
         pe, ce = el.find("parent"), el.find("child")
         parent = None if pe is None else pe.get("link")
         child = None if ce is None else ce.get("link")
@@ -258,15 +295,17 @@ def read_urdf(path: str | os.PathLike[str]) -> UrdfDescription:
         _floats(oe.get("rpy") if oe is not None else None, 3, "<origin rpy>", w)
         lim = el.find("limit")
         lower, upper = _limit(lim, "lower", w), _limit(lim, "upper", w)
+        fault = ""
         if kind in ("revolute", "prismatic"):
             if lim is None:
-                raise UrdfError("urdf_path", f"{w} ({kind}) has no <limit> (URDF requires "
-                                             "lower, upper, velocity and effort)")
-            lower = 0.0 if lower is None else lower
-            upper = 0.0 if upper is None else upper
-            if not lower < upper:
-                raise UrdfError("urdf_path", f"{w} has limits [{lower}, {upper}] (need lower "
-                                             "< upper; a joint that cannot move is fixed)")
+                fault = (f"{w} ({kind}) has no <limit> (URDF requires lower, upper, velocity "
+                         "and effort)")
+            else:
+                lower = 0.0 if lower is None else lower
+                upper = 0.0 if upper is None else upper
+                if not lower < upper:
+                    fault = (f"{w} has limits [{lower}, {upper}] (need lower < upper; a joint "
+                             "that cannot move is fixed)")
         mimic = None
         me = el.find("mimic")
         if me is not None and kind in _MOVING:
@@ -275,7 +314,10 @@ def read_urdf(path: str | os.PathLike[str]) -> UrdfDescription:
                      (_floats(me.get("offset"), 1, "<mimic offset>", w) or (0.0,))[0])
         joints[name] = UrdfJoint(name, kind, parent, child,
                                  tuple(a / nrm for a in axis) if nrm else (1.0, 0.0, 0.0),  # type: ignore[arg-type]
-                                 lower, upper, _limit(lim, "velocity", w), mimic)
+                                 lower, upper, _limit(lim, "velocity", w), mimic, fault)
+    if not links:
+        raise UrdfError("urdf_path", f"{wh} has no <link> (allowed: a URDF describing a robot: "
+                                     "<link> and <joint> elements under <robot>)")
     roots = [ln for ln in links if ln not in parent_of]
     if len(roots) != 1:
         what = "no root link (a cycle)" if not roots else f"{len(roots)} root links " \
@@ -334,11 +376,17 @@ def plan_locks(desc: UrdfDescription, camera_frame: str,
         elif name not in chain:
             why[name] = "does not move the camera frame"
             out[name] = j.neutral()
+        elif j.mimic is not None and (j.mimic[0] in given or j.mimic[0] not in chain):
+            out[name] = 0.0  # its master is locked: it is too, at its mimic value (below)
         elif j.mimic is not None:
             raise UrdfError("urdf_path", f"{_where(desc.path)}: joint {name!r} mimics "
                                          f"{j.mimic[0]!r} on the chain to {camera_frame!r} "
                                          "(its velocity is not an independent joint velocity; "
                                          f"lock it or {j.mimic[0]!r} with robot.locked_joints)")
+        elif j.fault:
+            raise UrdfError("urdf_path", f"{j.fault}; it is on the chain to {camera_frame!r} "
+                                         "(allowed: its real limits, or lock it with "
+                                         "robot.locked_joints)")
         else:
             active.append(name)
     for name in list(out):  # a locked mimic follows its master's locked (or neutral) value
@@ -347,7 +395,8 @@ def plan_locks(desc: UrdfDescription, camera_frame: str,
             master, mult, off = j.mimic
             mv = out.get(master, desc.joints[master].neutral())
             v = mult * mv + off
-            if j.kind != "continuous" and j.lower is not None and j.upper is not None:
+            if j.kind != "continuous" and j.lower is not None and j.upper is not None \
+                    and j.lower <= j.upper:
                 v = min(max(v, j.lower), j.upper)
             out[name] = v
             why[name] = f"mimics {master!r}, locked"

@@ -24,6 +24,7 @@ from ..control.gains import ACTIVE_STRATEGY_NAMES, ActiveTerm, EstimationAwareSw
 from ..control.limits import JointLimitAvoidance
 from ..errors import ConfigError  # re-exported: the leaf module owns it
 from ..estimation.observer import ActiveSfMObserver, HMode, Integrator
+from ..vision.intrinsics import min_focal_px
 from ..vision.tags import TAG36H11_COUNT
 from .profiles import DEFAULT_PROFILE, PROFILES, apply_profile, profile_value, rebase
 from .target_defaults import keep_target, retarget, target_held
@@ -680,6 +681,13 @@ def check_consistency(cfg: Mapping[str, Mapping[str, Any]]) -> None:
         if not 0.0 <= se[k] <= se[side]:  # the principal point is a pixel of the image
             raise ConfigError(f"sensing.{k}: {se[k]:g} px is outside the image (allowed: 0 to "
                               f"sensing.{side} = {se[side]} px)")
+    for k in ("px", "py"):  # the calibration file's focal lengths get the same bound
+        least = min_focal_px(se["width"], se["height"])
+        if not se[k] >= least:
+            raise ConfigError(f"sensing.{k}: {se[k]:g} px is too short a focal length for "
+                              f"the {se['width']}x{se['height']} image (allowed: at least "
+                              f"{least:g} px, 1/100 of the image size, a field of view under "
+                              "178 deg; a focal length is in pixels, not mm)")
     if se["mode"] != "ideal" and se["latency_ms"] * 1e-3 > r["duration_s"]:
         raise ConfigError(f"sensing.latency_ms: {se['latency_ms']:g} ms is longer than "
                           f"run.duration_s = {r['duration_s']:g} s: no frame would reach the "

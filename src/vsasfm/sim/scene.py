@@ -313,6 +313,22 @@ def _check_home(robot: Robot, sc: SceneSection, q_star: FloatArray) -> None:
                           "freely and sees the target")
 
 
+def _singular_home_hint(robot: Robot, q_star: FloatArray) -> str:
+    """Why an initial pose near the home may not be reachable from it: a home configuration
+    where ``J_C`` is near singular (:data:`HOME_SINGULAR_RATIO`; a stretched elbow, aligned
+    wrist axes), from which the camera cannot move in every direction ("" otherwise)."""
+    try:
+        sv = np.linalg.svd(np.asarray(robot.camera_jacobian(q_star)), compute_uv=False)
+    except (np.linalg.LinAlgError, ValueError):
+        return ""
+    if sv.size >= 6 and sv[-1] > HOME_SINGULAR_RATIO * sv[0]:
+        return ""
+    return (f"; the home configuration {np.array2string(q_star, precision=3)} is singular "
+            f"(J_C singular values {np.array2string(sv, precision=3)}), the camera cannot "
+            "move in every direction from it (allowed: a scene.home_q away from singular "
+            "configurations)")
+
+
 def _solve_ik(robot: Robot, wMc: FloatArray, seed: FloatArray) -> FloatArray:
     """The robot's own IK (``inverse_kinematics``, or ``q_from_pose`` for a free camera),
     else the generic damped least squares of :func:`vsasfm.robots.ik.dls_ik`."""
@@ -367,6 +383,7 @@ def build_scene(cfg: CfgLike, robot: Robot | None = None) -> Scene:
     label = cfg.robot.name if robot is None else getattr(robot, "name", "robot")
     if robot is None and cfg.robot.name == "urdf":
         robot = urdf_robot(cfg)
+        label = f"robot {robot.name!r}"
         q_star = home_configuration(robot, sc)
     elif robot is None:
         robot = make_robot(cfg.robot.name)
@@ -433,8 +450,8 @@ def build_scene(cfg: CfgLike, robot: Robot | None = None) -> Scene:
     except ValueError as exc:
         raise PoseInfeasible(
             f"scene.init_translation_m / scene.init_rotation_deg: the initial camera pose "
-            f"is not reachable by the {label} ({exc})", "initial", "unreachable"
-        ) from None
+            f"is not reachable by the {label} ({exc}){_singular_home_hint(robot, q_star)}",
+            "initial", "unreachable") from None
     cMo0 = pose_inv(wMc0) @ wMo
     P0 = pts_o @ cMo0[:3, :3].T + cMo0[:3, 3]
     issue = visibility_issue(P0, K, z_min=0.0)

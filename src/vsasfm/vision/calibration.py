@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
-from .intrinsics import CameraIntrinsics
+from .intrinsics import CameraIntrinsics, min_focal_px
 
 __all__ = ["CALIBRATION_DIR", "UNDISTORT_CRITERIA", "Calibration", "calibration_path",
            "load_calibration", "undistort_pixels", "write_opencv_yaml"]
@@ -225,6 +225,11 @@ def load_calibration(path: str | Path) -> Calibration:
         raise _err(p, "camera_matrix", f"principal point (cx, cy) = ({cx:g}, {cy:g}) px is "
                                        f"outside the {W}x{H} image (allowed: 0 <= cx <= "
                                        f"image_width, 0 <= cy <= image_height)")
+    if not (fx >= min_focal_px(W, H) and fy >= min_focal_px(W, H)):
+        raise _err(p, "camera_matrix", f"focal lengths fx = {fx:g}, fy = {fy:g} px (allowed: "
+                                       f"at least {min_focal_px(W, H):g} px, 1/100 of the "
+                                       "image size, a field of view under 178 deg; a focal "
+                                       "length is in pixels, not mm)")
     if not (fx <= 1e3 * max(W, H) and fy <= 1e3 * max(W, H)):
         raise _err(p, "camera_matrix", f"focal lengths fx = {fx:g}, fy = {fy:g} px (allowed: "
                                        f"at most 1000 times the image size, "

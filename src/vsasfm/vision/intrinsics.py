@@ -22,7 +22,20 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["CameraIntrinsics"]
+__all__ = ["MIN_FOCAL_PER_SIDE", "CameraIntrinsics", "min_focal_px"]
+
+#: The smallest focal length a camera is given, as a fraction of its larger image side:
+#: 1/100 is a pinhole field of view of 2 atan(50) = 177.7 deg across that side, beyond any
+#: lens the pinhole + plumb_bob model describes. (A focal length given in mm instead of px,
+#: e.g. 3.6, is refused by it; a focal length near 0 maps the pixel noise to huge normalized
+#: errors and the run ends in a numerical fault.)
+MIN_FOCAL_PER_SIDE = 0.01
+
+
+def min_focal_px(width: int, height: int) -> float:
+    """The smallest focal length (px) allowed for a ``width x height`` image
+    (:data:`MIN_FOCAL_PER_SIDE`)."""
+    return MIN_FOCAL_PER_SIDE * max(width, height)
 
 FloatArray = NDArray[np.float64]
 

@@ -1,0 +1,253 @@
+"""What a user brings of their own robot world, tried as a new user would: URDFs with xacro
+left in them, no links, a wheel without limits off the camera chain, a mimic joint whose
+master is locked; ``vsasfm robot`` with a non-finite home or a joint locked twice; a focal
+length given in mm; an initial pose unreachable from a singular home. And the kinematics of
+the arms of ``example-robot-data`` against Pinocchio's own model of the unreduced file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.metadata
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pin = pytest.importorskip("pinocchio")
+
+from vsasfm.errors import ConfigError  # noqa: E402
+from vsasfm.geometry import pose_from_tu  # noqa: E402
+from vsasfm.robots.describe import cmd_robot, default_camera_frame, describe  # noqa: E402
+from vsasfm.robots.urdf import UrdfRobot  # noqa: E402
+from vsasfm.robots.urdf_xml import UrdfError, plan_locks, read_urdf  # noqa: E402
+from vsasfm.sim.config import load  # noqa: E402
+from vsasfm.sim.scene import build_scene  # noqa: E402
+from vsasfm.vision.calibration import load_calibration  # noqa: E402
+
+_LIM = '<limit lower="-3" upper="3" velocity="2" effort="10"/>'
+_ORIGINS = ("0 0 0.3", "0 0.1 0.2", "0.4 0 0", "0.3 0 0", "0 0.1 0", "0 0 0.1")
+_AXES = ("0 0 1", "0 1 0", "0 1 0", "0 0 1", "0 1 0", "0 0 1")
+
+
+def _arm(extra: str = "", head: str = '<robot name="arm">', j2: str = "") -> str:
+    """A 6-joint arm base -> l1 ... l6 -> tool0, ``extra`` appended inside ``<robot>``."""
+    names = ["base"] + [f"l{i}" for i in range(1, 7)]
+    s = head + "".join(f'<link name="{n}"/>' for n in [*names, "tool0"])
+    for i in range(6):
+        s += (f'<joint name="j{i + 1}" type="revolute"><parent link="{names[i]}"/>'
+              f'<child link="{names[i + 1]}"/><origin xyz="{_ORIGINS[i]}"/>'
+              f'<axis xyz="{_AXES[i]}"/>{_LIM}{j2 if i == 1 else ""}</joint>')
+    s += ('<joint name="tip" type="fixed"><parent link="l6"/><child link="tool0"/>'
+          '<origin xyz="0 0 0.1"/></joint>')
+    return s + extra + "</robot>"
+
+
+def _write(tmp_path: Path, text: str, name: str = "arm.urdf") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+# ---------------------------------------------------------------------------- reading
+def test_a_file_without_links_says_so_not_a_cycle(tmp_path):
+    p = _write(tmp_path, '<robot name="x" xmlns:xacro="http://wiki.ros.org/xacro"></robot>')
+    with pytest.raises(UrdfError, match=r"has no <link> \(allowed: a URDF describing a robot"):
+        read_urdf(p)
+
+
+@pytest.mark.parametrize("text, what", [
+    (_arm('<xacro:arm_macro prefix="x"/>',
+          head='<robot name="arm" xmlns:xacro="http://wiki.ros.org/xacro">'),
+     r"unexpanded xacro \(<xacro:arm_macro>\)"),
+    (_arm(head='<robot name="a" xmlns:xacro="http://www.ros.org/wiki/xacro">'
+               '<xacro:property name="L" value="0.3"/>'),
+     r"unexpanded xacro \(<xacro:property>\)"),
+    (_arm().replace('xyz="0.4 0 0"', 'xyz="${L} 0 0"'),
+     r"unexpanded xacro expression \(<origin xyz='\$\{L\} 0 0'>\)"),
+], ids=["macro", "property", "expression"])
+def test_xacro_left_in_a_urdf_is_refused_saying_how_to_expand_it(tmp_path, text, what):
+    """A macro call would have been dropped silently (its links missing from the arm)."""
+    p = _write(tmp_path, text)
+    with pytest.raises(UrdfError, match=what + r": expand it first: xacro arm\.urdf > "
+                                               r"arm_expanded\.urdf, or name it arm\.urdf"
+                                               r"\.xacro"):
+        read_urdf(p)
+
+
+def test_an_exported_urdf_keeping_the_xacro_namespace_reads(tmp_path):
+    p = _write(tmp_path, _arm(head='<robot name="arm" xmlns:xacro="http://wiki.ros.org/xacro">'))
+    assert len(read_urdf(p).joints) == 7
+
+
+def test_a_joint_without_usable_limits_off_the_chain_is_locked(tmp_path):
+    """A wheel declared revolute without lower/upper (URDF: both 0) refused the whole file
+    (centauro of example-robot-data); off the camera chain it is locked like any joint
+    there, on the chain it is still refused, naming it."""
+    wheel = ('<link name="wheel"/><joint name="wheel_joint" type="revolute"><parent '
+             'link="base"/><child link="wheel"/><limit velocity="5" effort="1"/></joint>'
+             '<link name="w2"/><joint name="w2_joint" type="prismatic"><parent link="base"/>'
+             '<child link="w2"/></joint>')
+    p = _write(tmp_path, _arm(wheel))
+    r = UrdfRobot(p, "tool0")
+    assert r.joint_names == tuple(f"j{i}" for i in range(1, 7))
+    assert r.locked_joints["wheel_joint"] == 0.0 and r.locked_joints["w2_joint"] == 0.0
+    with pytest.raises(UrdfError, match=r"joint 'wheel_joint' has limits \[0\.0, 0\.0\] .*on "
+                                        r"the chain to 'wheel'"):
+        UrdfRobot(p, "wheel")
+    with pytest.raises(UrdfError, match=r"joint 'w2_joint' \(prismatic\) has no <limit>"):
+        UrdfRobot(p, "w2")
+    assert default_camera_frame(p) == "tool0"
+
+
+def test_a_mimic_joint_on_the_chain_follows_its_locked_master(tmp_path):
+    """The refusal says "lock it or its master": locking the master locks the mimic at
+    multiplier x master + offset (it refused before), and the pose is Pinocchio's with both
+    joints at those values."""
+    p = _write(tmp_path, _arm(j2='<mimic joint="j1" multiplier="-2" offset="0.1"/>'))
+    with pytest.raises(UrdfError, match=r"joint 'j2' mimics 'j1' on the chain"):
+        UrdfRobot(p, "tool0")
+    r = UrdfRobot(p, "tool0", locked_joints={"j1": 0.3})
+    assert r.joint_names == ("j3", "j4", "j5", "j6")
+    assert r.locked_joints["j2"] == pytest.approx(-2 * 0.3 + 0.1)
+    assert "mimics 'j1'" in r.lock_reasons["j2"]
+    full = pin.buildModelFromUrdf(str(p))
+    d = full.createData()
+    q = np.array([0.4, -0.2, 0.7, 0.1])
+    qf = np.concatenate([[0.3, -0.5], q])
+    pin.framesForwardKinematics(full, d, qf)
+    fid = full.getFrameId("tool0", pin.FrameType.BODY)
+    np.testing.assert_allclose(r.camera_pose(q), d.oMf[fid].homogeneous, atol=1e-12)
+    # an active master: still refused
+    with pytest.raises(UrdfError, match=r"mimics 'j1' on the chain"):
+        plan_locks(read_urdf(p), "tool0", {"j3": 0.0})
+
+
+def test_the_default_camera_frame_passes_over_a_chain_that_cannot_be_driven(tmp_path):
+    """The tip of the longest chain was a finger on a mimic joint (romeo of
+    example-robot-data): ``vsasfm robot`` then refused the file it was asked to describe."""
+    fingers = ('<link name="f1"/><link name="f2"/><link name="f3"/>'
+               f'<joint name="fj1" type="revolute"><parent link="l6"/><child link="f1"/>{_LIM}'
+               '</joint><joint name="fj2" type="revolute"><parent link="f1"/><child link="f2"/>'
+               f'{_LIM}<mimic joint="fj1"/></joint><joint name="fj3" type="revolute"><parent '
+               f'link="f2"/><child link="f3"/>{_LIM}</joint>')
+    p = _write(tmp_path, _arm(fingers).replace('name="tool0"', 'name="wrist_end"')
+               .replace('link="tool0"', 'link="wrist_end"'))
+    assert default_camera_frame(p) == "f1"  # f2, f3 (8 and 9 joints) hang on the mimic fj2
+    assert "camera frame: f1" in describe(p)
+
+
+# ---------------------------------------------------------------------------- vsasfm robot
+def _args(urdf: Path, *, home_q: str | None = None, lock: tuple[str, ...] = ()):
+    return argparse.Namespace(urdf=str(urdf), camera_frame="tool0", home_q=home_q,
+                              lock=list(lock))
+
+
+def test_robot_command_refuses_a_non_finite_home_and_a_joint_locked_twice(tmp_path):
+    """``--home-q 0,0,0,0,0,nan`` was a LinAlgError traceback (SVD of a NaN Jacobian);
+    ``--lock j1=1 --lock j1=2`` kept the last value silently."""
+    p = _write(tmp_path, _arm())
+    with pytest.raises(ConfigError, match=r"--home-q: .* has a non-finite value \(allowed: 6 "
+                                          r"finite joint values"):
+        cmd_robot(_args(p, home_q="0,1,1,1,1,nan"))
+    with pytest.raises(ConfigError, match=r"--lock: 'j1' is given twice"):
+        cmd_robot(_args(p, lock=("j1=1", "j1=2")))
+
+
+# ---------------------------------------------------------------------------- the camera
+def test_a_focal_length_in_mm_is_refused(tmp_path):
+    """fx = 3.6 (the lens's focal length in mm, not px) or 1e-9: accepted before; the run
+    then ended at its first ticks in a numerical fault (a NaN command) or ran a 178 deg
+    camera. Both the calibration file and ``sensing.px / py`` need >= 1/100 of the image."""
+    cal = tmp_path / "cam.yaml"
+    cal.write_text("image_width: 640\nimage_height: 480\ncamera_matrix:\n  rows: 3\n  cols: 3\n"
+                   "  data: [3.6, 0.0, 319.5, 0.0, 3.6, 239.5, 0.0, 0.0, 1.0]\n"
+                   "distortion_model: plumb_bob\ndistortion_coefficients:\n  rows: 1\n"
+                   "  cols: 5\n  data: [0.0, 0.0, 0.0, 0.0, 0.0]\n")
+    with pytest.raises(ConfigError, match=r"camera_matrix: focal lengths fx = 3\.6, fy = 3\.6 "
+                                          r"px \(allowed: at least 6\.4 px"):
+        load_calibration(cal)
+    cal.write_text(cal.read_text().replace("3.6", "6.4"))
+    assert load_calibration(cal).intrinsics.px == 6.4
+    for key in ("px", "py"):
+        with pytest.raises(ConfigError, match=rf"sensing\.{key}: 1e-09 px is too short a focal "
+                                              r"length for the 640x480 image \(allowed: at "
+                                              r"least 6\.4 px"):
+            load(None, [f"sensing.{key}=1e-9"])
+    load(None, ["sensing.px=6.4", "sensing.width=320", "sensing.u0=160"])
+
+
+# ---------------------------------------------------------------------------- the scene
+def test_an_unreachable_start_from_a_singular_home_says_the_home_is_singular():
+    """The UR5e stretched out (all zeros: a home a user may well type): the IK cannot reach
+    the start; the error said only "dls_ik did not converge", and named 'the urdf'."""
+    cfg = load(None, ['robot.name="urdf"', 'robot.urdf="package:ur5e.urdf"',
+                      'robot.camera_frame="camera"', "scene.home_q=[0, 0, 0, 0, 0, 0]",
+                      "scene.init_translation_m=[-0.05, 0.05, -0.15]"])
+    with pytest.raises(ConfigError, match=r"not reachable by the robot 'urdf:.*'.*; the home "
+                                          r"configuration \[0\. 0\. 0\. 0\. 0\. 0\.\] is "
+                                          r"singular \(J_C singular values"):
+        build_scene(cfg)
+
+
+# ---------------------------------------------------------------------------- Pinocchio oracle
+def _erd() -> Path | None:
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError:
+        return None
+    d = Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))
+    return d if d.is_dir() else None
+
+
+ERD = _erd()
+
+#: URDF, camera frame, more joints locked: arms alone, arms on a humanoid / mobile base /
+#: quadruped (most joints locked off the chain), continuous joints (Kinova), locks on the
+#: chain and of a prismatic torso.
+ORACLE = [
+    ("panda_description/urdf/panda.urdf", "panda_hand_tcp", {"panda_joint7": 0.785}),
+    ("panda_description/urdf/panda.urdf", "panda_leftfinger", {"panda_finger_joint1": 0.02}),
+    ("ur_description/urdf/ur10_robot.urdf", "tool0", {}),
+    ("kinova_description/robots/kinova.urdf", "j2s6s200_end_effector", {"j2s6s200_joint_1": 2.5}),
+    ("so_arm_description/urdf/so100.urdf", "jaw", {}),
+    ("tiago_description/robots/tiago.urdf", "arm_tool_link", {"torso_lift_joint": 0.2}),
+    ("pr2_description/urdf/pr2.urdf", "r_gripper_tool_frame", {"r_forearm_roll_joint": 1.3}),
+    ("anymal_b_simple_description/robots/anymal-kinova.urdf", "j2s6s200_end_effector", {}),
+    ("talos_data/robots/talos_full_v2.urdf", "gripper_right_base_link", {}),
+    ("centauro_description/urdf/centauro.urdf", "arm1_8", {}),
+]
+
+
+@pytest.mark.skipif(ERD is None, reason="example-robot-data not installed")
+@pytest.mark.parametrize("urdf, frame, locked", ORACLE, ids=[f"{Path(u).stem}:{f}"
+                                                             for u, f, _ in ORACLE])
+def test_camera_pose_and_jacobian_match_pinocchio_on_the_unreduced_file(urdf, frame, locked):
+    """At 10 random configurations, with a hand-eye ``eMc``: ``camera_pose`` and ``J_C`` of
+    the reduced arm (joints off the chain locked, ``locked`` folded into the origins) are
+    those of Pinocchio's model of the whole file with every joint at its value, to 1e-12."""
+    assert ERD is not None
+    E = pose_from_tu([0.01, -0.02, 0.05], np.radians([10.0, -20.0, 90.0]))
+    r = UrdfRobot(ERD / urdf, frame, eMc=E, locked_joints=locked)
+    full = pin.buildModelFromUrdf(str(ERD / urdf))
+    d = full.createData()
+    fid = (full.getFrameId(frame, pin.FrameType.BODY)
+           if full.existFrame(frame, pin.FrameType.BODY) else full.getFrameId(frame))
+    Xe = pin.SE3(E[:3, :3].copy(), E[:3, 3].copy())
+    cols = [full.joints[full.getJointId(n)].idx_v for n in r.joint_names]
+    rng = np.random.default_rng(7)
+    for _ in range(10):
+        q = r.random_q(rng)
+        qf = pin.neutral(full)
+        for name, val in [*r.locked_joints.items(), *zip(r.joint_names, q, strict=True)]:
+            jm = full.joints[full.getJointId(name)]
+            if jm.nq == 2:
+                qf[jm.idx_q:jm.idx_q + 2] = (math.cos(val), math.sin(val))
+            else:
+                qf[jm.idx_q] = val
+        pin.framesForwardKinematics(full, d, qf)
+        pin.computeJointJacobians(full, d, qf)
+        np.testing.assert_allclose(r.camera_pose(q), (d.oMf[fid] * Xe).homogeneous, atol=1e-12)
+        J = Xe.inverse().action @ pin.getFrameJacobian(full, d, fid, pin.LOCAL)
+        np.testing.assert_allclose(r.camera_jacobian(q), J[:, cols], atol=1e-12)
