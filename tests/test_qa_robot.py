@@ -251,3 +251,16 @@ def test_camera_pose_and_jacobian_match_pinocchio_on_the_unreduced_file(urdf, fr
         np.testing.assert_allclose(r.camera_pose(q), (d.oMf[fid] * Xe).homogeneous, atol=1e-12)
         J = Xe.inverse().action @ pin.getFrameJacobian(full, d, fid, pin.LOCAL)
         np.testing.assert_allclose(r.camera_jacobian(q), J[:, cols], atol=1e-12)
+
+
+def test_ik_failure_says_where_it_stopped(tmp_path):
+    """A start only reachable across a joint limit: the message names the joint the
+    clipping held (it said "unreachable, or only across a joint limit" alone)."""
+    from vsasfm.robots.ik import dls_ik
+
+    r = UrdfRobot(_write(tmp_path, _arm()), "tool0")
+    q_goal = np.array([3.4, 1.0, 1.0, 1.0, 1.0, 1.0])  # j1 past its limit, 3
+    target = r.camera_pose(q_goal)
+    with pytest.raises(ValueError, match=r"only across a joint limit; stopped with joint\(s\) "
+                                         r"\['j1'\] at their limits"):
+        dls_ik(r, target, np.array([2.9, 1.0, 1.0, 1.0, 1.0, 1.0]), max_iter=100)

@@ -85,4 +85,28 @@ def dls_ik(
     if err <= tol:
         return q
     raise ValueError(f"dls_ik did not converge within {max_iter} iterations (pose error "
-                     f"{err:.3g} > tol {tol:.3g}; unreachable, or only across a joint limit)")
+                     f"{err:.3g} > tol {tol:.3g}; unreachable, or only across a joint limit"
+                     f"{_where_it_stalled(robot, q, lim)})")
+
+
+def _where_it_stalled(robot: Robot, q: FloatArray,
+                      lim: tuple[FloatArray, FloatArray] | None) -> str:
+    """Where the iterations ended, for the message: the joints held at a limit by the
+    clipping, and ``sigma_min / sigma_max`` of ``J_C`` there when it is below 1e-2 (a
+    singular configuration the damped steps cannot cross)."""
+    out = ""
+    if lim is not None:
+        at = np.flatnonzero((q <= lim[0]) | (q >= lim[1]))
+        if at.size:
+            names = getattr(robot, "joint_names", None)
+            which = [names[i] for i in at] if names is not None else at.tolist()
+            out += f"; stopped with joint(s) {which} at their limits"
+    try:
+        sv = np.linalg.svd(np.asarray(robot.camera_jacobian(q)), compute_uv=False)
+    except (np.linalg.LinAlgError, ValueError):
+        return out
+    ratio = float(sv[-1] / sv[0]) if sv.size and sv[0] > 0.0 else 0.0
+    if sv.size < 6 or ratio < 1e-2:
+        out += (f"; stopped near a singular configuration (J_C sigma_min / sigma_max = "
+                f"{ratio:.2g})")
+    return out
