@@ -300,7 +300,9 @@ def test_no_tag_in_the_first_image_is_a_sensing_error(monkeypatch) -> None:
 
     monkeypatch.setattr(render.TargetRenderer, "render",
                         lambda self, wMc: np.full((H, W), 200, dtype=np.uint8))
-    with pytest.raises(SensingError, match="first frame.*tag 0"):
+    with pytest.raises(SensingError, match=r"first frame.*tag 0.*; the shortest tag side "
+                                           r"there is [0-9.]+ px, [0-9.]+ px per cell "
+                                           r"\(allowed: scene\.tag_size_m"):
         simulate(_img_cfg(0.3))
 
 

@@ -285,8 +285,14 @@ class ImageSensor(FrameSensor):
                 uv = self.tracker.track(img)
         except FeatureLostError as exc:
             if frame == 0:  # a tag not found in the first image
+                quads = seen_uv.reshape(-1, 4, 2)
+                side = float(np.linalg.norm(quads - np.roll(quads, 1, axis=1), axis=2).min())
                 raise SensingError(f"image sensing: cannot initialize the tag tracker on the "
-                                   f"first frame ({exc})") from None
+                                   f"first frame ({exc}); the shortest tag side there is "
+                                   f"{side:.3g} px, {side / 8:.2g} px per cell (allowed: "
+                                   "scene.tag_size_m, scene.z_star_m and "
+                                   "scene.init_translation_m that show each tag large "
+                                   "enough to be decoded)") from None
             if self.video is not None:
                 self.video.add(img, tracked_uv=None, desired_uv=self.desired_uv,
                                text=[f"frame {frame}: {what} lost", self.status_text])
