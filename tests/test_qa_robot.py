@@ -264,3 +264,10 @@ def test_ik_failure_says_where_it_stopped(tmp_path):
     with pytest.raises(ValueError, match=r"only across a joint limit; stopped with joint\(s\) "
                                          r"\['j1'\] at their limits"):
         dls_ik(r, target, np.array([2.9, 1.0, 1.0, 1.0, 1.0, 1.0]), max_iter=100)
+    # two joints cannot reach a pose off their 2-dimensional set: said as such, not as a
+    # "singular configuration" with sigma_min / sigma_max = 1
+    r2 = UrdfRobot(_write(tmp_path, _arm(), "arm2.urdf"), "l2")
+    target = r2.camera_pose(np.array([0.1, 0.2])) @ pose_from_tu([0.05, 0.0, 0.0], [0.0] * 3)
+    with pytest.raises(ValueError, match=r"the robot has 2 joint\(s\) driving the camera, fewer "
+                                         r"than the 6 a pose needs\)$"):
+        dls_ik(r2, target, np.array([0.1, 0.2]), max_iter=50)

@@ -106,7 +106,10 @@ def _where_it_stalled(robot: Robot, q: FloatArray,
     except (np.linalg.LinAlgError, ValueError):
         return out
     ratio = float(sv[-1] / sv[0]) if sv.size and sv[0] > 0.0 else 0.0
-    if sv.size < 6 or ratio < 1e-2:
+    if sv.size < 6:
+        out += (f"; the robot has {sv.size} joint(s) driving the camera, fewer than the 6 "
+                "a pose needs")
+    elif ratio < 1e-2:
         out += (f"; stopped near a singular configuration (J_C sigma_min / sigma_max = "
                 f"{ratio:.2g})")
     return out

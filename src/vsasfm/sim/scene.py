@@ -321,7 +321,9 @@ def _singular_home_hint(robot: Robot, q_star: FloatArray) -> str:
         sv = np.linalg.svd(np.asarray(robot.camera_jacobian(q_star)), compute_uv=False)
     except (np.linalg.LinAlgError, ValueError):
         return ""
-    if sv.size >= 6 and sv[-1] > HOME_SINGULAR_RATIO * sv[0]:
+    if sv.size < 6:  # said by dls_ik's message
+        return ""
+    if sv[-1] > HOME_SINGULAR_RATIO * sv[0]:
         return ""
     return (f"; the home configuration {np.array2string(q_star, precision=3)} is singular "
             f"(J_C singular values {np.array2string(sv, precision=3)}), the camera cannot "
