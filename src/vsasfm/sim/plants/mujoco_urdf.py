@@ -218,7 +218,7 @@ def _prepare(desc: UrdfDescription, locked: dict[str, float], package_dirs: tupl
                      f"have no mass or inertia; given a minimal one ({MIN_MASS:g} kg, "
                      f"{MIN_INERTIA:g} kg m^2)")
     if dropped:
-        kinds = sorted({Path(d).suffix for d in dropped})
+        kinds = sorted({Path(d).suffix or "(no extension)" for d in dropped})
         notes.append(f"MuJoCo plant: {len(dropped)} collision mesh(es) in {', '.join(kinds)} "
                      f"(a format MuJoCo does not read) left out, e.g. {dropped[0]!r}; contacts "
                      "are off, the inertias are the URDF's")
