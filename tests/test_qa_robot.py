@@ -271,3 +271,15 @@ def test_ik_failure_says_where_it_stopped(tmp_path):
     with pytest.raises(ValueError, match=r"the robot has 2 joint\(s\) driving the camera, fewer "
                                          r"than the 6 a pose needs\)$"):
         dls_ik(r2, target, np.array([0.1, 0.2]), max_iter=50)
+
+
+def test_numpy_scalars_are_numbers_for_locks_and_acceleration_limits(tmp_path):
+    """Values taken from a float32 / int array were refused as "expected a finite number,
+    got np.float32(0.1)" (only Python's int and float, and float64 by inheritance, passed)."""
+    p = _write(tmp_path, _arm())
+    r = UrdfRobot(p, "tool0", locked_joints={"j1": np.float32(0.25)},
+                  acceleration_limits={"j2": np.float32(3.0), "j3": np.int64(4)})
+    assert r.locked_joints["j1"] == 0.25
+    assert list(r.acceleration_limits()[:2]) == [3.0, 4.0]
+    with pytest.raises(UrdfError, match=r"locked_joints: j1: expected a finite number"):
+        UrdfRobot(p, "tool0", locked_joints={"j1": np.bool_(True)})

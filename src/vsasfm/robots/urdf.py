@@ -63,6 +63,7 @@ else from the tables vsasfm knows matched by joint *name* (Franka's datasheet fo
 from __future__ import annotations
 
 import math
+import numbers
 import os
 import sys
 import tempfile
@@ -180,7 +181,8 @@ def _acceleration_limits(names: list[str], prismatic: list[bool],
                                                        f"joints ({', '.join(names)})")
             items = list(zip(names, seq, strict=True))
         for k, v in items:
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0.0 \
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real) \
+                    or not v > 0.0 \
                     or not math.isfinite(v):
                 raise UrdfError("acceleration_limits", f"{k}: {v!r} (allowed: a finite "
                                                        "number > 0)")

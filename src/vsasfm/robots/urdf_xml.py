@@ -42,6 +42,7 @@ text unchanged (the shipped URDFs are parsed as before, bit for bit).
 from __future__ import annotations
 
 import math
+import numbers
 import os
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Mapping
@@ -359,7 +360,8 @@ def plan_locks(desc: UrdfDescription, camera_frame: str,
             raise UrdfError("locked_joints", f"{name!r} is not a moving joint of "
                                              f"{_where(desc.path)} (allowed: "
                                              f"{', '.join(moving)})")
-        if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)):
+        if not (isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
+                and math.isfinite(v)):  # numpy scalars too (a value taken from an array)
             raise UrdfError("locked_joints", f"{name}: expected a finite number, got {v!r}")
         if j.kind != "continuous" and j.lower is not None and j.upper is not None \
                 and not j.lower <= v <= j.upper:
