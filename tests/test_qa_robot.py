@@ -283,3 +283,11 @@ def test_numpy_scalars_are_numbers_for_locks_and_acceleration_limits(tmp_path):
     assert list(r.acceleration_limits()[:2]) == [3.0, 4.0]
     with pytest.raises(UrdfError, match=r"locked_joints: j1: expected a finite number"):
         UrdfRobot(p, "tool0", locked_joints={"j1": np.bool_(True)})
+
+
+def test_a_folder_or_an_unknown_shipped_name_says_what_is_allowed(tmp_path):
+    with pytest.raises(UrdfError, match=r"is a folder \(allowed: a \.urdf or \.xacro file\)"):
+        UrdfRobot(tmp_path, "tool0")
+    with pytest.raises(UrdfError, match=r"no such file .*nope\.urdf' \(allowed: a path, or a "
+                                        r"shipped URDF: package:afma6\.urdf, .*package:ur5e"):
+        UrdfRobot("package:nope.urdf", "tool0")

@@ -144,8 +144,16 @@ def _where(path: Path) -> str:
 
 def _text(path: Path) -> str:
     """The URDF text of ``path`` (a ``.xacro`` expanded with the PyPI ``xacro`` package)."""
+    if path.is_dir():
+        raise UrdfError("urdf_path", f"{_where(path)} is a folder (allowed: a .urdf or "
+                                     ".xacro file)")
     if not path.is_file():
-        raise UrdfError("urdf_path", f"no such file {_where(path)}")
+        shipped = Path(__file__).resolve().parent / "urdf"
+        also = ""
+        if path.parent == shipped:  # robot.urdf = "package:NAME.urdf"
+            names = ", ".join(f"package:{p.name}" for p in sorted(shipped.glob("*.urdf")))
+            also = f" (allowed: a path, or a shipped URDF: {names})"
+        raise UrdfError("urdf_path", f"no such file {_where(path)}{also}")
     size = path.stat().st_size
     if size > MAX_URDF_BYTES:
         raise UrdfError("urdf_path", f"{_where(path)} is {size} bytes (allowed: a URDF of at "
