@@ -291,3 +291,27 @@ def test_a_folder_or_an_unknown_shipped_name_says_what_is_allowed(tmp_path):
     with pytest.raises(UrdfError, match=r"no such file .*nope\.urdf' \(allowed: a path, or a "
                                         r"shipped URDF: package:afma6\.urdf, .*package:ur5e"):
         UrdfRobot("package:nope.urdf", "tool0")
+
+
+def test_a_camera_info_message_echoed_by_ros2_is_a_calibration(tmp_path):
+    """``ros2 topic echo --once /camera_info > cam.yaml``: the message's fields (width,
+    height, k, d) and its closing ``---``; it was "image_width: missing" / "not valid YAML
+    (expected a single document in the stream)"."""
+    msg = ("header:\n  stamp:\n    sec: 0\n    nanosec: 0\n  frame_id: camera\nheight: 480\n"
+           "width: 640\ndistortion_model: plumb_bob\nd:\n- -0.28\n- 0.09\n- 0.0008\n"
+           "- -0.0005\n- 0.0\nk:\n- 600.0\n- 0.0\n- 319.5\n- 0.0\n- 600.0\n- 239.5\n- 0.0\n"
+           "- 0.0\n- 1.0\nr: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]\n"
+           "p: [600.0, 0.0, 319.5, 0.0, 0.0, 600.0, 239.5, 0.0, 0.0, 0.0, 1.0, 0.0]\n"
+           "binning_x: 0\nbinning_y: 0\n---\n")
+    p = tmp_path / "cam.yaml"
+    p.write_text(msg)
+    ship = load_calibration("package:wide_lens_ros.yaml")
+    cal = load_calibration(p)
+    assert cal.intrinsics == ship.intrinsics and cal.dist == ship.dist
+    p.write_text(msg.replace("plumb_bob", "rational_polynomial"))
+    with pytest.raises(ConfigError, match=r"distortion_model: 'rational_polynomial' is not "
+                                          r"supported"):
+        load_calibration(p)
+    p.write_text(msg + msg)
+    with pytest.raises(ConfigError, match=r"2 YAML documents \(allowed: one camera_info"):
+        load_calibration(p)

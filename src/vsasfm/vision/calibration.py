@@ -9,7 +9,9 @@ Two formats are read, the ones calibration tools write:
 - **ROS** ``camera_info`` YAML (``camera_calibration_parsers``, written by the ROS camera
   calibrator), read with PyYAML: ``image_width``, ``image_height``,
   ``camera_matrix: {rows: 3, cols: 3, data: [...]}``, ``distortion_model: plumb_bob`` and
-  ``distortion_coefficients: {rows: 1, cols: 5, data: [k1, k2, p1, p2, k3]}``.
+  ``distortion_coefficients: {rows: 1, cols: 5, data: [k1, k2, p1, p2, k3]}``; or a
+  ``sensor_msgs/CameraInfo`` message as ``ros2 topic echo --once`` prints it (``width``,
+  ``height``, ``k``: 9 values, ``d``, ``distortion_model``).
 
 The model is OpenCV's and ROS's ``plumb_bob`` (Brown-Conrady: radial ``k1, k2, k3``,
 tangential ``p1, p2``) on normalized coordinates; its one implementation is
@@ -160,11 +162,15 @@ def _read_opencv_fields(path: Path) -> dict[str, Any]:
 def _read_ros(path: Path, text: str) -> dict[str, Any]:
     import yaml
 
-    try:
-        data = yaml.safe_load(text)
+    try:  # a closing "---" (as `ros2 topic echo` ends a message) is an empty 2nd document
+        docs = [d for d in yaml.safe_load_all(text) if d is not None]
     except yaml.YAMLError as exc:
         raise ConfigError(f"sensing.calibration: {path}: not valid YAML "
                           f"({str(exc).splitlines()[0]})") from None
+    if len(docs) > 1:
+        raise ConfigError(f"sensing.calibration: {path}: {len(docs)} YAML documents (allowed: "
+                          "one camera_info mapping)")
+    data = docs[0] if docs else None
     if not isinstance(data, dict):
         raise ConfigError(f"sensing.calibration: {path}: expected a ROS camera_info mapping "
                           f"({', '.join(_FIELDS)}, distortion_model)")
@@ -173,6 +179,11 @@ def _read_ros(path: Path, text: str) -> dict[str, Any]:
         raise _err(path, "distortion_model", f"{model!r} is not supported (allowed: "
                                              "'plumb_bob')")
     out: dict[str, Any] = {}
+    if not set(_FIELDS) & set(data) and {"width", "height", "k", "d"} <= set(data):
+        # a sensor_msgs/CameraInfo message as `ros2 topic echo --once` prints it: the same
+        # calibration (k: the camera matrix row-major, d: the plumb_bob coefficients)
+        return {"image_width": data["width"], "image_height": data["height"],
+                "camera_matrix": data["k"], "distortion_coefficients": data["d"]}
     for name in _FIELDS:
         if name not in data:
             continue
