@@ -61,7 +61,9 @@ def add_bag_options(p: argparse.ArgumentParser, with_set: bool = True) -> None:
 def check_no_bag_options(args: argparse.Namespace, what: str) -> None:
     """A bag option given with a sequence folder: a one-line error."""
     from ..errors import ConfigError
+    from .reader import check_not_a_bag_without_metadata
 
+    check_not_a_bag_without_metadata(getattr(args, "sequence", getattr(args, "src", "")), what)
     for k, v in _DEFAULTS.items():
         if hasattr(args, k) and getattr(args, k) != v:
             opt = "--" + k.replace("_", "-")

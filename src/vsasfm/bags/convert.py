@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
-from .reader import BagTopics, is_bag, read_bag
+from .reader import BagTopics, check_not_a_bag_without_metadata, is_bag, read_bag
 from .writer import BAG_KIND, bag_entries, bag_into, check_bag_out, write_sequence_bag
 
 __all__ = ["bag_to_folder", "convert", "record_bag"]
@@ -113,6 +113,7 @@ def convert(src: str | Path, dst: str | Path, storage: str = "mcap", **read_kw: 
         return bag_to_folder(src, dst, **read_kw)
     if (src / "sequence.toml").is_file():
         return write_sequence_bag(src, dst, storage, arg="DST")
+    check_not_a_bag_without_metadata(src, "SRC")
     raise ConfigError(f"SRC: {src} is neither a bag (a rosbag2 folder with metadata.yaml, a "
                       ".mcap / .db3 / .bag file) nor a sequence folder (sequence.toml)")
 

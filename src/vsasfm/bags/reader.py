@@ -38,6 +38,7 @@ fault: as in a folder, the estimator predicts across it and the summary lists it
 from __future__ import annotations
 
 import math
+import struct
 import tempfile
 import tomllib
 from collections.abc import Sequence
@@ -53,7 +54,7 @@ from .cdr import JointStateDecoder, twist_stamped_le
 from .joints import match_joints, robot_joint_names
 
 __all__ = ["BAG_SUFFIXES", "BagError", "BagImage", "BagTopics", "MAX_MOTION_GAP_S",
-           "VSASFM_TOPICS", "is_bag", "read_bag"]
+           "VSASFM_TOPICS", "check_not_a_bag_without_metadata", "is_bag", "read_bag"]
 
 
 class BagError(SequenceError):
@@ -106,16 +107,32 @@ def is_bag(path: str | Path) -> bool:
     return p.suffix.lower() in BAG_SUFFIXES
 
 
+def check_not_a_bag_without_metadata(path: str | Path, arg: str) -> None:
+    """A folder that holds a bag's storage file (``.mcap``, ``.db3``) but neither
+    ``metadata.yaml`` nor ``sequence.toml`` (a copied or half-moved bag): a :class:`BagError`
+    naming the storage file, which is read as a bag by itself."""
+    p = Path(path)
+    if not p.is_dir() or (p / "metadata.yaml").exists() or (p / "sequence.toml").exists():
+        return
+    files = sorted(f for f in p.iterdir() if f.suffix.lower() in (".mcap", ".db3"))
+    if files:
+        raise BagError(f"{arg}: {p} holds {files[0].name} but no metadata.yaml (a rosbag2 "
+                       f"folder needs it): give the storage file itself, {files[0]}")
+
+
 class BagImage:
     """One frame of a bag: its label (bag, topic, index, stamp; what an error names) and its
     encoded data, decoded to 8-bit grey by :attr:`image` when the tracker reads it."""
 
-    __slots__ = ("label", "kind", "data", "encoding", "height", "width", "step", "big")
+    __slots__ = ("label", "kind", "data", "encoding", "height", "width", "step", "big",
+                 "expect")
 
     def __init__(self, label: str, kind: str, data: Any, encoding: str, height: int = 0,
-                 width: int = 0, step: int = 0, big: bool = False) -> None:
+                 width: int = 0, step: int = 0, big: bool = False,
+                 expect: tuple[int, int] | None = None) -> None:
         self.label, self.kind, self.data, self.encoding = label, kind, data, encoding
         self.height, self.width, self.step, self.big = height, width, step, big
+        self.expect = expect  # (width, height) of the calibration: a compressed frame's check
 
     def __str__(self) -> str:
         return self.label
@@ -133,6 +150,9 @@ class BagImage:
             if img is None:
                 raise BagError(f"{self.label}: a {self.encoding!r} CompressedImage that does "
                                "not decode (allowed: PNG, JPEG)")
+            if self.expect is not None and (img.shape[1], img.shape[0]) != self.expect:
+                raise BagError(_size_mismatch(self.label, img.shape[1], img.shape[0],
+                                              self.expect))
             return img
         h, w, step = self.height, self.width, self.step
         rows = buf[:h * step].reshape(h, step)
@@ -150,6 +170,12 @@ class BagImage:
 def _stamp_ns(msg: Any) -> int:
     st = msg.header.stamp
     return int(st.sec) * 1_000_000_000 + int(st.nanosec)
+
+
+def _size_mismatch(label: str, w: int, h: int, expect: tuple[int, int]) -> str:
+    return (f"{label}: a {w}x{h} image, the calibration is for {expect[0]}x{expect[1]} "
+            "(its intrinsics are pixels of that size: allowed, a calibration of the images' "
+            "own size, e.g. --calibration FILE)")
 
 
 def _topics_line(conns: dict[str, str]) -> str:
@@ -205,12 +231,16 @@ def calibration_from_camera_info(msg: Any, where: str) -> Any:
     # ROS 1 spells the matrices D, K (ROS 2: d, k)
     K = np.asarray(msg.k if hasattr(msg, "k") else msg.K,
                    dtype=np.float64).reshape(3, 3)
+    if not np.all(np.isfinite(K)):
+        raise BagError(f"{where}: k = {K.ravel().tolist()} (allowed: finite values)")
     if not (K[0, 0] > 0 and K[1, 1] > 0) or K[0, 1] != 0.0:
         raise BagError(f"{where}: k = {K.ravel().tolist()} (allowed: fx, fy > 0, zero skew)")
     if not (int(msg.width) > 0 and int(msg.height) > 0):
         raise BagError(f"{where}: width x height = {msg.width} x {msg.height} (allowed: > 0)")
     model = str(msg.distortion_model)
     D = [float(x) for x in (msg.d if hasattr(msg, "d") else msg.D)]
+    if not all(math.isfinite(x) for x in D):
+        raise BagError(f"{where}: d = {D} (allowed: finite values)")
     if model in ("plumb_bob", "radtan", "") and len(D) <= 5:
         D = D + [0.0] * (5 - len(D))
     elif model == "rational_polynomial" and len(D) in (5, 8, 12, 14):
@@ -231,15 +261,36 @@ def calibration_from_camera_info(msg: Any, where: str) -> Any:
     return Calibration(intr, (D[0], D[1], D[2], D[3], D[4]), where, "ros-camera_info")
 
 
-def _image_entry(bag: Path, topic: str, i: int, t_s: float, msg: Any, msgtype: str
-                 ) -> BagImage:
+def _info_key(msg: Any) -> tuple[Any, ...]:
+    """What a CameraInfo says of the calibration (the fields
+    :func:`calibration_from_camera_info` reads, and binning / ROI)."""
+    return (int(msg.width), int(msg.height), str(msg.distortion_model),
+            tuple(float(x) for x in (msg.k if hasattr(msg, "k") else msg.K)),
+            tuple(float(x) for x in (msg.d if hasattr(msg, "d") else msg.D)))
+
+
+def _info_tail(raw: Any) -> bytes | None:
+    """The bytes of a little-endian CDR CameraInfo after its header (equal tails: the same
+    calibration, nothing to deserialize); ``None`` for another encoding."""
+    try:
+        if bytes(raw[:2]) != b"\x00\x01":
+            return None
+        (n,) = struct.unpack_from("<I", raw, 12)  # the frame_id's length
+        return bytes(raw[16 + n:])
+    except struct.error:
+        return None
+
+
+def _image_entry(bag: Path, topic: str, i: int, t_s: float, msg: Any, msgtype: str,
+                 size: tuple[int, int]) -> BagImage:
+    """The frame ``i``; ``size``: the calibration's ``(width, height)`` it must have."""
     label = f"{bag}: {topic}[{i}] (t = {t_s:.6f} s)"
     if msgtype == COMPRESSED:
         fmt = str(msg.format).lower()
         if "compresseddepth" in fmt or not ("png" in fmt or "jpeg" in fmt or "jpg" in fmt):
             raise BagError(f"{label}: CompressedImage format {msg.format!r} is not supported "
                            "(allowed: png, jpeg)")
-        return BagImage(label, "compressed", msg.data, str(msg.format))
+        return BagImage(label, "compressed", msg.data, str(msg.format), expect=size)
     enc = str(msg.encoding)
     if enc not in ENCODINGS:
         raise BagError(f"{label}: image encoding {enc!r} is not supported (allowed: "
@@ -248,6 +299,8 @@ def _image_entry(bag: Path, topic: str, i: int, t_s: float, msg: Any, msgtype: s
     if h <= 0 or w <= 0 or step < w * ENCODINGS[enc] or len(msg.data) < h * step:
         raise BagError(f"{label}: a {w}x{h} {enc} image with step {step} and {len(msg.data)} "
                        "bytes of data (truncated or inconsistent)")
+    if (w, h) != size:
+        raise BagError(_size_mismatch(label, w, h, size))
     return BagImage(label, "raw", msg.data, enc, h, w, step, bool(msg.is_bigendian))
 
 
@@ -364,6 +417,8 @@ def _read(bag: Path, rd: Any, topics: BagTopics, target: str | Path | None,
     mot_t: list[int] = []
     mot: list[Any] = []
     cam_info = None
+    info_tail: bytes | None = None
+    n_info = 0
     target_text = None
     series: dict[str, tuple[list[int], list[Any]]] = {"ground_truth": ([], []),
                                                        "live_estimates": ([], [])}
@@ -409,6 +464,17 @@ def _read(bag: Path, rd: Any, topics: BagTopics, target: str | Path | None,
         elif topic == topics.camera_info:
             if cam_info is None:
                 cam_info = deser(raw, c.msgtype)
+                info_tail = _info_tail(raw)
+            elif info_tail is None or _info_tail(raw) != info_tail:
+                # another header, or another calibration: only the second is refused
+                msg = deser(raw, c.msgtype)
+                if _info_key(msg) != _info_key(cam_info):
+                    raise BagError(
+                        f"{bag}: {topic}: message {n_info} (stamp {_stamp_ns(msg) * 1e-9:.9f}"
+                        f" s) changes the calibration ({_info_change(cam_info, msg)}); one "
+                        "calibration per bag is read (--calibration FILE gives it, or split "
+                        "the bag)")
+            n_info += 1
         elif topic == VSASFM_TOPICS["target"]:
             if target_text is None:
                 target_text = str(deser(raw, c.msgtype).data)
@@ -422,10 +488,25 @@ def _read(bag: Path, rd: Any, topics: BagTopics, target: str | Path | None,
     _increasing(bag, topics.image, tf_ns, stamps)
     _increasing(bag, motion[1], tm_ns, stamps)
     _motion_gaps(bag, motion[1], tm_ns)
+    if tf_ns[-1] < tm_ns[0] or tf_ns[0] > tm_ns[-1]:
+        raise BagError(f"{bag}: the {stamps} stamps of {topics.image} "
+                       f"[{tf_ns[0] * 1e-9:.9f}, {tf_ns[-1] * 1e-9:.9f}] s and of {motion[1]} "
+                       f"[{tm_ns[0] * 1e-9:.9f}, {tm_ns[-1] * 1e-9:.9f}] s do not overlap (two "
+                       "clocks?" + ("; --stamps receive uses the bag's receive times)"
+                                    if stamps == "header" else ")"))
     t0 = int(min(tf_ns[0], tm_ns[0]))
     tf = (tf_ns - t0) * 1e-9
     tm = (tm_ns - t0) * 1e-9
-    files = [_image_entry(bag, topics.image, i, float(tf[i]), msg, mt)
+    # --- calibration (the frames must have its size)
+    if calibration is not None:
+        cal = load_calibration(calibration)
+    else:
+        if cam_info is None:
+            raise BagError(f"{bag}: topic {topics.camera_info!r} has no messages (the "
+                           "calibration; --calibration FILE gives it)")
+        cal = calibration_from_camera_info(cam_info, f"{bag}: {topics.camera_info}")
+    size = (int(cal.intrinsics.width), int(cal.intrinsics.height))
+    files = [_image_entry(bag, topics.image, i, float(tf[i]), msg, mt, size)
              for i, (_, msg, mt) in enumerate(frames)]
     # --- motion -> camera twists
     if motion[0] == "twists":
@@ -440,11 +521,7 @@ def _read(bag: Path, rd: Any, topics: BagTopics, target: str | Path | None,
     if not np.all(np.isfinite(U)):
         k = int(np.flatnonzero(~np.all(np.isfinite(U), axis=1))[0])
         raise BagError(f"{bag}: {motion[1]}: message {k}: a non-finite value")
-    # --- calibration, target
-    if calibration is not None:
-        cal = load_calibration(calibration)
-    else:
-        cal = calibration_from_camera_info(cam_info, f"{bag}: {topics.camera_info}")
+    # --- target
     if target is not None:
         N, uv0, scene = _target(Path(target))
     else:
@@ -490,6 +567,19 @@ def _read(bag: Path, rd: Any, topics: BagTopics, target: str | Path | None,
             out[f"{pre}_t"] = (np.array(ts, dtype=np.int64) - t0) * 1e-9
             out[f"{pre}_Z"] = np.array(vals)
     return out
+
+
+def _info_change(first: Any, msg: Any) -> str:
+    """The calibration fields of ``msg`` that differ from ``first``'s, both values."""
+    a, b = _info_key(first), _info_key(msg)
+    out = []
+    if a[:2] != b[:2]:
+        out.append(f"{a[0]}x{a[1]} -> {b[0]}x{b[1]}")
+    for i, name in ((2, "distortion_model"), (3, "k"), (4, "d")):
+        if a[i] != b[i]:
+            out.append(f"{name} {list(a[i]) if i > 2 else a[i]} -> "
+                       f"{list(b[i]) if i > 2 else b[i]}")
+    return "; ".join(out)
 
 
 def _joint_arrays(mot: list[Any]) -> tuple[np.ndarray, np.ndarray | None]:
