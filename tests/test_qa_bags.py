@@ -39,10 +39,13 @@ def target(tmp_path_factory, exp) -> Path:
 
 
 def _bag(exp, path: Path, *, caminfo: Any = None, frame_stamp: Any = None,
-         types: dict[str, str] | None = None, storage: str = "mcap") -> Path:
+         types: dict[str, str] | None = None, storage: str = "mcap",
+         gripper: bool = False, arm: bool = True) -> Path:
     """The experiment as a rosbag2 bag (``/camera/image_raw`` mono8, ``/camera/camera_info``,
     ``/joint_states``); ``caminfo(k, msg) -> msg | None`` edits the k-th CameraInfo,
-    ``frame_stamp(k, ns) -> ns`` the image stamps; ``types``: connections added up front."""
+    ``frame_stamp(k, ns) -> ns`` the image stamps; ``types``: connections added up front;
+    ``gripper``: a second publisher's JointState (a gripper's two fingers) after each of the
+    arm's on ``/joint_states``, stamped 0.3 ms later; ``arm``: the arm's joint states."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
@@ -75,10 +78,17 @@ def _bag(exp, path: Path, *, caminfo: Any = None, frame_stamp: Any = None,
     names = list(B.AFMA6_JOINT_NAMES)
     for k, t in enumerate(exp["tm"]):
         n = BASE + int(round(t * 1e9))
-        msgs.append((n, "/joint_states", "sensor_msgs/msg/JointState",
-                     T["sensor_msgs/msg/JointState"](
-                         header=hdr(n), name=names, position=exp["Q"][k].copy(),
-                         velocity=exp["QD"][k].copy(), effort=np.zeros(0))))
+        if arm:
+            msgs.append((n, "/joint_states", "sensor_msgs/msg/JointState",
+                         T["sensor_msgs/msg/JointState"](
+                             header=hdr(n), name=names, position=exp["Q"][k].copy(),
+                             velocity=exp["QD"][k].copy(), effort=np.zeros(0))))
+        if gripper:
+            msgs.append((n + 300_000, "/joint_states", "sensor_msgs/msg/JointState",
+                         T["sensor_msgs/msg/JointState"](
+                             header=hdr(n + 300_000), name=["finger_left", "finger_right"],
+                             position=np.array([0.01, 0.01]), velocity=np.zeros(0),
+                             effort=np.zeros(0))))
     msgs.sort(key=lambda m: m[0])
     w = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP if storage == "mcap"
                else StoragePlugin.SQLITE3)
@@ -213,3 +223,23 @@ def test_bag_folder_without_metadata(exp, target, tmp_path, capsys):
     # the storage file itself is a bag
     assert main(["estimate", str(mcap), "--out", str(tmp_path / "e3"), "--robot", "gantry",
                  "--target", str(target)]) == 0
+
+
+def test_a_second_joint_state_publisher_is_skipped(exp, target, tmp_path, capsys):
+    """The arm's joint states interleaved with a gripper driver's on ``/joint_states`` (both
+    publish there on many robots): the gripper's messages hold none of the robot's joints
+    and are skipped; the estimate is the one of the arm's messages alone. It was an error
+    ("the robot's joints are not in the messages' names [finger_left, finger_right]")."""
+    import json
+
+    res = {}
+    for name, grip in (("arm", False), ("arm_gripper", True)):
+        bag = _bag(exp, tmp_path / name, gripper=grip)
+        out = tmp_path / f"est_{name}"
+        assert main(["estimate", str(bag), "--out", str(out), "--robot", "gantry",
+                     "--target", str(target)]) == 0
+        res[name] = json.loads((out / "summary.json").read_text())
+    assert res["arm_gripper"]["Z_hat_end"] == res["arm"]["Z_hat_end"]
+    # only the gripper's messages: the error names what the topic holds
+    bag = _bag(exp, tmp_path / "gripper_only", gripper=True, arm=False)
+    _estimate_fails(capsys, bag, target, "'joint_x'", "[finger_left, finger_right]")

@@ -427,6 +427,8 @@ def _read(bag: Path, rd: Any, topics: BagTopics, target: str | Path | None,
     jt_names_msg: list[str] = []
     if motion[0] == "joints":
         jt_names = robot_joint_names(robot)
+    robot_set = set(jt_names)
+    other_names: list[str] | None = None  # of a message without any of the robot's joints
     deser = rd.deserialize
     js_decoder = JointStateDecoder()
     for c, t_log, raw in rd.messages(connections=sel):
@@ -451,10 +453,13 @@ def _read(bag: Path, rd: Any, topics: BagTopics, target: str | Path | None,
                               np.asarray(msg.position, dtype=np.float64),
                               np.asarray(msg.velocity, dtype=np.float64))
                 stamp, names, pos, vel = fast_j
-                mot_t.append(t_log if stamps == "receive" else stamp)
                 if jt_cols is None or (names is not jt_names_msg and names != jt_names_msg):
+                    if robot_set.isdisjoint(names):
+                        other_names = other_names or list(names)
+                        continue  # another publisher on the topic (a gripper's driver)
                     jt_names_msg = names
                     jt_cols = match_joints(jt_names, names, f"{bag}: {topic}")
+                mot_t.append(t_log if stamps == "receive" else stamp)
                 n_names = len(names)
                 if len(pos) != n_names or len(vel) not in (0, n_names):
                     raise BagError(f"{bag}: {topic}: message {len(mot)}: {n_names} names, "
@@ -485,6 +490,8 @@ def _read(bag: Path, rd: Any, topics: BagTopics, target: str | Path | None,
     # --- times
     tf_ns = np.array([f[0] for f in frames], dtype=np.int64)
     tm_ns = np.array(mot_t, dtype=np.int64)
+    if not mot_t and other_names is not None:  # only other publishers' joints: name them
+        match_joints(jt_names, other_names, f"{bag}: {motion[1]}")
     _increasing(bag, topics.image, tf_ns, stamps)
     _increasing(bag, motion[1], tm_ns, stamps)
     _motion_gaps(bag, motion[1], tm_ns)
