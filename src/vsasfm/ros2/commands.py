@@ -5,6 +5,7 @@ runs, so ``vsasfm --help`` needs neither ``cyclonedds`` nor numba)."""
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -55,8 +56,9 @@ def add_parsers(sub: Any, config_of: ConfigOf) -> None:
 
 
 def _duration(v: float | None) -> float | None:
-    if v is not None and not v > 0:
-        raise ConfigError(f"--duration: {v} (allowed: a number of seconds > 0)")
+    if v is not None and not (v > 0 and math.isfinite(v)):
+        raise ConfigError(f"--duration: {v} (allowed: a finite number of seconds > 0; without "
+                          "--duration the node runs until Ctrl-C)")
     return v
 
 

@@ -128,11 +128,20 @@ class JointMatcher:
 
 
 def default_joint_names(robot: Robot, text: str = "") -> tuple[str, ...]:
-    """``node.joint_names`` (comma-separated) or the robot's own: ``robot.joint_names``
-    (a URDF's movable joints, the gantry's ``joint_x .. joint_c``), else ``joint1 .. jointN``
-    for a user's robot object that names none."""
+    """``node.joint_names`` (comma-separated; a name listed twice is a :class:`ConfigError`)
+    or the robot's own: ``robot.joint_names`` (a URDF's movable joints, the gantry's
+    ``joint_x .. joint_c``), else ``joint1 .. jointN`` for a user's robot object that names
+    none."""
     if text.strip():
-        return tuple(n.strip() for n in text.split(",") if n.strip())
+        names = tuple(n.strip() for n in text.split(",") if n.strip())
+        twice = sorted({n for n in names if names.count(n) > 1})
+        if twice:
+            from ..errors import ConfigError
+
+            raise ConfigError(f"node.joint_names: {', '.join(map(repr, twice))} listed twice "
+                              f"in {text!r} (allowed: distinct names, comma-separated, one per "
+                              "joint of the robot in its order)")
+        return names
     own = getattr(robot, "joint_names", None)
     if own:
         return tuple(own)

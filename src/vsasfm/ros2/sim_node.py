@@ -91,6 +91,11 @@ class SimNode:
         self.twist = self.nd.output == "twist"
         if self.twist and self.robot.name != "free":
             raise ConfigError("node.output: 'twist' goes with robot.name = 'free'")
+        self.n = int(self.robot.n_dof)
+        self.names = list(default_joint_names(self.robot, self.nd.joint_names))
+        if not self.twist and len(self.names) != self.n:
+            raise ConfigError(f"node.joint_names: {len(self.names)} names for the robot's "
+                              f"{self.n} joints")
         self.plant = make_plant(cfg, self.scene)
         self.K = intrinsics_of(cfg)
         # the renderer's OpenGL context belongs to the thread that makes it: the camera
@@ -101,8 +106,6 @@ class SimNode:
         self.plant.step(0.0)  # compiled kinematics warmed before the clock starts
         self.robot.camera_pose(self.plant.q)
         self.sensor: Any = None
-        self.n = int(self.robot.n_dof)
-        self.names = list(default_joint_names(self.robot, self.nd.joint_names))
         self.latency = float(cfg.sensing.latency_ms) * 1e-3
         self.fps = float(cfg.sensing.fps)
         self._lock = threading.Lock()
