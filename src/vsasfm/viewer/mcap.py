@@ -184,16 +184,18 @@ def _write_mcap(v: RunView, path: Path) -> dict[str, int]:
         for k in range(v.t.size):
             tk = float(v.t[k])
             M = v.poses[k]
-            qc = rot_to_quat(M[:3, :3])
-            log(ch_tf, "/tf", FrameTransforms(transforms=[
-                FrameTransform(timestamp=stamp(tk), parent_frame_id="world",
-                               child_frame_id="camera",
-                               translation=Vector3(x=M[0, 3], y=M[1, 3], z=M[2, 3]),
-                               rotation=Quaternion(x=qc[1], y=qc[2], z=qc[3], w=qc[0])),
-                FrameTransform(timestamp=stamp(tk), parent_frame_id="world",
-                               child_frame_id="target",
-                               translation=Vector3(x=wMo[0, 3], y=wMo[1, 3], z=wMo[2, 3]),
-                               rotation=Quaternion(x=qo[1], y=qo[2], z=qo[3], w=qo[0]))]), tk)
+            qc = rot_to_quat(M[:3, :3]) if np.all(np.isfinite(M)) else None
+            if qc is not None:  # (a row with a non-finite pose: no transform, never a NaN)
+                log(ch_tf, "/tf", FrameTransforms(transforms=[
+                    FrameTransform(timestamp=stamp(tk), parent_frame_id="world",
+                                   child_frame_id="camera",
+                                   translation=Vector3(x=M[0, 3], y=M[1, 3], z=M[2, 3]),
+                                   rotation=Quaternion(x=qc[1], y=qc[2], z=qc[3], w=qc[0])),
+                    FrameTransform(timestamp=stamp(tk), parent_frame_id="world",
+                                   child_frame_id="target",
+                                   translation=Vector3(x=wMo[0, 3], y=wMo[1, 3], z=wMo[2, 3]),
+                                   rotation=Quaternion(x=qo[1], y=qo[2], z=qo[3], w=qo[0]))]),
+                    tk)
             uv = v.uv_meas[k]
             circles = [] if not np.all(np.isfinite(uv)) else [
                 CircleAnnotation(timestamp=stamp(tk), position=Point2(x=float(a), y=float(b)),

@@ -59,9 +59,24 @@ class RunView:
             return
         import imageio.v2 as iio
 
-        rd = iio.get_reader(str(self.video), format="FFMPEG")
+        def unreadable(exc: BaseException) -> ConfigError:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+            return ConfigError(f"RUN_DIR: {self.video}: cannot be read, truncated or corrupt "
+                               f"({first or type(exc).__name__}); nothing was exported")
+
         try:
-            for k, frame in enumerate(rd.iter_data()):
+            rd = iio.get_reader(str(self.video), format="FFMPEG")
+        except (OSError, ValueError, RuntimeError) as exc:
+            raise unreadable(exc) from None
+        try:
+            it = enumerate(rd.iter_data())
+            while True:
+                try:
+                    k, frame = next(it)
+                except StopIteration:
+                    return
+                except (OSError, ValueError, RuntimeError) as exc:
+                    raise unreadable(exc) from None
                 yield self.capture_time(k), np.asarray(frame)
         finally:
             rd.close()
@@ -133,6 +148,17 @@ def load_run_view(run_dir: str | Path) -> RunView:
     n = robot.n_dof
     t = tr["t"]
     T = t.size
+    need = ([f"{a}{i}" for a in ("x", "y", "chi", "chi_hat") for i in range(N)]
+            + [f"{a}{j}" for a in ("q", "qd") for j in range(n)]
+            + ["nu", "nu_meas", "z_norm", "sigma2", "lambda", "phase"]
+            + (["px", "py", "pz", "ax", "ay", "az"] if robot.name == "free" else []))
+    missing = [c for c in need if c not in tr]
+    if missing:
+        raise ConfigError(f"RUN_DIR: {run_dir / 'trace.csv'} has no column(s) "
+                          f"{', '.join(map(repr, missing[:8]))}"
+                          f"{' ...' if len(missing) > 8 else ''} (allowed: the trace of the "
+                          f"run its config.toml describes: {N} points, robot "
+                          f"{robot.name!r} with {n} joints)")
 
     def col(fmt: str, m: int) -> np.ndarray:
         return np.column_stack([tr[fmt.format(i)] for i in range(m)]) if m else np.zeros((T, 0))
