@@ -40,3 +40,46 @@ def test_sim_node_joint_names_of_another_count(capsys):
     then refused by the node); the node itself already refused this configuration."""
     _fails(capsys, ["sim-node", "--scenario", "default", "--set", 'node.joint_names="a,b"'],
            "node.joint_names: 2 names for the robot's 6 joints")
+
+
+# ----------------------------------------------------------------------------- camera_info
+class _Pipe:
+    """What the camera process sends the node (its ``conn``)."""
+
+    def __init__(self) -> None:
+        self.sent: list[tuple] = []
+
+    def send(self, msg: tuple) -> None:
+        self.sent.append(msg)
+
+
+def _info(d: list[float], model: str = "plumb_bob"):
+    from types import SimpleNamespace
+
+    return SimpleNamespace(k=[600.0, 0, 319.5, 0, 600.0, 239.5, 0, 0, 1], d=d, width=640,
+                           height=480, distortion_model=model)
+
+
+def test_camera_info_the_node_cannot_use_is_refused():
+    """The camera process (no bus: its handler of a CameraInfo message). A
+    rational_polynomial CameraInfo with rational terms k4..k6 was cut to its first five
+    coefficients (a wrong undistortion, without a word); a NaN coefficient became a stop
+    for 'non-finite features' at the first image, naming the features, not the
+    camera_info."""
+    import numpy as np
+
+    from vsasfm.ros2.camera_proc import _Camera
+    from vsasfm.sim.config import load
+
+    pipe = _Pipe()
+    cam = _Camera(load(None, []), pipe, bytearray(8 * 6))
+    cam._on_camera_info(_info([-0.1, 0.01, 0, 0, 0, 0.3, 0, 0], "rational_polynomial"))
+    assert cam.K is None and pipe.sent[-1][0] == "reject"
+    assert "k4..k6" in pipe.sent[-1][3] and "rational_polynomial" in pipe.sent[-1][3]
+    cam._on_camera_info(_info([np.nan, 0, 0, 0, 0]))
+    assert cam.K is None and pipe.sent[-1][0] == "reject" and "finite" in pipe.sent[-1][3]
+    # the usable ones: rational_polynomial without its rational terms, plumb_bob
+    cam._on_camera_info(_info([-0.1, 0.01, 0, 0, 0, 0, 0, 0], "rational_polynomial"))
+    assert cam.K is not None and cam.dist is not None and list(cam.dist[:2]) == [-0.1, 0.01]
+    cam._on_camera_info(_info([0.0] * 5))
+    assert cam.dist is None and pipe.sent[-1][0] == "camera_info"

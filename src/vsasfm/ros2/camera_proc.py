@@ -396,11 +396,19 @@ class _Camera:
             self._reject(topic, f"k, width, height: {exc}")
             return
         d = [float(x) for x in msg.d]
+        if not all(math.isfinite(x) for x in d):
+            self._reject(topic, f"d: {d} (allowed: finite values)")
+            return
         dist = None
         if any(x != 0.0 for x in d):
             if msg.distortion_model not in ("plumb_bob", "rational_polynomial") or len(d) < 5:
                 self._reject(topic, f"distortion_model: {msg.distortion_model!r} with "
                              f"{len(d)} coefficients (allowed: plumb_bob k1, k2, p1, p2, k3)")
+                return
+            if any(x != 0.0 for x in d[5:]):  # rational k4..k6 (thin prism, tilt): not modeled
+                self._reject(topic, f"distortion_model: {msg.distortion_model!r} with k4..k6 "
+                             f"and beyond = {d[5:]} (allowed: plumb_bob, or "
+                             "rational_polynomial with k4 = k5 = k6 = 0)")
                 return
             dist = np.array(d[:5])
         if self.K is None:
