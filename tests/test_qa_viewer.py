@@ -95,3 +95,15 @@ def test_non_finite_pose_row_has_no_transform(run_dir, tmp_path):
     counts = {ch.topic: s.statistics.channel_message_counts[cid]
               for cid, ch in s.channels.items()}
     assert counts["/tf"] == counts["/vsasfm/series"] - 1 == len(lines) - 2
+
+
+def test_another_kind_of_vsasfm_output(tmp_path, capsys):
+    """An estimate (or record, bag, convert) output given as RUN_DIR: the line said it "has
+    no such figures" (the wording of ``vsasfm plot``) and allowed a paper folder, which
+    export refuses next."""
+    est = tmp_path / "est"
+    est.mkdir()
+    (est / "summary.json").write_text("{}")
+    (est / ".vsasfm.json").write_text('{"kind": "estimate", "entries": ["summary.json"]}')
+    _fails(capsys, est, tmp_path / "est.mcap", "is a vsasfm estimate output",
+           "nothing to export", "a `vsasfm run` output folder")

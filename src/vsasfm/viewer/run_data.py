@@ -126,10 +126,15 @@ def load_run_view(run_dir: str | Path) -> RunView:
     """The :class:`RunView` of a ``vsasfm run`` folder (checked as ``vsasfm plot`` does)."""
     from ..core import kernels as K
     from ..experiments.io import check_results_folder, read_trace_csv
+    from ..outdir import read_marker
     from ..sim.config import load, typed
     from ..sim.scene import build_scene, calibration_of, intrinsics_of
 
     run_dir = Path(run_dir)
+    m = read_marker(run_dir) if run_dir.is_dir() else None
+    if m is not None and m["kind"] not in ("run", "paper"):  # (plot's wording: "figures")
+        raise ConfigError(f"RUN_DIR: {run_dir} is a vsasfm {m['kind']} output: nothing to "
+                          "export (allowed: a `vsasfm run` output folder)")
     if check_results_folder(run_dir) != "run":
         raise ConfigError(f"RUN_DIR: {run_dir} is a paper folder (allowed: a `vsasfm run` "
                           "output folder; export one of its runs, e.g. RUN_DIR/case1)")
