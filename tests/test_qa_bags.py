@@ -11,6 +11,7 @@ that never overlap, a bag folder that lost its ``metadata.yaml``.
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -243,3 +244,54 @@ def test_a_second_joint_state_publisher_is_skipped(exp, target, tmp_path, capsys
     # only the gripper's messages: the error names what the topic holds
     bag = _bag(exp, tmp_path / "gripper_only", gripper=True, arm=False)
     _estimate_fails(capsys, bag, target, "'joint_x'", "[finger_left, finger_right]")
+
+
+# ----------------------------------------------------------------------------- folder -> bag
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory, exp) -> Path:
+    return B.write_folder(exp, tmp_path_factory.mktemp("qa_folder") / "seq")
+
+
+def _rewrite_images(seq: Path, fn: Any) -> None:
+    import cv2
+
+    for f in sorted((seq / "images").glob("*.png")):
+        cv2.imwrite(str(f), fn(cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)))
+
+
+def test_folder_frames_of_another_size_than_the_calibration(folder, tmp_path, capsys):
+    """Every frame 320x240, calibration.yaml for 160x120: the folder's estimate ran and
+    ended 57 % off the truth, without a word."""
+    import cv2
+
+    seq = tmp_path / "seq_big"
+    shutil.copytree(folder, seq)
+    _rewrite_images(seq, lambda g: cv2.resize(g, (2 * B.W, 2 * B.H)))
+    out = tmp_path / "est_big"
+    _fails(capsys, ["estimate", str(seq), "--out", str(out)], "0000.png", "320x240",
+           "160x120")
+    assert not out.exists()
+
+
+def test_folder_of_16_bit_frames_to_a_bag(folder, tmp_path):
+    """16-bit grey PNGs (a machine-vision camera's): the folder estimates, its bag was
+    refused ('not an 8-bit grey or colour image'); it is written as mono16, lossless."""
+    import json
+
+    from rosbags.highlevel import AnyReader
+
+    seq = tmp_path / "seq16"
+    shutil.copytree(folder, seq)
+    _rewrite_images(seq, lambda g: g.astype(np.uint16) * 257)
+    bag = tmp_path / "bag16"
+    assert main(["convert", str(seq), str(bag)]) == 0
+    with AnyReader([bag]) as rd:
+        c = [c for c in rd.connections if c.topic == "/camera/image_raw"]
+        _, _, raw = next(rd.messages(connections=c))
+        msg = rd.deserialize(raw, c[0].msgtype)
+    assert msg.encoding == "mono16" and msg.step == 2 * B.W and msg.is_bigendian == 0
+    res = {}
+    for name, src in (("folder", seq), ("bag", bag)):
+        assert main(["estimate", str(src), "--out", str(tmp_path / f"est_{name}")]) == 0
+        res[name] = json.loads((tmp_path / f"est_{name}" / "summary.json").read_text())
+    assert np.allclose(res["bag"]["Z_hat_end"], res["folder"]["Z_hat_end"], rtol=2e-3)

@@ -189,15 +189,20 @@ def bag_into(seq: Path, stage: Path, name: str, storage: str) -> dict[str, int]:
     Image, CameraInfo = T["sensor_msgs/msg/Image"], T["sensor_msgs/msg/CameraInfo"]
     for t, f in zip(sq["t_frames"], sq["files"], strict=True):
         img = cv2.imread(str(f), cv2.IMREAD_UNCHANGED)
-        if img is None or img.dtype != np.uint8 or img.ndim not in (2, 3):
-            raise BagError(f"{f}: not an 8-bit grey or colour image")
-        enc = "mono8" if img.ndim == 2 else "bgr8"
-        if img.ndim == 3 and img.shape[2] == 4:
-            img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
+        if img is not None and img.dtype == np.uint16 and img.ndim == 2:  # 16-bit grey
+            enc, bpp = "mono16", 2
+            data = np.ascontiguousarray(img.astype("<u2")).view(np.uint8).ravel()
+        elif img is None or img.dtype != np.uint8 or img.ndim not in (2, 3):
+            raise BagError(f"{f}: not an 8-bit grey or colour image, nor a 16-bit grey one")
+        else:
+            if img.ndim == 3 and img.shape[2] == 4:
+                img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
+            enc, bpp = ("mono8", 1) if img.ndim == 2 else ("bgr8", 3)
+            data = np.ascontiguousarray(img).ravel()
         h, w = img.shape[:2]
         put(t, "/camera/image_raw", Image(
             header=header(t), height=h, width=w, encoding=enc, is_bigendian=0,
-            step=w * (1 if img.ndim == 2 else 3), data=np.ascontiguousarray(img).ravel()))
+            step=w * bpp, data=data))
         put(t, "/camera/camera_info", CameraInfo(
             header=header(t), height=K.height, width=K.width, distortion_model="plumb_bob",
             d=cal.dist_array.copy(), k=Kmat.ravel().copy(), r=np.eye(3).ravel(),

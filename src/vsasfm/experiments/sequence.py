@@ -458,6 +458,10 @@ def _measure_frames(sq: dict[str, Any]) -> FloatArray:
                    else cv2.imread(str(path), cv2.IMREAD_GRAYSCALE))
             if img is None:
                 raise SequenceError(f"{path}: not a readable image")
+            if img.shape[:2] != (K.height, K.width):  # the intrinsics are pixels of that size
+                raise SequenceError(f"{path}: frame {f}: a {img.shape[1]}x{img.shape[0]} "
+                                    f"image, the calibration is for {K.width}x{K.height} "
+                                    "(allowed: a calibration of the images' own size)")
             try:
                 if f == 0 and tags:
                     uv_all[f] = tr.initialize(img)
