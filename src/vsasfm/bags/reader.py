@@ -29,9 +29,13 @@ the earliest first stamp of the image and motion topics (kept as ``t0_ns``).
 Faults, each a :class:`BagError` (a :class:`vsasfm.errors.ConfigError`, exit 2) on one line:
 a topic the estimate needs is not in the bag (the message lists the bag's topics and
 types); a topic of another type; an unsupported image encoding or distortion model; a
-truncated or corrupt bag; a *time jump*: the stamps of a topic that do not increase, or a
+calibration the frames cannot use (a CameraInfo topic without messages, a non-finite ``k``
+or ``d``, another image size than the frames', a CameraInfo that changes mid-bag); a
+truncated or corrupt bag; a *time jump*: the stamps of a topic that do not increase, a
 motion topic silent for longer than :data:`MAX_MOTION_GAP_S` (and 50 of its median periods):
-the estimator integrates the motion, it cannot bridge it. A gap between *frames* is not a
+the estimator integrates the motion, it cannot bridge it, or image and motion stamps that
+never overlap (two clocks). A JointState with none of the robot's joints (another
+publisher on the topic, a gripper's) is skipped. A gap between *frames* is not a
 fault: as in a folder, the estimator predicts across it and the summary lists it.
 """
 
@@ -263,7 +267,7 @@ def calibration_from_camera_info(msg: Any, where: str) -> Any:
 
 def _info_key(msg: Any) -> tuple[Any, ...]:
     """What a CameraInfo says of the calibration (the fields
-    :func:`calibration_from_camera_info` reads, and binning / ROI)."""
+    :func:`calibration_from_camera_info` reads)."""
     return (int(msg.width), int(msg.height), str(msg.distortion_model),
             tuple(float(x) for x in (msg.k if hasattr(msg, "k") else msg.K)),
             tuple(float(x) for x in (msg.d if hasattr(msg, "d") else msg.D)))
