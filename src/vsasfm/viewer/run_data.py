@@ -59,9 +59,24 @@ class RunView:
             return
         import imageio.v2 as iio
 
-        rd = iio.get_reader(str(self.video), format="FFMPEG")
+        def unreadable(exc: BaseException) -> ConfigError:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+            return ConfigError(f"RUN_DIR: {self.video}: cannot be read, truncated or corrupt "
+                               f"({first or type(exc).__name__}); nothing was exported")
+
         try:
-            for k, frame in enumerate(rd.iter_data()):
+            rd = iio.get_reader(str(self.video), format="FFMPEG")
+        except (OSError, ValueError, RuntimeError) as exc:
+            raise unreadable(exc) from None
+        try:
+            it = enumerate(rd.iter_data())
+            while True:
+                try:
+                    k, frame = next(it)
+                except StopIteration:
+                    return
+                except (OSError, ValueError, RuntimeError) as exc:
+                    raise unreadable(exc) from None
                 yield self.capture_time(k), np.asarray(frame)
         finally:
             rd.close()
@@ -111,10 +126,15 @@ def load_run_view(run_dir: str | Path) -> RunView:
     """The :class:`RunView` of a ``vsasfm run`` folder (checked as ``vsasfm plot`` does)."""
     from ..core import kernels as K
     from ..experiments.io import check_results_folder, read_trace_csv
+    from ..outdir import read_marker
     from ..sim.config import load, typed
     from ..sim.scene import build_scene, calibration_of, intrinsics_of
 
     run_dir = Path(run_dir)
+    m = read_marker(run_dir) if run_dir.is_dir() else None
+    if m is not None and m["kind"] not in ("run", "paper"):  # (plot's wording: "figures")
+        raise ConfigError(f"RUN_DIR: {run_dir} is a vsasfm {m['kind']} output: nothing to "
+                          "export (allowed: a `vsasfm run` output folder)")
     if check_results_folder(run_dir) != "run":
         raise ConfigError(f"RUN_DIR: {run_dir} is a paper folder (allowed: a `vsasfm run` "
                           "output folder; export one of its runs, e.g. RUN_DIR/case1)")
@@ -133,6 +153,17 @@ def load_run_view(run_dir: str | Path) -> RunView:
     n = robot.n_dof
     t = tr["t"]
     T = t.size
+    need = ([f"{a}{i}" for a in ("x", "y", "chi", "chi_hat") for i in range(N)]
+            + [f"{a}{j}" for a in ("q", "qd") for j in range(n)]
+            + ["nu", "nu_meas", "z_norm", "sigma2", "lambda", "phase"]
+            + (["px", "py", "pz", "ax", "ay", "az"] if robot.name == "free" else []))
+    missing = [c for c in need if c not in tr]
+    if missing:
+        raise ConfigError(f"RUN_DIR: {run_dir / 'trace.csv'} has no column(s) "
+                          f"{', '.join(map(repr, missing[:8]))}"
+                          f"{' ...' if len(missing) > 8 else ''} (allowed: the trace of the "
+                          f"run its config.toml describes: {N} points, robot "
+                          f"{robot.name!r} with {n} joints)")
 
     def col(fmt: str, m: int) -> np.ndarray:
         return np.column_stack([tr[fmt.format(i)] for i in range(m)]) if m else np.zeros((T, 0))
