@@ -295,3 +295,26 @@ def test_folder_of_16_bit_frames_to_a_bag(folder, tmp_path):
         assert main(["estimate", str(src), "--out", str(tmp_path / f"est_{name}")]) == 0
         res[name] = json.loads((tmp_path / f"est_{name}" / "summary.json").read_text())
     assert np.allclose(res["bag"]["Z_hat_end"], res["folder"]["Z_hat_end"], rtol=2e-3)
+
+
+def test_an_mcap_file_that_is_not_a_ros_bag(tmp_path, target, capsys):
+    """An MCAP file of Foxglove's schemas (the one ``vsasfm export`` writes, profile ''):
+    it was 'truncated or corrupt bag (Profile is not ros2.)'; it is a valid file, of another
+    kind."""
+    pytest.importorskip("mcap")
+    from mcap.writer import Writer
+
+    path = tmp_path / "run.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start(profile="", library="foxglove-sdk-python/0")
+        sid = w.register_schema(name="vsasfm.Series", encoding="jsonschema", data=b"{}")
+        cid = w.register_channel(topic="/vsasfm/series", message_encoding="json",
+                                 schema_id=sid)
+        w.add_message(channel_id=cid, log_time=0, data=b"{}", publish_time=0)
+        w.finish()
+    for argv in (["estimate", str(path), "--out", str(tmp_path / "e"), "--robot", "gantry",
+                  "--target", str(target)], ["convert", str(path), str(tmp_path / "c")]):
+        err = _fails(capsys, argv, "not a ROS 2 bag", "profile ''", "foxglove-sdk-python")
+        assert "corrupt" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.mcap"]

@@ -317,8 +317,32 @@ def _open(bag: Path) -> Any:
     return AnyReader([bag])
 
 
+def _mcap_header(path: Path) -> tuple[str, str] | None:
+    """``(profile, library)`` of the MCAP file ``path`` (its Header record), ``None`` when it
+    does not start with one."""
+    try:
+        with open(path, "rb") as f:
+            b = f.read(4096)
+        if b[:8] != b"\x89MCAP0\r\n" or b[8] != 0x01:
+            return None
+        (n,) = struct.unpack_from("<I", b, 17)
+        profile = b[21:21 + n].decode()
+        (m,) = struct.unpack_from("<I", b, 21 + n)
+        return profile, b[25 + n:25 + n + m].decode()
+    except (OSError, IndexError, struct.error, UnicodeDecodeError):
+        return None
+
+
 def _corrupt(bag: Path, exc: BaseException) -> BagError:
     msg = " ".join(str(exc).split()) or type(exc).__name__
+    if "Profile is not ros2" in msg:  # a valid MCAP file of other messages (Foxglove's)
+        files = [bag] if bag.is_file() else sorted(bag.glob("*.mcap"))
+        head = _mcap_header(files[0]) if files else None
+        what = (f"an MCAP file of profile {head[0]!r} written by {head[1]!r}" if head
+                else "an MCAP file whose profile is not 'ros2'")
+        return BagError(f"{bag}: not a ROS 2 bag: {what} (its channels are not ROS messages, "
+                        "e.g. the Foxglove file of `vsasfm export`; allowed: a rosbag2 "
+                        "folder, a ROS 2 .mcap or .db3 file, a ROS 1 .bag)")
     return BagError(f"{bag}: truncated or corrupt bag ({msg})")
 
 
