@@ -83,3 +83,32 @@ def test_camera_info_the_node_cannot_use_is_refused():
     assert cam.K is not None and cam.dist is not None and list(cam.dist[:2]) == [-0.1, 0.01]
     cam._on_camera_info(_info([0.0] * 5))
     assert cam.dist is None and pipe.sent[-1][0] == "camera_info"
+
+
+# ----------------------------------------------------------------------------- topics
+@pytest.mark.parametrize("sets, key, other", [
+    (['node.command_topic="/joint_states"'], "node.command_topic", "node.joint_states_topic"),
+    (['node.image_topic="/camera/camera_info"'], "node.camera_info_topic", "node.image_topic"),
+    (['node.state_topic="~/status"'], "node.state_topic", "node.status_topic"),
+    (['node.enable_topic="/vsasfm/state"'], "node.enable_topic", "node.state_topic"),
+    (['node.compressed=true', 'node.camera_info_topic="camera/image_raw/compressed"'],
+     "node.camera_info_topic", "node.image_topic"),
+])
+def test_two_of_the_nodes_topics_the_same(sets, key, other, capsys):
+    """Two topics of different messages configured as one: the node came up and then
+    stopped with 'internal error: TypeError', or its camera process crashed in a loop
+    (state on the status topic), or it ran silently (images on the camera_info topic)."""
+    from vsasfm.errors import ConfigError
+    from vsasfm.ros2.node import check_node_config
+    from vsasfm.sim.config import load
+
+    with pytest.raises(ConfigError, match=rf"{key}: .* is also {other}"):
+        check_node_config(load(None, sets))
+    argv = [x for s in sets for x in ("--set", s)]
+    _fails(capsys, ["node", "--scenario", "default", *argv], key, other)
+
+
+def test_sim_node_topics_the_same(capsys):
+    _fails(capsys, ["sim-node", "--scenario", "default", "--set",
+                    'node.command_topic="/camera/image_raw"'], "node.command_topic",
+           "node.image_topic")

@@ -76,7 +76,7 @@ from .clock import CommandSlots, fine_timer, realtime, sleep_until
 from .dds import Bus
 from .safety import BrakeRamp, JointMatcher, clip_to_limits, default_joint_names, limit_ahead
 
-__all__ = ["NodeStats", "ServoNode", "check_node_config"]
+__all__ = ["NodeStats", "ServoNode", "check_node_config", "check_node_topics"]
 
 #: a frame's features that arrive earlier than this before the next tick of the clock are
 #: used at once, by a tick of their own (s); later ones by the clock's tick (about what a
@@ -88,10 +88,33 @@ FRAME_TICK_MARGIN_S = 3e-4
 CAMERA_START_S = 600.0
 
 
+def check_node_topics(nd: Any, sim: bool = False) -> None:
+    """The topics of ``node.*`` that the node (``sim``: the sim-node) reads or writes must be
+    distinct (each carries its own message type): a :class:`ConfigError` naming both keys."""
+    from .dds import dds_topic
+
+    keys = [("node.image_topic", nd.image_topic + ("/compressed" if nd.compressed else "")),
+            ("node.camera_info_topic", nd.camera_info_topic),
+            ("node.joint_states_topic", nd.joint_states_topic)]
+    if not sim:
+        keys += [("node.status_topic", nd.status_topic), ("node.state_topic", nd.state_topic),
+                 ("node.enable_topic", nd.enable_topic)]
+    keys.append(("node.twist_topic", nd.twist_topic) if nd.output == "twist"
+                else ("node.command_topic", nd.command_topic))
+    seen: dict[str, str] = {}
+    for key, name in keys:
+        t = dds_topic(name, nd.name)
+        if t in seen:
+            raise ConfigError(f"{key}: {name!r} is also {seen[t]} (/{t[3:]}; allowed: a topic "
+                              "of its own, the two carry different messages)")
+        seen[t] = key
+
+
 def check_node_config(cfg: CfgLike) -> None:
     """Cross-key checks of ``node.*`` (a :class:`ConfigError` naming the key)."""
     cfg = typed(cfg)
     nd, run = cfg.node, cfg.run
+    check_node_topics(nd)
     if run.control_hz % nd.command_hz:
         raise ConfigError(f"node.command_hz: must divide run.control_hz = {run.control_hz} "
                           f"(got {nd.command_hz})")

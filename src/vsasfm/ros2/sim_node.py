@@ -91,6 +91,9 @@ class SimNode:
         self.twist = self.nd.output == "twist"
         if self.twist and self.robot.name != "free":
             raise ConfigError("node.output: 'twist' goes with robot.name = 'free'")
+        from .node import check_node_topics
+
+        check_node_topics(self.nd, sim=True)
         self.n = int(self.robot.n_dof)
         self.names = list(default_joint_names(self.robot, self.nd.joint_names))
         if not self.twist and len(self.names) != self.n:
