@@ -112,3 +112,28 @@ def test_sim_node_topics_the_same(capsys):
     _fails(capsys, ["sim-node", "--scenario", "default", "--set",
                     'node.command_topic="/camera/image_raw"'], "node.command_topic",
            "node.image_topic")
+
+
+# ----------------------------------------------------------------------------- the bus
+#: a Cyclone DDS configuration naming an interface this machine does not have (a user's
+#: file from another computer): no participant can be made, nothing is sent anywhere
+NO_SUCH_INTERFACE = ("<CycloneDDS><Domain><General><Interfaces><NetworkInterface "
+                     "name=\"nonexist0\"/></Interfaces></General></Domain></CycloneDDS>")
+
+
+def test_a_participant_that_cannot_be_made(monkeypatch):
+    from vsasfm.errors import ConfigError
+    from vsasfm.ros2.dds import Bus
+
+    monkeypatch.setenv("CYCLONEDDS_URI", NO_SUCH_INTERFACE)
+    with pytest.raises(ConfigError, match=r"CYCLONEDDS_URI.*domain 77"):
+        Bus(77, "probe")
+
+
+@pytest.mark.parametrize("cmd", ["node", "sim-node"])
+def test_node_with_a_dds_configuration_that_fails(cmd, monkeypatch, capsys):
+    """The node's camera process could not make its participant and ended; the node then
+    failed with an EOFError traceback from the pipe (the sim-node: a DDSException)."""
+    monkeypatch.setenv("CYCLONEDDS_URI", NO_SUCH_INTERFACE)
+    _fails(capsys, [cmd, "--scenario", "default", "--set", "node.domain_id=77",
+                    "--duration", "5"], "CYCLONEDDS_URI", "cannot create a DDS participant")

@@ -45,6 +45,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..errors import SensingError
+
 if TYPE_CHECKING:
     from ..vision.intrinsics import CameraIntrinsics
 
@@ -65,21 +67,29 @@ class CameraProcess:
         self._child = child
 
     def start(self, timeout: float) -> None:
-        """Start the process and wait until it is warm and its readers are open."""
+        """Start the process and wait until it is warm and its readers are open; a
+        :class:`~vsasfm.errors.SensingError` (the command line: one line, exit 1) when it
+        ends first, says it cannot start, or is not ready within ``timeout`` s."""
         self.proc.start()
         self._child.close()
         end = time.monotonic() + timeout
+        said = ""  # what it logged before it ended
         while time.monotonic() < end:
-            if self.conn.poll(0.2):
-                msg = self.conn.recv()
-                if msg[0] == "ready":
-                    return
-                if msg[0] == "error":
-                    raise RuntimeError(f"camera process: {msg[2]}")
+            try:
+                if self.conn.poll(0.2):
+                    msg = self.conn.recv()
+                    if msg[0] == "ready":
+                        return
+                    if msg[0] == "error":
+                        raise SensingError(f"camera process: {msg[2]}")
+                    if msg[0] == "log":
+                        said = f": {msg[2]}"
+            except (EOFError, OSError):  # it ended: the pipe's end
+                self.proc.join(timeout=2.0)
             if not self.proc.is_alive():
-                raise RuntimeError(f"camera process ended at start (exit code "
-                                   f"{self.proc.exitcode})")
-        raise RuntimeError(f"camera process: not ready within {timeout:.0f} s")
+                raise SensingError(f"camera process ended at start (exit code "
+                                       f"{self.proc.exitcode}){said}")
+        raise SensingError(f"camera process: not ready within {timeout:.0f} s")
 
     def alive(self) -> bool:
         return self.proc.is_alive()

@@ -74,12 +74,25 @@ class Bus:
     otherwise) and the readers and writers of one ROS 2 node named ``node``."""
 
     def __init__(self, domain_id: int, node: str) -> None:
-        ensure_loopback()
+        uri = ensure_loopback()
+        from cyclonedds.core import DDSException
         from cyclonedds.domain import DomainParticipant
 
+        from ..errors import ConfigError
+
         self.node = node
-        #: the participant, ``None`` once :meth:`close` has released it
-        self.participant: DomainParticipant | None = DomainParticipant(int(domain_id))
+        try:
+            #: the participant, ``None`` once :meth:`close` has released it
+            self.participant: DomainParticipant | None = DomainParticipant(int(domain_id))
+        except DDSException as exc:  # a configuration this machine cannot follow
+            ours = uri == LOOPBACK_URI
+            raise ConfigError(
+                f"CYCLONEDDS_URI: cannot create a DDS participant on domain {domain_id} "
+                f"({' '.join(str(exc).split())[:120]}) with "
+                + ("vsasfm's loopback configuration" if ours else
+                   f"the configuration of CYCLONEDDS_URI = {uri[:160]!r}")
+                + " (allowed: a Cyclone DDS configuration of this machine's interfaces; "
+                "unset, vsasfm uses the loopback interface)") from None
         self._topics: dict[str, Any] = {}
 
     def live(self) -> DomainParticipant:

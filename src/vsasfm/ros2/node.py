@@ -256,7 +256,7 @@ class ServoNode:
 
     def _open(self) -> None:
         nd = self.nd
-        bus = self.bus = Bus(nd.domain_id, nd.name)
+        bus = self.bus = self.bus or Bus(nd.domain_id, nd.name)
         self._js_rd = bus.reader(nd.joint_states_topic, M.JointState, "sensor_data")
         self._en_rd = bus.reader(nd.enable_topic, M.Bool, "reliable")
         if self.twist:
@@ -274,6 +274,9 @@ class ServoNode:
         start the tick and supervisor threads. The camera process is started by
         multiprocessing's ``spawn``: a script that makes a node at its top level must do so
         under ``if __name__ == "__main__":``."""
+        # the participant first: a DDS configuration this machine cannot follow is one line
+        # here (the camera process would fail the same way, out of sight)
+        self.bus = Bus(self.nd.domain_id, self.nd.name)
         self._cam = self._start_camera()
         self._open()
         sys.setswitchinterval(2e-4)  # the tick thread gets the GIL back within ~0.2 ms
