@@ -107,3 +107,15 @@ def test_another_kind_of_vsasfm_output(tmp_path, capsys):
     (est / ".vsasfm.json").write_text('{"kind": "estimate", "entries": ["summary.json"]}')
     _fails(capsys, est, tmp_path / "est.mcap", "is a vsasfm estimate output",
            "nothing to export", "a `vsasfm run` output folder")
+
+
+def test_a_run_of_the_primitive_engine(run_dir, tmp_path, capsys):
+    """A sphere run (its config.toml: the primitive_sphere scenario's, resolved; no engine
+    run needed to read it): the line was "scene.target: 'sphere' has no points (it runs on
+    the primitive engine: vsasfm run / vsasfm paper)", which the user had just run; it now
+    says what export does not draw."""
+    run = _copy(run_dir, tmp_path, "sphere")
+    assert main(["config", "--scenario", "primitive_sphere"]) == 0
+    (run / "config.toml").write_text(capsys.readouterr().out)
+    _fails(capsys, run, tmp_path / "sphere.mcap", "primitive engine",
+           "scene.target = 'sphere'", "not exported yet")

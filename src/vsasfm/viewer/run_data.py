@@ -142,6 +142,16 @@ def load_run_view(run_dir: str | Path) -> RunView:
         cfg = typed(load(run_dir / "config.toml"))
     except ConfigError as exc:
         raise ConfigError(f"RUN_DIR: {run_dir / 'config.toml'}: {exc}") from None
+    from ..sim.engines.primitive import is_primitive
+
+    if is_primitive(cfg):
+        sc = cfg.scene
+        what = (f"scene.target = {sc.target!r}" if sc.target in ("sphere", "cylinder")
+                else "scene.projection = 'spherical'")
+        raise ConfigError(f"RUN_DIR: {run_dir} is a run of the primitive engine ({what}): "
+                          "the viewers draw point targets under the perspective projection "
+                          "only; spheres, cylinders and spherical points are not exported "
+                          "yet (docs/viewing.md)")
     summary = json.loads((run_dir / "summary.json").read_text())
     tr = read_trace_csv(run_dir / "trace.csv")
     scene = build_scene(cfg)
