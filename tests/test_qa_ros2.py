@@ -137,3 +137,19 @@ def test_node_with_a_dds_configuration_that_fails(cmd, monkeypatch, capsys):
     monkeypatch.setenv("CYCLONEDDS_URI", NO_SUCH_INTERFACE)
     _fails(capsys, [cmd, "--scenario", "default", "--set", "node.domain_id=77",
                     "--duration", "5"], "CYCLONEDDS_URI", "cannot create a DDS participant")
+
+
+def test_a_second_joint_state_publisher():
+    """A gripper's driver on /joint_states beside the arm's: its messages (none of the
+    robot's joints) were each rejected and counted (hundreds a second on ~/status, its
+    'last_rejected' hiding any real one). Once the robot's joints have been seen they are
+    another publisher's and skipped; before that, such a message is still rejected (the
+    line that tells a user whose joint_names are all wrong what the topic holds)."""
+    from vsasfm.ros2.safety import JointMatcher
+
+    m = JointMatcher(["j1", "j2"])
+    assert not m.other_publisher(["finger"])  # nothing matched yet: rejected, said
+    m.extract(["j2", "j1"], [2.0, 1.0], [])
+    assert m.other_publisher(["finger"]) and m.other_publisher([])
+    assert not m.other_publisher(["j1", "finger"])  # some of the robot's: rejected
+    assert not m.other_publisher(["j1", "j2"])

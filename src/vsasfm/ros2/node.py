@@ -492,7 +492,7 @@ class ServoNode:
                 self.enabled = False
         msgs = self._js_rd.take(N=20)
         for m in msgs:
-            if not isinstance(m, M.JointState):
+            if not isinstance(m, M.JointState) or self.matcher.other_publisher(m.name):
                 continue
             try:
                 q, qd = self.matcher.extract(m.name, m.position, m.velocity)

@@ -95,6 +95,14 @@ class JointMatcher:
             raise ValueError(f"joint names: expected distinct names, got {list(names)!r}")
         self.names = tuple(names)
         self._cache: dict[tuple[str, ...], np.ndarray] = {}
+        self._set = frozenset(self.names)
+        self._matched = False
+
+    def other_publisher(self, msg_names: Sequence[str]) -> bool:
+        """Whether a message is another publisher's on the same topic (a gripper's driver
+        beside the arm's): none of the robot's joints, after messages with them were seen
+        (before, it is a message that cannot be used: the caller says what it holds)."""
+        return self._matched and self._set.isdisjoint(msg_names)
 
     def indices(self, msg_names: Sequence[str]) -> np.ndarray:
         key = tuple(msg_names)
@@ -106,6 +114,7 @@ class JointMatcher:
                 raise ValueError(f"name: joints {missing} missing (the message lists "
                                  f"{list(key)[:12]})")
             idx = self._cache[key] = np.array([pos[n] for n in self.names], dtype=np.intp)
+            self._matched = True
         return idx
 
     def extract(self, msg_names: Sequence[str], position: Sequence[float],
