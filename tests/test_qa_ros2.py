@@ -1,7 +1,13 @@
 """The ROS 2 commands with a user's mistakes in their configuration or options: one line,
-exit 2, before any DDS participant is made (nothing here opens the bus)."""
+exit 2, before the node runs (no bus is opened here: the one participant tried is on a
+DDS configuration that cannot make it). The commands are given a random domain and a
+``--duration``: a check that regressed ends the node, never hangs the suite."""
 
 from __future__ import annotations
+
+import os
+import random
+import time
 
 import pytest
 
@@ -9,8 +15,14 @@ pytest.importorskip("cyclonedds")
 
 from vsasfm.cli import main  # noqa: E402
 
+DOMAIN = random.Random(os.getpid() ^ time.time_ns()).randrange(20, 230)
+
 
 def _fails(capsys, argv: list[str], *needles: str) -> None:
+    if argv[0] in ("node", "sim-node"):  # bounded and on a domain of its own, whatever happens
+        argv = [*argv, "--set", f"node.domain_id={DOMAIN}"]
+        if "--duration" not in argv:
+            argv += ["--duration", "3"]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1, err
@@ -22,7 +34,13 @@ def _fails(capsys, argv: list[str], *needles: str) -> None:
 def test_duration_must_be_finite(cmd, capsys):
     """``--duration inf`` passed the check (> 0) and ended in ``time.sleep(inf)``:
     OverflowError, a traceback, after the node had started."""
+    from vsasfm.errors import ConfigError
+    from vsasfm.ros2.commands import _duration
+
     for v in ("inf", "nan", "-1"):
+        with pytest.raises(ConfigError, match="--duration: .* finite"):
+            _duration(float(v))
+    for v in ("nan", "-1"):  # (inf through the command line: a node that never ends)
         _fails(capsys, [cmd, "--scenario", "default", "--duration", v], "--duration",
                "finite")
 
@@ -135,8 +153,8 @@ def test_node_with_a_dds_configuration_that_fails(cmd, monkeypatch, capsys):
     """The node's camera process could not make its participant and ended; the node then
     failed with an EOFError traceback from the pipe (the sim-node: a DDSException)."""
     monkeypatch.setenv("CYCLONEDDS_URI", NO_SUCH_INTERFACE)
-    _fails(capsys, [cmd, "--scenario", "default", "--set", "node.domain_id=77",
-                    "--duration", "5"], "CYCLONEDDS_URI", "cannot create a DDS participant")
+    _fails(capsys, [cmd, "--scenario", "default", "--duration", "5"], "CYCLONEDDS_URI",
+           "cannot create a DDS participant")
 
 
 def test_a_second_joint_state_publisher():
