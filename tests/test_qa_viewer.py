@@ -119,3 +119,10 @@ def test_a_run_of_the_primitive_engine(run_dir, tmp_path, capsys):
     (run / "config.toml").write_text(capsys.readouterr().out)
     _fails(capsys, run, tmp_path / "sphere.mcap", "primitive engine",
            "scene.target = 'sphere'", "not exported yet")
+    # inside `vsasfm run --mcap` (the run's stage): the option is named, not the stage
+    from vsasfm.errors import ConfigError
+    from vsasfm.viewer.cli import export_run_files
+
+    with pytest.raises(ConfigError, match=r"^--mcap / --rrd: this is a run of the primitive"):
+        export_run_files(run, run / "run.mcap", run / "run.rrd", staged=False)
+    assert not (run / "run.mcap").exists()

@@ -34,6 +34,12 @@ def export_run_files(run_dir: Path, mcap: Path | None, rrd: Path | None, staged:
     each file checked, staged and renamed into place (:func:`~vsasfm.viewer.run_data.
     export_file`); ``False`` for files inside an output being staged (``vsasfm run``)."""
     lines = []
+    if not staged and (run_dir / "config.toml").is_file():  # inside `vsasfm run`: its option
+        from ..sim.config import load
+        from .run_data import check_exportable
+
+        opt = " / ".join(o for o, p in (("--mcap", mcap), ("--rrd", rrd)) if p is not None)
+        check_exportable(load(run_dir / "config.toml"), f"{opt}: this is a run")
     if mcap is not None:
         from .mcap import export_mcap
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["RunView", "export_file", "load_run_view"]
+__all__ = ["RunView", "check_exportable", "export_file", "load_run_view"]
 
 
 @dataclass(frozen=True)
@@ -122,6 +122,21 @@ def _rot_from_axis(z: np.ndarray) -> np.ndarray:
     return np.column_stack([x, np.cross(z, x), z])
 
 
+def check_exportable(cfg: Any, what: str) -> None:
+    """A :class:`ConfigError` (``what`` begins it) for a configuration the viewers cannot
+    draw: a run of the primitive engine (a sphere, a cylinder, spherical points)."""
+    from ..sim.config import typed
+    from ..sim.engines.primitive import is_primitive
+
+    if is_primitive(cfg):
+        sc = typed(cfg).scene
+        kind = (f"scene.target = {sc.target!r}" if sc.target in ("sphere", "cylinder")
+                else "scene.projection = 'spherical'")
+        raise ConfigError(f"{what} of the primitive engine ({kind}): the viewers draw point "
+                          "targets under the perspective projection only; spheres, cylinders "
+                          "and spherical points are not exported yet (docs/viewing.md)")
+
+
 def load_run_view(run_dir: str | Path) -> RunView:
     """The :class:`RunView` of a ``vsasfm run`` folder (checked as ``vsasfm plot`` does)."""
     from ..core import kernels as K
@@ -142,16 +157,7 @@ def load_run_view(run_dir: str | Path) -> RunView:
         cfg = typed(load(run_dir / "config.toml"))
     except ConfigError as exc:
         raise ConfigError(f"RUN_DIR: {run_dir / 'config.toml'}: {exc}") from None
-    from ..sim.engines.primitive import is_primitive
-
-    if is_primitive(cfg):
-        sc = cfg.scene
-        what = (f"scene.target = {sc.target!r}" if sc.target in ("sphere", "cylinder")
-                else "scene.projection = 'spherical'")
-        raise ConfigError(f"RUN_DIR: {run_dir} is a run of the primitive engine ({what}): "
-                          "the viewers draw point targets under the perspective projection "
-                          "only; spheres, cylinders and spherical points are not exported "
-                          "yet (docs/viewing.md)")
+    check_exportable(cfg, f"RUN_DIR: {run_dir} is a run")
     summary = json.loads((run_dir / "summary.json").read_text())
     tr = read_trace_csv(run_dir / "trace.csv")
     scene = build_scene(cfg)
