@@ -126,3 +126,21 @@ def test_a_run_of_the_primitive_engine(run_dir, tmp_path, capsys):
     with pytest.raises(ConfigError, match=r"^--mcap / --rrd: this is a run of the primitive"):
         export_run_files(run, run / "run.mcap", run / "run.rrd", staged=False)
     assert not (run / "run.mcap").exists()
+
+
+def test_run_with_a_viewer_file_of_the_primitive_engine_is_refused_before_the_run(
+        tmp_path, capsys, monkeypatch):
+    """``vsasfm run --scenario primitive_sphere --mcap``: refused (exit 2, the option named)
+    before anything is simulated or written; the refusal came after the run, which was lost."""
+    import vsasfm.sim.simulator as simulator
+
+    def no_run(*a, **k):
+        raise AssertionError("simulated before the refusal")
+
+    monkeypatch.setattr(simulator, "simulate", no_run)
+    out = tmp_path / "out"
+    for opt in ("--mcap", "--rrd"):
+        assert main(["run", "--scenario", "primitive_sphere", opt, "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert f"{opt} of the primitive engine" in err and "not exported yet" in err
+        assert not out.exists()

@@ -207,6 +207,10 @@ def cmd_run(args: argparse.Namespace) -> int:
                                                    entries=_run_entries(args, cfg)) as stage:
             from .sim.simulator import simulate
 
+            if args.mcap or args.rrd:  # refused before the run, not after it
+                from .viewer.run_data import check_exportable
+
+                check_exportable(cfg, "--mcap" if args.mcap else "--rrd")
             _compile_note()
             # image sensing: the camera's view with the tracking overlay, beside the results
             video = stage / "camera.mp4" if cfg["sensing"]["mode"] == "image" else None
