@@ -215,3 +215,19 @@ def test_cli_record_and_estimate(tmp_path, capsys) -> None:
     assert main(["estimate", str(seq), "--out", str(tmp_path / "e")]) == 0
     assert "vs the live run" in capsys.readouterr().out
     assert main(["estimate", str(tmp_path / "nothing"), "--out", str(tmp_path / "e2")]) == 2
+
+
+def test_a_single_frame_is_warned_about(camera_seq, tmp_path) -> None:
+    """One frame (the points file cut to its first row): the estimate is the prior carried
+    by the motion, which a summary alone does not tell from an estimate; a warning says so.
+    Two frames or more: no such warning."""
+    seq = tmp_path / "s"
+    shutil.copytree(camera_seq, seq)
+    _rewrite_points(seq, lambda lines: lines[:2])
+    msgs: list[str] = []
+    s = estimate(seq, tmp_path / "e", warn=_quiet(msgs))
+    assert s["frames_used"] == 1
+    assert any("one frame inside" in m and "2 frames or more" in m for m in msgs)
+    msgs.clear()
+    estimate(camera_seq, tmp_path / "f", warn=_quiet(msgs))
+    assert not any("one frame inside" in m for m in msgs)

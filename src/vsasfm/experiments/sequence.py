@@ -527,6 +527,10 @@ def estimate(seq: str | Path | dict[str, Any], out: str | Path, every: int = 10,
                             f"[{tm[0]:.6g}, {tm[-1]:.6g}] s")
     s_all = _measure_frames(sq)
     keep = np.flatnonzero(inside)
+    if keep.size < 2:
+        warn("one frame inside the motion file's time span: the estimate is the depth prior "
+             "carried along by the motion, no later frame corrects it (allowed: 2 frames or "
+             "more for an estimate)")
     tf_k, s_k = tf[keep], s_all[keep]
     dtf = np.diff(tf_k)
     gap_v = sq["manifest"]["sequence"].get(
