@@ -101,6 +101,18 @@ def test_a_joint_without_usable_limits_off_the_chain_is_locked(tmp_path):
     assert default_camera_frame(p) == "tool0"
 
 
+def test_a_mimic_of_a_missing_joint_off_the_chain_is_locked(tmp_path):
+    """alex_psyonic_hands of example-robot-data: a finger mimics 'index_q1', a joint the file
+    does not have (Pinocchio ignores it); the whole file was refused for it."""
+    finger = ('<link name="f1"/><joint name="fj" type="revolute"><parent link="l6"/><child '
+              f'link="f1"/>{_LIM}<mimic joint="index_q1" multiplier="1.05"/></joint>')
+    p = _write(tmp_path, _arm(finger))
+    assert UrdfRobot(p, "tool0").locked_joints == {"fj": 0.0}
+    with pytest.raises(UrdfError, match=r"joint 'fj' mimics 'index_q1', which is not a joint "
+                                        r"of the file; it is on the chain to 'f1'"):
+        UrdfRobot(p, "f1")
+
+
 def test_a_mimic_joint_on_the_chain_follows_its_locked_master(tmp_path):
     """The refusal says "lock it or its master": locking the master locks the mimic at
     multiplier x master + offset (it refused before), and the pose is Pinocchio's with both

@@ -19,8 +19,9 @@ to the C++ ``stderr``):
 - a joint type other than revolute, continuous, prismatic, fixed; a revolute or prismatic
   joint's axis ``0 0 0``;
 - a revolute or prismatic joint without ``<limit>`` or with ``lower >= upper`` (``lower`` and
-  ``upper`` default to 0 in URDF) that the camera needs; off the camera chain such a joint
-  is locked (at 0), as a robot's wheels often are;
+  ``upper`` default to 0 in URDF), or a mimic joint of a joint the file does not have, that
+  the camera needs; off the camera chain such a joint is locked (at 0), as a robot's
+  wheels often are;
 - a ``.urdf`` still holding xacro (a ``<xacro:...>`` element, a ``${...}`` expression);
 - a moving joint with ``velocity="0"``: URDF requires the attribute, and 0 would mean a
   joint that cannot move; vsasfm does not read it as "no limit" (a silent change of
@@ -46,7 +47,7 @@ import numbers
 import os
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -333,10 +334,11 @@ def read_urdf(path: str | os.PathLike[str]) -> UrdfDescription:
             f"({', '.join(repr(r) for r in roots[:5])}{', ...' if len(roots) > 5 else ''})"
         raise UrdfError("urdf_path", f"{wh} has {what}; a URDF is one tree: every link but "
                                      "the root has one parent joint")
-    for j in joints.values():
+    for j in list(joints.values()):  # refused on the camera chain only (plan_locks)
         if j.mimic is not None and j.mimic[0] not in joints:
-            raise UrdfError("urdf_path", f"{wh}: joint {j.name!r} mimics {j.mimic[0]!r}, "
-                                         "which is not a joint of the file")
+            joints[j.name] = replace(j, mimic=None, fault=f"{wh}: joint {j.name!r} mimics "
+                                                          f"{j.mimic[0]!r}, which is not a "
+                                                          "joint of the file")
     return UrdfDescription(p, clean, root.get("name", "robot"), links, joints, parent_of,
                            roots[0])
 
