@@ -327,3 +327,22 @@ def test_a_camera_info_message_echoed_by_ros2_is_a_calibration(tmp_path):
     p.write_text(msg + msg)
     with pytest.raises(ConfigError, match=r"2 YAML documents \(allowed: one camera_info"):
         load_calibration(p)
+
+
+def test_a_given_singular_home_is_said_once_not_refused(caplog):
+    """The UR5e with its wrist axes aligned (wrist_2 = 0) at the goal: the run is the user's
+    choice and may converge, but a start at the goal left the image in 0.8 s with nothing
+    pointing at the singularity; it is now said on the vsasfm logger, once."""
+    over = ['robot.name="urdf"', 'robot.urdf="package:ur5e.urdf"', 'robot.camera_frame="camera"',
+            "scene.home_q=[0.0, -1.571, 1.571, -1.571, 0.0, 0.0]",
+            "scene.init_translation_m=[-0.05, 0.05, -0.15]", "scene.init_rotation_deg=[5, 5, 60]"]
+    with caplog.at_level("WARNING", logger="vsasfm"):
+        build_scene(load(None, over))
+        build_scene(load(None, over))
+    said = [r.getMessage() for r in caplog.records if "near a singular" in r.getMessage()]
+    assert len(said) == 1 and said[0].startswith("vsasfm: scene.home_q: [ 0.    -1.571")
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="vsasfm"):  # the ordinary home: nothing said
+        build_scene(load(None, [*over[:3], "scene.home_q=[0.0, -1.571, 1.571, -1.571, -1.571, "
+                                           "0.0]"]))
+    assert not [r for r in caplog.records if "singular" in r.getMessage()]

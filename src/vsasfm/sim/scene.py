@@ -34,6 +34,7 @@ rejects and redraws it through the same function with the margin.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -302,6 +303,7 @@ def _check_home(robot: Robot, sc: SceneSection, q_star: FloatArray) -> None:
     joint ranges) must not be near singular (:data:`HOME_SINGULAR_RATIO`); the target's
     visibility there is checked with every home by :func:`build_scene`."""
     if not home_unset(robot, sc):
+        _warn_singular_home(robot, q_star)
         return
     sv = np.linalg.svd(np.asarray(robot.camera_jacobian(q_star)), compute_uv=False)
     if sv.size < 6 or sv[-1] <= HOME_SINGULAR_RATIO * sv[0]:
@@ -311,6 +313,29 @@ def _check_home(robot: Robot, sc: SceneSection, q_star: FloatArray) -> None:
                           f"{np.array2string(sv, precision=3)}); allowed: a list of "
                           f"{robot.nq} joint values{_names(robot)} where the camera moves "
                           "freely and sees the target")
+
+
+_WARNED: set[str] = set()
+
+
+def _warn_singular_home(robot: Robot, q_star: FloatArray) -> None:
+    """A ``scene.home_q`` given for a URDF arm that is near singular
+    (:data:`HOME_SINGULAR_RATIO`) is the user's choice, and runs (a run from a wide start
+    may converge there): it is not refused, but said once per process on the ``vsasfm``
+    logger, since the camera cannot move in every direction at the goal (a start near it
+    may leave the image at once)."""
+    if not callable(getattr(robot, "middle_q", None)):
+        return
+    sv = np.linalg.svd(np.asarray(robot.camera_jacobian(q_star)), compute_uv=False)
+    if sv.size < 6 or sv[-1] > HOME_SINGULAR_RATIO * sv[0]:
+        return
+    msg = (f"scene.home_q: {np.array2string(q_star, precision=3)} is near a singular "
+           f"configuration of the camera Jacobian of {robot.name!r} (sigma_min / sigma_max = "
+           f"{sv[-1] / sv[0]:.2g} <= {HOME_SINGULAR_RATIO:g}): the camera cannot move in every "
+           "direction at the goal, a run may end early")
+    if msg not in _WARNED:
+        _WARNED.add(msg)
+        logging.getLogger("vsasfm").warning("vsasfm: %s", msg)
 
 
 def _singular_home_hint(robot: Robot, q_star: FloatArray) -> str:
