@@ -346,3 +346,59 @@ def test_a_given_singular_home_is_said_once_not_refused(caplog):
         build_scene(load(None, [*over[:3], "scene.home_q=[0.0, -1.571, 1.571, -1.571, -1.571, "
                                            "0.0]"]))
     assert not [r for r in caplog.records if "singular" in r.getMessage()]
+
+
+# ---------------------------------------------------------------------------- a user's robot
+class _Failing:
+    """The 7-dof test robot whose pose or ``J_C`` turns NaN once the telescope joint has
+    moved 1 mm (a user's kinematics library failing mid-run)."""
+
+    def __init__(self, what: str) -> None:
+        from robot7 import TelescopicAfma6
+
+        self._r, self._what = TelescopicAfma6(), what
+        self.name, self.n_dof, self.nq = "failing", 7, 7
+        self.armed = False  # the scene's inverse kinematics first, with good kinematics
+
+    def __getattr__(self, name):
+        return getattr(self._r, name)
+
+    def _bad(self, q) -> bool:
+        return self.armed and abs(float(q[6]) - self.q6) > 1e-3
+
+    def camera_pose(self, q):
+        M = self._r.camera_pose(q)
+        if self._what == "pose" and self._bad(q):
+            M[0, 0] = np.nan  # only the rotation: the projected depths stay finite
+        return M
+
+    def camera_jacobian(self, q):
+        J = self._r.camera_jacobian(q)
+        if self._what == "jacobian" and self._bad(q):
+            J[2, 3] = np.nan
+        return J
+
+
+@pytest.mark.parametrize("engine", ["fast", "reference"])
+@pytest.mark.parametrize("what", ["pose", "jacobian"])
+def test_a_robot_whose_kinematics_turn_nan_ends_the_run_without_nan_rows(what, engine):
+    """The run ended numerical_fault, but the fused engine's trace kept the rows logged
+    before the kernel saw the fault (NaN features for up to a frame period), its detail
+    blamed "s"; the stepped engine logged NaN features until the next frame."""
+    from vsasfm.sim.simulator import simulate
+
+    cfg = load(None, ["run.duration_s=1.5", f'run.engine="{engine}"',
+                      "scene.init_translation_m=[0.0, 0.0, -0.03]",
+                      "scene.init_rotation_deg=[0.0, 0.0, 10.0]", 'sensing.mode="camera"'])
+    robot = _Failing(what)
+    scene = build_scene(cfg, robot=robot)
+    robot.q6, robot.armed = float(scene.q0[6]), True
+    r = simulate(cfg, scene=scene)
+    assert r.summary["end_reason"] == "numerical_fault"
+    named = {("pose", "fast"): "the robot's camera_pose(q) is not finite at q = ",
+             ("pose", "reference"): "the robot's camera_pose(q) is not finite at q = ",
+             ("jacobian", "fast"): "the robot's camera_jacobian(q) is not finite at q = ",
+             ("jacobian", "reference"): "J_C: contains NaN or infinite values"}
+    assert named[what, engine] in r.summary["end_detail"]
+    assert len(r.trace["t"]) > 10
+    assert all(np.all(np.isfinite(v)) for v in r.trace.values())

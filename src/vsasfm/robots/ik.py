@@ -67,16 +67,23 @@ def dls_ik(
     lim = robot.joint_limits()
     lam2 = damping * damping
     err = np.inf
+    n = int(getattr(robot, "n_dof", len(q)))
     for _ in range(max_iter):
         e = pose_error(robot, q, target)
         err = float(np.linalg.norm(e))
         if err <= tol:
             return q
-        J = robot.camera_jacobian(q)
+        J = np.asarray(robot.camera_jacobian(q), dtype=np.float64)
+        if J.shape != (6, n):
+            raise ValueError(f"the robot's camera_jacobian(q) has shape {J.shape} (allowed: "
+                             f"(6, n_dof) = (6, {n}))")
+        if not (np.isfinite(err) and np.all(np.isfinite(J))):
+            raise ValueError(f"the robot's camera_pose / camera_jacobian returned non-finite "
+                             f"values at q = {np.array2string(q, precision=4)}")
         dq = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(J.shape[0]), e)
-        n = float(np.linalg.norm(dq))
-        if n > max_step:
-            dq *= max_step / n
+        step = float(np.linalg.norm(dq))
+        if step > max_step:
+            dq *= max_step / step
         q = robot.integrate(q, dq, 1.0)
         if lim is not None:
             q = np.clip(q, lim[0], lim[1])

@@ -84,6 +84,11 @@ def simulate_stepped(
         for k in range(n_ticks + 1):
             t = k / hz
             wMc = robot.camera_pose(q)
+            if not np.isfinite(wMc).all():  # a user robot's kinematics (Pinocchio's never)
+                end_reason = "numerical_fault"
+                end_detail = (f"the robot's camera_pose(q) is not finite at q = "
+                              f"{np.array2string(q, precision=4)}")
+                break
             s, chi, zmin = checks.features(wMc)
             if zmin <= Z_MIN:
                 end_reason = "point_behind_camera"
