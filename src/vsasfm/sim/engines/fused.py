@@ -39,9 +39,11 @@ from ..types import Z_MIN, RunResult, summary_of, trace_columns
 from .setup import (
     FeatureChecks,
     avoidance_of,
+    finite_rows,
     intrinsics_of,
     make_loop,
     make_sensor,
+    robot_fault,
     velocity_limit_detail,
 )
 
@@ -258,28 +260,11 @@ class FastRun:
         self.code = int(code)
         return self.k
 
-    def _robot_fault(self) -> str:
-        """For a robot whose kinematics are called each tick: ``" (the robot's ...)"`` when
-        its camera pose or ``J_C`` at the final ``q`` is not finite (the kernel only sees
-        what that made non-finite downstream), else ``""``."""
-        if not self.given:
-            return ""
-        robot = self.scene.robot
-        for what, f in (("camera_pose", robot.camera_pose), ("camera_jacobian",
-                                                             robot.camera_jacobian)):
-            try:
-                ok = bool(np.all(np.isfinite(np.asarray(f(self.q), dtype=np.float64))))
-            except (ValueError, TypeError, FloatingPointError, np.linalg.LinAlgError):
-                ok = False
-            if not ok:
-                return (f" (the robot's {what}(q) is not finite at q = "
-                        f"{np.array2string(self.q, precision=4)})")
-        return ""
-
     def end_detail(self) -> str:
         code = self.code
         if code in _FAULT_DETAIL:
-            return _FAULT_DETAIL[code] + self._robot_fault()
+            return _FAULT_DETAIL[code] + (robot_fault(self.scene.robot, self.q)
+                                          if self.given else "")
         if code == K.END_NONFINITE_QDOT:
             n = self.loop.robot.n_dof
             return f"q_dot: expected a finite vector of shape ({n},)"
@@ -302,9 +287,7 @@ class FastRun:
         if self.code in _FAULT_DETAIL or self.code == K.END_NONFINITE_QDOT:
             # the rows logged before the kernel saw the fault (a robot's non-finite pose is
             # seen at the next camera frame) end the trace where it becomes non-finite
-            bad = ~np.isfinite(self.buf[:n_rows]).all(axis=1)
-            if bad.any():
-                n_rows = int(np.argmax(bad))
+            n_rows = finite_rows(self.buf, n_rows)
         trace = {c: self.buf[:n_rows, i].copy() for i, c in enumerate(self.columns)}
         summary = summary_of(name or run.case, run.case, self.cfg.scene.z_hat0_m, trace,
                              _END_REASON.get(self.code, "completed"), self.end_detail(),

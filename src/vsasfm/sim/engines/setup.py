@@ -174,6 +174,33 @@ class FeatureChecks:
         return np.flatnonzero(self._out).tolist()
 
 
+def finite_rows(buf: FloatArray, k: int) -> int:
+    """The rows of ``buf[:k]`` before the first one holding a non-finite value: a run that
+    ends in a numerical fault keeps no NaN row (a robot's non-finite camera pose reaches the
+    loop only with the next camera frame, the rows between carry NaN features)."""
+    bad = ~np.isfinite(buf[:k]).all(axis=1)
+    return int(np.argmax(bad)) if bad.any() else k
+
+
+def robot_fault(robot: Any, q: FloatArray) -> str:
+    """``" (the robot's camera_pose(q) is not finite at q = ...)"`` (or its
+    ``camera_jacobian``) when a robot's kinematics at ``q`` are the cause of a numerical
+    fault, else ``""`` (the loop itself only sees what they made non-finite; a non-finite
+    ``q`` is a fault of its own)."""
+    if not np.all(np.isfinite(np.asarray(q, dtype=np.float64))):
+        return ""
+    for what in ("camera_pose", "camera_jacobian"):
+        try:
+            ok = bool(np.all(np.isfinite(np.asarray(getattr(robot, what)(q),
+                                                    dtype=np.float64))))
+        except (ValueError, TypeError, FloatingPointError, np.linalg.LinAlgError):
+            ok = False
+        if not ok:
+            return (f" (the robot's {what}(q) is not finite at q = "
+                    f"{np.array2string(np.asarray(q), precision=4)})")
+    return ""
+
+
 def velocity_limit_detail(t: float) -> str:
     """The end detail of a run stopped by strict joint velocity limits."""
     return (f"the command exceeded a joint velocity limit at t={t:.3f}s "

@@ -31,7 +31,15 @@ from ..config import CfgLike, typed
 from ..scene import Scene, build_scene
 from ..sensing import Measurement
 from ..types import Z_MIN, RunResult, summary_of, trace_columns
-from .setup import FeatureChecks, make_loop, make_plant, make_sensor, velocity_limit_detail
+from .setup import (
+    FeatureChecks,
+    finite_rows,
+    make_loop,
+    make_plant,
+    make_sensor,
+    robot_fault,
+    velocity_limit_detail,
+)
 
 
 def simulate_stepped(
@@ -84,11 +92,6 @@ def simulate_stepped(
         for k in range(n_ticks + 1):
             t = k / hz
             wMc = robot.camera_pose(q)
-            if not np.isfinite(wMc).all():  # a user robot's kinematics (Pinocchio's never)
-                end_reason = "numerical_fault"
-                end_detail = (f"the robot's camera_pose(q) is not finite at q = "
-                              f"{np.array2string(q, precision=4)}")
-                break
             s, chi, zmin = checks.features(wMc)
             if zmin <= Z_MIN:
                 end_reason = "point_behind_camera"
@@ -157,6 +160,9 @@ def simulate_stepped(
         sensor_stats = sensor.stats() if hasattr(sensor, "stats") else {}
         if hasattr(sensor, "close"):
             sensor.close()
+    if end_reason == "numerical_fault":  # a user robot's non-finite pose is seen by the
+        k = finite_rows(buf, k)              # loop at the next frame: no NaN row is kept
+        end_detail += robot_fault(robot, q)
     trace = {c: buf[:k, i].copy() for i, c in enumerate(cols)}
     summary = summary_of(name or run.case, run.case, cfg.scene.z_hat0_m, trace, end_reason,
                          end_detail, loop.chi_hat0, **sensor_stats)
