@@ -402,3 +402,16 @@ def test_a_robot_whose_kinematics_turn_nan_ends_the_run_without_nan_rows(what, e
     assert named[what, engine] in r.summary["end_detail"]
     assert len(r.trace["t"]) > 10
     assert all(np.all(np.isfinite(v)) for v in r.trace.values())
+
+
+def test_a_mistyped_camera_frame_of_a_large_robot_gets_the_closest_names(tmp_path):
+    """A humanoid's 119 frames made a 2800-character line; past 40 frames the message gives
+    the closest names and where to list the rest."""
+    many = "".join(f'<link name="x{i}"/><joint name="xj{i}" type="fixed"><parent link="base"/>'
+                   f'<child link="x{i}"/></joint>' for i in range(40))
+    p = _write(tmp_path, _arm(many))
+    with pytest.raises(UrdfError, match=r"'tool9' is not a frame of .* \(closest: tool0[,;].* "
+                                        r"frames, listed by vsasfm robot arm\.urdf\)$"):
+        UrdfRobot(p, "tool9")
+    with pytest.raises(UrdfError, match=r"\(frames: base, j1, "):
+        UrdfRobot(_write(tmp_path, _arm(), "small.urdf"), "tool9")

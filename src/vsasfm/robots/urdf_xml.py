@@ -42,6 +42,7 @@ text unchanged (the shipped URDFs are parsed as before, bit for bit).
 
 from __future__ import annotations
 
+import difflib
 import math
 import numbers
 import os
@@ -53,7 +54,8 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["MAX_LINKS", "MAX_URDF_BYTES", "LockPlan", "UrdfDescription", "UrdfError",
-           "UrdfJoint", "kinematic_xml", "plan_locks", "read_urdf", "resolve_package_uri"]
+           "UrdfJoint", "frame_choices", "kinematic_xml", "plan_locks", "read_urdf",
+           "resolve_package_uri"]
 
 #: The largest URDF file read (bytes): the biggest arm descriptions are a few hundred kB.
 MAX_URDF_BYTES = 16_000_000
@@ -353,14 +355,30 @@ class LockPlan:
     reasons: dict[str, str] = field(default_factory=dict)
 
 
+#: Up to this many frames, a message lists them all.
+_LIST_FRAMES = 40
+
+
+def frame_choices(desc: UrdfDescription, wrong: str) -> str:
+    """The frames a camera can be put on, for a message about ``wrong``: all of them for a
+    small robot; for a large one (a humanoid has hundreds) the names closest to ``wrong``
+    and how to list the rest."""
+    names = [f for f in desc.frames() if f]
+    if len(names) <= _LIST_FRAMES:
+        return "frames: " + ", ".join(names)
+    close = difflib.get_close_matches(wrong, names, n=5, cutoff=0.6)
+    near = f"closest: {', '.join(close)}; " if close else ""
+    return f"{near}{len(names)} frames, listed by vsasfm robot {desc.path.name}"
+
+
 def plan_locks(desc: UrdfDescription, camera_frame: str,
                locked: Mapping[str, float] | None = None) -> LockPlan:
     """The joints to drive and to lock for a camera on ``camera_frame`` (module notes)."""
     link = desc.link_of(camera_frame)
     if link is None:
         raise UrdfError("camera_frame", f"{camera_frame!r} is not a frame of "
-                                        f"{_where(desc.path)} (frames: "
-                                        f"{', '.join(f for f in desc.frames() if f)})")
+                                        f"{_where(desc.path)} "
+                                        f"({frame_choices(desc, camera_frame)})")
     chain = set(desc.chain(link))
     given = dict(locked or {})
     for name, v in given.items():
