@@ -201,7 +201,8 @@ def _floats(s: str | None, n: int, what: str, where: str) -> tuple[float, ...] |
     except ValueError:
         v = ()
     if len(v) != n or not all(math.isfinite(x) for x in v):
-        raise UrdfError("urdf_path", f"{where}: {what}={s!r} (allowed: {n} finite numbers)")
+        raise UrdfError("urdf_path", f"{where}: {what}={s!r} (allowed: {n} finite "
+                                    f"number{'s' if n > 1 else ''})")
     return v
 
 
@@ -300,7 +301,8 @@ def read_urdf(path: str | os.PathLike[str]) -> UrdfDescription:
             axis = _floats(ae.get("xyz"), 3, "<axis xyz>", w) or axis
         nrm = math.sqrt(sum(a * a for a in axis))
         if kind in _MOVING and nrm < 1e-12:
-            raise UrdfError("urdf_path", f"{w} has axis '0 0 0' (allowed: a nonzero "
+            given = "0 0 0" if ae is None else ae.get("xyz", "0 0 0")
+            raise UrdfError("urdf_path", f"{w} has axis '{given}' (allowed: a nonzero "
                                          "direction, e.g. '0 0 1')")
         oe = el.find("origin")
         _floats(oe.get("xyz") if oe is not None else None, 3, "<origin xyz>", w)
