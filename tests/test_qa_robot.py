@@ -415,3 +415,15 @@ def test_a_mistyped_camera_frame_of_a_large_robot_gets_the_closest_names(tmp_pat
         UrdfRobot(p, "tool9")
     with pytest.raises(UrdfError, match=r"\(frames: base, j1, "):
         UrdfRobot(_write(tmp_path, _arm(), "small.urdf"), "tool9")
+
+
+def test_no_default_home_for_fewer_than_six_joints_says_why():
+    """Two joints of the Panda locked: the middle of the other ranges was refused as "a
+    singular configuration" with every singular value near 1."""
+    cfg = load(None, ['robot.name="urdf"', 'robot.urdf="package:panda.urdf"',
+                      'robot.camera_frame="camera"',
+                      "robot.locked_joints={panda_joint1 = 0.0, panda_joint2 = -0.785}"])
+    with pytest.raises(ConfigError, match=r"scene\.home_q: not set, and the robot has 5 active "
+                                          r"joint\(s\) \(panda_joint3, .*fewer than the 6 that "
+                                          r"move a camera in every direction"):
+        build_scene(cfg)

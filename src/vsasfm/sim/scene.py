@@ -306,7 +306,12 @@ def _check_home(robot: Robot, sc: SceneSection, q_star: FloatArray) -> None:
         _warn_singular_home(robot, q_star)
         return
     sv = np.linalg.svd(np.asarray(robot.camera_jacobian(q_star)), compute_uv=False)
-    if sv.size < 6 or sv[-1] <= HOME_SINGULAR_RATIO * sv[0]:
+    if sv.size < 6:  # no home of such an arm lets the camera move in every direction
+        raise ConfigError(f"scene.home_q: not set, and the robot has {sv.size} active "
+                          f"joint(s){_names(robot)}, fewer than the 6 that move a camera in "
+                          "every direction: no default home is taken (allowed: a list of "
+                          f"{robot.nq} joint values where the camera sees the target)")
+    if sv[-1] <= HOME_SINGULAR_RATIO * sv[0]:
         raise ConfigError(f"scene.home_q: not set, and the default home (the middle of the "
                           f"joint ranges, {np.array2string(q_star, precision=3)}) is a "
                           f"singular configuration of the camera Jacobian (singular values "
