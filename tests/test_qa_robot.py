@@ -166,8 +166,9 @@ def test_robot_command_refuses_a_non_finite_home_and_a_joint_locked_twice(tmp_pa
     with pytest.raises(ConfigError, match=r"--lock: 'j1' is given twice"):
         cmd_robot(_args(p, lock=("j1=1", "j1=2")))
     # three joints: not "near singular: choose another scene.home_q" (no home would do)
-    assert describe(p, "l3").rstrip().endswith("(3 active joints, fewer than 6: the camera "
-                                               "cannot move in every direction, from any home)")
+    assert describe(p, "l3").rstrip().endswith("(near singular at any home: 3 active joints, "
+                                               "fewer than the 6 that move the camera in every "
+                                               "direction)")
 
 
 # ---------------------------------------------------------------------------- the camera

@@ -133,8 +133,8 @@ def describe(urdf: str | Path, camera_frame: str | None = None,
                  f"axis {np.array2string(M[:3, 2], precision=3)} (root frame)")
     lines.append(f"  J_C singular values {np.array2string(sv, precision=4)}; manipulability "
                  f"{mw:.4g}; sigma_min/sigma_max {ratio:.3g}"
-                 + (f" ({robot.n_dof} active joints, fewer than 6: the camera cannot move in "
-                    "every direction, from any home)" if robot.n_dof < 6 else
+                 + (f" (near singular at any home: {robot.n_dof} active joints, fewer than "
+                    "the 6 that move the camera in every direction)" if robot.n_dof < 6 else
                     " (near singular: choose another scene.home_q)" if ratio < NEAR_SINGULAR
                     else ""))
     if robot.parser_output:
