@@ -177,8 +177,12 @@ class FeatureChecks:
 def finite_rows(buf: FloatArray, k: int) -> int:
     """The rows of ``buf[:k]`` before the first one holding a non-finite value: a run that
     ends in a numerical fault keeps no NaN row (a robot's non-finite camera pose reaches the
-    loop only with the next camera frame, the rows between carry NaN features)."""
-    bad = ~np.isfinite(buf[:k]).all(axis=1)
+    loop only with the next camera frame, the rows between carry NaN features). A column
+    already non-finite in the first row (none is in the engines' traces) is not looked at."""
+    if k <= 1:
+        return k
+    fin = np.isfinite(buf[:k])
+    bad = ~fin[:, fin[0]].all(axis=1)
     return int(np.argmax(bad)) if bad.any() else k
 
 
