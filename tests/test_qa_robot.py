@@ -324,9 +324,17 @@ def test_a_camera_info_message_echoed_by_ros2_is_a_calibration(tmp_path):
     ship = load_calibration("package:wide_lens_ros.yaml")
     cal = load_calibration(p)
     assert cal.intrinsics == ship.intrinsics and cal.dist == ship.dist
-    p.write_text(msg.replace("plumb_bob", "rational_polynomial"))
-    with pytest.raises(ConfigError, match=r"distortion_model: 'rational_polynomial' is not "
-                                          r"supported"):
+    p.write_text(msg.replace("plumb_bob", "equidistant"))
+    with pytest.raises(ConfigError, match=r"distortion_model: 'equidistant' is not supported"):
+        load_calibration(p)
+    # rational_polynomial without its rational terms is plumb_bob (as a bag's camera_info)
+    p.write_text(msg.replace("plumb_bob", "rational_polynomial")
+                 .replace("- 0.0\nk:", "- 0.0\n- 0.0\n- 0.0\n- 0.0\nk:"))
+    assert load_calibration(p).dist == ship.dist
+    p.write_text(msg.replace("plumb_bob", "rational_polynomial")
+                 .replace("- 0.0\nk:", "- 0.0\n- 0.1\n- 0.0\n- 0.0\nk:"))
+    with pytest.raises(ConfigError, match=r"distortion_coefficients: 8 values .*only with "
+                                          r"zeros past k3"):
         load_calibration(p)
     p.write_text(msg + msg)
     with pytest.raises(ConfigError, match=r"2 YAML documents \(allowed: one camera_info"):

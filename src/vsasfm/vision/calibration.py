@@ -16,7 +16,8 @@ Two formats are read, the ones calibration tools write:
 The model is OpenCV's and ROS's ``plumb_bob`` (Brown-Conrady: radial ``k1, k2, k3``,
 tangential ``p1, p2``) on normalized coordinates; its one implementation is
 :func:`vsasfm.core.kernels.distort_pt` / :func:`~vsasfm.core.kernels.undistort_pt`. Skew and
-the rational / fisheye models are not supported (a clear error says so). Every error is a
+the fisheye model and the rational terms ``k4..k6`` are not supported (a clear error says
+so; ``rational_polynomial`` with ``k4 = k5 = k6 = 0`` is ``plumb_bob``). Every error is a
 :class:`vsasfm.errors.ConfigError` naming the file and the field.
 """
 
@@ -175,9 +176,12 @@ def _read_ros(path: Path, text: str) -> dict[str, Any]:
         raise ConfigError(f"sensing.calibration: {path}: expected a ROS camera_info mapping "
                           f"({', '.join(_FIELDS)}, distortion_model)")
     model = data.get("distortion_model", "plumb_bob")
-    if model not in ("plumb_bob", "radtan"):
+    if model not in ("plumb_bob", "radtan", "rational_polynomial"):
         raise _err(path, "distortion_model", f"{model!r} is not supported (allowed: "
-                                             "'plumb_bob')")
+                                             "'plumb_bob', or 'rational_polynomial' with "
+                                             "k4 = k5 = k6 = 0)")
+    # rational_polynomial (k1, k2, p1, p2, k3, k4, k5, k6) is plumb_bob when its rational
+    # terms are 0, as the bag reader takes it; _dist refuses non-zero ones, naming them
     out: dict[str, Any] = {}
     if not set(_FIELDS) & set(data) and {"width", "height", "k", "d"} <= set(data):
         # a sensor_msgs/CameraInfo message as `ros2 topic echo --once` prints it: the same
