@@ -163,6 +163,9 @@ def test_robot_command_refuses_a_non_finite_home_and_a_joint_locked_twice(tmp_pa
     with pytest.raises(ConfigError, match=r"--home-q: .* has a non-finite value \(allowed: 6 "
                                           r"finite joint values"):
         cmd_robot(_args(p, home_q="0,1,1,1,1,nan"))
+    with pytest.raises(ConfigError, match=r"--home-q: joint\(s\) outside their limits \(j6 = 9 "
+                                          r"not in \[-3, 3\]\)"):
+        cmd_robot(_args(p, home_q="0,1,1,1,1,9"))
     with pytest.raises(ConfigError, match=r"--lock: 'j1' is given twice"):
         cmd_robot(_args(p, lock=("j1=1", "j1=2")))
     # three joints: not "near singular: choose another scene.home_q" (no home would do)

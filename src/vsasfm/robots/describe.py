@@ -124,8 +124,10 @@ def describe(urdf: str | Path, camera_frame: str | None = None,
         what = "home (--home-q)"
         bad = robot.limits_violated(q)
         if bad:
-            raise ConfigError(f"--home-q: joint(s) {[robot.joint_names[i] for i in bad]} "
-                              "outside their limits")
+            lo_, hi_ = robot.joint_limits()
+            raise ConfigError("--home-q: joint(s) outside their limits (" + ", ".join(
+                f"{robot.joint_names[i]} = {q[i]:g} not in [{lo_[i]:g}, {hi_[i]:g}]"
+                for i in bad) + ")")
     sv, mw, ratio = jacobian_report(robot.camera_jacobian(q))
     M = robot.camera_pose(q)
     lines.append(f"{what}: q = {np.array2string(q, precision=4)}")
