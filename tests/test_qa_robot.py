@@ -442,3 +442,13 @@ def test_no_default_home_for_fewer_than_six_joints_says_why():
                                           r"joint\(s\) \(panda_joint3, .*fewer than the 6 that "
                                           r"move a camera in every direction"):
         build_scene(cfg)
+
+
+def test_a_target_too_far_to_be_seen_says_how_large_it_is_in_the_image():
+    """The 0.25 m square 100 m away (2 px wide) was refused as "singular ... allowed: a target
+    whose points are not collinear", which it is."""
+    with pytest.raises(ConfigError, match=r"scene\.side_m: the interaction matrix at the "
+                                          r"desired pose is singular .*; the target spans 2\.12 "
+                                          r"px of the image there\); allowed: .*large enough in "
+                                          r"the image at scene\.z_star_m"):
+        build_scene(load(None, ["scene.z_star_m=100"]))

@@ -471,10 +471,14 @@ def build_scene(cfg: CfgLike, robot: Robot | None = None) -> Scene:
     s_star, chi_star = project(Ps)
     sv = np.linalg.svd(interaction_matrix(s_star, chi_star), compute_uv=False)
     if sv[-1] <= 1e-6 * sv[0]:
+        uv = s_star * np.array([K.px, K.py])
+        span = float(np.max(np.linalg.norm(uv[:, None, :] - uv[None, :, :], axis=2)))
         raise ConfigError(f"{geom_key}: the interaction matrix at the desired pose is singular "
-                          f"(singular values {np.array2string(sv, precision=3)}); allowed: a "
-                          "target whose points are not collinear and, for N = 3, a desired "
-                          "pose off the cylinder through them (the P3P singularity)")
+                          f"(singular values {np.array2string(sv, precision=3)}; the target "
+                          f"spans {span:.3g} px of the image there); allowed: a target whose "
+                          "points are not collinear, large enough in the image at "
+                          "scene.z_star_m, and, for N = 3, a desired pose off the cylinder "
+                          "through them (the P3P singularity)")
     cdMc0 = pose_from_tu(sc.init_translation_m, np.radians(sc.init_rotation_deg))
     wMc0 = wMc_star @ cdMc0
     try:
