@@ -101,6 +101,18 @@ def test_a_joint_without_usable_limits_off_the_chain_is_locked(tmp_path):
     assert default_camera_frame(p) == "tool0"
 
 
+def test_a_mimic_of_a_missing_joint_off_the_chain_is_locked(tmp_path):
+    """alex_psyonic_hands of example-robot-data: a finger mimics 'index_q1', a joint the file
+    does not have (Pinocchio ignores it); the whole file was refused for it."""
+    finger = ('<link name="f1"/><joint name="fj" type="revolute"><parent link="l6"/><child '
+              f'link="f1"/>{_LIM}<mimic joint="index_q1" multiplier="1.05"/></joint>')
+    p = _write(tmp_path, _arm(finger))
+    assert UrdfRobot(p, "tool0").locked_joints == {"fj": 0.0}
+    with pytest.raises(UrdfError, match=r"joint 'fj' mimics 'index_q1', which is not a joint "
+                                        r"of the file; it is on the chain to 'f1'"):
+        UrdfRobot(p, "f1")
+
+
 def test_a_mimic_joint_on_the_chain_follows_its_locked_master(tmp_path):
     """The refusal says "lock it or its master": locking the master locks the mimic at
     multiplier x master + offset (it refused before), and the pose is Pinocchio's with both
@@ -151,8 +163,15 @@ def test_robot_command_refuses_a_non_finite_home_and_a_joint_locked_twice(tmp_pa
     with pytest.raises(ConfigError, match=r"--home-q: .* has a non-finite value \(allowed: 6 "
                                           r"finite joint values"):
         cmd_robot(_args(p, home_q="0,1,1,1,1,nan"))
+    with pytest.raises(ConfigError, match=r"--home-q: joint\(s\) outside their limits \(j6 = 9 "
+                                          r"not in \[-3, 3\]\)"):
+        cmd_robot(_args(p, home_q="0,1,1,1,1,9"))
     with pytest.raises(ConfigError, match=r"--lock: 'j1' is given twice"):
         cmd_robot(_args(p, lock=("j1=1", "j1=2")))
+    # three joints: not "near singular: choose another scene.home_q" (no home would do)
+    assert describe(p, "l3").rstrip().endswith("(near singular at any home: 3 active joints, "
+                                               "fewer than the 6 that move the camera in every "
+                                               "direction)")
 
 
 # ---------------------------------------------------------------------------- the camera
@@ -308,10 +327,128 @@ def test_a_camera_info_message_echoed_by_ros2_is_a_calibration(tmp_path):
     ship = load_calibration("package:wide_lens_ros.yaml")
     cal = load_calibration(p)
     assert cal.intrinsics == ship.intrinsics and cal.dist == ship.dist
-    p.write_text(msg.replace("plumb_bob", "rational_polynomial"))
-    with pytest.raises(ConfigError, match=r"distortion_model: 'rational_polynomial' is not "
-                                          r"supported"):
+    p.write_text(msg.replace("plumb_bob", "equidistant"))
+    with pytest.raises(ConfigError, match=r"distortion_model: 'equidistant' is not supported"):
+        load_calibration(p)
+    # rational_polynomial without its rational terms is plumb_bob (as a bag's camera_info)
+    p.write_text(msg.replace("plumb_bob", "rational_polynomial")
+                 .replace("- 0.0\nk:", "- 0.0\n- 0.0\n- 0.0\n- 0.0\nk:"))
+    assert load_calibration(p).dist == ship.dist
+    p.write_text(msg.replace("plumb_bob", "rational_polynomial")
+                 .replace("- 0.0\nk:", "- 0.0\n- 0.1\n- 0.0\n- 0.0\nk:"))
+    with pytest.raises(ConfigError, match=r"distortion_coefficients: 8 values .*only with "
+                                          r"zeros past k3"):
         load_calibration(p)
     p.write_text(msg + msg)
     with pytest.raises(ConfigError, match=r"2 YAML documents \(allowed: one camera_info"):
         load_calibration(p)
+
+
+def test_a_given_singular_home_is_said_once_not_refused(caplog):
+    """The UR5e with its wrist axes aligned (wrist_2 = 0) at the goal: the run is the user's
+    choice and may converge, but a start at the goal left the image in 0.8 s with nothing
+    pointing at the singularity; it is now said on the vsasfm logger, once."""
+    over = ['robot.name="urdf"', 'robot.urdf="package:ur5e.urdf"', 'robot.camera_frame="camera"',
+            "scene.home_q=[0.0, -1.571, 1.571, -1.571, 0.0, 0.0]",
+            "scene.init_translation_m=[-0.05, 0.05, -0.15]", "scene.init_rotation_deg=[5, 5, 60]"]
+    with caplog.at_level("WARNING", logger="vsasfm"):
+        build_scene(load(None, over))
+        build_scene(load(None, over))
+    said = [r.getMessage() for r in caplog.records if "near a singular" in r.getMessage()]
+    assert len(said) == 1 and said[0].startswith("vsasfm: scene.home_q: [ 0.    -1.571")
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="vsasfm"):  # the ordinary home: nothing said
+        build_scene(load(None, [*over[:3], "scene.home_q=[0.0, -1.571, 1.571, -1.571, -1.571, "
+                                           "0.0]"]))
+    assert not [r for r in caplog.records if "singular" in r.getMessage()]
+
+
+# ---------------------------------------------------------------------------- a user's robot
+class _Failing:
+    """The 7-dof test robot whose pose or ``J_C`` turns NaN once the telescope joint has
+    moved 1 mm (a user's kinematics library failing mid-run)."""
+
+    def __init__(self, what: str) -> None:
+        from robot7 import TelescopicAfma6
+
+        self._r, self._what = TelescopicAfma6(), what
+        self.name, self.n_dof, self.nq = "failing", 7, 7
+        self.armed = False  # the scene's inverse kinematics first, with good kinematics
+
+    def __getattr__(self, name):
+        return getattr(self._r, name)
+
+    def _bad(self, q) -> bool:
+        return self.armed and abs(float(q[6]) - self.q6) > 1e-3
+
+    def camera_pose(self, q):
+        M = self._r.camera_pose(q)
+        if self._what == "pose" and self._bad(q):
+            M[0, 0] = np.nan  # only the rotation: the projected depths stay finite
+        return M
+
+    def camera_jacobian(self, q):
+        J = self._r.camera_jacobian(q)
+        if self._what == "jacobian" and self._bad(q):
+            J[2, 3] = np.nan
+        return J
+
+
+@pytest.mark.parametrize("engine", ["fast", "reference"])
+@pytest.mark.parametrize("what", ["pose", "jacobian"])
+def test_a_robot_whose_kinematics_turn_nan_ends_the_run_without_nan_rows(what, engine):
+    """The run ended numerical_fault, but the fused engine's trace kept the rows logged
+    before the kernel saw the fault (NaN features for up to a frame period), its detail
+    blamed "s"; the stepped engine logged NaN features until the next frame."""
+    from vsasfm.sim.simulator import simulate
+
+    cfg = load(None, ["run.duration_s=1.5", f'run.engine="{engine}"',
+                      "scene.init_translation_m=[0.0, 0.0, -0.03]",
+                      "scene.init_rotation_deg=[0.0, 0.0, 10.0]", 'sensing.mode="camera"'])
+    robot = _Failing(what)
+    scene = build_scene(cfg, robot=robot)
+    robot.q6, robot.armed = float(scene.q0[6]), True
+    r = simulate(cfg, scene=scene)
+    assert r.summary["end_reason"] == "numerical_fault"
+    named = {("pose", "fast"): "the robot's camera_pose(q) is not finite at q = ",
+             ("pose", "reference"): "the robot's camera_pose(q) is not finite at q = ",
+             ("jacobian", "fast"): "the robot's camera_jacobian(q) is not finite at q = ",
+             ("jacobian", "reference"): "J_C: contains NaN or infinite values"}
+    assert named[what, engine] in r.summary["end_detail"]
+    assert len(r.trace["t"]) > 10
+    assert all(np.all(np.isfinite(v)) for v in r.trace.values())
+
+
+def test_a_mistyped_camera_frame_of_a_large_robot_gets_the_closest_names(tmp_path):
+    """A humanoid's 119 frames made a 2800-character line; past 40 frames the message gives
+    the closest names and where to list the rest."""
+    many = "".join(f'<link name="x{i}"/><joint name="xj{i}" type="fixed"><parent link="base"/>'
+                   f'<child link="x{i}"/></joint>' for i in range(40))
+    p = _write(tmp_path, _arm(many))
+    with pytest.raises(UrdfError, match=r"'tool9' is not a frame of .* \(closest: tool0[,;].* "
+                                        r"frames, listed by vsasfm robot arm\.urdf\)$"):
+        UrdfRobot(p, "tool9")
+    with pytest.raises(UrdfError, match=r"\(frames: base, j1, "):
+        UrdfRobot(_write(tmp_path, _arm(), "small.urdf"), "tool9")
+
+
+def test_no_default_home_for_fewer_than_six_joints_says_why():
+    """Two joints of the Panda locked: the middle of the other ranges was refused as "a
+    singular configuration" with every singular value near 1."""
+    cfg = load(None, ['robot.name="urdf"', 'robot.urdf="package:panda.urdf"',
+                      'robot.camera_frame="camera"',
+                      "robot.locked_joints={panda_joint1 = 0.0, panda_joint2 = -0.785}"])
+    with pytest.raises(ConfigError, match=r"scene\.home_q: not set, and the robot has 5 active "
+                                          r"joint\(s\) \(panda_joint3, .*fewer than the 6 that "
+                                          r"move a camera in every direction"):
+        build_scene(cfg)
+
+
+def test_a_target_too_far_to_be_seen_says_how_large_it_is_in_the_image():
+    """The 0.25 m square 100 m away (2 px wide) was refused as "singular ... allowed: a target
+    whose points are not collinear", which it is."""
+    with pytest.raises(ConfigError, match=r"scene\.side_m: the interaction matrix at the "
+                                          r"desired pose is singular .*; the target spans 2\.12 "
+                                          r"px of the image there\); allowed: .*large enough in "
+                                          r"the image at scene\.z_star_m"):
+        build_scene(load(None, ["scene.z_star_m=100"]))

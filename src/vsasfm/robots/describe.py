@@ -124,8 +124,10 @@ def describe(urdf: str | Path, camera_frame: str | None = None,
         what = "home (--home-q)"
         bad = robot.limits_violated(q)
         if bad:
-            raise ConfigError(f"--home-q: joint(s) {[robot.joint_names[i] for i in bad]} "
-                              "outside their limits")
+            lo_, hi_ = robot.joint_limits()
+            raise ConfigError("--home-q: joint(s) outside their limits (" + ", ".join(
+                f"{robot.joint_names[i]} = {q[i]:g} not in [{lo_[i]:g}, {hi_[i]:g}]"
+                for i in bad) + ")")
     sv, mw, ratio = jacobian_report(robot.camera_jacobian(q))
     M = robot.camera_pose(q)
     lines.append(f"{what}: q = {np.array2string(q, precision=4)}")
@@ -133,7 +135,9 @@ def describe(urdf: str | Path, camera_frame: str | None = None,
                  f"axis {np.array2string(M[:3, 2], precision=3)} (root frame)")
     lines.append(f"  J_C singular values {np.array2string(sv, precision=4)}; manipulability "
                  f"{mw:.4g}; sigma_min/sigma_max {ratio:.3g}"
-                 + (" (near singular: choose another scene.home_q)" if ratio < NEAR_SINGULAR
+                 + (f" (near singular at any home: {robot.n_dof} active joints, fewer than "
+                    "the 6 that move the camera in every direction)" if robot.n_dof < 6 else
+                    " (near singular: choose another scene.home_q)" if ratio < NEAR_SINGULAR
                     else ""))
     if robot.parser_output:
         lines.append(f"parser output: {' '.join(robot.parser_output.split())[:200]}")

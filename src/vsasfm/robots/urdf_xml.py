@@ -19,8 +19,9 @@ to the C++ ``stderr``):
 - a joint type other than revolute, continuous, prismatic, fixed; a revolute or prismatic
   joint's axis ``0 0 0``;
 - a revolute or prismatic joint without ``<limit>`` or with ``lower >= upper`` (``lower`` and
-  ``upper`` default to 0 in URDF) that the camera needs; off the camera chain such a joint
-  is locked (at 0), as a robot's wheels often are;
+  ``upper`` default to 0 in URDF), or a mimic joint of a joint the file does not have, that
+  the camera needs; off the camera chain such a joint is locked (at 0), as a robot's
+  wheels often are;
 - a ``.urdf`` still holding xacro (a ``<xacro:...>`` element, a ``${...}`` expression);
 - a moving joint with ``velocity="0"``: URDF requires the attribute, and 0 would mean a
   joint that cannot move; vsasfm does not read it as "no limit" (a silent change of
@@ -41,18 +42,20 @@ text unchanged (the shipped URDFs are parsed as before, bit for bit).
 
 from __future__ import annotations
 
+import difflib
 import math
 import numbers
 import os
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 __all__ = ["MAX_LINKS", "MAX_URDF_BYTES", "LockPlan", "UrdfDescription", "UrdfError",
-           "UrdfJoint", "kinematic_xml", "plan_locks", "read_urdf", "resolve_package_uri"]
+           "UrdfJoint", "frame_choices", "kinematic_xml", "plan_locks", "read_urdf",
+           "resolve_package_uri"]
 
 #: The largest URDF file read (bytes): the biggest arm descriptions are a few hundred kB.
 MAX_URDF_BYTES = 16_000_000
@@ -198,7 +201,8 @@ def _floats(s: str | None, n: int, what: str, where: str) -> tuple[float, ...] |
     except ValueError:
         v = ()
     if len(v) != n or not all(math.isfinite(x) for x in v):
-        raise UrdfError("urdf_path", f"{where}: {what}={s!r} (allowed: {n} finite numbers)")
+        raise UrdfError("urdf_path", f"{where}: {what}={s!r} (allowed: {n} finite "
+                                    f"number{'s' if n > 1 else ''})")
     return v
 
 
@@ -297,7 +301,8 @@ def read_urdf(path: str | os.PathLike[str]) -> UrdfDescription:
             axis = _floats(ae.get("xyz"), 3, "<axis xyz>", w) or axis
         nrm = math.sqrt(sum(a * a for a in axis))
         if kind in _MOVING and nrm < 1e-12:
-            raise UrdfError("urdf_path", f"{w} has axis '0 0 0' (allowed: a nonzero "
+            given = "0 0 0" if ae is None else ae.get("xyz", "0 0 0")
+            raise UrdfError("urdf_path", f"{w} has axis '{given}' (allowed: a nonzero "
                                          "direction, e.g. '0 0 1')")
         oe = el.find("origin")
         _floats(oe.get("xyz") if oe is not None else None, 3, "<origin xyz>", w)
@@ -333,10 +338,11 @@ def read_urdf(path: str | os.PathLike[str]) -> UrdfDescription:
             f"({', '.join(repr(r) for r in roots[:5])}{', ...' if len(roots) > 5 else ''})"
         raise UrdfError("urdf_path", f"{wh} has {what}; a URDF is one tree: every link but "
                                      "the root has one parent joint")
-    for j in joints.values():
+    for j in list(joints.values()):  # refused on the camera chain only (plan_locks)
         if j.mimic is not None and j.mimic[0] not in joints:
-            raise UrdfError("urdf_path", f"{wh}: joint {j.name!r} mimics {j.mimic[0]!r}, "
-                                         "which is not a joint of the file")
+            joints[j.name] = replace(j, mimic=None, fault=f"{wh}: joint {j.name!r} mimics "
+                                                          f"{j.mimic[0]!r}, which is not a "
+                                                          "joint of the file")
     return UrdfDescription(p, clean, root.get("name", "robot"), links, joints, parent_of,
                            roots[0])
 
@@ -351,14 +357,30 @@ class LockPlan:
     reasons: dict[str, str] = field(default_factory=dict)
 
 
+#: Up to this many frames, a message lists them all.
+_LIST_FRAMES = 40
+
+
+def frame_choices(desc: UrdfDescription, wrong: str) -> str:
+    """The frames a camera can be put on, for a message about ``wrong``: all of them for a
+    small robot; for a large one (a humanoid has hundreds) the names closest to ``wrong``
+    and how to list the rest."""
+    names = [f for f in desc.frames() if f]
+    if len(names) <= _LIST_FRAMES:
+        return "frames: " + ", ".join(names)
+    close = difflib.get_close_matches(wrong, names, n=5, cutoff=0.6)
+    near = f"closest: {', '.join(close)}; " if close else ""
+    return f"{near}{len(names)} frames, listed by vsasfm robot {desc.path.name}"
+
+
 def plan_locks(desc: UrdfDescription, camera_frame: str,
                locked: Mapping[str, float] | None = None) -> LockPlan:
     """The joints to drive and to lock for a camera on ``camera_frame`` (module notes)."""
     link = desc.link_of(camera_frame)
     if link is None:
         raise UrdfError("camera_frame", f"{camera_frame!r} is not a frame of "
-                                        f"{_where(desc.path)} (frames: "
-                                        f"{', '.join(f for f in desc.frames() if f)})")
+                                        f"{_where(desc.path)} "
+                                        f"({frame_choices(desc, camera_frame)})")
     chain = set(desc.chain(link))
     given = dict(locked or {})
     for name, v in given.items():

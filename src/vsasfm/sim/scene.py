@@ -34,6 +34,7 @@ rejects and redraws it through the same function with the margin.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -302,15 +303,44 @@ def _check_home(robot: Robot, sc: SceneSection, q_star: FloatArray) -> None:
     joint ranges) must not be near singular (:data:`HOME_SINGULAR_RATIO`); the target's
     visibility there is checked with every home by :func:`build_scene`."""
     if not home_unset(robot, sc):
+        _warn_singular_home(robot, q_star)
         return
     sv = np.linalg.svd(np.asarray(robot.camera_jacobian(q_star)), compute_uv=False)
-    if sv.size < 6 or sv[-1] <= HOME_SINGULAR_RATIO * sv[0]:
+    if sv.size < 6:  # no home of such an arm lets the camera move in every direction
+        raise ConfigError(f"scene.home_q: not set, and the robot has {sv.size} active "
+                          f"joint(s){_names(robot)}, fewer than the 6 that move a camera in "
+                          "every direction: no default home is taken (allowed: a list of "
+                          f"{robot.nq} joint values where the camera sees the target)")
+    if sv[-1] <= HOME_SINGULAR_RATIO * sv[0]:
         raise ConfigError(f"scene.home_q: not set, and the default home (the middle of the "
                           f"joint ranges, {np.array2string(q_star, precision=3)}) is a "
                           f"singular configuration of the camera Jacobian (singular values "
                           f"{np.array2string(sv, precision=3)}); allowed: a list of "
                           f"{robot.nq} joint values{_names(robot)} where the camera moves "
                           "freely and sees the target")
+
+
+_WARNED: set[str] = set()
+
+
+def _warn_singular_home(robot: Robot, q_star: FloatArray) -> None:
+    """A ``scene.home_q`` given for a URDF arm that is near singular
+    (:data:`HOME_SINGULAR_RATIO`) is the user's choice, and runs (a run from a wide start
+    may converge there): it is not refused, but said once per process on the ``vsasfm``
+    logger, since the camera cannot move in every direction at the goal (a start near it
+    may leave the image at once)."""
+    if not callable(getattr(robot, "middle_q", None)):
+        return
+    sv = np.linalg.svd(np.asarray(robot.camera_jacobian(q_star)), compute_uv=False)
+    if sv.size < 6 or sv[-1] > HOME_SINGULAR_RATIO * sv[0]:
+        return
+    msg = (f"scene.home_q: {np.array2string(q_star, precision=3)} is near a singular "
+           f"configuration of the camera Jacobian of {robot.name!r} (sigma_min / sigma_max = "
+           f"{sv[-1] / sv[0]:.2g} <= {HOME_SINGULAR_RATIO:g}): the camera cannot move in every "
+           "direction at the goal, a run may end early")
+    if msg not in _WARNED:
+        _WARNED.add(msg)
+        logging.getLogger("vsasfm").warning("vsasfm: %s", msg)
 
 
 def _singular_home_hint(robot: Robot, q_star: FloatArray) -> str:
@@ -441,10 +471,14 @@ def build_scene(cfg: CfgLike, robot: Robot | None = None) -> Scene:
     s_star, chi_star = project(Ps)
     sv = np.linalg.svd(interaction_matrix(s_star, chi_star), compute_uv=False)
     if sv[-1] <= 1e-6 * sv[0]:
+        uv = s_star * np.array([K.px, K.py])
+        span = float(np.max(np.linalg.norm(uv[:, None, :] - uv[None, :, :], axis=2)))
         raise ConfigError(f"{geom_key}: the interaction matrix at the desired pose is singular "
-                          f"(singular values {np.array2string(sv, precision=3)}); allowed: a "
-                          "target whose points are not collinear and, for N = 3, a desired "
-                          "pose off the cylinder through them (the P3P singularity)")
+                          f"(singular values {np.array2string(sv, precision=3)}; the target "
+                          f"spans {span:.3g} px of the image there); allowed: a target whose "
+                          "points are not collinear, large enough in the image at "
+                          "scene.z_star_m, and, for N = 3, a desired pose off the cylinder "
+                          "through them (the P3P singularity)")
     cdMc0 = pose_from_tu(sc.init_translation_m, np.radians(sc.init_rotation_deg))
     wMc0 = wMc_star @ cdMc0
     try:

@@ -39,9 +39,11 @@ from ..types import Z_MIN, RunResult, summary_of, trace_columns
 from .setup import (
     FeatureChecks,
     avoidance_of,
+    finite_rows,
     intrinsics_of,
     make_loop,
     make_sensor,
+    robot_fault,
     velocity_limit_detail,
 )
 
@@ -261,7 +263,8 @@ class FastRun:
     def end_detail(self) -> str:
         code = self.code
         if code in _FAULT_DETAIL:
-            return _FAULT_DETAIL[code]
+            return _FAULT_DETAIL[code] + (robot_fault(self.scene.robot, self.q)
+                                          if self.given else "")
         if code == K.END_NONFINITE_QDOT:
             n = self.loop.robot.n_dof
             return f"q_dot: expected a finite vector of shape ({n},)"
@@ -281,6 +284,10 @@ class FastRun:
     def result(self, name: str | None = None) -> RunResult:
         run = self.cfg.run
         n_rows = self.k
+        if self.code in _FAULT_DETAIL or self.code == K.END_NONFINITE_QDOT:
+            # the rows logged before the kernel saw the fault (a robot's non-finite pose is
+            # seen at the next camera frame) end the trace where it becomes non-finite
+            n_rows = finite_rows(self.buf, n_rows)
         trace = {c: self.buf[:n_rows, i].copy() for i, c in enumerate(self.columns)}
         summary = summary_of(name or run.case, run.case, self.cfg.scene.z_hat0_m, trace,
                              _END_REASON.get(self.code, "completed"), self.end_detail(),
