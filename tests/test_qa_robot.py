@@ -190,9 +190,13 @@ def test_a_focal_length_in_mm_is_refused(tmp_path):
     cal.write_text(cal.read_text().replace("3.6", "6.4"))
     assert load_calibration(cal).intrinsics.px == 6.4
     for key in ("px", "py"):
-        with pytest.raises(ConfigError, match=rf"sensing\.{key}: 1e-09 px is too short a focal "
+        with pytest.raises(ConfigError, match=rf"sensing\.{key}: 3\.6 px is too short a focal "
                                               r"length for the 640x480 image \(allowed: at "
                                               r"least 6\.4 px"):
+            load(None, [f"sensing.{key}=3.6"])
+        # below 1 px whatever the image: the key's own bound answers first
+        with pytest.raises(ConfigError, match=rf"sensing\.{key}: 1e-09 is not allowed "
+                                              r"\(allowed: >= 1\)"):
             load(None, [f"sensing.{key}=1e-9"])
     load(None, ["sensing.px=6.4", "sensing.width=320", "sensing.u0=160"])
 

@@ -198,7 +198,7 @@ def bag_into(seq: Path, stage: Path, name: str, storage: str) -> dict[str, int]:
             if img.ndim == 3 and img.shape[2] == 4:
                 img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
             enc, bpp = ("mono8", 1) if img.ndim == 2 else ("bgr8", 3)
-            data = np.ascontiguousarray(img).ravel()
+            data = np.ascontiguousarray(img, dtype=np.uint8).ravel()
         h, w = img.shape[:2]
         put(t, "/camera/image_raw", Image(
             header=header(t), height=h, width=w, encoding=enc, is_bigendian=0,

@@ -1206,7 +1206,8 @@ def typed(cfg: Config | Mapping[str, Mapping[str, Any]]) -> Config:
         vals = cfg.get(sec) if isinstance(cfg, Mapping) else None
         missing = [f.name for f in fields(cls)] if not isinstance(vals, Mapping) else [
             f.name for f in fields(cls) if f.name not in vals]
-        if missing:  # a hand-made mapping: say so, not a KeyError deep in the simulator
+        if missing or not isinstance(vals, Mapping):  # a hand-made mapping: say so, not
+            # a KeyError deep in the simulator
             raise ConfigError(f"{sec}.{missing[0]}: missing from the configuration (allowed: "
                               "a resolved configuration, vsasfm.sim.config.load(...) or "
                               "load(base=PARTIAL_MAPPING))")
