@@ -271,3 +271,32 @@ def test_a_sweep_files_relative_urdf_is_next_to_the_sweep_file(
     monkeypatch.chdir(tmp_path)  # not the sweep file's folder
     sw = load_sweep(d / "sw.toml")
     assert sw.base_config["robot"]["urdf"] == str((d / "myarm.urdf").resolve())
+
+
+def test_runlogger_save_never_overwrites_a_users_file(tmp_path: Path) -> None:
+    from vsasfm import RunLogger, ServoLoop
+    from vsasfm.robots import Afma6
+
+    s_star = np.array([[-0.25, -0.25], [0.25, -0.25], [0.25, 0.25], [-0.25, 0.25]])
+    q = np.array([0.0, -0.1, 0.4, 0.0, 0.15, 0.0])
+    loop = ServoLoop(Afma6(), s_star, z_hat0=0.2)
+    log = RunLogger(loop, every=1)
+    loop.reset(0.0, s_star * 1.1, q)
+    for k in range(1, 6):
+        loop.tick(k * 1e-3, s_star * 1.05, q, np.zeros(6))
+        log.record(q, s_star * 1.05)
+    out = tmp_path / "robot_run"
+    out.mkdir()
+    (out / "summary.json").write_text("the user's")
+    (out / "notes.txt").write_text("kept")
+    with pytest.raises(ConfigError, match=r"^run_dir: .*summary.json exists and was not "
+                                          r"written by vsasfm"):
+        log.save(out)
+    assert (out / "summary.json").read_text() == "the user's"
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "summary.json"]
+    (out / "summary.json").unlink()
+    log.save(out)
+    log.save(out)  # its own files: replaced
+    assert (out / "notes.txt").read_text() == "kept"
+    assert json.loads((out / "summary.json").read_text())["end_reason"] == "completed"
+    assert main(["plot", str(out)]) == 0

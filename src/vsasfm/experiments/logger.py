@@ -46,6 +46,8 @@ from .metrics import run_metrics
 TRUTH_COLUMNS = ("nu", "z_norm")
 #: The trace columns of the camera's pose in the world frame.
 POSE_COLUMNS = ("px", "py", "pz", "ax", "ay", "az")
+#: The files :meth:`RunLogger.save` writes.
+LOGGED_FILES = ("trace.csv", "summary.json", "config.toml", "metadata.json")
 #: The intrinsics keys of ``[sensing]`` a logger may record (for figures in pixels).
 INTRINSICS = ("width", "height", "px", "py", "u0", "v0")
 
@@ -259,13 +261,22 @@ class RunLogger:
     def save(self, run_dir: str | Path, end_reason: str = "completed",
              end_detail: str = "") -> Path:
         """Write ``trace.csv``, ``summary.json``, ``config.toml`` and ``metadata.json`` into
-        ``run_dir`` (created; files of these names are replaced, nothing else is touched).
-        ``end_reason`` is one of :data:`~vsasfm.sim.types.END_REASONS`."""
-        from .. import __version__
+        ``run_dir`` (created; the files vsasfm wrote there before are replaced, nothing else
+        is touched; a file of one of these names that vsasfm did not write is refused with a
+        :class:`~vsasfm.errors.ConfigError`, before anything is written: the output folder
+        rules of :mod:`vsasfm.outdir`, as a run's). ``end_reason`` is one of
+        :data:`~vsasfm.sim.types.END_REASONS`."""
+        from ..outdir import output_folder
 
         summary = self.summary(end_reason, end_detail)
-        out = Path(run_dir)
-        out.mkdir(parents=True, exist_ok=True)
+        with output_folder(run_dir, "run", True, entries=LOGGED_FILES, arg="run_dir",
+                           force_opt=None) as stage:
+            self._write(stage, summary)
+        return Path(run_dir)
+
+    def _write(self, out: Path, summary: dict[str, Any]) -> None:
+        from .. import __version__
+
         write_trace_csv(out / "trace.csv", self.trace())
         write_json(out / "summary.json", summary)
         write_text_atomic(out / "config.toml", to_toml(self.config()))
@@ -277,7 +288,6 @@ class RunLogger:
             "s_star": self._s_star.tolist(), "intrinsics": self.intrinsics,
             "depth_source": self.loop.depth_source,
             "strategy": self.loop.controller.strategy, "user": self.metadata})
-        return out
 
 
 __all__ = ["POSE_COLUMNS", "TRUTH_COLUMNS", "RunLogger", "case_of", "logged_columns"]
