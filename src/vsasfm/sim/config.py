@@ -273,7 +273,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
                     _mode_chk, _mode_allowed),
         "fps": Key(float, 30.0, "camera frame rate (Hz); <= run.control_hz",
                    *_range(0.01, 100_000)),
-        "noise_px": Key(float, 0.25, "std of the pixel noise (px)", _nonneg, ">= 0"),
+        "noise_px": Key(float, 0.25, "std of the pixel noise (px)", *_range(0, 16_384)),
         "latency_ms": Key(float, 10.0, "measurement latency (ms), rounded to ticks",
                           *_range(0, 60_000)),
         "width": Key(int, 640, "image width (px)", *_range(1, 16_384)),
@@ -285,9 +285,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "margin_px": Key(float, 0.0, "a feature closer than this to the border is lost",
                          _nonneg, ">= 0"),
         "image_noise": Key(float, 0.0, "std of the grey-level noise of rendered images "
-                           "(0-255 scale)", _nonneg, ">= 0"),
+                           "(0-255 scale)", *_range(0, 255)),
         "blur_px": Key(float, 0.0, "Gaussian blur sigma of rendered images (px)",
-                       _nonneg, ">= 0"),
+                       *_range(0, 16_384)),
         "calibration": Key(str, "", "camera calibration file with lens distortion (OpenCV "
                            "FileStorage YAML/XML or ROS camera_info YAML: intrinsics + "
                            "k1, k2, p1, p2, k3; docs/lens.md): 'package:NAME' for a shipped "
@@ -646,7 +646,7 @@ def _int_list(full: str, value: Any) -> list[int]:
         (isinstance(v, int) and not isinstance(v, bool))
         or (isinstance(v, float) and v.is_integer()) for v in value)
     if not ok:
-        raise ConfigError(f"{full}: expected a list of 1 to 64 integers, got {value!r}")
+        raise ConfigError(f"{full}: expected a list of 1 to 64 integers, got {_short(value)}")
     return [int(v) for v in value]
 
 
@@ -715,6 +715,11 @@ def check_consistency(cfg: Mapping[str, Mapping[str, Any]]) -> None:
     if not se["calibration"].strip() and se["undistort"] is not True:
         raise ConfigError("sensing.undistort: goes with sensing.calibration (a camera without "
                           "a calibration file has no distortion to correct); remove it")
+    if se["margin_px"] * 2.0 >= min(se["width"], se["height"]):  # no pixel inside it
+        raise ConfigError(f"sensing.margin_px: {se['margin_px']:g} px leaves no pixel of the "
+                          f"{se['width']}x{se['height']} image where a feature is not lost "
+                          f"(allowed: < {min(se['width'], se['height']) / 2:g} px, half the "
+                          "smaller side)")
     for k, side in (("u0", "width"), ("v0", "height")):
         if not 0.0 <= se[k] <= se[side]:  # the principal point is a pixel of the image
             raise ConfigError(f"sensing.{k}: {se[k]:g} px is outside the image (allowed: 0 to "
