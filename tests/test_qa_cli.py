@@ -63,7 +63,6 @@ def test_duration_shorter_than_one_tick_is_refused(capsys: pytest.CaptureFixture
     ("sensing.py=0.5", "sensing.py"),
     ("sensing.noise_px=1e300", "sensing.noise_px"),  # a numerical fault at the first frame
     ("sensing.image_noise=300", "sensing.image_noise"),
-    ("sensing.margin_px=240", "sensing.margin_px"),  # every feature lost at t = 0
 ])
 def test_degenerate_camera_and_prior_refused(capsys: pytest.CaptureFixture[str], item: str,
                                              key: str) -> None:

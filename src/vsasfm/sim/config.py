@@ -715,11 +715,6 @@ def check_consistency(cfg: Mapping[str, Mapping[str, Any]]) -> None:
     if not se["calibration"].strip() and se["undistort"] is not True:
         raise ConfigError("sensing.undistort: goes with sensing.calibration (a camera without "
                           "a calibration file has no distortion to correct); remove it")
-    if se["margin_px"] * 2.0 >= min(se["width"], se["height"]):  # no pixel inside it
-        raise ConfigError(f"sensing.margin_px: {se['margin_px']:g} px leaves no pixel of the "
-                          f"{se['width']}x{se['height']} image where a feature is not lost "
-                          f"(allowed: < {min(se['width'], se['height']) / 2:g} px, half the "
-                          "smaller side)")
     for k, side in (("u0", "width"), ("v0", "height")):
         if not 0.0 <= se[k] <= se[side]:  # the principal point is a pixel of the image
             raise ConfigError(f"sensing.{k}: {se[k]:g} px is outside the image (allowed: 0 to "
