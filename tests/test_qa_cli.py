@@ -302,3 +302,68 @@ def test_runlogger_save_never_overwrites_a_users_file(tmp_path: Path) -> None:
     assert (out / "notes.txt").read_text() == "kept"
     assert json.loads((out / "summary.json").read_text())["end_reason"] == "completed"
     assert main(["plot", str(out)]) == 0
+
+
+# ----------------------------------------------------------------------------- sequences
+@pytest.fixture(scope="module")
+def seq(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from vsasfm.experiments.sequence import record
+
+    d = tmp_path_factory.mktemp("qa_seq") / "s"
+    record(load(None, ["sensing.mode=camera", "run.duration_s=0.3"]), d)
+    return d
+
+
+def _tampered(seq: Path, tmp_path: Path, name: str, data: bytes, append: bool = True) -> Path:
+    import shutil
+
+    d = tmp_path / "t"
+    shutil.copytree(seq, d)
+    f = d / name
+    f.write_bytes((f.read_bytes() if append else b"") + data)
+    return d
+
+
+@pytest.mark.parametrize("name, data, msg", [
+    ("points.csv", b"0.5,\xff\xfe,1\n", r"points.csv: not UTF-8 text \(byte 0xff"),
+    ("twists.csv", b"0.5,1\x00,1\n", r"twists.csv: a NUL byte"),
+    ("sequence.toml", b"\n# caf\xe9\n", r"sequence.toml: not UTF-8 text"),
+    ("target.toml", b"\n# \xff\n", r"target.toml: not UTF-8 text"),
+])
+def test_a_sequence_file_that_is_not_text_is_one_line(
+        seq: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], name: str, data: bytes,
+        msg: str) -> None:
+    import re
+
+    d = _tampered(seq, tmp_path, name, data)
+    assert main(["estimate", str(d), "--out", str(tmp_path / "e")]) == 2
+    assert re.search(msg, _err(capsys))
+    assert not (tmp_path / "e").exists()
+
+
+def test_a_csv_saved_by_a_spreadsheet_with_a_bom_is_read(
+        seq: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    d = _tampered(seq, tmp_path, "points.csv", b"\xef\xbb\xbf" + (seq / "points.csv")
+                  .read_bytes(), append=False)
+    assert main(["estimate", str(d), "--out", str(tmp_path / "e")]) == 0
+    _err(capsys)
+
+
+def test_sequence_messages_show_plain_numbers(seq: Path, tmp_path: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    lines = (seq / "twists.csv").read_text().splitlines()
+    lines.insert(5, lines[5])
+    d = _tampered(seq, tmp_path, "twists.csv", ("\n".join(lines) + "\n").encode(),
+                  append=False)
+    assert main(["estimate", str(d), "--out", str(tmp_path / "e")]) == 2
+    err = _err(capsys)
+    assert "timestamps must increase strictly" in err and "np.float64" not in err
+
+
+def test_a_sequence_depth_prior_below_1_um_is_refused(seq: Path, tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    d = _tampered(seq, tmp_path, "sequence.toml", b"")
+    m = d / "sequence.toml"
+    m.write_text(m.read_text().replace("z_hat0_m = 0.2", "z_hat0_m = 1e-300"))
+    assert main(["estimate", str(d), "--out", str(tmp_path / "e")]) == 2
+    assert "estimator.z_hat0_m: 1e-300" in _err(capsys)

@@ -34,9 +34,9 @@ counted in the summary (``frames_outside_motion``), with a warning on stderr.
 from __future__ import annotations
 
 import csv
+import io
 import math
 import sys
-import tomllib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -47,7 +47,7 @@ from ..errors import ConfigError
 from ..estimation.estimator import DepthEstimator
 from ..estimation.observer import ActiveSfMObserver
 from ..features.points import FloatArray
-from ..sim.config import CfgLike, defaults, merge, to_toml, typed
+from ..sim.config import MIN_DEPTH_M, CfgLike, defaults, merge, read_toml, to_toml, typed
 from .io import write_image, write_json, write_text_atomic
 
 __all__ = ["FORMAT", "SequenceError", "check_sequence", "estimate", "read_sequence",
@@ -71,13 +71,32 @@ def _write_csv(path: Path, header: list[str], rows: FloatArray, fmt: str = "%.17
     tmp.replace(path)
 
 
+def _csv_text(path: Path) -> io.StringIO:
+    """The text of a CSV file of a sequence (UTF-8; a byte-order mark, as a spreadsheet
+    writes, is dropped), or a :class:`SequenceError` naming the file: not UTF-8 text, a NUL
+    byte (a binary file)."""
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise SequenceError(f"{path}: cannot read it ({exc.strerror})") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise SequenceError(f"{path}: not UTF-8 text (byte {raw[exc.start]:#04x} at offset "
+                            f"{exc.start}; allowed: a CSV text file)") from None
+    if "\x00" in text:
+        raise SequenceError(f"{path}: a NUL byte at offset {text.index(chr(0))} (a binary "
+                            "file; allowed: a CSV text file)")
+    return io.StringIO(text, newline="")
+
+
 def _read_csv(path: Path, want: list[str] | None = None, prefix: str = "",
               finite: bool = True) -> tuple[list[str], FloatArray]:
     """``(header, rows)`` of a numeric CSV file; ``finite``: every value must be finite (the
     first non-finite one is named by its line and column)."""
     if not path.is_file():
         raise SequenceError(f"{path}: no such file")
-    with open(path, newline="") as fh:
+    with _csv_text(path) as fh:
         rd = csv.reader(fh)
         try:
             header = [h.strip() for h in next(rd)]
@@ -108,7 +127,7 @@ def _read_csv(path: Path, want: list[str] | None = None, prefix: str = "",
 def _line_of(path: Path, row: int) -> int:
     """The line number of data row ``row`` (blank lines skipped, as :func:`_read_csv`)."""
     k = -1
-    with open(path, newline="") as fh:
+    with _csv_text(path) as fh:
         for i, line in enumerate(fh, start=1):
             if i == 1 or not line.strip().strip(","):
                 continue
@@ -128,19 +147,27 @@ def _increasing(path: Path, t: FloatArray) -> None:
     if bad.size:
         i = int(bad[0])
         raise SequenceError(f"{path}: timestamps must increase strictly: line {i + 3} has "
-                            f"t = {t[i + 1]!r} after t = {t[i]!r}")
+                            f"t = {float(t[i + 1])!r} after t = {float(t[i])!r}")
 
 
 # ----------------------------------------------------------------------------- reading
+def _toml(p: Path) -> dict[str, Any]:
+    """A TOML file of a sequence, or a :class:`SequenceError` naming it (not readable, not
+    UTF-8, not TOML: :func:`vsasfm.sim.config.read_toml`'s checks)."""
+    try:
+        return read_toml(p, str(p))
+    except SequenceError:
+        raise
+    except ConfigError as exc:
+        raise SequenceError(str(exc).replace(f"{p}: {p} is ", f"{p}: ", 1)) from None
+
+
 def _manifest(seq: Path) -> dict[str, Any]:
     p = seq / "sequence.toml"
     if not p.is_file():
         raise SequenceError(f"{seq}: not a sequence folder (no sequence.toml; see "
                             "docs/sequences.md)")
-    try:
-        m = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise SequenceError(f"{p}: not valid TOML ({exc})") from None
+    m = _toml(p)
     s = m.get("sequence", {})
     if s.get("format") != FORMAT:
         raise SequenceError(f"{p}: sequence.format: expected {FORMAT!r}, got "
@@ -225,10 +252,7 @@ def _target(path: Path) -> tuple[int, FloatArray | None, dict[str, Any]]:
     """``(N, first-frame uv or None, scene keys)`` of a target.toml."""
     if not path.is_file():
         raise SequenceError(f"{path}: no such file (the target description)")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise SequenceError(f"{path}: not valid TOML ({exc})") from None
+    data = _toml(path)
     scene = data.get("scene")
     if not isinstance(scene, dict):
         raise SequenceError(f"{path}: [scene]: missing (the target keys of a configuration: "
@@ -281,7 +305,7 @@ def read_sequence(seq: str | Path, skip_missing: bool = False) -> dict[str, Any]
         idx = _file(seq, m, "features", "index", "images.csv")
         if not idx.is_file():
             raise SequenceError(f"{idx}: no such file (features.index: t,file)")
-        with open(idx, newline="") as fh:
+        with _csv_text(idx) as fh:
             rd = csv.reader(fh)
             header = [h.strip() for h in next(rd, [])]
             if header[:2] != ["t", "file"]:
@@ -383,9 +407,9 @@ def check_sequence(sq: dict[str, Any]) -> None:
     motion's span, finite twists and times. A :class:`SequenceError` naming the key."""
     z0 = sq.get("z_hat0", 0.2)
     if isinstance(z0, bool) or not isinstance(z0, (int, float)) or not (
-            math.isfinite(z0) and 0.0 < z0 <= 1e6):
+            math.isfinite(z0) and MIN_DEPTH_M <= z0 <= 1e6):
         raise SequenceError(f"sequence.toml: estimator.z_hat0_m: {z0!r} (allowed: a number "
-                            "> 0 and <= 1e6, metres: the initial depth guess)")
+                            f">= {MIN_DEPTH_M:g} and <= 1e6, metres: the initial depth guess)")
     sq["z_hat0"] = float(z0)
     tm, U = np.asarray(sq["t_motion"]), np.asarray(sq["twists"])
     if tm.size == 0 or not np.all(np.isfinite(tm)) or not np.all(np.isfinite(U)):
