@@ -367,3 +367,24 @@ def test_a_sequence_depth_prior_below_1_um_is_refused(seq: Path, tmp_path: Path,
     m.write_text(m.read_text().replace("z_hat0_m = 0.2", "z_hat0_m = 1e-300"))
     assert main(["estimate", str(d), "--out", str(tmp_path / "e")]) == 2
     assert "estimator.z_hat0_m: 1e-300" in _err(capsys)
+
+
+# ----------------------------------------------------------------------------- study
+def test_a_study_files_report_error_hint_is_a_command_that_works(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    d = tmp_path / "lab"
+    d.mkdir()
+    (d / "t.md.in").write_text("k_sigma: {{ nosuch }}\n")
+    (d / "s.toml").write_text(
+        '[study]\nname = "mine"\ndescription = "x"\ntemplate = "t.md.in"\n'
+        "[reduced]\nn_runs = 1\nduration_s = 0.05\nmax_values = 1\n"
+        '[[part]]\nname = "d"\nkind = "decomposition"\ncases = ["case0", "case1"]\n'
+        '[part.base]\nsensing.mode = "ideal"\n[part.dims]\n"gains.k_sigma" = [0.85, 2.5]\n')
+    out = tmp_path / "o"
+    assert main(["study", str(d / "s.toml"), "--reduced", "--out", str(out)]) == 2
+    err = _err(capsys)
+    hint = err.split("then: vsasfm ")[1].rstrip(")\n").split()
+    assert hint[:2] == ["study", str(d / "s.toml")] and "--reduced" in hint  # not "mine"
+    (d / "t.md.in").write_text("the page\n")
+    assert main(hint + ["--no-publish"]) == 0
+    assert "the page" in (out / "mine.md").read_text()

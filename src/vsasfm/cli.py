@@ -491,16 +491,21 @@ def cmd_study(args: argparse.Namespace) -> int:
         bar = tqdm(total=0, unit="run", desc=f"study {args.name}", file=sys.stderr,
                    delay=1.0)
 
+        drawn = [False]
+
         def prog(k: int, n: int) -> None:
             bar.total = n
             bar.n = k
             bar.refresh()
+            drawn[0] = True
 
         try:
             res = run_study(args.name, args.out, reduced=args.reduced,
                             workers=args.workers or 1, progress=prog,
                             publish_page=not args.no_publish)
         finally:
+            if drawn[0]:  # drawn by refresh(), which tqdm's close does not count: end its line
+                bar.last_print_t = bar.start_t + bar.delay
             bar.close()
         print(f"{res['n_runs']} runs in {res['wall_s']:.0f} s")
     print(f"data: {res['out']}/data/  figures: {res['out']}/figures/  page: {res['page']}")

@@ -147,6 +147,19 @@ def _trace_runs(study: Study, groups: list[list[dict[str, Any]]],
     return out
 
 
+def _cli_name(study: Study) -> str:
+    """What ``vsasfm study`` takes to find ``study`` again: its name, or its file's path when
+    the name does not lead to that file (a study file outside the study folders)."""
+    if study.path is None:
+        return study.name
+    try:
+        if find_study(study.name).resolve() == Path(study.path).resolve():
+            return study.name
+    except ConfigError:
+        pass
+    return str(study.path)
+
+
 def run_study(name_or_path: str | Path, out: str | Path | None = None, reduced: bool = False,
               workers: int = 1, progress: Callable[[int, int], None] | None = None,
               publish_page: bool = True, log: Callable[[str], None] | None = None
@@ -192,8 +205,9 @@ def run_study(name_or_path: str | Path, out: str | Path | None = None, reduced: 
             report_error = exc
     if report_error is not None:
         raise ConfigError(f"{report_error} -- the runs' data are in {out_dir} (fix the "
-                          f"template or analysis, then: vsasfm study {study.name} "
-                          f"--report-only --out {out_dir})") from None
+                          f"template or analysis, then: vsasfm study {_cli_name(study)} "
+                          f"--report-only{' --reduced' if study.reduced else ''} "
+                          f"--out {out_dir})") from None
     published, stopped = _publish(study, out_dir, say) if do_publish else ([], False)
     return {"out": out_dir, "page": out_dir / f"{study.name}.md", "published": published,
             "interrupted": stopped,
