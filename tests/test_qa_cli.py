@@ -388,3 +388,12 @@ def test_a_study_files_report_error_hint_is_a_command_that_works(
     (d / "t.md.in").write_text("the page\n")
     assert main(hint + ["--no-publish"]) == 0
     assert "the page" in (out / "mine.md").read_text()
+
+
+def test_a_recording_holds_only_the_frames_the_loop_received(seq: Path, tmp_path: Path) -> None:
+    from vsasfm.experiments.sequence import estimate
+
+    msgs: list[str] = []
+    s = estimate(seq, tmp_path / "e", warn=msgs.append)
+    assert msgs == []  # was: "1 frame(s) outside the motion file's time span ... skipped"
+    assert s["frames_used"] == s["frames"]

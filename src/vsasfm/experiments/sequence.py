@@ -703,6 +703,7 @@ def record_into(outd: Path, cfg: CfgLike, progress: Callable[[int, int], None] |
     if cal is None:
         cal = Calibration(Ki, (0.0, 0.0, 0.0, 0.0, 0.0))
     hz = int(cfg.run.control_hz)
+    latency_s = round(cfg.sensing.latency_ms * 1e-3 * hz) / hz
     frames: list[tuple[float, str]] = []
     if mode == "image":
 
@@ -716,6 +717,10 @@ def record_into(outd: Path, cfg: CfgLike, progress: Callable[[int, int], None] |
             frames.append((tick / hz, name))
 
         res = simulate(cfg, progress=progress, scene=scene, frame_hook=hook)
+        late = [f for f in frames if not _arrives(f[0], res, latency_s, hz)]
+        for _, name in late:  # rendered, never reached the loop: not part of the sequence
+            (outd / name).unlink()
+        frames = frames[:len(frames) - len(late)]
     else:
         from ..sim.engines.fused import FastRun, eligible
 
@@ -737,6 +742,8 @@ def record_into(outd: Path, cfg: CfgLike, progress: Callable[[int, int], None] |
                 m = md
             uv[f] = Ki.normalized_to_pixel(m)
         t_cap = fr.capture_ticks[:nf] / hz
+        nf = int(np.count_nonzero(_arrives(t_cap, res, latency_s, hz)))
+        t_cap, uv = t_cap[:nf], uv[:nf]  # (a frame captured at the end never arrived)
         N = uv.shape[1]
         _write_csv(outd / "points.csv",
                    ["t"] + [f"{c}{i}" for i in range(N) for c in ("u", "v")],
@@ -780,7 +787,7 @@ def record_into(outd: Path, cfg: CfgLike, progress: Callable[[int, int], None] |
     tables: dict[str, dict[str, Any]] = {
         "sequence": {"description": f"simulated run {res.summary.get('run', cfg.run.case)}, "
                                     f"sensing.mode = {mode}",
-                     "latency_s": round(cfg.sensing.latency_ms * 1e-3 * hz) / hz},
+                     "latency_s": latency_s},
         "features": ({"kind": "images", "index": "images.csv"} if mode == "image"
                      else {"kind": "points", "points": "points.csv"}),
         "motion": motion, "ground_truth": {"file": "ground_truth.csv"},
@@ -792,6 +799,13 @@ def record_into(outd: Path, cfg: CfgLike, progress: Callable[[int, int], None] |
     write_text_atomic(outd / "config.toml", to_toml(camera_as_used(cfg.to_dict())))
     write_json(outd / "summary.json", res.summary)
     return res.summary
+
+
+def _arrives(t_cap: Any, res: Any, latency_s: float, hz: int) -> Any:
+    """Whether a frame captured at ``t_cap`` reached the loop before the run ended (its
+    capture time + the latency within the trace): the frames a sequence holds, so that
+    ``vsasfm estimate`` uses every frame of a recording."""
+    return np.asarray(t_cap) + latency_s <= float(res.trace["t"][-1]) + 0.5 / hz
 
 
 # ----------------------------------------------------------------------------- writing
