@@ -397,3 +397,12 @@ def test_a_recording_holds_only_the_frames_the_loop_received(seq: Path, tmp_path
     s = estimate(seq, tmp_path / "e", warn=msgs.append)
     assert msgs == []  # was: "1 frame(s) outside the motion file's time span ... skipped"
     assert s["frames_used"] == s["frames"]
+
+
+def test_version(capsys: pytest.CaptureFixture[str]) -> None:
+    from vsasfm import __version__
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.strip() == f"vsasfm {__version__}"

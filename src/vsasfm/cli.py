@@ -523,6 +523,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="vsasfm",
         description="IBVS coupled with active structure from motion (Spica, Robuffo Giordano, "
                     "Chaumette, ICRA 2014): simulate, reproduce the paper, benchmark, sweep.")
+    from . import __version__
+
+    p.add_argument("--version", action="version", version=f"vsasfm {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
     pp = sub.add_parser("paper", help="run the paper's experiments (Sec. IV) and draw Fig. 1-5",
