@@ -406,3 +406,16 @@ def test_version(capsys: pytest.CaptureFixture[str]) -> None:
         main(["--version"])
     assert exc.value.code == 0
     assert capsys.readouterr().out.strip() == f"vsasfm {__version__}"
+
+
+@pytest.mark.parametrize("text, what", [
+    ('[sweep]\nname = "x"\nn_runs = 1\ncases = ["case1"]\n', "a sweep file"),
+    ('[study]\nname = "x"\n', "a study file"),
+    ('[sequence]\nformat = "vsasfm-sequence"\n', "a sequence's manifest"),
+])
+def test_another_commands_file_given_as_a_configuration_says_which(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], text: str, what: str) -> None:
+    f = tmp_path / "f.toml"
+    f.write_text(text)
+    assert main(["config", str(f)]) == 2
+    assert f"is {what}" in _err(capsys)

@@ -887,6 +887,13 @@ def parse_override(text: str) -> tuple[str, str, Any]:
     return sec, name, value
 
 
+#: The files of the other commands, by the table that marks them (a user giving one where a
+#: run configuration goes is told which command reads it).
+_OTHER_FILES = {"sweep": ("a sweep file", "vsasfm sweep FILE"),
+                "study": ("a study file", "vsasfm study FILE"),
+                "part": ("a study file", "vsasfm study FILE"),
+                "sequence": ("a sequence's manifest", "vsasfm estimate FOLDER")}
+
 #: The largest configuration or sweep file read (a TOML file of settings is a few kB).
 MAX_FILE_BYTES = 1_000_000
 
@@ -935,6 +942,10 @@ def load(
         if not p.is_file():
             raise ConfigError(f"config: no such file {str(p)!r}")
         data = read_toml(p, "config")
+        for table, (what, cmd) in _OTHER_FILES.items():  # another vsasfm file: its command
+            if table in data and table not in SCHEMA:
+                raise ConfigError(f"config: {p} is {what} (its [{table}] table), not a run "
+                                  f"configuration (it goes to `{cmd}`)")
         data.pop("meta", None)
         _resolve_file_paths(data, p.resolve().parent)
         cfg = merge(cfg, data)
