@@ -419,3 +419,11 @@ def test_another_commands_file_given_as_a_configuration_says_which(
     f.write_text(text)
     assert main(["config", str(f)]) == 2
     assert f"is {what}" in _err(capsys)
+
+
+def test_a_folder_given_as_a_file_is_called_a_folder(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["config", str(tmp_path)]) == 2
+    assert "is a folder (allowed: a TOML file)" in _err(capsys)
+    assert main(["sweep", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
+    assert "sweep: " in (e := _err(capsys)) and "is a folder" in e

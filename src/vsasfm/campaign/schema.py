@@ -209,7 +209,8 @@ def _read_spec(path_or_dict: str | Path | Mapping[str, Any]) -> dict[str, Any]:
         return copy.deepcopy(dict(path_or_dict))
     p = Path(path_or_dict)
     if not p.is_file():
-        raise ConfigError(f"sweep: no such file {str(p)!r}")
+        raise ConfigError(f"sweep: {str(p)!r} is a folder (allowed: a TOML file)"
+                          if p.is_dir() else f"sweep: no such file {str(p)!r}")
     raw = read_toml(p, "sweep")
     folder = p.resolve().parent  # a relative URDF or calibration: the sweep file's folder,
     base = raw.get("base")      # as in a configuration file (not the current directory)

@@ -940,7 +940,8 @@ def load(
                               "(allowed: a path; a mapping of sections goes in base=)")
         p = Path(path)
         if not p.is_file():
-            raise ConfigError(f"config: no such file {str(p)!r}")
+            raise ConfigError(f"config: {str(p)!r} is a folder (allowed: a TOML file)"
+                          if p.is_dir() else f"config: no such file {str(p)!r}")
         data = read_toml(p, "config")
         for table, (what, cmd) in _OTHER_FILES.items():  # another vsasfm file: its command
             if table in data and table not in SCHEMA:
