@@ -427,3 +427,11 @@ def test_a_folder_given_as_a_file_is_called_a_folder(
     assert "is a folder (allowed: a TOML file)" in _err(capsys)
     assert main(["sweep", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
     assert "sweep: " in (e := _err(capsys)) and "is a folder" in e
+
+
+def test_study_workers_are_bounded_as_a_sweeps(capsys: pytest.CaptureFixture[str]) -> None:
+    from vsasfm.campaign.driver import max_workers
+
+    assert main(["study", "findings", "--reduced", "--workers",
+                 str(max_workers() + 1)]) == 2  # was: that many processes spawned
+    assert "--workers" in _err(capsys)

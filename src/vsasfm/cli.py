@@ -476,10 +476,13 @@ def cmd_study(args: argparse.Namespace) -> int:
     from .study.driver import report_only, run_study
     from .study.spec import find_study, load_study
 
-    if args.workers is not None and args.workers < 1:
+    from .campaign.driver import max_workers
+
+    if args.workers is not None and not 1 <= args.workers <= max_workers():
         from .sim.config import ConfigError
 
-        raise ConfigError(f"--workers: {args.workers} is not allowed (allowed: an integer >= 1)")
+        raise ConfigError(f"--workers: {args.workers} is not allowed (allowed: an integer >= 1 "
+                          f"and <= {max_workers()}, 4 per core, as a sweep's)")
     if args.report_only:
         study = load_study(find_study(args.name), reduced=args.reduced)
         out = Path(args.out) if args.out else Path("out") / "study" / (
