@@ -473,10 +473,9 @@ def cmd_estimate(args: argparse.Namespace) -> int:
 
 
 def cmd_study(args: argparse.Namespace) -> int:
+    from .campaign.driver import max_workers
     from .study.driver import report_only, run_study
     from .study.spec import find_study, load_study
-
-    from .campaign.driver import max_workers
 
     if args.workers is not None and not 1 <= args.workers <= max_workers():
         from .sim.config import ConfigError
