@@ -1207,9 +1207,9 @@ def typed(cfg: Config | Mapping[str, Mapping[str, Any]]) -> Config:
         return cfg
     secs = {}
     for sec, cls in _SECTIONS.items():
-        vals = cfg.get(sec) if isinstance(cfg, Mapping) else None
-        missing = [f.name for f in fields(cls)] if not isinstance(vals, Mapping) else [
-            f.name for f in fields(cls) if f.name not in vals]
+        got = cfg.get(sec) if isinstance(cfg, Mapping) else None
+        vals: Mapping[str, Any] = got if isinstance(got, Mapping) else {}
+        missing = [f.name for f in fields(cls) if f.name not in vals]
         if missing:  # a hand-made mapping: say so, not a KeyError deep in the simulator
             raise ConfigError(f"{sec}.{missing[0]}: missing from the configuration (allowed: "
                               "a resolved configuration, vsasfm.sim.config.load(...) or "
