@@ -409,7 +409,8 @@ def check_sequence(sq: dict[str, Any]) -> None:
     if isinstance(z0, bool) or not isinstance(z0, (int, float)) or not (
             math.isfinite(z0) and MIN_DEPTH_M <= z0 <= 1e6):
         raise SequenceError(f"sequence.toml: estimator.z_hat0_m: {z0!r} (allowed: a number "
-                            f">= {MIN_DEPTH_M:g} and <= 1e6, metres: the initial depth guess)")
+                            f"> 0, at least {MIN_DEPTH_M:g}, and <= 1e6, metres: the initial "
+                            "depth guess)")
     sq["z_hat0"] = float(z0)
     tm, U = np.asarray(sq["t_motion"]), np.asarray(sq["twists"])
     if tm.size == 0 or not np.all(np.isfinite(tm)) or not np.all(np.isfinite(U)):
