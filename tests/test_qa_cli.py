@@ -435,3 +435,19 @@ def test_study_workers_are_bounded_as_a_sweeps(capsys: pytest.CaptureFixture[str
     assert main(["study", "findings", "--reduced", "--workers",
                  str(max_workers() + 1)]) == 2  # was: that many processes spawned
     assert "--workers" in _err(capsys)
+
+
+def test_a_toml_file_with_a_byte_order_mark_is_read(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    f = tmp_path / "notepad.toml"
+    f.write_bytes(b"\xef\xbb\xbf[run]\r\nduration_s = 0.5\r\n")  # "UTF-8 with BOM", CRLF
+    assert main(["config", str(f)]) == 0
+    assert "duration_s = 0.5" in capsys.readouterr().out
+
+
+def test_a_study_file_that_is_not_utf8_is_one_line(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    f = tmp_path / "s.toml"
+    f.write_bytes(b'[study]\nname = "x"\n# caf\xe9\n')
+    assert main(["study", str(f)]) == 2
+    assert "study: " in (e := _err(capsys)) and "is not UTF-8 text" in e

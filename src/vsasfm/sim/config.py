@@ -900,7 +900,8 @@ MAX_FILE_BYTES = 1_000_000
 
 def read_toml(p: Path, what: str) -> dict[str, Any]:
     """The TOML file ``p`` as a dict, or a one-line :class:`ConfigError` starting with
-    ``what`` (not a readable file, larger than :data:`MAX_FILE_BYTES`, not UTF-8, not TOML)."""
+    ``what`` (not a readable file, larger than :data:`MAX_FILE_BYTES`, not UTF-8, not TOML).
+    A UTF-8 byte-order mark at the start is dropped."""
     try:
         size = p.stat().st_size
         if size > MAX_FILE_BYTES:
@@ -910,7 +911,7 @@ def read_toml(p: Path, what: str) -> dict[str, Any]:
     except OSError as exc:
         raise ConfigError(f"{what}: cannot read {str(p)!r} ({exc.strerror})") from None
     try:
-        text = raw.decode("utf-8")
+        text = raw.decode("utf-8-sig")  # a byte-order mark (Windows editors) is dropped
     except UnicodeDecodeError as exc:
         raise ConfigError(f"{what}: {p} is not UTF-8 text (byte {raw[exc.start]:#04x} at "
                           f"offset {exc.start}; allowed: a TOML file)") from None

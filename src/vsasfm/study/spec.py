@@ -55,14 +55,13 @@ import copy
 import itertools
 import math
 import re
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ..campaign.schema import AXES, DOMAIN_KEYS, MAX_RUNS, PER_RUN_KEYS, flatten_keys
-from ..sim.config import SCHEMA, ConfigError, defaults, merge
+from ..sim.config import SCHEMA, ConfigError, defaults, merge, read_toml
 from ..sim.types import CASE_SPECS
 
 #: The profile of a study's runs (:mod:`vsasfm.sim.profiles`): the findings study measures
@@ -400,10 +399,7 @@ def load_study(path_or_dict: str | Path | Mapping[str, Any], reduced: bool = Fal
         path = Path(path_or_dict)
         if not path.is_file():
             raise _err("study", f"no such file {str(path)!r}")
-        try:
-            raw = tomllib.loads(path.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise _err("study", f"{path} is not valid TOML ({exc})") from None
+        raw = read_toml(path, "study")  # not UTF-8, not TOML, too large: one line
     for k in raw:
         if k not in TABLES:
             raise _err(k, f"unknown table (allowed: {', '.join(TABLES)})")
