@@ -221,7 +221,9 @@ def report_only(out: str | Path, study: Study | None = None,
     its ``study.page``)."""
     out = Path(out)
     if not _ours(out):
-        raise ConfigError(f"--out: {out} is not a `vsasfm study` output folder (no study.json)")
+        why = ("its study.json is damaged or not vsasfm's" if (out / "study.json").is_file()
+               else "no study.json")
+        raise ConfigError(f"--out: {out} is not a `vsasfm study` output folder ({why})")
     if study is not None:
         saved, _, _, _ = load_output(out)
         if saved.name != study.name or saved.reduced != study.reduced:
