@@ -451,3 +451,19 @@ def test_a_study_file_that_is_not_utf8_is_one_line(
     f.write_bytes(b'[study]\nname = "x"\n# caf\xe9\n')
     assert main(["study", str(f)]) == 2
     assert "study: " in (e := _err(capsys)) and "is not UTF-8 text" in e
+
+
+def test_a_closed_pipe_on_stdout_ends_quietly() -> None:
+    """``vsasfm scenarios | head -1``: the reader goes away; no BrokenPipeError traceback."""
+    import os
+    import subprocess
+    import sys
+
+    src = str(Path(__file__).resolve().parents[1] / "src")
+    env = dict(os.environ, PYTHONPATH=src + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    p = subprocess.Popen([sys.executable, "-m", "vsasfm.cli", "scenarios"], env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert p.stdout is not None and p.stderr is not None
+    p.stdout.close()  # before the command writes
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=60) == 141 and err == ""

@@ -30,6 +30,7 @@ exit 2 (:class:`~vsasfm.errors.ConfigError`); Ctrl-C is one line and exit 130.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -706,6 +707,15 @@ def _on_signal(signum: int, frame: Any) -> None:
     raise _Terminated(signum)
 
 
+def _stdout_is_a_pipe() -> bool:
+    import stat
+
+    try:
+        return stat.S_ISFIFO(os.fstat(sys.stdout.fileno()).st_mode)
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
 def main(argv: list[str] | None = None) -> int:
     import signal
 
@@ -720,6 +730,14 @@ def main(argv: list[str] | None = None) -> int:
             for sig in (signal.SIGTERM, signal.SIGHUP):
                 old[sig] = signal.signal(sig, _on_signal)
         return _dispatch(argv)
+    except BrokenPipeError:
+        if not _stdout_is_a_pipe():
+            raise
+        # the reader of the output went away (`vsasfm scenarios | head -1`): end quietly, as
+        # a command killed by SIGPIPE (the rest of the output has nowhere to go)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 128 + int(signal.SIGPIPE)
     except KeyboardInterrupt as exc:
         done = committed()[n0:]
         if done:  # the interrupt came after the output was in place: it is complete
