@@ -61,6 +61,8 @@ def test_duration_shorter_than_one_tick_is_refused(capsys: pytest.CaptureFixture
     ("scene.z_hat0_m=1e-300", "scene.z_hat0_m"),  # chi_hat = 1e300: |z| was inf at t = 0
     ("sensing.px=1e-300", "sensing.px"),  # every point a normalized 1e300: a NaN at once
     ("sensing.py=0.5", "sensing.py"),
+    ("sensing.noise_px=1e300", "sensing.noise_px"),  # a numerical fault at the first frame
+    ("sensing.image_noise=300", "sensing.image_noise"),
 ])
 def test_degenerate_camera_and_prior_refused(capsys: pytest.CaptureFixture[str], item: str,
                                              key: str) -> None:
@@ -271,3 +273,197 @@ def test_a_sweep_files_relative_urdf_is_next_to_the_sweep_file(
     monkeypatch.chdir(tmp_path)  # not the sweep file's folder
     sw = load_sweep(d / "sw.toml")
     assert sw.base_config["robot"]["urdf"] == str((d / "myarm.urdf").resolve())
+
+
+def test_runlogger_save_never_overwrites_a_users_file(tmp_path: Path) -> None:
+    from vsasfm import RunLogger, ServoLoop
+    from vsasfm.robots import Afma6
+
+    s_star = np.array([[-0.25, -0.25], [0.25, -0.25], [0.25, 0.25], [-0.25, 0.25]])
+    q = np.array([0.0, -0.1, 0.4, 0.0, 0.15, 0.0])
+    loop = ServoLoop(Afma6(), s_star, z_hat0=0.2)
+    log = RunLogger(loop, every=1)
+    loop.reset(0.0, s_star * 1.1, q)
+    for k in range(1, 6):
+        loop.tick(k * 1e-3, s_star * 1.05, q, np.zeros(6))
+        log.record(q, s_star * 1.05)
+    out = tmp_path / "robot_run"
+    out.mkdir()
+    (out / "summary.json").write_text("the user's")
+    (out / "notes.txt").write_text("kept")
+    with pytest.raises(ConfigError, match=r"^run_dir: .*summary.json exists and was not "
+                                          r"written by vsasfm"):
+        log.save(out)
+    assert (out / "summary.json").read_text() == "the user's"
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "summary.json"]
+    (out / "summary.json").unlink()
+    log.save(out)
+    log.save(out)  # its own files: replaced
+    assert (out / "notes.txt").read_text() == "kept"
+    assert json.loads((out / "summary.json").read_text())["end_reason"] == "completed"
+    assert main(["plot", str(out)]) == 0
+
+
+# ----------------------------------------------------------------------------- sequences
+@pytest.fixture(scope="module")
+def seq(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from vsasfm.experiments.sequence import record
+
+    d = tmp_path_factory.mktemp("qa_seq") / "s"
+    record(load(None, ["sensing.mode=camera", "run.duration_s=0.3"]), d)
+    return d
+
+
+def _tampered(seq: Path, tmp_path: Path, name: str, data: bytes, append: bool = True) -> Path:
+    import shutil
+
+    d = tmp_path / "t"
+    shutil.copytree(seq, d)
+    f = d / name
+    f.write_bytes((f.read_bytes() if append else b"") + data)
+    return d
+
+
+@pytest.mark.parametrize("name, data, msg", [
+    ("points.csv", b"0.5,\xff\xfe,1\n", r"points.csv: not UTF-8 text \(byte 0xff"),
+    ("twists.csv", b"0.5,1\x00,1\n", r"twists.csv: a NUL byte"),
+    ("sequence.toml", b"\n# caf\xe9\n", r"sequence.toml: not UTF-8 text"),
+    ("target.toml", b"\n# \xff\n", r"target.toml: not UTF-8 text"),
+])
+def test_a_sequence_file_that_is_not_text_is_one_line(
+        seq: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], name: str, data: bytes,
+        msg: str) -> None:
+    import re
+
+    d = _tampered(seq, tmp_path, name, data)
+    assert main(["estimate", str(d), "--out", str(tmp_path / "e")]) == 2
+    assert re.search(msg, _err(capsys))
+    assert not (tmp_path / "e").exists()
+
+
+def test_a_csv_saved_by_a_spreadsheet_with_a_bom_is_read(
+        seq: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    d = _tampered(seq, tmp_path, "points.csv", b"\xef\xbb\xbf" + (seq / "points.csv")
+                  .read_bytes(), append=False)
+    assert main(["estimate", str(d), "--out", str(tmp_path / "e")]) == 0
+    _err(capsys)
+
+
+def test_sequence_messages_show_plain_numbers(seq: Path, tmp_path: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    lines = (seq / "twists.csv").read_text().splitlines()
+    lines.insert(5, lines[5])
+    d = _tampered(seq, tmp_path, "twists.csv", ("\n".join(lines) + "\n").encode(),
+                  append=False)
+    assert main(["estimate", str(d), "--out", str(tmp_path / "e")]) == 2
+    err = _err(capsys)
+    assert "timestamps must increase strictly" in err and "np.float64" not in err
+
+
+def test_a_sequence_depth_prior_below_1_um_is_refused(seq: Path, tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    d = _tampered(seq, tmp_path, "sequence.toml", b"")
+    m = d / "sequence.toml"
+    m.write_text(m.read_text().replace("z_hat0_m = 0.2", "z_hat0_m = 1e-300"))
+    assert main(["estimate", str(d), "--out", str(tmp_path / "e")]) == 2
+    assert "estimator.z_hat0_m: 1e-300" in _err(capsys)
+
+
+# ----------------------------------------------------------------------------- study
+def test_a_study_files_report_error_hint_is_a_command_that_works(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    d = tmp_path / "lab"
+    d.mkdir()
+    (d / "t.md.in").write_text("k_sigma: {{ nosuch }}\n")
+    (d / "s.toml").write_text(
+        '[study]\nname = "mine"\ndescription = "x"\ntemplate = "t.md.in"\n'
+        "[reduced]\nn_runs = 1\nduration_s = 0.05\nmax_values = 1\n"
+        '[[part]]\nname = "d"\nkind = "decomposition"\ncases = ["case0", "case1"]\n'
+        '[part.base]\nsensing.mode = "ideal"\n[part.dims]\n"gains.k_sigma" = [0.85, 2.5]\n')
+    out = tmp_path / "o"
+    assert main(["study", str(d / "s.toml"), "--reduced", "--out", str(out)]) == 2
+    err = _err(capsys)
+    hint = err.split("then: vsasfm ")[1].rstrip(")\n").split()
+    assert hint[:2] == ["study", str(d / "s.toml")] and "--reduced" in hint  # not "mine"
+    (d / "t.md.in").write_text("the page\n")
+    assert main(hint + ["--no-publish"]) == 0
+    assert "the page" in (out / "mine.md").read_text()
+
+
+def test_a_recording_holds_only_the_frames_the_loop_received(seq: Path, tmp_path: Path) -> None:
+    from vsasfm.experiments.sequence import estimate
+
+    msgs: list[str] = []
+    s = estimate(seq, tmp_path / "e", warn=msgs.append)
+    assert msgs == []  # was: "1 frame(s) outside the motion file's time span ... skipped"
+    assert s["frames_used"] == s["frames"]
+
+
+def test_version(capsys: pytest.CaptureFixture[str]) -> None:
+    from vsasfm import __version__
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.strip() == f"vsasfm {__version__}"
+
+
+@pytest.mark.parametrize("text, what", [
+    ('[sweep]\nname = "x"\nn_runs = 1\ncases = ["case1"]\n', "a sweep file"),
+    ('[study]\nname = "x"\n', "a study file"),
+    ('[sequence]\nformat = "vsasfm-sequence"\n', "a sequence's manifest"),
+])
+def test_another_commands_file_given_as_a_configuration_says_which(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], text: str, what: str) -> None:
+    f = tmp_path / "f.toml"
+    f.write_text(text)
+    assert main(["config", str(f)]) == 2
+    assert f"is {what}" in _err(capsys)
+
+
+def test_a_folder_given_as_a_file_is_called_a_folder(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["config", str(tmp_path)]) == 2
+    assert "is a folder (allowed: a TOML file)" in _err(capsys)
+    assert main(["sweep", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
+    assert "sweep: " in (e := _err(capsys)) and "is a folder" in e
+
+
+def test_study_workers_are_bounded_as_a_sweeps(capsys: pytest.CaptureFixture[str]) -> None:
+    from vsasfm.campaign.driver import max_workers
+
+    assert main(["study", "findings", "--reduced", "--workers",
+                 str(max_workers() + 1)]) == 2  # was: that many processes spawned
+    assert "--workers" in _err(capsys)
+
+
+def test_a_toml_file_with_a_byte_order_mark_is_read(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    f = tmp_path / "notepad.toml"
+    f.write_bytes(b"\xef\xbb\xbf[run]\r\nduration_s = 0.5\r\n")  # "UTF-8 with BOM", CRLF
+    assert main(["config", str(f)]) == 0
+    assert "duration_s = 0.5" in capsys.readouterr().out
+
+
+def test_a_study_file_that_is_not_utf8_is_one_line(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    f = tmp_path / "s.toml"
+    f.write_bytes(b'[study]\nname = "x"\n# caf\xe9\n')
+    assert main(["study", str(f)]) == 2
+    assert "study: " in (e := _err(capsys)) and "is not UTF-8 text" in e
+
+
+def test_a_closed_pipe_on_stdout_ends_quietly() -> None:
+    """``vsasfm scenarios | head -1``: the reader goes away; no BrokenPipeError traceback."""
+    import os
+    import subprocess
+    import sys
+
+    src = str(Path(__file__).resolve().parents[1] / "src")
+    env = dict(os.environ, PYTHONPATH=src + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    p = subprocess.Popen([sys.executable, "-m", "vsasfm.cli", "scenarios"], env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert p.stdout is not None and p.stderr is not None
+    p.stdout.close()  # before the command writes
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=60) == 141 and err == ""

@@ -30,6 +30,7 @@ exit 2 (:class:`~vsasfm.errors.ConfigError`); Ctrl-C is one line and exit 130.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -477,13 +478,15 @@ def cmd_estimate(args: argparse.Namespace) -> int:
 
 
 def cmd_study(args: argparse.Namespace) -> int:
+    from .campaign.driver import max_workers
     from .study.driver import report_only, run_study
     from .study.spec import find_study, load_study
 
-    if args.workers is not None and args.workers < 1:
+    if args.workers is not None and not 1 <= args.workers <= max_workers():
         from .sim.config import ConfigError
 
-        raise ConfigError(f"--workers: {args.workers} is not allowed (allowed: an integer >= 1)")
+        raise ConfigError(f"--workers: {args.workers} is not allowed (allowed: an integer >= 1 "
+                          f"and <= {max_workers()}, 4 per core, as a sweep's)")
     if args.report_only:
         study = load_study(find_study(args.name), reduced=args.reduced)
         out = Path(args.out) if args.out else Path("out") / "study" / (
@@ -495,16 +498,21 @@ def cmd_study(args: argparse.Namespace) -> int:
         bar = tqdm(total=0, unit="run", desc=f"study {args.name}", file=sys.stderr,
                    delay=1.0)
 
+        drawn = [False]
+
         def prog(k: int, n: int) -> None:
             bar.total = n
             bar.n = k
             bar.refresh()
+            drawn[0] = True
 
         try:
             res = run_study(args.name, args.out, reduced=args.reduced,
                             workers=args.workers or 1, progress=prog,
                             publish_page=not args.no_publish)
         finally:
+            if drawn[0]:  # drawn by refresh(), which tqdm's close does not count: end its line
+                bar.last_print_t = bar.start_t + bar.delay
             bar.close()
         print(f"{res['n_runs']} runs in {res['wall_s']:.0f} s")
     print(f"data: {res['out']}/data/  figures: {res['out']}/figures/  page: {res['page']}")
@@ -522,6 +530,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="vsasfm",
         description="IBVS coupled with active structure from motion (Spica, Robuffo Giordano, "
                     "Chaumette, ICRA 2014): simulate, reproduce the paper, benchmark, sweep.")
+    from . import __version__
+
+    p.add_argument("--version", action="version", version=f"vsasfm {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
     pp = sub.add_parser("paper", help="run the paper's experiments (Sec. IV) and draw Fig. 1-5",
@@ -700,6 +711,15 @@ def _on_signal(signum: int, frame: Any) -> None:
     raise _Terminated(signum)
 
 
+def _stdout_is_a_pipe() -> bool:
+    import stat
+
+    try:
+        return stat.S_ISFIFO(os.fstat(sys.stdout.fileno()).st_mode)
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
 def main(argv: list[str] | None = None) -> int:
     import signal
 
@@ -714,6 +734,14 @@ def main(argv: list[str] | None = None) -> int:
             for sig in (signal.SIGTERM, signal.SIGHUP):
                 old[sig] = signal.signal(sig, _on_signal)
         return _dispatch(argv)
+    except BrokenPipeError:
+        if not _stdout_is_a_pipe():
+            raise
+        # the reader of the output went away (`vsasfm scenarios | head -1`): end quietly, as
+        # a command killed by SIGPIPE (the rest of the output has nowhere to go)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 128 + int(signal.SIGPIPE)
     except KeyboardInterrupt as exc:
         done = committed()[n0:]
         if done:  # the interrupt came after the output was in place: it is complete

@@ -274,7 +274,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
                     _mode_chk, _mode_allowed),
         "fps": Key(float, 30.0, "camera frame rate (Hz); <= run.control_hz",
                    *_range(0.01, 100_000)),
-        "noise_px": Key(float, 0.25, "std of the pixel noise (px)", _nonneg, ">= 0"),
+        "noise_px": Key(float, 0.25, "std of the pixel noise (px)", *_range(0, 16_384)),
         "latency_ms": Key(float, 10.0, "measurement latency (ms), rounded to ticks",
                           *_range(0, 60_000)),
         "width": Key(int, 640, "image width (px)", *_range(1, 16_384)),
@@ -286,9 +286,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "margin_px": Key(float, 0.0, "a feature closer than this to the border is lost",
                          _nonneg, ">= 0"),
         "image_noise": Key(float, 0.0, "std of the grey-level noise of rendered images "
-                           "(0-255 scale)", _nonneg, ">= 0"),
+                           "(0-255 scale)", *_range(0, 255)),
         "blur_px": Key(float, 0.0, "Gaussian blur sigma of rendered images (px)",
-                       _nonneg, ">= 0"),
+                       *_range(0, 16_384)),
         "calibration": Key(str, "", "camera calibration file with lens distortion (OpenCV "
                            "FileStorage YAML/XML or ROS camera_info YAML: intrinsics + "
                            "k1, k2, p1, p2, k3; docs/lens.md): 'package:NAME' for a shipped "
@@ -647,7 +647,7 @@ def _int_list(full: str, value: Any) -> list[int]:
         (isinstance(v, int) and not isinstance(v, bool))
         or (isinstance(v, float) and v.is_integer()) for v in value)
     if not ok:
-        raise ConfigError(f"{full}: expected a list of 1 to 64 integers, got {value!r}")
+        raise ConfigError(f"{full}: expected a list of 1 to 64 integers, got {_short(value)}")
     return [int(v) for v in value]
 
 
@@ -895,13 +895,21 @@ def parse_override(text: str) -> tuple[str, str, Any]:
     return sec, name, value
 
 
+#: The files of the other commands, by the table that marks them (a user giving one where a
+#: run configuration goes is told which command reads it).
+_OTHER_FILES = {"sweep": ("a sweep file", "vsasfm sweep FILE"),
+                "study": ("a study file", "vsasfm study FILE"),
+                "part": ("a study file", "vsasfm study FILE"),
+                "sequence": ("a sequence's manifest", "vsasfm estimate FOLDER")}
+
 #: The largest configuration or sweep file read (a TOML file of settings is a few kB).
 MAX_FILE_BYTES = 1_000_000
 
 
 def read_toml(p: Path, what: str) -> dict[str, Any]:
     """The TOML file ``p`` as a dict, or a one-line :class:`ConfigError` starting with
-    ``what`` (not a readable file, larger than :data:`MAX_FILE_BYTES`, not UTF-8, not TOML)."""
+    ``what`` (not a readable file, larger than :data:`MAX_FILE_BYTES`, not UTF-8, not TOML).
+    A UTF-8 byte-order mark at the start is dropped."""
     try:
         size = p.stat().st_size
         if size > MAX_FILE_BYTES:
@@ -911,7 +919,7 @@ def read_toml(p: Path, what: str) -> dict[str, Any]:
     except OSError as exc:
         raise ConfigError(f"{what}: cannot read {str(p)!r} ({exc.strerror})") from None
     try:
-        text = raw.decode("utf-8")
+        text = raw.decode("utf-8-sig")  # a byte-order mark (Windows editors) is dropped
     except UnicodeDecodeError as exc:
         raise ConfigError(f"{what}: {p} is not UTF-8 text (byte {raw[exc.start]:#04x} at "
                           f"offset {exc.start}; allowed: a TOML file)") from None
@@ -941,8 +949,13 @@ def load(
                               "(allowed: a path; a mapping of sections goes in base=)")
         p = Path(path)
         if not p.is_file():
-            raise ConfigError(f"config: no such file {str(p)!r}")
+            raise ConfigError(f"config: {str(p)!r} is a folder (allowed: a TOML file)"
+                          if p.is_dir() else f"config: no such file {str(p)!r}")
         data = read_toml(p, "config")
+        for table, (what, cmd) in _OTHER_FILES.items():  # another vsasfm file: its command
+            if table in data and table not in SCHEMA:
+                raise ConfigError(f"config: {p} is {what} (its [{table}] table), not a run "
+                                  f"configuration (it goes to `{cmd}`)")
         data.pop("meta", None)
         _resolve_file_paths(data, p.resolve().parent)
         cfg = merge(cfg, data)
@@ -1203,11 +1216,10 @@ def typed(cfg: Config | Mapping[str, Mapping[str, Any]]) -> Config:
         return cfg
     secs = {}
     for sec, cls in _SECTIONS.items():
-        vals = cfg.get(sec) if isinstance(cfg, Mapping) else None
-        missing = [f.name for f in fields(cls)] if not isinstance(vals, Mapping) else [
-            f.name for f in fields(cls) if f.name not in vals]
-        if missing or not isinstance(vals, Mapping):  # a hand-made mapping: say so, not
-            # a KeyError deep in the simulator
+        got = cfg.get(sec) if isinstance(cfg, Mapping) else None
+        vals: Mapping[str, Any] = got if isinstance(got, Mapping) else {}
+        missing = [f.name for f in fields(cls) if f.name not in vals]
+        if missing:  # a hand-made mapping: say so, not a KeyError deep in the simulator
             raise ConfigError(f"{sec}.{missing[0]}: missing from the configuration (allowed: "
                               "a resolved configuration, vsasfm.sim.config.load(...) or "
                               "load(base=PARTIAL_MAPPING))")
