@@ -144,11 +144,28 @@ def _check_stop(w, reason: str, t_from: float, after: float, timeout: float = 3.
     fw = st[0][7]  # the wall time the stop was detected
     assert w.wait_for(lambda: any(t > fw + 0.05 and all(c == 0.0 for c in cmd)
                                   for t, cmd in w.rec.commands), 3.0)
-    before = [np.array(c) for t, c in w.rec.commands if t <= fw]
-    after = [(t, np.array(c)) for t, c in w.rec.commands if t > fw]
-    v0 = before[-1] if before else np.zeros(6)
+    cmds = [(t, np.array(c)) for t, c in w.rec.commands]
+    i_zero = next(i for i, (t, c) in enumerate(cmds) if t > fw and not np.any(c))
+    t_zero = cmds[i_zero][0]
+    k = next(i for i, (t, _) in enumerate(cmds) if t > fw)  # the first received after fw
+    # a watcher starved by a loaded machine takes the messages of a stretch at once, once it
+    # is scheduled again (5 or more within 5 ms, where the node sends one per CMD_PERIOD):
+    # servo commands sent before the stop then arrive after fw and precede the ramp. Only
+    # then is the ramp found by the order of the commands (one writer's messages arrive in
+    # order): those received after fw, up to the zero, that keep one direction, not growing.
+    near = [t for t, _ in cmds if fw - 0.5 <= t <= fw + 0.5]
+    starved = any(near[i + 4] - near[i] < 0.005 for i in range(len(near) - 4))
+    if starved:
+        k = i_zero
+        while k >= 1 and cmds[k - 1][0] > fw and np.any(cmds[k - 1][1]):
+            c, nxt = cmds[k - 1][1], cmds[k][1]
+            if np.any(nxt) and (float(nxt @ c) / np.linalg.norm(nxt) / np.linalg.norm(c) <= 0.999
+                                or np.linalg.norm(nxt) > np.linalg.norm(c) + 1e-12):
+                break
+            k -= 1
+    after = cmds[k:]
+    v0 = cmds[k - 1][1] if k > 0 else np.zeros(6)  # the last command before the ramp
     T = float(np.max(np.abs(v0) / A_MAX))  # the ramp within the acceleration limits
-    t_zero = next(t for t, c in after if not np.any(c))
     norms = [float(np.linalg.norm(c)) for _, c in after]
     assert np.all(np.diff(norms) <= 1e-12), norms  # only decreasing
     # the ramp starts from the last command sent, no jump: the first command received after
@@ -156,7 +173,7 @@ def _check_stop(w, reason: str, t_from: float, after: float, timeout: float = 3.
     # way: a loaded machine delivers late) is within the acceleration limits of v0 over two
     # command periods
     step = np.abs(after[0][1] - v0)
-    assert np.all(step <= A_MAX * 2 * CMD_PERIOD + 1e-6), (after[0][1], v0)
+    assert np.all(step <= A_MAX * 2 * CMD_PERIOD + 1e-6), (after[0][1], v0, starved)
     # zero within one command period of the ramp's end (+ the delivery on a loaded machine)
     assert t_zero - fw <= T + CMD_PERIOD + 0.1, (t_zero - fw, T)
     # a ramp, not a jump: along one direction (uniform scaling), and no shorter than the

@@ -18,7 +18,8 @@ matplotlib was measured first: the second import, 0.7 s of CPU, competed with th
 simulation for the cores of a shared 2-core machine.) Measured (fresh clones, warm kernels,
 ``benchmarks/bench_first_run.py``'s method, the 2-core machine idle): the whole command
 7.2 s before (PNG and PDF drawn after the simulation, the interpreter's teardown), 3.5 s
-after (median of 5); while another process kept one core busy, 6.4 s and 5.2 s.
+after (median of 5); while another process kept one core busy, 6.4 s and 5.2 s. (Since the
+cached kernels load without numba's registries, :mod:`vsasfm.core.cache`: 2.5 s.)
 
 Guarantees
 ----------
