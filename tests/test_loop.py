@@ -352,3 +352,29 @@ def test_warmup_loads_the_tick_and_changes_nothing():
     n_sig = len(K.loop_tick.signatures)
     loop.tick(0.0, s_star * 1.1, q, np.zeros(6))
     assert len(K.loop_tick.signatures) == n_sig  # the tick compiled no new specialization
+
+
+def test_reset_outside_the_joint_limits_warns_and_starts_there(caplog) -> None:
+    """A real arm may report a joint slightly past its limits: ``reset`` keeps the start
+    (no refusal) and says so on the ``vsasfm`` logger, naming the joint and by how much;
+    inside the limits, nothing is said."""
+    import logging
+
+    from vsasfm.robots.afma6 import Afma6
+
+    robot = Afma6()
+    sc = square_scene()
+    q_in = 0.5 * (robot.q_min + robot.q_max)
+    loop = ServoLoop(robot, sc.s_star, profile="paper")
+    s0 = sc.s_star + 0.01
+    with caplog.at_level(logging.WARNING, logger="vsasfm"):
+        loop.reset(0.0, s0, q_in)
+    assert not [r for r in caplog.records if "limits" in r.getMessage()]
+    q_out = q_in.copy()
+    q_out[4] = robot.q_min[4] - 0.002
+    with caplog.at_level(logging.WARNING, logger="vsasfm"):
+        loop.reset(0.0, s0, q_out)
+    msgs = [r.getMessage() for r in caplog.records if "limits" in r.getMessage()]
+    assert len(msgs) == 1 and "joint 4" in msgs[0] and "0.002 past its limits" in msgs[0]
+    out = loop.tick(0.001, s0, q_out, np.zeros(6))
+    assert np.all(np.isfinite(out.q_dot_cmd))  # the loop runs from there

@@ -48,6 +48,7 @@ tick) instead of fresh copies: no array is allocated per tick.
 
 from __future__ import annotations
 
+import logging
 from typing import Literal, NamedTuple, overload
 
 import numpy as np
@@ -64,6 +65,8 @@ from .errors import NumericalFault
 from .estimation.observer import ActiveSfMObserver, ObserverState
 from .features.points import FloatArray, as_inverse_depths, as_points
 from .robots.base import Robot
+
+_log = logging.getLogger("vsasfm")
 
 DepthSource = Literal["observer", "true", "desired"]
 
@@ -363,8 +366,29 @@ class ServoLoop:
             JC = K.camera_jacobian(qv, self._cst[K.C_R:K.C_R + K.R_SIZE])
         else:
             JC = np.ascontiguousarray(self.robot.camera_jacobian(qv), dtype=np.float64)
+        self._warn_outside_limits(qv)
         K.loop_reset_core(float(t), p, qv, qd, JC, self._cst, self._xs)
         self._started = True
+
+    def _warn_outside_limits(self, q: FloatArray) -> None:
+        """A warning on the ``vsasfm`` logger when the loop starts with joints outside the
+        robot's limits: a real arm may report a joint slightly past them (encoder noise,
+        the limits of its URDF tighter than its controller's), so the start is kept, but the
+        joint-limit term and the QP then push from outside their box."""
+        check = getattr(self.robot, "limits_violated", None)
+        lims = getattr(self.robot, "joint_limits", None)
+        if check is None or lims is None:
+            return
+        bad = check(q)
+        box = lims() if bad else None
+        if not bad or box is None:
+            return
+        lo, hi = box
+        j = int(bad[0])
+        past = float(lo[j] - q[j]) if q[j] < lo[j] else float(q[j] - hi[j])
+        _log.warning("vsasfm: ServoLoop.reset: joint %d at q = %.6g is %.3g past its limits "
+                     "[%.6g, %.6g] (%d joint(s) outside); the loop starts there", j,
+                     float(q[j]), past, float(lo[j]), float(hi[j]), len(bad))
 
     @property
     def state(self) -> ObserverState:
