@@ -213,3 +213,16 @@ def rng() -> np.random.Generator:
 @pytest.fixture
 def scene() -> Scene:
     return square_scene()
+
+
+def example_robot_data_dir() -> Path | None:
+    """The robots folder of the installed ``example-robot-data`` package (the URDFs of the
+    ROS world the tests read), ``None`` when the package is absent."""
+    import importlib.metadata
+
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError:
+        return None
+    d = Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))
+    return d if d.is_dir() else None

@@ -8,7 +8,6 @@ the arms of ``example-robot-data`` against Pinocchio's own model of the unreduce
 from __future__ import annotations
 
 import argparse
-import importlib.metadata
 import math
 from pathlib import Path
 
@@ -17,6 +16,7 @@ import pytest
 
 pin = pytest.importorskip("pinocchio")
 
+from conftest import example_robot_data_dir  # noqa: E402
 from vsasfm.errors import ConfigError  # noqa: E402
 from vsasfm.geometry import pose_from_tu  # noqa: E402
 from vsasfm.robots.describe import cmd_robot, default_camera_frame, describe  # noqa: E402
@@ -215,16 +215,7 @@ def test_an_unreachable_start_from_a_singular_home_says_the_home_is_singular():
 
 
 # ---------------------------------------------------------------------------- Pinocchio oracle
-def _erd() -> Path | None:
-    try:
-        dist = importlib.metadata.distribution("example-robot-data")
-    except importlib.metadata.PackageNotFoundError:
-        return None
-    d = Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))
-    return d if d.is_dir() else None
-
-
-ERD = _erd()
+ERD = example_robot_data_dir()
 
 #: URDF, camera frame, more joints locked: arms alone, arms on a humanoid / mobile base /
 #: quadruped (most joints locked off the chain), continuous joints (Kinova), locks on the

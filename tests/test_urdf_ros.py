@@ -9,30 +9,19 @@ meshes on the MuJoCo plant. Skipped, with the reason, when the package is absent
 
 from __future__ import annotations
 
-import importlib.metadata
 import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 pytest.importorskip("pinocchio")
 
+from conftest import example_robot_data_dir  # noqa: E402
 from vsasfm.robots.urdf import UrdfRobot  # noqa: E402
 from vsasfm.sim.config import load  # noqa: E402
 from vsasfm.sim.scene import build_scene  # noqa: E402
 
-
-def _robots_dir() -> Path | None:
-    try:
-        dist = importlib.metadata.distribution("example-robot-data")
-    except importlib.metadata.PackageNotFoundError:
-        return None
-    d = Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))
-    return d if d.is_dir() else None
-
-
-ERD = _robots_dir()
+ERD = example_robot_data_dir()
 needs_erd = pytest.mark.skipif(ERD is None, reason="example-robot-data (pip install "
                                "example-robot-data, in vsasfm's 'test' extra) not installed")
 HAS_MUJOCO = importlib.util.find_spec("mujoco") is not None

@@ -381,7 +381,7 @@ class ServoLoop:
             return
         bad = check(q)
         box = lims() if bad else None
-        if not bad or box is None:
+        if box is None:  # inside the limits, or none
             return
         lo, hi = box
         j = int(bad[0])
