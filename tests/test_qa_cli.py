@@ -467,3 +467,28 @@ def test_a_closed_pipe_on_stdout_ends_quietly() -> None:
     p.stdout.close()  # before the command writes
     err = p.stderr.read().decode()
     assert p.wait(timeout=60) == 141 and err == ""
+
+
+def test_a_signal_wrapped_by_python_is_still_the_interrupt(monkeypatch, capsys) -> None:
+    """SIGTERM while a module's class body runs (numpy's, imported by the command: seen under
+    a heavy load) reaches ``main`` as RuntimeError("Error calling __set_name__ ...") caused by
+    the interrupt: the one line and 143, not a traceback; another RuntimeError is a bug and
+    propagates."""
+    import vsasfm.cli as cli
+
+    def wrapped(argv):
+        try:
+            raise cli._Terminated(15)
+        except cli._Terminated as exc:
+            raise RuntimeError("Error calling __set_name__ on 'cached_property'") from exc
+
+    monkeypatch.setattr(cli, "_dispatch", wrapped)
+    assert cli.main(["scenarios"]) == 143
+    assert "terminated (signal 15); no output was changed" in capsys.readouterr().err
+
+    def bug(argv):
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(cli, "_dispatch", bug)
+    with pytest.raises(RuntimeError, match="a bug"):
+        cli.main(["scenarios"])

@@ -720,6 +720,21 @@ def _stdout_is_a_pipe() -> bool:
         return False
 
 
+def _interrupted(exc: KeyboardInterrupt, done: list[Path]) -> int:
+    """The line and exit code of an interrupt (``done``: the outputs committed since the
+    command started)."""
+    import signal
+
+    if done:  # the interrupt came after the output was in place: it is complete
+        print(f"vsasfm: output complete in {done[-1]} (the interrupt came after it was "
+              "written)", file=sys.stderr)
+        return 0
+    what = (f"terminated (signal {exc.signum})" if isinstance(exc, _Terminated)
+            else "interrupted")
+    print(f"vsasfm: {what}; no output was changed", file=sys.stderr)
+    return 128 + int(exc.signum if isinstance(exc, _Terminated) else signal.SIGINT)
+
+
 def main(argv: list[str] | None = None) -> int:
     import signal
 
@@ -743,15 +758,16 @@ def main(argv: list[str] | None = None) -> int:
         os.dup2(devnull, sys.stdout.fileno())
         return 128 + int(signal.SIGPIPE)
     except KeyboardInterrupt as exc:
-        done = committed()[n0:]
-        if done:  # the interrupt came after the output was in place: it is complete
-            print(f"vsasfm: output complete in {done[-1]} (the interrupt came after it was "
-                  "written)", file=sys.stderr)
-            return 0
-        what = (f"terminated (signal {exc.signum})" if isinstance(exc, _Terminated)
-                else "interrupted")
-        print(f"vsasfm: {what}; no output was changed", file=sys.stderr)
-        return 128 + int(exc.signum if isinstance(exc, _Terminated) else signal.SIGINT)
+        return _interrupted(exc, committed()[n0:])
+    except Exception as exc:
+        # an interrupt raised where Python wraps it (a class body's __set_name__ during an
+        # import: RuntimeError from the interrupt) is still the interrupt
+        cause: BaseException | None = exc.__cause__
+        while cause is not None and not isinstance(cause, KeyboardInterrupt):
+            cause = cause.__cause__
+        if cause is None:
+            raise
+        return _interrupted(cause, committed()[n0:])
     finally:
         for sig, h in old.items():  # a caller's own handlers back (main called in-process)
             signal.signal(sig, h)
